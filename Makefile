@@ -1,0 +1,63 @@
+# epn-lightning — `make help` lists the targets.
+SHELL := /bin/bash
+PYTHON ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed-$(shell cat pyproject.toml | sha1sum | cut -c1-12)
+DATASET ?= highd
+ARGS ?=
+CKPT ?=
+
+.DEFAULT_GOAL := help
+.PHONY: help install test test-slow lint format prepare train ablation eval bench simulate clean
+
+help: ## Show this help
+	@grep -hE '^[a-zA-Z_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  \033[36m%-10s\033[0m %s\n", $$1, $$2}'
+	@echo "  Variables: DATASET=highd|ngsim  ARGS='hydra overrides'  CKPT=path/to/last.ckpt"
+
+$(STAMP): pyproject.toml
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV) || python3 -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet torch==2.13.0
+	$(BIN)/pip install --quiet -e '.[dev,sim,sweep]'
+	@rm -f $(VENV)/.installed-*
+	@touch $(STAMP)
+
+install: $(STAMP) ## Create .venv and install pinned dependencies (no-op when up to date)
+
+test: install ## Run the test suite (what CI runs; slow tests excluded)
+	$(BIN)/python -m pytest -q -m "not slow"
+
+test-slow: install ## Run the heavier tests (multirun sweep, DDP, simulator regeneration)
+	$(BIN)/python -m pytest -q -m slow
+
+lint: install ## Lint and check formatting with ruff
+	$(BIN)/ruff check src tests
+	$(BIN)/ruff format --check src tests
+
+format: install ## Format the code with ruff
+	$(BIN)/ruff format src tests
+	$(BIN)/ruff check --fix src tests
+
+prepare: install ## Build the preprocessing cache: make prepare DATASET=ngsim ARGS="data.root=/data/ngsim"
+	$(BIN)/epn-prepare data=$(DATASET) $(ARGS)
+
+train: install ## Train (default model=epn): make train DATASET=highd ARGS="trainer=gpu"
+	$(BIN)/epn-train data=$(DATASET) $(ARGS)
+
+ablation: install ## Hydra multirun over the Table 4 variants and baselines, then tables
+	$(BIN)/epn-train --multirun experiment=ablation data=$(DATASET) $(ARGS)
+
+eval: install ## Evaluate a checkpoint: make eval CKPT=path/to/last.ckpt
+	@test -n "$(CKPT)" || (echo "usage: make eval CKPT=path/to/checkpoint.ckpt [ARGS=...]"; exit 2)
+	$(BIN)/epn-eval ckpt_path=$(CKPT) $(ARGS)
+
+bench: install ## Benchmarks: make bench ARGS="prepare|train|infer"
+	$(BIN)/epn-bench $(or $(ARGS),all)
+
+simulate: install ## Regenerate the bundled SIMULATED sample data with SUMO
+	$(BIN)/python -m epn_lightning.data.simulate --preset all
+
+clean: ## Remove caches, run outputs and the virtual environment
+	rm -rf .cache outputs multirun .pytest_cache .ruff_cache wandb $(VENV)
+	find . -name __pycache__ -type d -prune -exec rm -rf {} +

@@ -1,0 +1,17 @@
+# Primary config of `epn-eval ckpt_path=PATH` (python -m epn_lightning.evaluate).
+# Evaluates a checkpoint on the test split of `data` and writes metrics.json, rmse.md/csv,
+# ade_fde.md/csv, predictions.png and rmse_over_horizon.png into the run directory.
+defaults:
+  - data: highd            # must match the data settings the checkpoint was trained with
+  - trainer: cpu
+  - logger: csv            # logger=default adds a wandb run (offline)
+  - paths: default
+  - hydra: default
+  - _self_
+
+task_name: eval
+seed: 42
+ckpt_path: ???             # required: path to a .ckpt written by epn-train
+model:
+  variant: from_checkpoint # informative only (run dir name); the checkpoint decides the model
+expect_variant: null       # set to a variant name to fail unless the checkpoint is that variant

@@ -1,0 +1,10 @@
+# @package _global_
+# The paper's ablation study (Table 4) plus baselines, as one sweep:
+#   epn-train --multirun experiment=ablation data=ngsim
+# Every job trains and tests on the same data and seed; the sweep directory then holds
+# table4.md/.csv, table1.md and rmse_over_horizon.png (see epn-report).
+task_name: ablation
+hydra:
+  sweeper:
+    params:
+      model: pcs_lstm,pcs_lstm_v,pcs_lstm_va,pcs_lstm_vam,epn_r,epn,constant_velocity,cs_lstm,epn_no_plan

@@ -1,0 +1,4 @@
+# CSV always; wandb offline by default (`wandb sync <run dir>/wandb/offline-run-*` uploads later).
+defaults:
+  - csv
+  - wandb

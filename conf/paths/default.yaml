@@ -1,0 +1,5 @@
+# Where things go. Override any of them on the command line, e.g. paths.cache_dir=/scratch/epn.
+root_dir: ${oc.env:EPN_ROOT,${hydra:runtime.cwd}}
+cache_dir: ${oc.env:EPN_CACHE_DIR,${paths.root_dir}/.cache/epn}   # preprocessed samples (.npz)
+log_dir: ${paths.root_dir}/outputs                                 # run directories
+output_dir: ${hydra:runtime.output_dir}                            # this run's directory

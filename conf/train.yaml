@@ -1,0 +1,19 @@
+# Primary config of `epn-train` (python -m epn_lightning.train). Compose with groups:
+#   epn-train data=ngsim model=epn_r trainer=gpu data.root=/data/ngsim
+defaults:
+  - data: highd            # highd | ngsim (root: null = the bundled SIMULATED sample)
+  - model: epn             # see conf/model/: the Table 4 variants and the baselines
+  - trainer: cpu           # cpu | gpu | ddp | ddp_sim
+  - logger: default        # CSV + wandb (offline); logger=csv for CSV only
+  - callbacks: default     # checkpoints (last + best val ADE@5s), progress bar, LR monitor
+  - paths: default
+  - hydra: default
+  - experiment: null       # e.g. experiment=ablation (sweep over the Table 4 variants)
+  - debug: null            # debug=fast: a few batches per stage
+  - _self_
+
+task_name: train
+seed: 42                   # seeds python, numpy, torch (and the dataloader workers)
+ckpt_path: null            # resume: a checkpoint path, or "last" for this run dir's last.ckpt
+test_after_fit: true       # run the test split after training and write metrics.json
+tags: []                   # extra wandb tags (dataset and variant are always added)

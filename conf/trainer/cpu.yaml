@@ -1,0 +1,14 @@
+# One CPU process. Paper §V-B: 15 epochs.
+_target_: lightning.pytorch.trainer.Trainer
+accelerator: cpu
+devices: 1
+max_epochs: 15
+gradient_clip_val: null      # e.g. 5.0 to clip gradient norms
+deterministic: false
+log_every_n_steps: 50
+check_val_every_n_epoch: 1
+num_sanity_val_steps: 1
+limit_train_batches: null
+limit_val_batches: null
+limit_test_batches: null
+default_root_dir: ${paths.output_dir}

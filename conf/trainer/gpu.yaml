@@ -1,0 +1,6 @@
+# One GPU.
+defaults:
+  - cpu
+accelerator: gpu
+devices: 1
+precision: 32-true

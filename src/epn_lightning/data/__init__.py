@@ -1,0 +1,1 @@
+"""Data: raw readers, sample construction, cache and datamodules."""

@@ -1,0 +1,56 @@
+"""The batch structure every datamodule yields and every model consumes.
+
+All coordinates are metres in the canonical frame (x lateral, y longitudinal along travel),
+relative to the target vehicle's position at the current time t. B = samples in the batch,
+N = neighbours over the whole batch (the ego included), Th = history_steps (15),
+Tf = future_steps (25), H x W = neighbour grid (longitudinal x lateral, 25 x 5).
+A grid cell is a flat index `row * W + col` with row 0 the rearmost, col 0 the leftmost.
+"""
+
+from dataclasses import dataclass, fields
+
+import torch
+
+
+@dataclass
+class TrajectoryBatch:
+    hist: torch.Tensor  # (B, Th, 2) target positions t-Th+1 .. t; hist[:, -1] == 0
+    hist_speed: torch.Tensor  # (B, Th) target speed, m/s
+    hist_accel: torch.Tensor  # (B, Th) target acceleration, m/s²
+    fut: torch.Tensor  # (B, Tf, 2) target ground-truth future t+1 .. t+Tf
+    nbr_hist: torch.Tensor  # (N, Th, 2) neighbour positions (relative to the target at t)
+    nbr_speed: torch.Tensor  # (N, Th)
+    nbr_accel: torch.Tensor  # (N, Th)
+    nbr_valid: torch.Tensor  # (N, Th) bool: False where the neighbour was not yet observed
+    nbr_sample: torch.Tensor  # (N,) int64 index of the sample (0..B-1) each neighbour belongs to
+    nbr_cell: torch.Tensor  # (N,) int64 flat grid cell of each neighbour
+    plan: torch.Tensor  # (B, Tf, 2) ego's planned trajectory (its ground-truth future)
+    ego_cell: torch.Tensor  # (B,) int64 flat grid cell of the ego vehicle
+    lat_label: torch.Tensor  # (B,) int64 0 keep, 1 left change, 2 right change
+    lon_label: torch.Tensor  # (B,) int64 0 normal, 1 braking
+    recording: torch.Tensor  # (B,) int64 index into the dataset's recording names
+    target_id: torch.Tensor  # (B,) int64 target vehicle id
+    ego_id: torch.Tensor  # (B,) int64 ego vehicle id
+    frame: torch.Tensor  # (B,) int64 raw frame number of time t
+
+    @property
+    def batch_size(self) -> int:
+        return int(self.hist.shape[0])
+
+    def to(self, device: torch.device | str) -> "TrajectoryBatch":
+        """Move every tensor to `device` (Lightning calls this through transfer_batch_to_device)."""
+        return TrajectoryBatch(**{f.name: getattr(self, f.name).to(device) for f in fields(self)})
+
+    def select(self, index: torch.Tensor) -> "TrajectoryBatch":
+        """The sub-batch of samples `index` (B',), neighbours re-indexed accordingly."""
+        keep = torch.zeros(self.batch_size, dtype=torch.bool, device=self.hist.device)
+        keep[index] = True
+        remap = torch.full((self.batch_size,), -1, dtype=torch.int64, device=self.hist.device)
+        remap[index] = torch.arange(index.numel(), device=self.hist.device)
+        nbr_keep = keep[self.nbr_sample]
+        values = {}
+        for f in fields(self):
+            tensor = getattr(self, f.name)
+            values[f.name] = tensor[nbr_keep] if f.name.startswith("nbr_") else tensor[index]
+        values["nbr_sample"] = remap[self.nbr_sample[nbr_keep]]
+        return TrajectoryBatch(**values)

@@ -1,0 +1,117 @@
+"""Test-split evaluation of a trained model and the files it writes (metrics, tables, figures)."""
+
+import logging
+from pathlib import Path
+from typing import Any
+
+import lightning.pytorch as pl
+import torch
+
+from epn_lightning.data.batch import TrajectoryBatch
+from epn_lightning.report.figures import PredictionExample, plot_predictions, plot_rmse_over_horizon
+from epn_lightning.report.metrics_json import build_metrics_json, write_metrics_json
+from epn_lightning.report.tables import ade_fde_table, rmse_table
+from epn_lightning.units import HORIZONS_S
+
+log = logging.getLogger(__name__)
+
+LATERAL_EXAMPLES: dict[int, str] = {1: "left lane change", 0: "lane keep", 2: "right lane change"}
+"""lat_label -> panel title, in the order of the paper's Fig. 3."""
+
+
+def find_examples(loader: Any, max_batches: int = 200) -> dict[int, tuple[TrajectoryBatch, int]]:
+    """First test sample of each lateral manoeuvre: lat_label -> (its batch, index in it)."""
+    found: dict[int, tuple[TrajectoryBatch, int]] = {}
+    for batch_number, batch in enumerate(loader):
+        for label in LATERAL_EXAMPLES:
+            if label in found:
+                continue
+            hits = torch.nonzero(batch.lat_label == label).flatten()
+            if hits.numel():
+                found[label] = (batch, int(hits[0]))
+        if len(found) == len(LATERAL_EXAMPLES) or batch_number + 1 >= max_batches:
+            break
+    return found
+
+
+@torch.no_grad()
+def prediction_examples(model: pl.LightningModule, loader: Any) -> list[PredictionExample]:
+    """Predict the k trajectories of one left-change, keep and right-change test sample."""
+    model.eval()
+    examples: list[PredictionExample] = []
+    found = find_examples(loader)
+    for label, title in LATERAL_EXAMPLES.items():
+        if label not in found:
+            continue
+        batch, index = found[label]
+        one = batch.select(torch.tensor([index])).to(model.device)
+        pred, _ = model(one)  # (1, K, T, 2)
+        if pred.dim() == 3:
+            pred = pred.unsqueeze(1)
+        ego = one.nbr_hist[one.nbr_cell == one.ego_cell[0]]
+        examples.append(
+            PredictionExample(
+                title=title,
+                hist=one.hist[0].cpu().numpy(),
+                plan=one.plan[0].cpu().numpy(),
+                fut=one.fut[0].cpu().numpy(),
+                preds=pred[0].cpu().numpy(),
+                ego_hist=ego[0].cpu().numpy() if len(ego) else None,
+            )
+        )
+    return examples
+
+
+def write_report_files(payload: dict[str, Any], out_dir: Path, label: str) -> list[Path]:
+    """metrics.json, rmse.md/csv (Tables 1-2 layout), ade_fde.md/csv (Table 3), RMSE figure."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_metrics_json(out_dir / "metrics.json", payload)
+    written = [out_dir / "metrics.json"]
+    for stem, (markdown, csv) in {"rmse": rmse_table(payload), "ade_fde": ade_fde_table(payload)}.items():
+        (out_dir / f"{stem}.md").write_text(markdown)
+        (out_dir / f"{stem}.csv").write_text(csv)
+        written += [out_dir / f"{stem}.md", out_dir / f"{stem}.csv"]
+    curve = [payload["rmse"][f"{h}s"] for h in HORIZONS_S]
+    plot_rmse_over_horizon(out_dir / "rmse_over_horizon.png", {label: curve}, list(HORIZONS_S))
+    written.append(out_dir / "rmse_over_horizon.png")
+    return written
+
+
+def evaluate_on_test(
+    trainer: pl.Trainer,
+    model: pl.LightningModule,
+    datamodule: pl.LightningDataModule,
+    out_dir: Path,
+    dataset: str,
+    ckpt_path: str | None = None,
+) -> dict[str, Any]:
+    """Run the test split, write every output file, log figures to wandb; returns metrics.json."""
+    results = trainer.test(model, datamodule=datamodule, ckpt_path=ckpt_path)
+    values = {key: float(value) for key, value in results[0].items()}
+    payload = build_metrics_json(
+        values,
+        protocol=model.protocol,
+        k=model.num_modes,
+        rule=getattr(model.hparams, "selection", None) if model.protocol == "best_of_k" else None,
+        model=model.variant,
+        dataset=dataset,
+    )
+    if not trainer.is_global_zero:
+        return payload
+    write_report_files(payload, out_dir, model.label)
+    figure = out_dir / "predictions.png"
+    examples = prediction_examples(model, datamodule.test_dataloader())
+    if examples:
+        plot_predictions(figure, examples)
+    log_figures_to_wandb(trainer, [p for p in (figure, out_dir / "rmse_over_horizon.png") if p.exists()])
+    log.info("test metrics written to %s", out_dir)
+    return payload
+
+
+def log_figures_to_wandb(trainer: pl.Trainer, figures: list[Path]) -> None:
+    """Log PNGs as wandb images and the metrics as the run summary, from rank zero only."""
+    from lightning.pytorch.loggers import WandbLogger
+
+    for logger in trainer.loggers:
+        if isinstance(logger, WandbLogger):
+            logger.log_image(key="test/figures", images=[str(p) for p in figures], caption=[p.stem for p in figures])

@@ -1,0 +1,58 @@
+"""Shared plumbing of the Hydra entry points: where conf/ is, and building objects from config."""
+
+from pathlib import Path
+from typing import Any
+
+import lightning.pytorch as pl
+from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+
+CONFIG_DIR = str(Path(__file__).resolve().parents[2] / "conf")
+"""Absolute path of the repository's conf/ (the package is installed editable)."""
+
+
+def in_multirun() -> bool:
+    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+
+
+def sweep_name() -> str | None:
+    """The sweep directory's name in a multirun (used as the wandb group)."""
+    if not in_multirun():
+        return None
+    return Path(HydraConfig.get().sweep.dir).name
+
+
+def build_loggers(cfg: DictConfig) -> list[pl.loggers.Logger]:
+    """Instantiate every entry of `cfg.logger`, filling wandb's group and tags."""
+    loggers: list[pl.loggers.Logger] = []
+    for name, logger_cfg in (cfg.get("logger") or {}).items():
+        overrides: dict[str, Any] = {}
+        if name == "wandb":
+            variant, dataset = str(cfg.model.variant), str(cfg.data.name)
+            if logger_cfg.get("group") is None:
+                overrides["group"] = sweep_name() or f"{dataset}-single"
+            if logger_cfg.get("tags") is None:
+                overrides["tags"] = [dataset, variant, *[str(t) for t in cfg.get("tags", [])]]
+            Path(str(logger_cfg.save_dir)).mkdir(parents=True, exist_ok=True)
+        loggers.append(instantiate(logger_cfg, **overrides))
+    return loggers
+
+
+def build_callbacks(cfg: DictConfig) -> list[pl.Callback]:
+    return [instantiate(c) for c in (cfg.get("callbacks") or {}).values()]
+
+
+def resolved_config(cfg: DictConfig) -> dict[str, Any]:
+    container = OmegaConf.to_container(cfg, resolve=True)
+    assert isinstance(container, dict)
+    return container
+
+
+def finish_wandb() -> None:
+    """Close the wandb run of this job (each multirun job must get its own run)."""
+    import wandb
+
+    if wandb.run is not None:
+        wandb.finish()
