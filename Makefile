@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV) || python3 -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet torch==2.13.0
-	$(BIN)/pip install --quiet -e '.[dev,sim,sweep]'
+	$(BIN)/pip install --quiet -e '.[dev,sim,sweep,slurm]'
 	@rm -f $(VENV)/.installed-*
 	@touch $(STAMP)
 

@@ -24,7 +24,9 @@ class SweepReportCallback(Callback):
         job_dir = Path(hydra_cfg.runtime.output_dir)
         if job_return.status == JobStatus.FAILED and not (job_dir / ERROR_FILE).exists():
             error = job_return._return_value
-            text = "".join(traceback.format_exception(error)) if isinstance(error, BaseException) else str(error)
+            text = (
+                "".join(traceback.format_exception(error)) if isinstance(error, BaseException) else str(error)
+            )
             (job_dir / ERROR_FILE).write_text(text)
         self._report(Path(hydra_cfg.sweep.dir))
 

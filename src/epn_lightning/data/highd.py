@@ -1,0 +1,261 @@
+"""Reader for highD recordings (`XX_tracks.csv`, `XX_tracksMeta.csv`, `XX_recordingMeta.csv`).
+
+Each recording splits into two direction-recordings, `XX_upper` (drivingDirection 1, upper
+lanes, moving left in the image) and `XX_lower` (drivingDirection 2, moving right). Image axes
+have y pointing down and `x, y` is the box's top-left corner; the box centre is
+(x + width/2, y + height/2), where highD's `width` is the vehicle length and `height` its width.
+
+Canonical frame per direction (travel along +y, x increasing to the driver's right):
+- lower (moving +x_img): y = x_centre, x = y_centre - lowerLaneMarkings[0]
+- upper (moving -x_img): y = -x_centre, x = upperLaneMarkings[-1] - y_centre
+So x is the lateral distance from the road edge on the driver's left (the marking next to the
+median for both directions, as NGSIM's Local_X), and upper-direction y is negative.
+"""
+
+import re
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from epn_lightning.data.errors import DataFormatError, UnitsWarning
+from epn_lightning.data.rawio import (
+    TextSource,
+    check_frame_order,
+    drop_identical_duplicates,
+    file_stem,
+    numeric_columns,
+    read_bytes,
+    read_table,
+    require,
+    require_columns,
+)
+from epn_lightning.data.schema import VEHICLE_CLASSES, Recording, canonical_tracks
+
+TRACKS_COLUMNS: tuple[str, ...] = (
+    "frame",
+    "id",
+    "x",
+    "y",
+    "width",
+    "height",
+    "xVelocity",
+    "yVelocity",
+    "xAcceleration",
+    "yAcceleration",
+    "laneId",
+)
+"""The tracks columns the reader uses (the others are allowed and ignored)."""
+TRACKS_META_COLUMNS: tuple[str, ...] = ("id", "class", "drivingDirection")
+RECORDING_META_COLUMNS: tuple[str, ...] = ("id", "frameRate", "upperLaneMarkings", "lowerLaneMarkings")
+CLASS_CODES: dict[str, int] = {**VEHICLE_CLASSES, "bus": VEHICLE_CLASSES["truck"]}
+FEET_LIKE_LENGTH_M = 10.0
+"""A median vehicle length above this many metres suggests the file is not in metres."""
+
+_KINDS = ("tracks", "tracksMeta", "recordingMeta")
+_FILE_RE = re.compile(r"^(\d+)_(tracks|tracksMeta|recordingMeta)\.csv(\.gz)?$")
+
+
+def highd_raw_files(root: Path) -> list[Path]:
+    """All XX_tracks / XX_tracksMeta / XX_recordingMeta CSV(.gz) files under `root`, sorted.
+
+    For a single file, its recording's companion files beside it.
+    """
+    root = Path(root)
+    if root.is_file():
+        match = _FILE_RE.match(root.name)
+        if match is None:
+            return [root]
+        return sorted(p for p in root.parent.iterdir() if (m := _FILE_RE.match(p.name)) and m[1] == match[1])
+    if not root.is_dir():
+        raise FileNotFoundError(f"{root}: no such highD file or directory")
+    return sorted(p for p in root.rglob("*") if p.is_file() and _FILE_RE.match(p.name))
+
+
+def read_highd(root: Path) -> list[Recording]:
+    """Both direction-recordings of every highD recording under `root`."""
+    groups: dict[tuple[Path, str], dict[str, Path]] = {}
+    for path in highd_raw_files(root):
+        match = _FILE_RE.match(path.name)
+        if match is not None:
+            groups.setdefault((path.parent, match[1]), {})[match[2]] = path
+    if not groups:
+        raise DataFormatError(
+            root, "highD files named XX_tracks.csv, XX_tracksMeta.csv, XX_recordingMeta.csv"
+        )
+    recordings: list[Recording] = []
+    seen: dict[str, Path] = {}
+    for (folder, prefix), files in sorted(groups.items()):
+        missing = [kind for kind in _KINDS if kind not in files]
+        if missing:
+            raise DataFormatError(
+                next(iter(files.values())),
+                f"its companion file {prefix}_{missing[0]}.csv (or .csv.gz) in {folder}",
+                found="no such file",
+            )
+        if prefix in seen:
+            raise DataFormatError(
+                files["tracks"], f"one recording {prefix} under the root", found=str(seen[prefix])
+            )
+        seen[prefix] = files["tracks"]
+        recordings += read_highd_recording(files["tracks"], files["tracksMeta"], files["recordingMeta"])
+    return recordings
+
+
+def read_highd_recording(tracks: Path, tracks_meta: Path, recording_meta: Path) -> list[Recording]:
+    """`<id>_upper` (drivingDirection 1) and `<id>_lower` (drivingDirection 2), in that order."""
+    tracks, tracks_meta, recording_meta = Path(tracks), Path(tracks_meta), Path(recording_meta)
+    frame_rate, upper_marks, lower_marks, rec_id = _read_recording_meta(recording_meta)
+    meta = _read_tracks_meta(tracks_meta)
+    n_upper, n_lower = upper_marks.size - 1, lower_marks.size - 1
+    lanes = {1: (2, n_upper + 1), 2: (n_upper + 3, n_upper + n_lower + 2)}  # laneId ranges per direction
+
+    src = TextSource(tracks, read_bytes(tracks), ",", True)
+    frame = read_table(src, None, "a highD tracks CSV")
+    require_columns(src, frame, TRACKS_COLUMNS, "a highD tracks file")
+    values = numeric_columns(src, frame, TRACKS_COLUMNS, integer={"frame", "id", "laneId"})
+    require(
+        src, values, values["width"].to_numpy() > 0, "width", "a positive vehicle length (m; highD width)"
+    )
+    require(
+        src, values, values["height"].to_numpy() > 0, "height", "a positive vehicle width (m; highD height)"
+    )
+    slot = pd.Index(meta["id"]).get_indexer(values["id"])  # (R,) row of each vehicle in tracksMeta
+    require(src, values, slot >= 0, "id", f"a vehicle id listed in {tracks_meta.name}")
+    values = drop_identical_duplicates(src, values, "id", "frame", TRACKS_COLUMNS)
+    check_frame_order(src, values, "id", "frame")
+    slot = pd.Index(meta["id"]).get_indexer(values["id"])
+    direction = meta["direction"].to_numpy()[slot]
+    _check_lanes(src, values, direction, lanes, recording_meta.name)
+    canonical = _tracks(values, direction, meta["vclass"].to_numpy()[slot], upper_marks, lower_marks, lanes)
+    _warn_units(tracks, canonical)
+    name = _recording_name(tracks, rec_id)
+    return [
+        Recording(
+            f"{name}_{side}", frame_rate, canonical_tracks(canonical[direction == d]), source=str(tracks)
+        )
+        for d, side in ((1, "upper"), (2, "lower"))
+    ]
+
+
+def _recording_name(tracks: Path, rec_id: int | None) -> str:
+    """The `XX` of `XX_tracks.csv`; else the recordingMeta id as two digits; else the stem."""
+    if match := _FILE_RE.match(tracks.name):
+        return match[1]
+    return f"{rec_id:02d}" if rec_id is not None else file_stem(tracks)
+
+
+def _check_lanes(
+    src: TextSource, values: pd.DataFrame, direction: np.ndarray, lanes: dict[int, tuple[int, int]], meta: str
+) -> None:
+    """Every laneId lies in its direction's range, derived from the lane markings."""
+    lane_id = values["laneId"].to_numpy()
+    for d, (lo, hi) in lanes.items():
+        ok = (direction != d) | ((lane_id >= lo) & (lane_id <= hi))
+        expected = f"a laneId in {lo}..{hi} for drivingDirection {d} (from the lane markings in {meta})"
+        require(src, values, ok, "laneId", expected)
+
+
+def _tracks(
+    values: pd.DataFrame,
+    direction: np.ndarray,
+    vclass: np.ndarray,
+    upper_marks: np.ndarray,
+    lower_marks: np.ndarray,
+    lanes: dict[int, tuple[int, int]],
+) -> pd.DataFrame:
+    """Box centres flipped into the canonical frame (module docstring); speed, along-track accel."""
+    xc = (values["x"] + values["width"] / 2.0).to_numpy()
+    yc = (values["y"] + values["height"] / 2.0).to_numpy()
+    upper = direction == 1
+    vx, vy = values["xVelocity"].to_numpy(), values["yVelocity"].to_numpy()
+    speed = np.hypot(vx, vy)
+    along = vx * values["xAcceleration"].to_numpy() + vy * values["yAcceleration"].to_numpy()
+    accel = np.divide(along, speed, out=np.zeros_like(speed), where=speed > 0)
+    lane_id = values["laneId"].to_numpy()
+    return pd.DataFrame(
+        {
+            "vehicle_id": values["id"].to_numpy(),
+            "frame": values["frame"].to_numpy(),
+            "x": np.where(upper, upper_marks[-1] - yc, yc - lower_marks[0]),
+            "y": np.where(upper, -xc, xc),
+            "speed": speed,
+            "accel": accel,
+            "lane": np.where(upper, lanes[1][1] - lane_id + 1, lane_id - lanes[2][0] + 1),
+            "vclass": vclass,
+            "length": values["width"].to_numpy(),
+            "width": values["height"].to_numpy(),
+        }
+    )
+
+
+def _read_recording_meta(path: Path) -> tuple[float, np.ndarray, np.ndarray, int | None]:
+    """frameRate (Hz), upper and lower lane-marking y positions (m, increasing), recording id."""
+    src = TextSource(path, read_bytes(path), ",", True)
+    frame = read_table(src, None, "a highD recordingMeta CSV").iloc[:1]
+    require_columns(src, frame, RECORDING_META_COLUMNS, "a highD recordingMeta file")
+    rate = numeric_columns(src, frame, ["frameRate"])
+    require(src, rate, rate["frameRate"].to_numpy() > 0, "frameRate", "a positive frame rate (Hz)")
+    rec_id = pd.to_numeric(frame["id"], errors="coerce").iloc[0]
+    rec = int(rec_id) if np.isfinite(rec_id) else None
+    return (
+        float(rate["frameRate"].iloc[0]),
+        _markings(src, frame, "upperLaneMarkings"),
+        _markings(src, frame, "lowerLaneMarkings"),
+        rec,
+    )
+
+
+def _markings(src: TextSource, frame: pd.DataFrame, column: str) -> np.ndarray:
+    text = str(frame[column].iloc[0]).strip()
+    marks = pd.to_numeric(pd.Series(text.split(";")), errors="coerce").to_numpy(dtype=np.float64)
+    if marks.size < 2 or not np.isfinite(marks).all() or (np.diff(marks) <= 0).any():
+        raise src.error(
+            0, column, "at least two increasing lane-marking positions (m) separated by ';'", found=text
+        )
+    return marks
+
+
+def _read_tracks_meta(path: Path) -> pd.DataFrame:
+    """id, vclass (1 moto, 2 car, 3 truck) and direction (1 upper, 2 lower) per vehicle."""
+    src = TextSource(path, read_bytes(path), ",", True)
+    frame = read_table(src, None, "a highD tracksMeta CSV")
+    require_columns(src, frame, TRACKS_META_COLUMNS, "a highD tracksMeta file")
+    values = numeric_columns(src, frame, ["id", "drivingDirection"], integer={"id", "drivingDirection"})
+    require(
+        src,
+        values,
+        values["drivingDirection"].isin([1, 2]).to_numpy(),
+        "drivingDirection",
+        "1 (upper lanes, moving left) or 2 (lower lanes, moving right)",
+    )
+    require(src, values, ~values["id"].duplicated().to_numpy(), "id", "each vehicle id once")
+    vclass = frame["class"].astype("string").str.strip().str.lower().map(CLASS_CODES)
+    bad = np.flatnonzero(vclass.isna().to_numpy())
+    if bad.size:
+        row = int(bad[0])
+        raise src.error(
+            row,
+            "class",
+            "a class Car, Truck, Bus or Motorcycle",
+            found=src.token(row, frame.columns.get_loc("class")),
+        )
+    return pd.DataFrame(
+        {
+            "id": values["id"].to_numpy(),
+            "vclass": vclass.to_numpy(dtype=np.int64),
+            "direction": values["drivingDirection"].to_numpy(),
+        }
+    )
+
+
+def _warn_units(path: Path, tracks: pd.DataFrame) -> None:
+    length = float(tracks["length"].median()) if len(tracks) else 0.0
+    if length > FEET_LIKE_LENGTH_M:
+        warnings.warn(
+            f"{path}: median vehicle length (highD 'width') is {length:.2f}; highD is in metres "
+            f"(cars are about 4.5 m long), so this file looks like feet. It is read as metres.",
+            UnitsWarning,
+            stacklevel=3,
+        )

@@ -1,0 +1,229 @@
+"""Reader for NGSIM vehicle trajectories (US-101, I-80): raw text files and the portal CSV.
+
+Raw text: whitespace-separated, 18 columns (`NGSIM_COLUMNS`), no header (a header line naming
+Vehicle_ID first is tolerated), `.gz` and CRLF accepted; one file is one recording. Portal CSV:
+a header with the same names (case-insensitive) plus Location and others; it splits into one
+recording per (Location, recording period), see `_periods`. Feet become metres at read time and
+the longitudinal position moves from the front bumper to the box centre. A median v_Length
+below METRIC_LENGTH_FT (no real traffic has 6-ft cars) warns that the file looks like metres.
+"""
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from epn_lightning.data.errors import DataFormatError, UnitsWarning
+from epn_lightning.data.rawio import (
+    TextSource,
+    check_frame_order,
+    drop_identical_duplicates,
+    file_stem,
+    first_line,
+    numeric_columns,
+    read_bytes,
+    read_table,
+    require,
+    require_columns,
+)
+from epn_lightning.data.schema import Recording, canonical_tracks
+from epn_lightning.units import FT_TO_M, NGSIM_FRAME_RATE_HZ
+
+NGSIM_COLUMNS: tuple[str, ...] = (
+    "Vehicle_ID",
+    "Frame_ID",
+    "Total_Frames",
+    "Global_Time",
+    "Local_X",
+    "Local_Y",
+    "Global_X",
+    "Global_Y",
+    "v_Length",
+    "v_Width",
+    "v_Class",
+    "v_Vel",
+    "v_Acc",
+    "Lane_ID",
+    "Preceding",
+    "Following",
+    "Space_Headway",
+    "Time_Headway",
+)
+INTEGER_COLUMNS = frozenset(
+    {"Vehicle_ID", "Frame_ID", "Total_Frames", "Global_Time", "v_Class", "Lane_ID", "Preceding", "Following"}
+)
+PORTAL_COLUMNS: tuple[str, ...] = (*NGSIM_COLUMNS, "Location")
+RAW_SUFFIXES: tuple[str, ...] = (".txt", ".txt.gz", ".csv", ".csv.gz")
+PERIOD_GAP_MS = 60_000
+"""Portal CSV: a jump in the time of frame 0 longer than this (ms) starts a new recording."""
+METRIC_LENGTH_FT = 6.0
+"""A median v_Length below this many feet means the file is probably in metres."""
+
+_RAW_WHAT = "18 whitespace-separated NGSIM columns (" + ", ".join(NGSIM_COLUMNS) + ")"
+_HIGHD_HEADERS = {
+    "xvelocity": "tracks",
+    "drivingdirection": "tracksMeta",
+    "upperlanemarkings": "recordingMeta",
+}
+
+
+def ngsim_raw_files(root: Path) -> list[Path]:
+    """NGSIM files (*.txt, *.txt.gz, *.csv, *.csv.gz) under `root`, sorted; a file is itself."""
+    root = Path(root)
+    if root.is_file():
+        return [root]
+    if not root.is_dir():
+        raise FileNotFoundError(f"{root}: no such NGSIM file or directory")
+    return sorted(p for p in root.rglob("*") if p.is_file() and p.name.lower().endswith(RAW_SUFFIXES))
+
+
+def read_ngsim_file(path: Path) -> list[Recording]:
+    """Read one NGSIM file: raw text -> one recording; portal CSV -> one per location-period."""
+    path = Path(path)
+    raw = read_bytes(path)
+    head = first_line(raw)
+    if not head:
+        raise DataFormatError(path, _RAW_WHAT, line=1, found="an empty file")
+    if "," not in head:
+        header = head.split()[0].lower() == "vehicle_id"
+        return [_read_raw_text(TextSource(path, raw, None, header))]
+    names = {name.strip().strip('"').lower() for name in head.split(",")}
+    for marker, kind in _HIGHD_HEADERS.items():
+        if marker in names:
+            raise DataFormatError(
+                path,
+                "an NGSIM file (18 whitespace-separated columns, or the portal CSV); "
+                f"this looks like a highD {kind} file; use data=highd",
+                line=1,
+                found=head[:80],
+            )
+    if "vehicle_id" not in names:
+        raise DataFormatError(
+            path,
+            f"{_RAW_WHAT}, or a portal CSV header naming {', '.join(PORTAL_COLUMNS)}",
+            line=1,
+            found=head[:80],
+        )
+    return _read_portal_csv(TextSource(path, raw, ",", True))
+
+
+def read_ngsim(root: Path) -> list[Recording]:
+    """Every recording of every NGSIM file under `root` (or of the one file `root`)."""
+    files = ngsim_raw_files(root)
+    if not files:
+        raise DataFormatError(
+            root, "NGSIM files (" + ", ".join(f"*{s}" for s in RAW_SUFFIXES) + ")", found="none"
+        )
+    recordings = [rec for path in files for rec in read_ngsim_file(path)]
+    names = pd.Series([rec.name for rec in recordings])
+    clash = names.duplicated().to_numpy()
+    if clash.any():
+        rec = recordings[int(np.flatnonzero(clash)[0])]
+        raise DataFormatError(
+            rec.source, "a recording name no other file under the root gives", found=rec.name
+        )
+    return recordings
+
+
+def _canonical_names(frame: pd.DataFrame, names: tuple[str, ...]) -> pd.DataFrame:
+    """Rename columns that match `names` case-insensitively to their canonical spelling."""
+    lookup = {name.lower(): name for name in names}
+    return frame.rename(columns={c: lookup.get(c.strip('"').lower(), c) for c in frame.columns})
+
+
+def _read_raw_text(src: TextSource) -> Recording:
+    frame = read_table(src, None if src.header else NGSIM_COLUMNS, _RAW_WHAT)
+    if src.header:
+        frame = _canonical_names(frame, NGSIM_COLUMNS)
+        require_columns(src, frame, NGSIM_COLUMNS, "an NGSIM text file")
+    values = _checked_values(src, frame)
+    values = drop_identical_duplicates(src, values, "Vehicle_ID", "Frame_ID", NGSIM_COLUMNS)
+    check_frame_order(src, values, "Vehicle_ID", "Frame_ID")
+    _warn_units(src.path, values)
+    return Recording(file_stem(src.path), NGSIM_FRAME_RATE_HZ, _tracks(values), source=str(src.path))
+
+
+def _read_portal_csv(src: TextSource) -> list[Recording]:
+    """One recording per (Location, period); see `_periods`. Row order is not checked: portal
+    exports are not sorted by vehicle and frame."""
+    frame = _canonical_names(read_table(src, None, "an NGSIM portal CSV"), PORTAL_COLUMNS)
+    require_columns(src, frame, PORTAL_COLUMNS, "an NGSIM portal CSV")
+    values = _checked_values(src, frame)
+    location = frame["Location"].astype("string").str.strip().str.lower().str.replace(r"\s+", "-", regex=True)
+    require(src, frame, location.fillna("").str.len().to_numpy() > 0, "Location", "a location name")
+    _warn_units(src.path, values)
+    period, start = _periods(
+        location.to_numpy(dtype=str), values["Global_Time"].to_numpy(), values["Frame_ID"].to_numpy()
+    )
+    recordings = []
+    for pid, part in values.groupby(period, sort=True):
+        name = f"{location.iloc[int(part.index[0])]}_{start[pid]}"
+        part = drop_identical_duplicates(src, part, "Vehicle_ID", "Frame_ID", NGSIM_COLUMNS)
+        recordings.append(Recording(name, NGSIM_FRAME_RATE_HZ, _tracks(part), source=str(src.path)))
+    return recordings
+
+
+def _periods(location: np.ndarray, time_ms: np.ndarray, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per row, its period id (ordered by location, then time); per period, its first Global_Time.
+
+    A period is what one raw file holds: Frame_ID counts from the period's own start, so the
+    time of frame 0, Global_Time - 100 ms * Frame_ID, is the same on all its rows. Periods of a
+    location are told apart by that epoch (a jump of more than PERIOD_GAP_MS starts a new one),
+    which also separates back-to-back periods whose vehicles overlap in Global_Time.
+    """
+    codes, _ = pd.factorize(location, sort=True)
+    epoch = time_ms - np.round(frame * (1000.0 / NGSIM_FRAME_RATE_HZ)).astype(np.int64)  # (R,) ms
+    order = np.lexsort((epoch, codes))  # (R,)
+    e, c = epoch[order], codes[order]
+    new = np.ones(order.size, dtype=bool)
+    new[1:] = (c[1:] != c[:-1]) | (np.diff(e) > PERIOD_GAP_MS)
+    period = np.empty(order.size, dtype=np.int64)
+    period[order] = np.cumsum(new) - 1
+    start = np.minimum.reduceat(time_ms[order], np.flatnonzero(new))  # (P,)
+    return period, start
+
+
+def _checked_values(src: TextSource, frame: pd.DataFrame) -> pd.DataFrame:
+    values = numeric_columns(src, frame, NGSIM_COLUMNS, INTEGER_COLUMNS)
+    require(src, values, values["v_Length"].to_numpy() > 0, "v_Length", "a positive vehicle length (ft)")
+    require(src, values, values["v_Width"].to_numpy() > 0, "v_Width", "a positive vehicle width (ft)")
+    require(
+        src,
+        values,
+        values["v_Class"].isin([1, 2, 3]).to_numpy(),
+        "v_Class",
+        "1 (motorcycle), 2 (car) or 3 (truck)",
+    )
+    return values
+
+
+def _warn_units(path: Path, values: pd.DataFrame) -> None:
+    length, speed = float(values["v_Length"].median()), float(values["v_Vel"].abs().median())
+    if length < METRIC_LENGTH_FT:
+        warnings.warn(
+            f"{path}: median v_Length is {length:.2f} and median |v_Vel| is {speed:.2f}; NGSIM is in feet "
+            f"(cars are about 15 ft long), so this file looks like metres. It is read as feet.",
+            UnitsWarning,
+            stacklevel=3,
+        )
+
+
+def _tracks(values: pd.DataFrame) -> pd.DataFrame:
+    """The canonical table: Local_X is already lateral from the left edge; Local_Y is the front."""
+    length = values["v_Length"]
+    tracks = pd.DataFrame(
+        {
+            "vehicle_id": values["Vehicle_ID"],
+            "frame": values["Frame_ID"],
+            "x": values["Local_X"] * FT_TO_M,
+            "y": (values["Local_Y"] - length / 2.0) * FT_TO_M,
+            "speed": values["v_Vel"] * FT_TO_M,
+            "accel": values["v_Acc"] * FT_TO_M,
+            "lane": values["Lane_ID"],
+            "vclass": values["v_Class"],
+            "length": length * FT_TO_M,
+            "width": values["v_Width"] * FT_TO_M,
+        }
+    )
+    return canonical_tracks(tracks)

@@ -1,0 +1,295 @@
+"""Shared parsing and validation for the raw-data readers (NGSIM, highD).
+
+Files are parsed with pandas' C engine in one pass. Problems are located after the fact with
+numpy over the raw bytes (line starts, field counts), so the fast path never loops over rows
+in Python and the slow diagnosis only runs when something is wrong. Every problem raises
+`DataFormatError` naming the file, the 1-based line as an editor shows it, the column and what
+was expected.
+"""
+
+import gzip
+import io
+import warnings
+import zlib
+from collections.abc import Collection, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from epn_lightning.data.errors import DataFormatError
+
+GZIP_MAGIC = b"\x1f\x8b"
+_NL, _CR, _SPACE, _TAB, _COMMA, _QUOTE = 10, 13, 32, 9, 44, 34
+
+
+def read_bytes(path: Path) -> bytes:
+    """The file's bytes, gunzipped when it starts with the gzip magic number."""
+    raw = Path(path).read_bytes()
+    if not raw.startswith(GZIP_MAGIC):
+        return raw
+    try:
+        return gzip.decompress(raw)
+    except (EOFError, OSError, zlib.error) as err:
+        raise DataFormatError(
+            path, "a complete gzip stream", found=f"a damaged or truncated file ({err})"
+        ) from err
+
+
+def file_stem(path: Path) -> str:
+    """File name without `.gz` and then without its data suffix (`.txt`, `.csv`)."""
+    name = Path(path).name
+    if name.endswith(".gz"):
+        name = name[:-3]
+    return Path(name).stem
+
+
+def first_line(raw: bytes) -> str:
+    """The first non-blank line, decoded, without surrounding whitespace or a byte-order mark."""
+    for chunk in raw[:65536].splitlines():
+        if chunk.strip():
+            return chunk.decode("utf-8", errors="replace").lstrip("\ufeff").strip()
+    return ""
+
+
+@dataclass(frozen=True)
+class _LineIndex:
+    starts: np.ndarray  # (L,) byte offset of each physical line
+    ends: np.ndarray  # (L,) byte offset of its terminating newline (or end of data)
+    counts: np.ndarray  # (L,) number of fields; 0 for a blank line
+
+
+def _line_index(raw: bytes, sep: str | None) -> _LineIndex:
+    """Per physical line: byte range and field count (whitespace tokens or separated fields)."""
+    buf = np.frombuffer(raw, dtype=np.uint8)  # (N,)
+    is_nl = buf == _NL
+    ends = np.flatnonzero(is_nl)
+    if buf.size and buf[-1] != _NL:
+        ends = np.append(ends, buf.size)
+    starts = np.concatenate(([0], ends[:-1] + 1)).astype(np.int64)
+    is_ws = is_nl | (buf == _SPACE) | (buf == _TAB) | (buf == _CR)
+    tok = ~is_ws
+    tok[1:] &= is_ws[:-1]
+    tokens_before = np.searchsorted(np.flatnonzero(tok), ends)
+    tokens = np.diff(tokens_before, prepend=0)  # (L,) whitespace tokens per line
+    if sep is None:
+        return _LineIndex(starts, ends, tokens)
+    is_sep = buf == ord(sep)
+    if _QUOTE in buf:
+        is_sep &= (np.cumsum(buf == _QUOTE, dtype=np.uint8) & 1) == 0  # parity survives wrap-around
+    seps = np.diff(np.searchsorted(np.flatnonzero(is_sep), ends), prepend=0)
+    counts = np.where((tokens > 0) | (seps > 0), seps + 1, 0)
+    return _LineIndex(starts, ends, counts)
+
+
+@dataclass
+class TextSource:
+    """A raw text table: its bytes, separator (None = whitespace) and whether it has a header."""
+
+    path: Path
+    raw: bytes
+    sep: str | None
+    header: bool
+    rows: int | None = None  # data rows pandas read, set by `read_table`
+    _index: _LineIndex | None = field(default=None, repr=False)
+
+    def index(self) -> _LineIndex:
+        if self._index is None:
+            self._index = _line_index(self.raw, self.sep)
+        return self._index
+
+    def content_lines(self) -> np.ndarray:
+        """0-based physical line numbers of non-blank lines (header first when there is one)."""
+        return np.flatnonzero(self.index().counts > 0)
+
+    def data_lines(self) -> np.ndarray:
+        """1-based line numbers of the data rows, in the order pandas returns them."""
+        lines = self.content_lines()
+        return (lines[1:] if self.header else lines) + 1
+
+    def row_line(self, row: int) -> int | None:
+        """1-based line of data row `row`; None where pandas and the line scan disagree
+        (a quoted field spanning lines)."""
+        lines = self.data_lines()
+        if self.rows is not None and lines.size != self.rows:
+            return None
+        return int(lines[row])
+
+    def where(self, row: int) -> str:
+        """'line N' for data row `row` (or 'data row N' where lines are unknown)."""
+        line = self.row_line(row)
+        return f"line {line}" if line is not None else f"data row {row + 1}"
+
+    def line_text(self, line: int) -> str:
+        idx = self.index()
+        raw = self.raw[int(idx.starts[line - 1]) : int(idx.ends[line - 1])]
+        return raw.decode("utf-8", errors="replace").rstrip("\r")
+
+    def token(self, row: int, position: int) -> str:
+        """The raw text of field `position` (0-based) on data row `row`."""
+        line = self.row_line(row)
+        if line is None:
+            return ""
+        text = self.line_text(line)
+        fields = text.split() if self.sep is None else text.split(self.sep)
+        return fields[position].strip() if position < len(fields) else ""
+
+    def error(self, row: int, column: str, expected: str, found: str | None = None) -> DataFormatError:
+        line = self.row_line(row)
+        if line is None:
+            expected = f"(data row {row + 1}) {expected}"
+        return DataFormatError(self.path, expected, line=line, column=column, found=found)
+
+
+def check_field_counts(src: TextSource, names: Sequence[str]) -> None:
+    """Raise at the first line whose field count differs from len(names)."""
+    idx = src.index()
+    lines = src.content_lines()
+    if src.header:
+        header_count = int(idx.counts[lines[0]])
+        if header_count != len(names):
+            raise DataFormatError(
+                src.path,
+                f"{len(names)} header fields",
+                line=int(lines[0]) + 1,
+                found=f"{header_count} fields",
+            )
+        lines = lines[1:]
+    counts = idx.counts[lines]
+    bad = np.flatnonzero(counts != len(names))
+    if bad.size == 0:
+        return
+    k = int(bad[0])
+    count, line = int(counts[k]), int(lines[k]) + 1
+    column = names[count] if count < len(names) else f"{len(names) + 1} (beyond the last column {names[-1]})"
+    expected = f"{len(names)} fields"
+    if count < len(names) and k == counts.size - 1:
+        expected += " (the last line is truncated: the file looks incomplete)"
+    raise DataFormatError(src.path, expected, line=line, column=column, found=f"{count} fields")
+
+
+def read_table(src: TextSource, names: Sequence[str] | None, what: str) -> pd.DataFrame:
+    """Parse `src` with pandas; `names` for header-less files. Checks field counts, not values.
+
+    Columns keep pandas' inferred dtypes (object where a token is not numeric); the index is
+    the 0-based data row, so `src.row_line(row)` finds the line of any row.
+    """
+    if not src.raw.strip():
+        raise DataFormatError(src.path, what, line=1, found="an empty file")
+    sep = r"\s+" if src.sep is None else src.sep
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", pd.errors.DtypeWarning)
+            frame = pd.read_csv(io.BytesIO(src.raw), sep=sep, header=0 if src.header else None)
+    except pd.errors.ParserError as err:
+        check_field_counts(src, names if names is not None else _header_names(src))
+        raise DataFormatError(src.path, what, found=str(err).strip()) from err
+    except pd.errors.EmptyDataError as err:
+        raise DataFormatError(src.path, what, line=1, found="an empty file") from err
+    header = list(frame.columns) if src.header else list(names or ())
+    if frame.shape[1] != len(header) or frame.iloc[:, -1].isna().any():
+        check_field_counts(src, header)  # a short line leaves NaN in the last column
+    if src.header and frame.empty:
+        raise DataFormatError(src.path, f"{what}: data rows after the header", line=2, found="no rows")
+    frame.columns = [str(c).lstrip("\ufeff").strip() for c in header]
+    src.rows = len(frame)
+    return frame
+
+
+def _header_names(src: TextSource) -> list[str]:
+    text = first_line(src.raw)
+    return [t.strip() for t in (text.split() if src.sep is None else text.split(src.sep))]
+
+
+def numeric_columns(
+    src: TextSource, frame: pd.DataFrame, columns: Sequence[str], integer: Collection[str] = ()
+) -> pd.DataFrame:
+    """`columns` of `frame` as finite float64 (int64 for `integer`); raise at the first bad cell."""
+    out: dict[str, np.ndarray] = {}
+    for name in columns:
+        col = frame[name]
+        if pd.api.types.is_integer_dtype(col.dtype):  # pandas parsed every cell as an integer
+            out[name] = col.to_numpy(dtype=np.int64 if name in integer else np.float64)
+            continue
+        values = pd.to_numeric(col, errors="coerce").to_numpy(dtype=np.float64)
+        checks = [
+            (np.isnan(values) & col.notna().to_numpy(), "a number"),
+            (~np.isfinite(values), "a finite number"),
+        ]
+        if name in integer:
+            checks.append((values != np.round(values), "an integer"))
+        for bad, expected in checks:
+            hits = np.flatnonzero(bad)
+            if hits.size:
+                row = int(frame.index[hits[0]])
+                raise src.error(row, name, expected, found=src.token(row, frame.columns.get_loc(name)))
+        out[name] = values.astype(np.int64) if name in integer else values
+    return pd.DataFrame(out, index=frame.index)
+
+
+def require(src: TextSource, frame: pd.DataFrame, ok: np.ndarray, column: str, expected: str) -> None:
+    """Raise at the first row of `frame` where `ok` is False, showing the column's value."""
+    bad = np.flatnonzero(~np.asarray(ok, dtype=bool))
+    if bad.size:
+        k = int(bad[0])
+        row = int(frame.index[k])
+        raise src.error(row, column, expected, found=str(frame[column].iloc[k]))
+
+
+def require_columns(src: TextSource, frame: pd.DataFrame, required: Sequence[str], what: str) -> None:
+    """Raise naming the first column of `required` missing from the header (line 1)."""
+    missing = [c for c in required if c not in frame.columns]
+    if missing:
+        line = int(src.content_lines()[0]) + 1
+        raise DataFormatError(
+            src.path,
+            f"a column named {missing[0]!r} in the header of {what} (required: {', '.join(required)})",
+            line=line,
+            column=missing[0],
+            found="header " + ",".join(map(str, frame.columns)),
+        )
+
+
+def drop_identical_duplicates(
+    src: TextSource, frame: pd.DataFrame, vehicle: str, time: str, compared: Sequence[str]
+) -> pd.DataFrame:
+    """Drop repeated (vehicle, time) rows whose `compared` values repeat exactly; raise otherwise."""
+    key_dup = frame.duplicated([vehicle, time], keep="first").to_numpy()
+    if not key_dup.any():
+        return frame
+    exact = frame.duplicated(list(compared), keep="first").to_numpy()
+    conflict = np.flatnonzero(key_dup & ~exact)
+    if conflict.size:
+        k = int(conflict[0])
+        vid, t = frame[vehicle].to_numpy()[k], frame[time].to_numpy()[k]
+        j = int(np.flatnonzero((frame[vehicle].to_numpy() == vid) & (frame[time].to_numpy() == t))[0])
+        column = next(c for c in compared if frame[c].iloc[j] != frame[c].iloc[k])
+        raise src.error(
+            int(frame.index[k]),
+            column,
+            f"either a unique ({vehicle}, {time}) or an exact repeat of "
+            f"{src.where(int(frame.index[j]))} "
+            f"(vehicle {vid}, {time} {t}, {column} = {frame[column].iloc[j]})",
+            found=str(frame[column].iloc[k]),
+        )
+    return frame.loc[~key_dup]
+
+
+def check_frame_order(src: TextSource, frame: pd.DataFrame, vehicle: str, time: str) -> None:
+    """Raise where a vehicle's frames go backwards in file order."""
+    vid = frame[vehicle].to_numpy()
+    order = np.argsort(vid, kind="stable")  # (R,) rows grouped by vehicle, file order kept inside
+    t = frame[time].to_numpy()[order]
+    back = np.flatnonzero((vid[order][1:] == vid[order][:-1]) & (t[1:] <= t[:-1]))
+    if back.size == 0:
+        return
+    k = back[np.argmin(order[back + 1])]  # the offending row that comes first in the file
+    row, prev = int(frame.index[order[k + 1]]), int(frame.index[order[k]])
+    raise src.error(
+        row,
+        time,
+        f"the frames of vehicle {vid[order][k]} increasing through the file "
+        f"({src.where(prev)} already has {time} {t[k]})",
+        found=str(t[k + 1]),
+    )

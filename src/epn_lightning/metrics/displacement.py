@@ -1,0 +1,194 @@
+"""torchmetrics displacement metrics (RMSE / ADE / FDE per horizon, miss rate, sample count).
+
+Every metric selects one trajectory per sample (`select_trajectory`) and keeps only sums and
+counts (`dist_reduce_fx="sum"`), so values are identical on one process and under DDP.
+"""
+
+from collections.abc import Sequence
+from typing import Any
+
+import torch
+from torch import Tensor
+from torchmetrics import Metric, MetricCollection
+
+from epn_lightning import units
+from epn_lightning.metrics.selection import (
+    Protocol,
+    Rule,
+    ade_upto,
+    fde_at,
+    pointwise_errors,
+    select_trajectory,
+)
+
+
+def horizon_key(horizon_s: float) -> str:
+    """Key of a horizon in metric names and metrics.json: 1 -> "1s", 0.5 -> "0.5s"."""
+    return f"{horizon_s:g}s"
+
+
+class _TrajectoryMetric(Metric):
+    """Base: selects the trajectory given at construction and yields per-step errors (B, T)."""
+
+    is_differentiable = False
+    higher_is_better = False
+    full_state_update = False
+
+    def __init__(self, protocol: Protocol = "best_of_k", rule: Rule = "ade", **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.protocol = protocol
+        self.rule = rule
+
+    def _errors(self, pred: Tensor, target: Tensor, probs: Tensor | None) -> Tensor:
+        """(B, K, T, 2) | (B, T, 2) prediction, (B, T, 2) target -> (B, T) selected errors."""
+        selected = select_trajectory(
+            pred.detach(),
+            target.detach(),
+            None if probs is None else probs.detach(),
+            protocol=self.protocol,
+            rule=self.rule,
+        )  # (B, T, 2)
+        return pointwise_errors(selected, target.detach())  # (B, T)
+
+    def _add_sum_state(self, name: str) -> None:
+        self.add_state(name, default=torch.tensor(0.0), dist_reduce_fx="sum")
+
+    def _add_count_state(self) -> None:
+        self.add_state("count", default=torch.tensor(0, dtype=torch.long), dist_reduce_fx="sum")
+
+
+class _StepMetric(_TrajectoryMetric):
+    def __init__(
+        self, step: int, protocol: Protocol = "best_of_k", rule: Rule = "ade", **kwargs: Any
+    ) -> None:
+        super().__init__(protocol=protocol, rule=rule, **kwargs)
+        if step < 0:
+            raise ValueError(f"step must be a non-negative future index, got {step}")
+        self.step = step
+
+    def _step_errors(self, pred: Tensor, target: Tensor, probs: Tensor | None) -> Tensor:
+        errors = self._errors(pred, target, probs)  # (B, T)
+        if self.step >= errors.shape[-1]:
+            raise ValueError(f"step {self.step} is beyond the {errors.shape[-1]} future steps")
+        return errors
+
+
+class RMSE(_StepMetric):
+    """sqrt(Σ_i ‖ŷ_i,h − y_i,h‖² / N), pooled over samples."""
+
+    def __init__(
+        self, step: int, protocol: Protocol = "best_of_k", rule: Rule = "ade", **kwargs: Any
+    ) -> None:
+        super().__init__(step, protocol=protocol, rule=rule, **kwargs)
+        self._add_sum_state("sum_squared_error")
+        self._add_count_state()
+
+    def update(self, pred: Tensor, target: Tensor, probs: Tensor | None = None) -> None:
+        errors = self._step_errors(pred, target, probs)  # (B, T)
+        self.sum_squared_error += fde_at(errors, self.step).square().sum()
+        self.count += errors.shape[0]
+
+    def compute(self) -> Tensor:
+        return torch.sqrt(self.sum_squared_error / self.count)
+
+
+class ADE(_StepMetric):
+    """(1/N) Σ_i mean over steps 0..h of ‖ŷ_i,t − y_i,t‖."""
+
+    def __init__(
+        self, step: int, protocol: Protocol = "best_of_k", rule: Rule = "ade", **kwargs: Any
+    ) -> None:
+        super().__init__(step, protocol=protocol, rule=rule, **kwargs)
+        self._add_sum_state("sum_ade")
+        self._add_count_state()
+
+    def update(self, pred: Tensor, target: Tensor, probs: Tensor | None = None) -> None:
+        errors = self._step_errors(pred, target, probs)  # (B, T)
+        self.sum_ade += ade_upto(errors, self.step).sum()
+        self.count += errors.shape[0]
+
+    def compute(self) -> Tensor:
+        return self.sum_ade / self.count
+
+
+class FDE(_StepMetric):
+    """(1/N) Σ_i ‖ŷ_i,h − y_i,h‖."""
+
+    def __init__(
+        self, step: int, protocol: Protocol = "best_of_k", rule: Rule = "ade", **kwargs: Any
+    ) -> None:
+        super().__init__(step, protocol=protocol, rule=rule, **kwargs)
+        self._add_sum_state("sum_fde")
+        self._add_count_state()
+
+    def update(self, pred: Tensor, target: Tensor, probs: Tensor | None = None) -> None:
+        errors = self._step_errors(pred, target, probs)  # (B, T)
+        self.sum_fde += fde_at(errors, self.step).sum()
+        self.count += errors.shape[0]
+
+    def compute(self) -> Tensor:
+        return self.sum_fde / self.count
+
+
+class MissRate(_StepMetric):
+    """Fraction of samples whose error at `step` exceeds `threshold` metres."""
+
+    def __init__(
+        self,
+        step: int,
+        threshold: float = units.MISS_THRESHOLD_M,
+        protocol: Protocol = "best_of_k",
+        rule: Rule = "ade",
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(step, protocol=protocol, rule=rule, **kwargs)
+        self.threshold = threshold
+        self._add_sum_state("misses")
+        self._add_count_state()
+
+    def update(self, pred: Tensor, target: Tensor, probs: Tensor | None = None) -> None:
+        errors = self._step_errors(pred, target, probs)  # (B, T)
+        self.misses += (fde_at(errors, self.step) > self.threshold).sum()
+        self.count += errors.shape[0]
+
+    def compute(self) -> Tensor:
+        return self.misses / self.count
+
+
+class SampleCount(_TrajectoryMetric):
+    """Number of evaluated samples N."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self._add_count_state()
+
+    def update(self, pred: Tensor, target: Tensor, probs: Tensor | None = None) -> None:
+        self.count += target.shape[0]
+
+    def compute(self) -> Tensor:
+        return self.count.clone()
+
+
+def trajectory_metrics(
+    protocol: Protocol = "best_of_k",
+    rule: Rule = "ade",
+    horizons_s: Sequence[float] = units.HORIZONS_S,
+    rate_hz: float = units.SAMPLE_RATE_HZ,
+    miss_threshold_m: float = units.MISS_THRESHOLD_M,
+    prefix: str | None = None,
+) -> MetricCollection:
+    """`rmse_1s..`, `ade_1s..`, `fde_1s..`, `miss_rate` (at the last horizon), `samples`.
+
+    Compute groups are off: metrics of one kind share state names, and grouping by equal
+    states after the first batch could merge metrics of different horizons.
+    """
+    if not horizons_s:
+        raise ValueError("horizons_s must name at least one horizon")
+    steps = {horizon_key(h): units.horizon_step(h, rate_hz) for h in horizons_s}
+    sel = {"protocol": protocol, "rule": rule}
+    metrics: dict[str, Metric] = {}
+    for name, cls in (("rmse", RMSE), ("ade", ADE), ("fde", FDE)):
+        metrics.update({f"{name}_{key}": cls(step, **sel) for key, step in steps.items()})
+    metrics["miss_rate"] = MissRate(steps[horizon_key(max(horizons_s))], miss_threshold_m, **sel)
+    metrics["samples"] = SampleCount(**sel)
+    return MetricCollection(metrics, prefix=prefix, compute_groups=False)

@@ -1,0 +1,100 @@
+"""Per-step displacement errors and the choice of one trajectory per sample (best-of-k, most likely)."""
+
+from typing import Final, Literal
+
+import torch
+from torch import Tensor
+
+Protocol = Literal["best_of_k", "most_likely"]
+Rule = Literal["ade", "fde"]
+
+PROTOCOLS: Final[dict[str, str]] = {
+    "best_of_k": "oracle: per sample, the mode closest to the ground truth (lowest full-horizon ADE or FDE)",
+    "most_likely": "the mode with the highest predicted probability",
+    "unimodal": "the model predicts a single trajectory",
+}
+"""What each evaluation protocol means; best-of-k and most-likely numbers are not comparable."""
+
+RULES: Final[tuple[str, ...]] = ("ade", "fde")
+
+
+def pointwise_errors(pred: Tensor, target: Tensor) -> Tensor:
+    """Euclidean distance per step, broadcasting leading dims: (..., T, 2), (..., T, 2) -> (..., T)."""
+    return torch.linalg.vector_norm(pred - target, dim=-1)
+
+
+def ade_upto(errors: Tensor, step: int) -> Tensor:
+    """Mean error over steps 0..step inclusive: (..., T) -> (...)."""
+    return errors[..., : step + 1].mean(dim=-1)
+
+
+def fde_at(errors: Tensor, step: int) -> Tensor:
+    """Error at one step: (..., T) -> (...)."""
+    return errors[..., step]
+
+
+def protocol_label(protocol: str, k: int, rule: str | None = None) -> str:
+    """Human-readable protocol, the one spelling used by tables and metrics.json.
+
+    `k == 1` is "unimodal" whatever the protocol; best-of-k reads "best-of-6 (min ADE)".
+    """
+    if protocol not in PROTOCOLS:
+        raise ValueError(f"unknown protocol {protocol!r}; expected one of {sorted(PROTOCOLS)}")
+    if k < 1:
+        raise ValueError(f"k must be >= 1, got {k}")
+    if k == 1 or protocol == "unimodal":
+        return "unimodal"
+    if protocol == "most_likely":
+        return "most likely"
+    if rule not in RULES:
+        raise ValueError(f"best_of_k needs a selection rule in {RULES}, got {rule!r}")
+    return f"best-of-{k} (min {rule.upper()})"
+
+
+def _check_shapes(pred: Tensor, target: Tensor) -> None:
+    if target.dim() != 3 or target.shape[-1] != 2:
+        raise ValueError(f"target must be (B, T, 2), got {tuple(target.shape)}")
+    if pred.dim() not in (3, 4) or pred.shape[-1] != 2:
+        raise ValueError(f"pred must be (B, K, T, 2) or (B, T, 2), got {tuple(pred.shape)}")
+    if pred.shape[0] != target.shape[0] or pred.shape[-2] != target.shape[-2]:
+        raise ValueError(
+            f"pred {tuple(pred.shape)} and target {tuple(target.shape)} disagree on batch or time size"
+        )
+
+
+def select_trajectory(
+    pred: Tensor,
+    target: Tensor,
+    probs: Tensor | None = None,
+    protocol: Protocol = "best_of_k",
+    rule: Rule = "ade",
+) -> Tensor:
+    """One trajectory per sample: (B, K, T, 2) or (B, T, 2) -> (B, T, 2).
+
+    best_of_k: the mode with the lowest ADE over the full horizon (`rule="ade"`) or the lowest
+    error at the last step (`rule="fde"`); ties go to the lower mode index.
+    most_likely: argmax of `probs` (B, K); required when K > 1.
+    A (B, T, 2) prediction is unimodal and returned unchanged.
+    """
+    _check_shapes(pred, target)
+    if pred.dim() == 3:
+        return pred
+    batch, k = pred.shape[:2]
+    if protocol == "best_of_k":
+        if rule not in RULES:
+            raise ValueError(f"unknown selection rule {rule!r}; expected one of {RULES}")
+        errors = pointwise_errors(pred, target.unsqueeze(1))  # (B, K, T)
+        last = errors.shape[-1] - 1
+        score = ade_upto(errors, last) if rule == "ade" else fde_at(errors, last)  # (B, K)
+        index = score.argmin(dim=1)  # (B,)
+    elif protocol == "most_likely":
+        if probs is None:
+            if k > 1:
+                raise ValueError(f"protocol 'most_likely' needs probs (B, K) for K = {k} modes")
+            return pred[:, 0]
+        if probs.shape != (batch, k):
+            raise ValueError(f"probs must be (B, K) = {(batch, k)}, got {tuple(probs.shape)}")
+        index = probs.argmax(dim=1)  # (B,)
+    else:
+        raise ValueError(f"unknown protocol {protocol!r}; expected 'best_of_k' or 'most_likely'")
+    return pred[torch.arange(batch, device=pred.device), index]  # (B, T, 2)

@@ -1,0 +1,172 @@
+"""`epn-report SWEEP_DIR`: Table 4, Table 1 and an RMSE-over-horizon figure from a Hydra multirun."""
+
+import argparse
+import re
+import sys
+from collections import Counter
+from collections.abc import Sequence
+from pathlib import Path
+
+from omegaconf import OmegaConf
+
+from epn_lightning.report.figures import plot_rmse_over_horizon
+from epn_lightning.report.metrics_json import MetricsFileError, atomic_write_text, read_metrics_json
+from epn_lightning.report.tables import SweepRow, sort_rows, table1, table4, variant_label
+
+METRICS_FILE = "metrics.json"
+ERROR_FILE = "error.txt"
+FAILED_MARKER = "FAILED"
+OUTPUTS = ("table4.md", "table4.csv", "table1.md", "rmse_over_horizon.png")
+
+
+_JOB_NAME = re.compile(r"(\d+)(?:_.*)?")
+
+
+def _job_order(path: Path) -> tuple[int, int, str]:
+    match = _JOB_NAME.fullmatch(path.name)
+    return (0, int(match.group(1)), path.name) if match else (1, 0, path.name)
+
+
+def find_jobs(sweep_dir: Path) -> list[Path]:
+    """Job directories of a Hydra multirun (`<num>`, `<num>_<variant>` or holding `.hydra/`), by number."""
+    jobs = [
+        p
+        for p in sweep_dir.iterdir()
+        if p.is_dir()
+        and not p.name.startswith(".")
+        and (_JOB_NAME.fullmatch(p.name) is not None or (p / ".hydra").is_dir())
+    ]
+    return sorted(jobs, key=_job_order)
+
+
+def _variant_from_config(job: Path) -> str | None:
+    config = job / ".hydra" / "config.yaml"
+    if not config.is_file():
+        return None
+    try:
+        value = OmegaConf.select(OmegaConf.load(config), "model.variant", throw_on_resolution_failure=False)
+    except Exception:  # an unreadable config falls back to the overrides
+        return None
+    return None if value is None else str(value)
+
+
+def _variant_from_overrides(job: Path) -> str | None:
+    overrides = job / ".hydra" / "overrides.yaml"
+    if not overrides.is_file():
+        return None
+    try:
+        entries = OmegaConf.to_container(OmegaConf.load(overrides))
+    except Exception:  # an unreadable overrides file gives no variant
+        return None
+    found: dict[str, str] = {}
+    for entry in entries if isinstance(entries, list) else []:
+        match = re.fullmatch(r"[+~]*(model|model\.variant)=(.+)", str(entry).strip())
+        if match:
+            found[match.group(1)] = match.group(2).strip()
+    return found.get("model.variant") or found.get("model")
+
+
+def _reason_line(path: Path) -> str | None:
+    """First non-empty line; for a Python traceback, its last line (the exception and message)."""
+    text = path.read_text(encoding="utf-8", errors="replace") if path.is_file() else ""
+    lines = [line.strip() for line in text.splitlines() if line.strip()]
+    if not lines:
+        return None
+    return lines[-1] if lines[0].startswith("Traceback (most recent call last)") else lines[0]
+
+
+def failure_reason(job: Path) -> str | None:
+    """Why a job failed (error.txt, a FAILED marker, no metrics.json); None if it did not."""
+    if (job / ERROR_FILE).is_file():
+        return _reason_line(job / ERROR_FILE) or f"{ERROR_FILE} present (empty)"
+    if (job / FAILED_MARKER).exists():
+        return _reason_line(job / FAILED_MARKER) or f"{FAILED_MARKER} marker present"
+    if not (job / METRICS_FILE).is_file():
+        return f"no {METRICS_FILE} (the job did not finish)"
+    return None
+
+
+def collect_row(job: Path) -> SweepRow:
+    """One SweepRow from a job directory."""
+    metrics = None
+    error = failure_reason(job)
+    if error is None:
+        try:
+            metrics = read_metrics_json(job / METRICS_FILE)
+        except MetricsFileError as err:
+            error = str(err)
+    variant = _variant_from_config(job) or _variant_from_overrides(job)
+    variant = variant or (str(metrics["model"]) if metrics and metrics.get("model") else f"job {job.name}")
+    status = "ok" if error is None else "failed"
+    return SweepRow(variant, variant_label(variant), status, metrics, error, job)
+
+
+def _disambiguate(rows: list[SweepRow]) -> None:
+    """Rows sharing a label (several seeds or datasets of one variant) get the job name appended."""
+    counts = Counter(row.label for row in rows)
+    for row in rows:
+        if counts[row.label] > 1:
+            row.label = f"{row.label} [job {row.job_dir.name}]"
+
+
+def _horizon_seconds(key: str) -> float:
+    return float(key.removesuffix("s"))
+
+
+def write_report(sweep_dir: Path, rows: Sequence[SweepRow]) -> str:
+    """Write every output into `sweep_dir`; returns table4's Markdown."""
+    md4, csv4 = table4(rows)
+    atomic_write_text(sweep_dir / "table4.md", md4)
+    atomic_write_text(sweep_dir / "table4.csv", csv4)
+    atomic_write_text(sweep_dir / "table1.md", table1(rows))
+    ok = [row for row in sort_rows(rows) if row.status == "ok" and row.metrics is not None]
+    keys = list(ok[0].metrics["rmse"].keys()) if ok else []
+    curves = {row.label: [row.metrics["rmse"][k] for k in keys] for row in ok}
+    plot_rmse_over_horizon(sweep_dir / "rmse_over_horizon.png", curves, [_horizon_seconds(k) for k in keys])
+    return md4
+
+
+class NoJobsError(FileNotFoundError):
+    """A sweep directory without any job directory."""
+
+
+def aggregate_sweep(sweep_dir: str | Path) -> tuple[list[SweepRow], str]:
+    """Collect every job of `sweep_dir` and write the outputs there; returns (rows, table4 Markdown)."""
+    sweep_dir = Path(sweep_dir)
+    if not sweep_dir.is_dir():
+        raise NoJobsError(f"{sweep_dir} is not a directory")
+    jobs = find_jobs(sweep_dir)
+    if not jobs:
+        raise NoJobsError(
+            f"no job directories in {sweep_dir} (expected Hydra multirun jobs 0/, 1_epn/, ... "
+            "each with .hydra/config.yaml and metrics.json)"
+        )
+    rows = [collect_row(job) for job in jobs]
+    _disambiguate(rows)
+    return rows, write_report(sweep_dir, rows)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; returns the exit status (0 ok, 1 failed jobs with --strict, 2 no jobs)."""
+    parser = argparse.ArgumentParser(
+        prog="epn-report",
+        description="Aggregate a Hydra multirun directory (one job per subdirectory, each with "
+        f"{METRICS_FILE}) into {', '.join(OUTPUTS)}, written into SWEEP_DIR.",
+    )
+    parser.add_argument("sweep_dir", metavar="SWEEP_DIR", type=Path, help="the Hydra multirun directory")
+    parser.add_argument("--strict", action="store_true", help="exit with status 1 when any job failed")
+    args = parser.parse_args(argv)
+    try:
+        rows, md = aggregate_sweep(args.sweep_dir)
+    except NoJobsError as err:
+        print(f"epn-report: {err}", file=sys.stderr)
+        return 2
+    print(md, end="")
+    failed = [row for row in rows if row.status != "ok"]
+    if failed:
+        print(f"epn-report: {len(failed)} of {len(rows)} jobs failed", file=sys.stderr)
+    return 1 if failed and args.strict else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

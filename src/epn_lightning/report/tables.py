@@ -1,0 +1,247 @@
+"""Paper-format tables (EPN Tables 1-4) as Markdown and CSV, from metrics.json payloads."""
+
+import csv
+import io
+import math
+import re
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Final, Literal
+
+from epn_lightning import units
+from epn_lightning.metrics.displacement import horizon_key
+from epn_lightning.report.metrics_json import QUANTITIES
+
+VARIANTS: Final[tuple[tuple[str, str], ...]] = (
+    ("pcs_lstm", "PCS-LSTM"),
+    ("pcs_lstm_v", "PCS-LSTM (V)"),
+    ("pcs_lstm_va", "PCS-LSTM (V+A)"),
+    ("pcs_lstm_vam", "PCS-LSTM (V+A+M)"),
+    ("epn_r", "EPN (R)"),
+    ("epn", "EPN"),
+    ("constant_velocity", "constant velocity"),
+    ("cs_lstm", "CS-LSTM"),
+    ("epn_no_plan", "EPN (no plan)"),
+)
+"""Table 4 rows in paper order (ablation variants, then baselines): config key -> label."""
+
+_ALIASES: Final[dict[str, str]] = {
+    "cv": "constant_velocity",
+    "constvel": "constant_velocity",
+    "epnnp": "epn_no_plan",
+    "epnwithoutplan": "epn_no_plan",
+    "epnnoego": "epn_no_plan",
+}
+
+DASH: Final[str] = "—"
+
+
+def _squash(name: str) -> str:
+    return re.sub(r"[^a-z0-9]", "", name.lower())
+
+
+_BY_SQUASHED: Final[dict[str, str]] = {
+    **{_squash(key): key for key, _ in VARIANTS},
+    **{_squash(label): key for key, label in VARIANTS},
+    **_ALIASES,
+}
+
+
+def canonical_variant(variant: str) -> str | None:
+    """The VARIANTS key of a variant spelled as key or label ("EPN (R)", "epn-r" -> "epn_r")."""
+    return _BY_SQUASHED.get(_squash(variant))
+
+
+def variant_label(variant: str) -> str:
+    """Paper label of a variant; unknown variants keep their own name."""
+    key = canonical_variant(variant)
+    return dict(VARIANTS)[key] if key else variant
+
+
+def variant_rank(variant: str) -> int:
+    """Position in paper order; unknown variants sort after every known one."""
+    key = canonical_variant(variant)
+    keys = [k for k, _ in VARIANTS]
+    return keys.index(key) if key else len(keys)
+
+
+@dataclass
+class SweepRow:
+    """One job of a sweep: its metrics.json payload when it succeeded, the reason when it failed."""
+
+    variant: str
+    label: str
+    status: Literal["ok", "failed"]
+    metrics: dict[str, Any] | None
+    error: str | None
+    job_dir: Path
+
+
+def fmt(value: float) -> str:
+    """Two decimals, as in the paper."""
+    return f"{value:.2f}"
+
+
+def _cell_text(text: str) -> str:
+    """Make free text safe inside a Markdown table cell."""
+    return " ".join(str(text).split()).replace("|", "\\|")
+
+
+def _bold(text: str, on: bool) -> str:
+    return f"**{text}**" if on else text
+
+
+def _md(header: Sequence[str], body: Iterable[Sequence[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "| " + " | ".join("---" for _ in header) + " |"]
+    lines += ["| " + " | ".join(row) + " |" for row in body]
+    return "\n".join(lines) + "\n"
+
+
+def _csv(header: Sequence[str], body: Iterable[Sequence[Any]]) -> str:
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(header)
+    writer.writerows(body)
+    return buffer.getvalue()
+
+
+def _horizons(metrics: dict[str, Any]) -> list[str]:
+    return list(metrics["rmse"].keys())
+
+
+def _caption(metrics: dict[str, Any], what: str) -> str:
+    return (
+        f"Table: {what} (m) of {metrics.get('model', '?')} on {metrics.get('dataset', '?')}; "
+        f"protocol: {metrics['protocol']}; N = {metrics['samples']} samples; "
+        f"miss rate (FDE at the last horizon > {units.MISS_THRESHOLD_M:g} m) = {fmt(metrics['miss_rate'])}."
+    )
+
+
+def rmse_table(metrics: dict[str, Any]) -> tuple[str, str]:
+    """Tables 1-2 format for one model: rows 1s..5s, column RMSE. Returns (markdown, csv)."""
+    horizons = _horizons(metrics)
+    md = _md(["Prediction duration", "RMSE"], ([h, fmt(metrics["rmse"][h])] for h in horizons))
+    csv_text = _csv(["horizon", "rmse"], ([h, metrics["rmse"][h]] for h in horizons))
+    return _caption(metrics, "RMSE") + "\n\n" + md, csv_text
+
+
+def ade_fde_table(metrics: dict[str, Any]) -> tuple[str, str]:
+    """Table 3 format for one model: rows 1s..5s, cell "ADE/FDE". Returns (markdown, csv)."""
+    horizons = _horizons(metrics)
+    cells = ([h, f"{fmt(metrics['ade'][h])}/{fmt(metrics['fde'][h])}"] for h in horizons)
+    md = _md(["Prediction duration", "ADE/FDE"], cells)
+    csv_text = _csv(["horizon", "ade", "fde"], ([h, metrics["ade"][h], metrics["fde"][h]] for h in horizons))
+    return _caption(metrics, "ADE/FDE") + "\n\n" + md, csv_text
+
+
+def sort_rows(rows: Sequence[SweepRow]) -> list[SweepRow]:
+    """Paper order; rows of the same or unknown variant keep their given order."""
+    return sorted(rows, key=lambda row: variant_rank(row.variant))
+
+
+def _ok(rows: Sequence[SweepRow]) -> list[SweepRow]:
+    return [row for row in rows if row.status == "ok" and row.metrics is not None]
+
+
+def _sweep_horizons(rows: Sequence[SweepRow]) -> list[str]:
+    ok = _ok(rows)
+    return _horizons(ok[0].metrics) if ok else [horizon_key(h) for h in units.HORIZONS_S]
+
+
+def _best(rows: Sequence[SweepRow], quantity: str, horizon: str) -> float | None:
+    """Lowest value as displayed (rounded to 2 decimals), so equal-looking cells are all bold."""
+    shown = [float(fmt(row.metrics[quantity][horizon])) for row in _ok(rows)]
+    shown = [v for v in shown if not math.isnan(v)]
+    return min(shown) if shown else None
+
+
+def _is_best(value: float, best: float | None) -> bool:
+    return best is not None and float(fmt(value)) == best
+
+
+def _datasets(rows: Sequence[SweepRow]) -> str:
+    names = sorted({str(row.metrics.get("dataset", "?")) for row in _ok(rows)})
+    return ", ".join(names) if names else "?"
+
+
+def _error_text(row: SweepRow) -> str:
+    return _cell_text(row.error or "unknown error")
+
+
+def table4(rows: Sequence[SweepRow]) -> tuple[str, str]:
+    """Table 4: one row per variant, cells "RMSE/ADE/FDE" per horizon, best per quantity in bold.
+
+    Failed jobs stay in the table as "FAILED: <reason>". Returns (markdown, csv).
+    """
+    rows = sort_rows(rows)
+    horizons = _sweep_horizons(rows)
+    best = {(q, h): _best(rows, q, h) for q in QUANTITIES for h in horizons}
+    body: list[list[str]] = []
+    for row in rows:
+        if row.status != "ok" or row.metrics is None:
+            failed = f"FAILED: {_error_text(row)}"
+            body.append([_cell_text(row.label), failed, *[DASH] * (len(horizons) - 1), DASH])
+            continue
+        m = row.metrics
+        cells = [
+            "/".join(_bold(fmt(m[q][h]), _is_best(m[q][h], best[(q, h)])) for q in QUANTITIES)
+            for h in horizons
+        ]
+        body.append([_cell_text(row.label), *cells, _cell_text(m["protocol"])])
+    caption = (
+        f"Table 4: RMSE/ADE/FDE (m) of the ablation variants and baselines on {_datasets(rows)}. "
+        "Lowest value per horizon and quantity in bold. Best-of-k (an oracle) and most-likely "
+        "numbers are not comparable: see the protocol column."
+    )
+    md = caption + "\n\n" + _md(["Method", *horizons, "protocol"], body)
+    header = [
+        "variant",
+        "label",
+        "status",
+        "protocol",
+        *[f"{q}_{h}" for q in QUANTITIES for h in horizons],
+        "miss_rate",
+        "samples",
+        "error",
+    ]
+    csv_body = []
+    for row in rows:
+        m = row.metrics if row.status == "ok" and row.metrics is not None else None
+        values = (
+            [m[q][h] for q in QUANTITIES for h in horizons] if m else [""] * (len(QUANTITIES) * len(horizons))
+        )
+        csv_body.append(
+            [
+                row.variant,
+                row.label,
+                row.status,
+                m["protocol"] if m else "",
+                *values,
+                m["miss_rate"] if m else "",
+                m["samples"] if m else "",
+                "" if m else (row.error or "unknown error"),
+            ]
+        )
+    return md, _csv(header, csv_body)
+
+
+def table1(rows: Sequence[SweepRow]) -> str:
+    """Table 1 layout: RMSE per horizon (rows), models as columns, best per horizon in bold."""
+    rows = sort_rows(rows)
+    horizons = _sweep_horizons(rows)
+    best = {h: _best(rows, "rmse", h) for h in horizons}
+    body = []
+    for h in horizons:
+        cells = [
+            _bold(fmt(row.metrics["rmse"][h]), _is_best(row.metrics["rmse"][h], best[h]))
+            if row.status == "ok" and row.metrics is not None
+            else "FAILED"
+            for row in rows
+        ]
+        body.append([h, *cells])
+    body.append(["protocol", *[_cell_text(r.metrics["protocol"]) if r.metrics else DASH for r in rows]])
+    caption = f"Table 1: RMSE (m) per prediction duration on {_datasets(rows)}; lowest per row in bold."
+    failures = [f"- {_cell_text(r.label)}: FAILED: {_error_text(r)}" for r in rows if r.status != "ok"]
+    notes = ("\n" + "\n".join(failures) + "\n") if failures else ""
+    return caption + "\n\n" + _md(["Prediction duration", *[_cell_text(r.label) for r in rows]], body) + notes

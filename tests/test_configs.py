@@ -1,0 +1,87 @@
+"""Every config composes; bad keys fail before work starts."""
+
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from omegaconf import OmegaConf
+
+from epn_lightning.hydra_app import CONFIG_DIR
+
+CONF = Path(CONFIG_DIR)
+MODELS = sorted(p.stem for p in (CONF / "model").glob("*.yaml") if not p.stem.startswith("_"))
+DATASETS = sorted(p.stem for p in (CONF / "data").glob("*.yaml"))
+TRAINERS = sorted(p.stem for p in (CONF / "trainer").glob("*.yaml"))
+LOGGERS = sorted(p.stem for p in (CONF / "logger").glob("*.yaml"))
+
+
+def compose_train(overrides: list[str], config_name: str = "train"):
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        return compose(config_name=config_name, overrides=overrides, return_hydra_config=True)
+
+
+def test_every_group_has_options() -> None:
+    assert {"highd", "ngsim"} <= set(DATASETS)
+    assert {"cpu", "gpu", "ddp", "ddp_sim"} <= set(TRAINERS)
+    assert {"epn", "epn_r", "pcs_lstm", "pcs_lstm_v", "pcs_lstm_va", "pcs_lstm_vam"} <= set(MODELS)
+    assert {"constant_velocity", "cs_lstm", "epn_no_plan"} <= set(MODELS)
+
+
+@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("data", DATASETS)
+def test_train_config_composes_and_resolves(model: str, data: str) -> None:
+    cfg = compose_train([f"model={model}", f"data={data}"])
+    assert cfg.model.variant == model
+    assert cfg.data.name == data
+    assert cfg.model.future_steps == cfg.data.preprocess.future_steps == 25
+    assert cfg.model.history_steps == 15
+    resolved = OmegaConf.to_container(cfg.model, resolve=True)
+    assert resolved["grid_rows"] == 25 and resolved["grid_cols"] == 5
+
+
+@pytest.mark.parametrize("trainer", TRAINERS)
+@pytest.mark.parametrize("logger", LOGGERS)
+def test_trainer_and_logger_groups_compose(trainer: str, logger: str) -> None:
+    cfg = compose_train([f"trainer={trainer}", f"logger={logger}"])
+    assert cfg.trainer._target_ == "lightning.pytorch.trainer.Trainer"
+    assert cfg.trainer.max_epochs == 15
+    if trainer == "ddp_sim":
+        assert cfg.trainer.strategy == "ddp_spawn" and cfg.trainer.devices == 2
+
+
+def test_paper_defaults() -> None:
+    cfg = compose_train([])
+    pre = cfg.data.preprocess
+    assert (pre.history_steps, pre.future_steps, pre.sample_rate_hz) == (15, 25, 5.0)
+    assert (pre.grid.rows, pre.grid.cols, pre.grid.cell_length_ft, pre.grid.cell_width_ft) == (25, 5, 8.0, 7.0)
+    assert cfg.data.batch_size == 64
+    assert cfg.model.k == 6 and cfg.model.sigma_t == 1.3 and cfg.model.lr == 1e-3
+    assert cfg.model.net.encoder_hidden == 64 and cfg.model.net.decoder_hidden == 128
+
+
+def test_experiment_ablation_sweeps_every_variant() -> None:
+    cfg = compose_train(["experiment=ablation"])
+    swept = str(cfg.hydra.sweeper.params.model).split(",")
+    assert sorted(swept) == MODELS
+    assert cfg.task_name == "ablation"
+
+
+def test_debug_and_launchers_compose() -> None:
+    cfg = compose_train(["debug=fast"])
+    assert cfg.trainer.limit_train_batches == 5
+    cfg = compose_train(["hydra/launcher=joblib"])
+    assert "joblib" in cfg.hydra.launcher._target_.lower()
+    cfg = compose_train(["hydra/launcher=slurm"])
+    assert "slurm" in cfg.hydra.launcher._target_.lower() and cfg.hydra.launcher.timeout_min == 720
+
+
+def test_eval_config_composes() -> None:
+    cfg = compose_train(["ckpt_path=/tmp/x.ckpt", "data=ngsim"], config_name="eval")
+    assert cfg.ckpt_path == "/tmp/x.ckpt" and cfg.data.name == "ngsim"
+
+
+def test_unknown_key_fails_at_composition() -> None:
+    with pytest.raises(Exception, match="no_such_key"):
+        compose_train(["data.no_such_key=1"])

@@ -1,0 +1,310 @@
+"""metrics.json, paper tables, figures and the epn-report command, against hand-made inputs."""
+
+import csv
+import io
+import json
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from epn_lightning.report.cli import main
+from epn_lightning.report.figures import (
+    PREDICTIONS_SIZE_PX,
+    RMSE_SIZE_PX,
+    PredictionExample,
+    plot_predictions,
+    plot_rmse_over_horizon,
+)
+from epn_lightning.report.metrics_json import (
+    MetricsFileError,
+    build_metrics_json,
+    read_metrics_json,
+    write_metrics_json,
+)
+from epn_lightning.report.tables import SweepRow, ade_fde_table, rmse_table, table1, table4, variant_label
+
+H = ["1s", "2s", "3s", "4s", "5s"]
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def payload(rmse, ade, fde, protocol="best-of-6 (min ADE)", model="epn", miss=0.1, samples=100) -> dict:
+    return {
+        "protocol": protocol,
+        "k": 6,
+        "selection": "ade",
+        "model": model,
+        "dataset": "ngsim",
+        "rmse": dict(zip(H, rmse, strict=True)),
+        "ade": dict(zip(H, ade, strict=True)),
+        "fde": dict(zip(H, fde, strict=True)),
+        "miss_rate": miss,
+        "samples": samples,
+    }
+
+
+EPN = payload(
+    [0.384, 0.79, 1.12, 1.56, 2.31], [0.12, 0.281, 0.41, 0.53, 0.69], [0.24, 0.54, 0.76, 1.01, 1.58]
+)
+PCS = payload(
+    [0.55, 1.19, 1.95, 2.90, 4.07],
+    [0.20, 0.279, 0.69, 0.98, 1.30],
+    [0.196, 0.87, 1.44, 2.13, 2.98],
+    protocol="most likely",
+    model="pcs_lstm",
+)
+
+
+def rows() -> list[SweepRow]:
+    """Deliberately not in paper order."""
+    return [
+        SweepRow("epn", "EPN", "ok", EPN, None, Path("0")),
+        SweepRow("epn_r", "EPN (R)", "failed", None, "CUDA out of memory | retry", Path("1")),
+        SweepRow("pcs_lstm", "PCS-LSTM", "ok", PCS, None, Path("2")),
+    ]
+
+
+def md_rows(md: str) -> dict[str, list[str]]:
+    """Markdown table body rows keyed by their first cell."""
+    out = {}
+    for line in md.splitlines():
+        if line.startswith("| ") and not line.startswith("| ---"):
+            cells = [c.strip() for c in line.strip().strip("|").split(" | ")]
+            out[cells[0]] = cells[1:]
+    return out
+
+
+def test_table4_bold_order_failed_and_format() -> None:
+    md, csv_text = table4(rows())
+    table = md_rows(md)
+    assert list(table) == ["Method", "PCS-LSTM", "EPN (R)", "EPN"]
+    assert table["Method"] == [*H, "protocol"]
+    assert table["EPN"][0] == "**0.38**/**0.12**/0.24"
+    assert table["PCS-LSTM"][0] == "0.55/0.20/**0.20**"
+    assert table["EPN"][1] == "**0.79**/**0.28**/**0.54**"  # ADE 0.281 and 0.279 both show 0.28
+    assert table["PCS-LSTM"][1] == "1.19/**0.28**/0.87"
+    assert table["EPN"][4] == "**2.31**/**0.69**/**1.58**"
+    assert table["EPN"][5] == "best-of-6 (min ADE)"
+    assert table["PCS-LSTM"][5] == "most likely"
+    assert table["EPN (R)"][0] == "FAILED: CUDA out of memory \\| retry"
+    assert "best-of-k" in md.lower() and "not comparable" in md
+
+    records = list(csv.DictReader(io.StringIO(csv_text)))
+    assert [r["variant"] for r in records] == ["pcs_lstm", "epn_r", "epn"]
+    assert [r["status"] for r in records] == ["ok", "failed", "ok"]
+    assert float(records[2]["rmse_1s"]) == 0.384
+    assert float(records[0]["fde_1s"]) == 0.196
+    assert records[1]["rmse_1s"] == "" and records[1]["error"] == "CUDA out of memory | retry"
+    assert records[0]["protocol"] == "most likely"
+    assert {f"{q}_{h}" for q in ("rmse", "ade", "fde") for h in H} <= set(records[0])
+
+
+def test_table1_models_as_columns() -> None:
+    md = table1(rows())
+    table = md_rows(md)
+    assert table["Prediction duration"] == ["PCS-LSTM", "EPN (R)", "EPN"]
+    assert table["1s"] == ["0.55", "FAILED", "**0.38**"]
+    assert table["5s"] == ["4.07", "FAILED", "**2.31**"]
+    assert table["protocol"] == ["most likely", "—", "best-of-6 (min ADE)"]
+    assert "EPN (R): FAILED: CUDA out of memory" in md
+
+
+def test_single_model_tables() -> None:
+    md, csv_text = rmse_table(EPN)
+    assert "protocol: best-of-6 (min ADE)" in md.splitlines()[0]
+    table = md_rows(md)
+    assert table["Prediction duration"] == ["RMSE"]
+    assert [table[h][0] for h in H] == ["0.38", "0.79", "1.12", "1.56", "2.31"]
+    assert csv_text.splitlines()[:2] == ["horizon,rmse", "1s,0.384"]
+
+    md, csv_text = ade_fde_table(PCS)
+    table = md_rows(md)
+    assert table["Prediction duration"] == ["ADE/FDE"]
+    assert table["1s"] == ["0.20/0.20"] and table["5s"] == ["1.30/2.98"]
+    assert "protocol: most likely" in md
+    assert csv_text.splitlines()[1] == "1s,0.2,0.196"
+
+
+def test_variant_labels() -> None:
+    assert variant_label("pcs_lstm_vam") == "PCS-LSTM (V+A+M)"
+    assert variant_label("EPN (R)") == "EPN (R)"
+    assert variant_label("epn-no-plan") == "EPN (no plan)"
+    assert variant_label("my_model") == "my_model"
+
+
+def flat_values(prefix: str = "test/") -> dict:
+    values = {
+        f"{prefix}{q}_{h}": torch.tensor(v)
+        for q in ("rmse", "ade", "fde")
+        for h, v in zip(H, EPN[q].values(), strict=True)
+    }
+    values[f"{prefix}miss_rate"] = torch.tensor(0.25)
+    values[f"{prefix}samples"] = torch.tensor(40)
+    return values
+
+
+def test_build_write_read_metrics_json(tmp_path: Path) -> None:
+    built = build_metrics_json(flat_values(), "best_of_k", 6, "ade", "epn", "highd")
+    assert built["protocol"] == "best-of-6 (min ADE)"
+    assert built["k"] == 6 and built["selection"] == "ade"
+    assert built["model"] == "epn" and built["dataset"] == "highd"
+    assert built["rmse"]["1s"] == pytest.approx(0.384)
+    assert built["ade"]["2s"] == pytest.approx(0.281)
+    assert built["miss_rate"] == pytest.approx(0.25)
+    assert built["samples"] == 40 and isinstance(built["samples"], int)
+    assert list(built["fde"]) == H
+
+    path = tmp_path / "out" / "metrics.json"
+    write_metrics_json(path, built)
+    assert read_metrics_json(path) == built
+    assert sorted(p.name for p in path.parent.iterdir()) == ["metrics.json"]
+
+    ml = build_metrics_json(flat_values(""), "most_likely", 6, None, "pcs_lstm", "ngsim")
+    assert ml["protocol"] == "most likely" and ml["selection"] is None
+
+
+def test_build_metrics_json_horizons_and_prefixes() -> None:
+    values = {k: v for k, v in flat_values().items() if not k.endswith(("4s", "5s"))}
+    short = build_metrics_json(values, "best_of_k", 6, "fde", "epn", "highd")
+    assert list(short["rmse"]) == ["1s", "2s", "3s"] and short["selection"] == "fde"
+    both = {**flat_values("val/"), **flat_values("test/"), "test/rmse_1s": torch.tensor(9.0)}
+    with pytest.raises(ValueError, match="two prefixes"):
+        build_metrics_json(both, "best_of_k", 6, "ade", "epn", "highd")
+    chosen = build_metrics_json(both, "best_of_k", 6, "ade", "epn", "highd", prefix="test/")
+    assert chosen["rmse"]["1s"] == 9.0
+    unimodal = build_metrics_json(flat_values(), "best_of_k", 1, "ade", "constant_velocity", "highd")
+    assert unimodal["protocol"] == "unimodal" and unimodal["selection"] is None
+
+
+def test_build_metrics_json_names_missing_key() -> None:
+    values = flat_values()
+    del values["test/fde_3s"]
+    with pytest.raises(KeyError, match="fde_3s"):
+        build_metrics_json(values, "best_of_k", 6, "ade", "epn", "highd")
+
+
+def test_read_metrics_json_errors(tmp_path: Path) -> None:
+    broken = dict(EPN)
+    del broken["miss_rate"]
+    path = tmp_path / "metrics.json"
+    path.write_text(json.dumps(broken))
+    with pytest.raises(MetricsFileError, match=r"metrics\.json: missing key 'miss_rate'"):
+        read_metrics_json(path)
+    nested = json.loads(json.dumps(EPN))
+    del nested["ade"]["3s"]
+    path.write_text(json.dumps(nested))
+    with pytest.raises(MetricsFileError, match=r"missing key 'ade\.3s'"):
+        read_metrics_json(path)
+    path.write_text('{"protocol": ')
+    with pytest.raises(MetricsFileError, match=r"metrics\.json: not valid JSON \(line 1"):
+        read_metrics_json(path)
+    with pytest.raises(MetricsFileError, match="cannot read"):
+        read_metrics_json(tmp_path / "absent.json")
+
+
+def png_size(path: Path) -> tuple[int, int]:
+    data = path.read_bytes()
+    assert data[:8] == PNG_SIGNATURE
+    assert data[12:16] == b"IHDR"
+    return struct.unpack(">II", data[16:24])
+
+
+def example(title: str, lateral_end: float) -> PredictionExample:
+    t = np.linspace(0.2, 5.0, 25)
+    fut = np.stack([lateral_end * t / 5.0, 30.0 * t], -1)  # (Tf, 2)
+    hist = np.stack([np.zeros(15), 30.0 * np.linspace(-2.8, 0.0, 15)], -1)  # (Th, 2)
+    preds = fut[None] + np.linspace(-0.5, 0.5, 6)[:, None, None]  # (K, Tf, 2)
+    plan = fut + np.array([3.5, 10.0])
+    return PredictionExample(title, hist, plan, fut, preds, ego_hist=hist + np.array([3.5, 10.0]))
+
+
+def test_figures_png_and_size(tmp_path: Path) -> None:
+    samples = [
+        example("left lane change", -3.5),
+        example("lane keep", 0.0),
+        example("right lane change", 3.5),
+    ]
+    path = plot_predictions(tmp_path / "pred.png", samples)
+    assert png_size(path) == PREDICTIONS_SIZE_PX == (1200, 400)
+    curve = plot_rmse_over_horizon(
+        tmp_path / "rmse.png", {"EPN": [0.38, 0.79, 1.12, 1.56, 2.31]}, [1, 2, 3, 4, 5]
+    )
+    assert png_size(curve) == RMSE_SIZE_PX
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["pred.png", "rmse.png"]
+    with pytest.raises(ValueError, match="at least one"):
+        plot_predictions(tmp_path / "none.png", [])
+    with pytest.raises(ValueError, match="3 values for 5 horizons"):
+        plot_rmse_over_horizon(tmp_path / "bad.png", {"EPN": [1, 2, 3]}, [1, 2, 3, 4, 5])
+
+
+def make_job(sweep: Path, n: int | str, config: str, overrides: str = "[]\n") -> Path:
+    job = sweep / str(n)
+    (job / ".hydra").mkdir(parents=True)
+    (job / ".hydra" / "config.yaml").write_text(config)
+    (job / ".hydra" / "overrides.yaml").write_text(overrides)
+    return job
+
+
+def test_epn_report_on_fake_sweep(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    sweep = tmp_path / "multirun"
+    (sweep).mkdir()
+    (sweep / "multirun.yaml").write_text("hydra: {}\n")
+    epn = make_job(sweep, 0, "model:\n  variant: epn\n  hidden: ${oc.env:NOPE}\n")
+    write_metrics_json(epn / "metrics.json", EPN)
+    pcs = make_job(sweep, 1, "model:\n  name: x\n", "- model=pcs_lstm_v\n- data=ngsim\n")
+    write_metrics_json(pcs / "metrics.json", PCS)
+    failed = make_job(sweep, "2_epn_r", "model:\n  variant: epn_r\n")
+    (failed / "error.txt").write_text("\nRuntimeError: loss is NaN\nsecond line\n")
+    traceback = make_job(sweep, "10_cs_lstm", "model:\n  variant: cs_lstm\n")
+    (traceback / "error.txt").write_text(
+        'Traceback (most recent call last):\n  File "x.py"\nValueError: bad lr\n'
+    )
+    unfinished = make_job(sweep, "9_epn_no_plan", "model:\n  variant: epn_no_plan\n")
+    assert not (unfinished / "metrics.json").exists()
+
+    assert main([str(sweep)]) == 0
+    printed = capsys.readouterr().out
+    md = (sweep / "table4.md").read_text()
+    assert printed == md
+    table = md_rows(md)
+    assert list(table) == ["Method", "PCS-LSTM (V)", "EPN (R)", "EPN", "CS-LSTM", "EPN (no plan)"]
+    assert table["EPN"][0] == "**0.38**/**0.12**/0.24"
+    assert table["PCS-LSTM (V)"][4] == "4.07/1.30/2.98"
+    assert table["EPN (R)"][0] == "FAILED: RuntimeError: loss is NaN"
+    assert table["CS-LSTM"][0] == "FAILED: ValueError: bad lr"
+    assert table["EPN (no plan)"][0] == "FAILED: no metrics.json (the job did not finish)"
+    records = list(csv.DictReader(io.StringIO((sweep / "table4.csv").read_text())))
+    assert float(records[0]["ade_5s"]) == PCS["ade"]["5s"]
+    assert md_rows((sweep / "table1.md").read_text())["1s"] == [
+        "0.55",
+        "FAILED",
+        "**0.38**",
+        "FAILED",
+        "FAILED",
+    ]
+    assert png_size(sweep / "rmse_over_horizon.png") == RMSE_SIZE_PX
+    assert main([str(sweep), "--strict"]) == 1
+
+
+def test_epn_report_malformed_metrics_is_a_failed_row(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    job = make_job(tmp_path, 0, "model:\n  variant: epn\n")
+    (job / "metrics.json").write_text('{"protocol": "x"}')
+    (make_job(tmp_path, 1, "model:\n  variant: pcs_lstm\n") / "FAILED").write_text("")
+    assert main([str(tmp_path)]) == 0
+    table = md_rows(capsys.readouterr().out)
+    assert table["EPN"][0].startswith("FAILED: ") and "missing key 'k'" in table["EPN"][0]
+    assert table["PCS-LSTM"][0] == "FAILED: FAILED marker present"
+    assert png_size(tmp_path / "rmse_over_horizon.png") == RMSE_SIZE_PX
+
+
+def test_epn_report_without_jobs_fails_clearly(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / "notes").mkdir()
+    assert main([str(tmp_path)]) == 2
+    assert "no job directories" in capsys.readouterr().err
+    assert main([str(tmp_path / "absent")]) == 2
+    assert "is not a directory" in capsys.readouterr().err
+    assert not (tmp_path / "table4.md").exists()
