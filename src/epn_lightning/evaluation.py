@@ -9,9 +9,8 @@ import torch
 
 from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.report.figures import PredictionExample, plot_predictions, plot_rmse_over_horizon
-from epn_lightning.report.metrics_json import build_metrics_json, write_metrics_json
+from epn_lightning.report.metrics_json import atomic_write_text, build_metrics_json, write_metrics_json
 from epn_lightning.report.tables import ade_fde_table, rmse_table
-from epn_lightning.units import HORIZONS_S
 
 log = logging.getLogger(__name__)
 
@@ -68,11 +67,11 @@ def write_report_files(payload: dict[str, Any], out_dir: Path, label: str) -> li
     write_metrics_json(out_dir / "metrics.json", payload)
     written = [out_dir / "metrics.json"]
     for stem, (markdown, csv) in {"rmse": rmse_table(payload), "ade_fde": ade_fde_table(payload)}.items():
-        (out_dir / f"{stem}.md").write_text(markdown)
-        (out_dir / f"{stem}.csv").write_text(csv)
+        atomic_write_text(out_dir / f"{stem}.md", markdown)
+        atomic_write_text(out_dir / f"{stem}.csv", csv)
         written += [out_dir / f"{stem}.md", out_dir / f"{stem}.csv"]
-    curve = [payload["rmse"][f"{h}s"] for h in HORIZONS_S]
-    plot_rmse_over_horizon(out_dir / "rmse_over_horizon.png", {label: curve}, list(HORIZONS_S))
+    horizons = [float(key.rstrip("s")) for key in payload["rmse"]]
+    plot_rmse_over_horizon(out_dir / "rmse_over_horizon.png", {label: list(payload["rmse"].values())}, horizons)
     written.append(out_dir / "rmse_over_horizon.png")
     return written
 

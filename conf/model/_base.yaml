@@ -1,0 +1,36 @@
+# Shared by every model variant: each conf/model/<variant>.yaml starts with `defaults: [_base, _self_]`.
+# Not a model by itself (it names no variant). Sizes: paper §V-B where it gives them, else CS-LSTM / PECNet.
+_target_: epn_lightning.models.module.TrajectoryModule
+history_steps: ${data.preprocess.history_steps}
+future_steps: ${data.preprocess.future_steps}
+sample_rate_hz: ${data.preprocess.sample_rate_hz}
+grid_rows: ${data.preprocess.grid.rows}
+grid_cols: ${data.preprocess.grid.cols}
+net:
+  embedding: 32           # Linear + LeakyReLU embedding per input stream (position, speed, acceleration)
+  encoder_hidden: 64      # LSTM encoder per stream (paper: encoder 64)
+  fused_size: 64          # fusion FC output per vehicle = channels of the social tensor t_nei
+  dyn_size: 32            # enc_dyn, the target's dynamic vector
+  plan_hidden: 64         # ego-plan LSTM = channels of t_plan
+  conv1_channels: 64      # social conv 1 (CS-LSTM)
+  conv2_channels: 16      # social conv 2 (CS-LSTM)
+  conv1_kernel: [3, 3]
+  conv2_kernel: [3, 1]
+  pool_kernel: [2, 1]     # MP1 and MP2
+  pool_padding: [1, 0]
+  decoder_hidden: 128     # LSTM decoder (paper: decoder 128)
+  end_hidden: [8, 16]     # E_end hidden layers (PECNet)
+  end_feature: 16         # E_end output size
+  latent_dim: 16          # CVAE latent z
+  latent_hidden: [128, 64]   # E_latent hidden layers
+  dlatent_hidden: [256, 128] # D_latent hidden layers
+  dend_hidden: [256, 128]    # D_end (endpoint correction) hidden layers
+  leaky_slope: 0.1        # LeakyReLU negative slope
+  lateral_classes: 3      # manoeuvre head: keep, left, right
+  longitudinal_classes: 2 # manoeuvre head: normal, braking
+k: 6                  # endpoint samples per target at validation / test (paper: k = 6)
+sigma_t: 1.3          # std of the test-time latent prior N(0, sigma_T^2 I) (PECNet truncation trick)
+kl_weight: 1.0        # lambda_KL in MSE(Y, Y_hat) + MSE(G, G_hat) + lambda_KL * KL
+lr: 1.0e-3            # Adam (paper)
+selection: ade        # best-of-k rule: ade | fde
+switches: null        # optional overrides of the variant's switches (use_speed, use_accel, use_plan, correction, protocol)

@@ -1,0 +1,268 @@
+"""TrajectoryModule: one LightningModule for EPN, its ablation variants and the baselines.
+
+The variant name (models/variants.py) picks the switches; this module composes the plain
+nn.Modules (encoder, CVAE, correction, decoders, baseline) and does the Lightning plumbing:
+losses, metric updates and logging, optimiser.
+
+- EPN family: training decodes one trajectory from the posterior endpoint (z = mu + sigma*eps
+  given the true endpoint G); the decoder's gradient flows back into G_hat (E_end(G_hat) is an
+  ordinary input, not detached). Evaluation draws k latent samples z ~ N(0, sigma_T^2 I),
+  vectorised as B*k rows. Loss = MSE(Y, Y_hat) + MSE(G, G_hat) + kl_weight * KL, MSE averaged
+  over all coordinates, KL summed over latent dims and averaged over the batch.
+- PCS-LSTM family: teacher forcing with the true manoeuvre, loss = MSE + CE(lat) + CE(lon);
+  evaluation returns all 6 manoeuvre trajectories with probs p_lat * p_lon.
+- `val/loss` / `test/loss` are the training objective on that data (posterior z, true manoeuvre);
+  the metrics use inference (prior samples, all manoeuvres).
+- Device transfer: Lightning's default `transfer_batch_to_device` calls `TrajectoryBatch.to`
+  (any object with a `to` method is moved that way), so no override is needed.
+- Constant velocity has no parameters: `automatic_optimization` is off and
+  `configure_optimizers` returns None, so `trainer.fit` only logs its loss and `trainer.test`
+  evaluates it directly; `has_trainable_parameters` lets a training script skip `fit`.
+"""
+
+from collections.abc import Mapping
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from lightning import LightningModule
+from omegaconf import DictConfig, ListConfig, OmegaConf
+from torch import Tensor
+
+from epn_lightning import units
+from epn_lightning.data.batch import TrajectoryBatch
+from epn_lightning.metrics.displacement import trajectory_metrics
+from epn_lightning.models.baselines import ConstantVelocity
+from epn_lightning.models.correction import EndpointCorrection
+from epn_lightning.models.cvae import EndpointCVAE, kl_to_standard_normal
+from epn_lightning.models.decoders import ManeuverDecoder, TrajectoryDecoder
+from epn_lightning.models.encoder import FeatureFusionEncoder
+from epn_lightning.models.variants import NetConfig, get_variant
+
+SHAPE_HPARAMS: tuple[str, ...] = ("history_steps", "future_steps", "sample_rate_hz", "grid_rows", "grid_cols")
+"""Data-shape settings stored in every checkpoint; `check_compatible` compares them."""
+
+
+def _plain(value: Any) -> Any:
+    """OmegaConf containers -> plain dicts / lists (for hparams and dataclass construction)."""
+    if isinstance(value, DictConfig | ListConfig):
+        return OmegaConf.to_container(value, resolve=True)
+    if isinstance(value, Mapping):
+        return {k: _plain(v) for k, v in value.items()}
+    return value
+
+
+class TrajectoryModule(LightningModule):
+    def __init__(
+        self,
+        variant: str,
+        history_steps: int = 15,
+        future_steps: int = 25,
+        sample_rate_hz: float = units.SAMPLE_RATE_HZ,
+        grid_rows: int = 25,
+        grid_cols: int = 5,
+        net: Mapping[str, Any] | None = None,
+        k: int = 6,
+        sigma_t: float = 1.3,
+        kl_weight: float = 1.0,
+        lr: float = 1e-3,
+        selection: str = "ade",
+        switches: Mapping[str, Any] | None = None,
+    ):
+        """`switches` optionally overrides the variant's use_speed/use_accel/use_plan/correction/protocol."""
+        super().__init__()
+        switches = _plain(switches) or {}
+        spec = get_variant(variant, switches)
+        net_config = NetConfig.from_dict(_plain(net))
+        net = net_config.to_dict()
+        if selection not in ("ade", "fde"):
+            raise ValueError(f"selection must be 'ade' or 'fde', got {selection!r}")
+        if k < 1:
+            raise ValueError(f"k must be >= 1, got {k}")
+        self.save_hyperparameters()
+        self.variant = spec.name
+        self.spec = spec
+        self.label = spec.label
+        self.protocol = spec.protocol
+        self.net_config = net_config
+        self.k = k
+        self.sigma_t = sigma_t
+        self.kl_weight = kl_weight
+        self.lr = lr
+        self._build(spec, net_config)
+        metric_protocol = "most_likely" if spec.protocol == "most_likely" else "best_of_k"
+        horizons = [h for h in units.HORIZONS_S if units.horizon_step(h, sample_rate_hz) < future_steps]
+        metric_args = {"protocol": metric_protocol, "rule": selection, "horizons_s": horizons}
+        self.val_metrics = trajectory_metrics(rate_hz=sample_rate_hz, prefix="val/", **metric_args)
+        self.test_metrics = trajectory_metrics(rate_hz=sample_rate_hz, prefix="test/", **metric_args)
+
+    def _build(self, spec: Any, net: NetConfig) -> None:
+        hp = self.hparams
+        self.encoder = self.cvae = self.correction = self.decoder = self.maneuver = self.baseline = None
+        if spec.head == "constant_velocity":
+            self.baseline = ConstantVelocity(hp.future_steps)
+            self.automatic_optimization = False
+            self.num_modes = 1
+            return
+        self.encoder = FeatureFusionEncoder(
+            hp.grid_rows, hp.grid_cols, net, spec.use_speed, spec.use_accel, spec.use_plan
+        )
+        enc_size = self.encoder.out_features
+        if spec.head == "endpoint":
+            self.cvae = EndpointCVAE(
+                enc_size,
+                net.end_hidden,
+                net.end_feature,
+                net.latent_dim,
+                net.latent_hidden,
+                net.dlatent_hidden,
+            )
+            if spec.correction:
+                self.correction = EndpointCorrection(enc_size, net.end_feature, net.dend_hidden)
+            self.decoder = TrajectoryDecoder(enc_size + net.end_feature, net.decoder_hidden, hp.future_steps)
+            self.num_modes = self.k
+        elif spec.head == "maneuver":
+            self.maneuver = ManeuverDecoder(
+                enc_size, net.decoder_hidden, hp.future_steps, net.lateral_classes, net.longitudinal_classes
+            )
+            self.num_modes = self.maneuver.num_modes
+        else:
+            raise ValueError(f"unknown head {spec.head!r}")
+
+    @property
+    def has_trainable_parameters(self) -> bool:
+        return any(p.requires_grad for p in self.parameters())
+
+    def check_compatible(self, **data_shape: Any) -> None:
+        """Raise ValueError if any given data-shape setting (SHAPE_HPARAMS) differs from the checkpoint's."""
+        unknown = sorted(set(data_shape) - set(SHAPE_HPARAMS))
+        if unknown:
+            raise ValueError(f"unknown data-shape settings {unknown}; known: {list(SHAPE_HPARAMS)}")
+        diff = {
+            key: (self.hparams[key], value) for key, value in data_shape.items() if self.hparams[key] != value
+        }
+        if diff:
+            detail = ", ".join(f"{key}: model {m!r} vs data {d!r}" for key, (m, d) in diff.items())
+            raise ValueError(f"model variant {self.variant!r} was built for other data ({detail})")
+
+    def _check_batch(self, batch: TrajectoryBatch) -> None:
+        th, tf = self.hparams.history_steps, self.hparams.future_steps
+        if batch.hist.shape[1] != th or batch.fut.shape[1] != tf or batch.plan.shape[1] != tf:
+            raise ValueError(
+                f"batch has history {batch.hist.shape[1]}, future {batch.fut.shape[1]}, plan "
+                f"{batch.plan.shape[1]} steps; model {self.variant!r} expects {th} / {tf} / {tf}"
+            )
+
+    # ---- network passes -------------------------------------------------------------------
+
+    def endpoint_outputs(
+        self, enc: Tensor, goal: Tensor | None = None, k: int | None = None
+    ) -> dict[str, Tensor]:
+        """CVAE endpoints, correction and decoding.
+
+        goal (B, 2) given: one posterior sample (K = 1) plus mu, logvar (B, L); goal None: K = k
+        prior samples with std sigma_T. Returns z (B, K, L), g_bar and g_hat (B, K, 2), pred (B, K, T, 2).
+        """
+        out: dict[str, Tensor] = {}
+        b, e = enc.shape
+        if goal is not None:
+            out["mu"], out["logvar"] = self.cvae.posterior(enc, goal)  # (B, L) each
+            z = self.cvae.reparameterize(out["mu"], out["logvar"]).unsqueeze(1)  # (B, 1, L)
+        else:
+            z = self.cvae.sample_prior(b, k or self.k, self.sigma_t, enc)  # (B, K, L)
+        n_modes = z.shape[1]
+        enc_k = enc.unsqueeze(1).expand(b, n_modes, e).reshape(b * n_modes, e)  # (B*K, E)
+        g_bar = self.cvae.decode(enc_k, z.reshape(b * n_modes, -1))  # (B*K, 2)
+        g_hat = g_bar
+        if self.correction is not None:
+            g_hat = g_bar + self.correction(enc_k, self.cvae.encode_endpoint(g_bar))  # (B*K, 2)
+        traj = self.decoder(torch.cat([enc_k, self.cvae.encode_endpoint(g_hat)], dim=-1))  # (B*K, T, 2)
+        out.update(
+            z=z,
+            g_bar=g_bar.view(b, n_modes, 2),
+            g_hat=g_hat.view(b, n_modes, 2),
+            pred=traj.view(b, n_modes, -1, 2),
+        )
+        return out
+
+    def forward(self, batch: TrajectoryBatch) -> tuple[Tensor, Tensor | None]:
+        """Inference: pred (B, K, T_f, 2) and probs (B, K) or None (EPN samples, constant velocity)."""
+        self._check_batch(batch)
+        if self.baseline is not None:
+            return self.baseline(batch.hist), None
+        enc = self.encoder(batch)  # (B, E)
+        if self.maneuver is not None:
+            lat_logits, lon_logits = self.maneuver.classify(enc)
+            return self.maneuver.decode_all(enc), self.maneuver.mode_probs(lat_logits, lon_logits)
+        return self.endpoint_outputs(enc)["pred"], None
+
+    def compute_loss(self, batch: TrajectoryBatch) -> tuple[Tensor, dict[str, Tensor]]:
+        """Training objective of the variant: (total loss, named parts)."""
+        self._check_batch(batch)
+        if self.baseline is not None:
+            traj = F.mse_loss(self.baseline(batch.hist)[:, 0], batch.fut)
+            return traj, {"traj_mse": traj}
+        enc = self.encoder(batch)  # (B, E)
+        if self.maneuver is not None:
+            lat_logits, lon_logits = self.maneuver.classify(enc)
+            pred = self.maneuver.decode(enc, batch.lat_label, batch.lon_label)  # (B, T, 2)
+            parts = {
+                "traj_mse": F.mse_loss(pred, batch.fut),
+                "lat_ce": F.cross_entropy(lat_logits, batch.lat_label),
+                "lon_ce": F.cross_entropy(lon_logits, batch.lon_label),
+            }
+            return parts["traj_mse"] + parts["lat_ce"] + parts["lon_ce"], parts
+        goal = batch.fut[:, -1]  # (B, 2) true endpoint G
+        out = self.endpoint_outputs(enc, goal)
+        parts = {
+            "traj_mse": F.mse_loss(out["pred"][:, 0], batch.fut),
+            "end_mse": F.mse_loss(out["g_hat"][:, 0], goal),
+            "kl": kl_to_standard_normal(out["mu"], out["logvar"]),
+        }
+        return parts["traj_mse"] + parts["end_mse"] + self.kl_weight * parts["kl"], parts
+
+    # ---- Lightning hooks ------------------------------------------------------------------
+
+    def _log_loss(self, stage: str, batch: TrajectoryBatch) -> Tensor:
+        loss, parts = self.compute_loss(batch)
+        b = batch.batch_size
+        self.log(f"{stage}/loss", loss, batch_size=b, prog_bar=True)
+        self.log_dict({f"{stage}/{name}": value for name, value in parts.items()}, batch_size=b)
+        return loss
+
+    def training_step(self, batch: TrajectoryBatch, batch_idx: int) -> Tensor | None:
+        if self.baseline is not None:
+            with torch.no_grad():
+                self._log_loss("train", batch)
+            return None
+        return self._log_loss("train", batch)
+
+    def _evaluate(self, stage: str, batch: TrajectoryBatch) -> None:
+        self._log_loss(stage, batch)
+        pred, probs = self(batch)
+        metrics = self.val_metrics if stage == "val" else self.test_metrics
+        metrics.update(pred, batch.fut, probs)
+        self.log_dict(metrics, batch_size=batch.batch_size)
+
+    def validation_step(self, batch: TrajectoryBatch, batch_idx: int) -> None:
+        self._evaluate("val", batch)
+
+    def test_step(self, batch: TrajectoryBatch, batch_idx: int) -> None:
+        self._evaluate("test", batch)
+
+    def predict_step(self, batch: TrajectoryBatch, batch_idx: int, dataloader_idx: int = 0) -> dict[str, Any]:
+        pred, probs = self(batch)
+        return {
+            "pred": pred,  # (B, K, T_f, 2)
+            "probs": probs,  # (B, K) or None
+            "recording": batch.recording,
+            "target_id": batch.target_id,
+            "ego_id": batch.ego_id,
+            "frame": batch.frame,
+        }
+
+    def configure_optimizers(self) -> torch.optim.Optimizer | None:
+        params = [p for p in self.parameters() if p.requires_grad]
+        if not params:
+            return None
+        return torch.optim.Adam(params, lr=self.lr)

@@ -1,0 +1,273 @@
+"""TrajectoryModule: variants, losses, sampling, Lightning loops, checkpoints and the model configs."""
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import lightning as L
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.utils import instantiate
+from omegaconf import open_dict
+from torch.utils.data import DataLoader
+
+from epn_lightning.benchmarks.model import synthetic_batch
+from epn_lightning.data.batch import TrajectoryBatch
+from epn_lightning.data.config import GridConfig
+from epn_lightning.models import VARIANTS, TrajectoryModule
+
+CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+
+
+@pytest.fixture(autouse=True)
+def _seed_and_one_thread() -> Iterator[None]:
+    """Fixed seed; one intra-op thread (tiny tensors: more threads only oversubscribe the CPU)."""
+    torch.manual_seed(0)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def small_batch(seed: int = 0, grid: GridConfig | None = None, speed_scale: float = 1.0) -> TrajectoryBatch:
+    """B = 4 samples, 3 neighbours each; slow targets keep the losses in a readable range."""
+    batch = synthetic_batch(4, 3, grid=grid, seed=seed)
+    for name in ("hist", "fut", "plan"):
+        setattr(batch, name, getattr(batch, name) * speed_scale)
+    return batch
+
+
+def straight_line_batch(speed: float = 12.5, lateral: float = 0.3) -> TrajectoryBatch:
+    """Constant velocity (lateral, speed) m/s at 5 Hz: history and future on one straight line."""
+    batch = small_batch()
+    velocity = torch.tensor([lateral, speed])
+    batch.hist = (torch.arange(-14, 1, dtype=torch.float32) * 0.2).view(1, 15, 1) * velocity
+    batch.fut = (torch.arange(1, 26, dtype=torch.float32) * 0.2).view(1, 25, 1) * velocity
+    batch.hist, batch.fut = batch.hist.expand(4, 15, 2).clone(), batch.fut.expand(4, 25, 2).clone()
+    return batch
+
+
+@pytest.mark.parametrize("variant", sorted(VARIANTS))
+def test_forward_shapes(variant: str) -> None:
+    model = TrajectoryModule(variant).eval()
+    pred, probs = model(small_batch())
+    modes = {"endpoint": 6, "maneuver": 6, "constant_velocity": 1}[VARIANTS[variant].head]
+    assert model.num_modes == modes
+    assert pred.shape == (4, modes, 25, 2)
+    assert model.label == VARIANTS[variant].label and model.protocol == VARIANTS[variant].protocol
+    if VARIANTS[variant].head == "maneuver":
+        assert probs.shape == (4, 6)
+        assert torch.allclose(probs.sum(dim=1), torch.ones(4))
+    else:
+        assert probs is None
+
+
+def test_lane_grid_13x3_and_k() -> None:
+    model = TrajectoryModule("epn", grid_rows=13, grid_cols=3, k=10).eval()
+    pred, _ = model(small_batch(grid=GridConfig(kind="lane", rows=13, cols=3)))
+    assert pred.shape == (4, 10, 25, 2) and model.num_modes == 10
+
+
+def test_epn_overfits_one_batch() -> None:
+    model = TrajectoryModule("epn")
+    batch = small_batch(speed_scale=0.3)
+    optimizer = torch.optim.Adam(model.parameters(), lr=2e-3)
+    first = None
+    for _ in range(200):
+        optimizer.zero_grad()
+        loss, _ = model.compute_loss(batch)
+        loss.backward()
+        optimizer.step()
+        first = loss.item() if first is None else first
+    assert loss.item() < 0.01 * first
+
+
+def test_eval_latent_samples_have_sigma_t_spread() -> None:
+    model = TrajectoryModule("epn", sigma_t=1.3, k=6).eval()
+    with torch.no_grad():
+        enc = model.encoder(synthetic_batch(64, 2, seed=3))
+        out = model.endpoint_outputs(enc)
+    z = out["z"]  # (64, 6, 16): 6144 draws
+    assert z.shape == (64, 6, 16) and out["pred"].shape == (64, 6, 25, 2)
+    assert abs(z.std().item() - 1.3) < 0.05 * 1.3
+    assert abs(z.mean().item()) < 0.05
+
+
+def test_correction_changes_endpoints_and_epn_r_has_none() -> None:
+    enc_batch = small_batch()
+    epn = TrajectoryModule("epn").eval()
+    with torch.no_grad():
+        out = epn.endpoint_outputs(epn.encoder(enc_batch))
+    assert not torch.allclose(out["g_hat"], out["g_bar"])
+    epn_r = TrajectoryModule("epn_r").eval()
+    assert epn_r.correction is None
+    assert not any("correction" in name for name, _ in epn_r.named_parameters())
+    assert any("correction" in name for name, _ in epn.named_parameters())
+    with torch.no_grad():
+        out_r = epn_r.endpoint_outputs(epn_r.encoder(enc_batch))
+    assert torch.equal(out_r["g_hat"], out_r["g_bar"])
+
+
+def _with_speed_shift(batch: TrajectoryBatch) -> TrajectoryBatch:
+    shifted = batch.select(torch.arange(batch.batch_size))
+    shifted.hist_speed = shifted.hist_speed + 7.0
+    shifted.nbr_speed = shifted.nbr_speed + 7.0
+    return shifted
+
+
+@pytest.mark.parametrize(("variant", "uses_speed"), [("pcs_lstm", False), ("pcs_lstm_v", True)])
+def test_speed_input_switch(variant: str, uses_speed: bool) -> None:
+    model = TrajectoryModule(variant).eval()
+    batch = small_batch()
+    with torch.no_grad():
+        pred, probs = model(batch)
+        pred_shift, probs_shift = model(_with_speed_shift(batch))
+    assert torch.equal(pred, pred_shift) is not uses_speed
+    assert torch.equal(probs, probs_shift) is not uses_speed
+
+
+def test_epn_without_speed_switch_ignores_speed_under_fixed_seed() -> None:
+    model = TrajectoryModule("epn", switches={"use_speed": False}).eval()
+    batch = small_batch()
+    torch.manual_seed(5)
+    pred, _ = model(batch)
+    torch.manual_seed(5)
+    pred_shift, _ = model(_with_speed_shift(batch))
+    assert torch.equal(pred, pred_shift)
+
+
+def test_constant_velocity_is_exact_on_a_straight_line() -> None:
+    model = TrajectoryModule("constant_velocity").eval()
+    batch = straight_line_batch()
+    pred, _ = model(batch)
+    assert (pred[:, 0] - batch.fut).abs().max().item() < 1e-5
+    assert not model.has_trainable_parameters and model.configure_optimizers() is None
+
+
+def test_maneuver_loss_uses_the_true_manoeuvre() -> None:
+    model = TrajectoryModule("pcs_lstm")
+    batch = small_batch()
+    loss, parts = model.compute_loss(batch)
+    enc = model.encoder(batch)
+    lat_logits, lon_logits = model.maneuver.classify(enc)
+    ce_lat = -lat_logits.log_softmax(-1)[torch.arange(4), batch.lat_label].mean()
+    ce_lon = -lon_logits.log_softmax(-1)[torch.arange(4), batch.lon_label].mean()
+    all_modes = model.maneuver.decode_all(enc)  # (4, 6, 25, 2)
+    teacher = all_modes[torch.arange(4), batch.lat_label * 2 + batch.lon_label]
+    mse = (teacher - batch.fut).square().mean()
+    assert torch.allclose(parts["lat_ce"], ce_lat) and torch.allclose(parts["lon_ce"], ce_lon)
+    assert torch.allclose(parts["traj_mse"], mse, rtol=1e-4)
+    assert torch.allclose(loss, mse + ce_lat + ce_lon, rtol=1e-4)
+
+
+def test_batch_shape_mismatch_is_reported() -> None:
+    model = TrajectoryModule("cs_lstm", history_steps=16)
+    with pytest.raises(ValueError, match="history 15.*expects 16"):
+        model(small_batch())
+
+
+def test_lightning_moves_a_trajectory_batch() -> None:
+    model = TrajectoryModule("cs_lstm")
+    moved = model.transfer_batch_to_device(small_batch(), torch.device("cpu"), 0)
+    assert isinstance(moved, TrajectoryBatch) and moved.nbr_cell.device.type == "cpu"
+    assert torch.equal(moved.fut, small_batch().fut)
+
+
+def _loader(batches: list[TrajectoryBatch]) -> DataLoader:
+    return DataLoader(batches, batch_size=1, collate_fn=lambda x: x[0])
+
+
+def _trainer(**kwargs) -> L.Trainer:
+    defaults = {
+        "accelerator": "cpu",
+        "logger": False,
+        "enable_checkpointing": False,
+        "enable_progress_bar": False,
+        "enable_model_summary": False,
+    }
+    return L.Trainer(**(defaults | kwargs))
+
+
+@pytest.mark.parametrize("variant", sorted(VARIANTS))
+def test_fast_dev_run_fit_and_test(variant: str) -> None:
+    model = TrajectoryModule(variant)
+    train, evaluation = [small_batch(s) for s in range(2)], [straight_line_batch()]
+    before = {name: p.detach().clone() for name, p in model.named_parameters()}
+    trainer = _trainer(fast_dev_run=True)
+    if model.has_trainable_parameters:
+        trainer.fit(model, _loader(train), _loader(evaluation))
+        assert trainer.callback_metrics["train/loss"].item() > 0
+        assert any(not torch.equal(before[n], p) for n, p in model.named_parameters())
+    (result,) = trainer.test(model, _loader(evaluation), verbose=False)
+    assert result["test/samples"] == 4
+    keys = {f"test/{m}_{h}s" for m in ("rmse", "ade", "fde") for h in range(1, 6)} | {
+        "test/miss_rate",
+        "test/loss",
+    }
+    assert keys <= set(result)
+    if variant == "constant_velocity":
+        assert result["test/fde_5s"] == pytest.approx(0.0, abs=1e-5)
+        assert result["test/miss_rate"] == 0.0
+
+
+def test_constant_velocity_fit_is_a_no_op() -> None:
+    model = TrajectoryModule("constant_velocity")
+    trainer = _trainer(fast_dev_run=True)
+    trainer.fit(model, _loader([straight_line_batch()]))
+    assert trainer.callback_metrics["train/loss"].item() == pytest.approx(0.0, abs=1e-8)
+
+
+def test_predict_step_returns_ids() -> None:
+    model = TrajectoryModule("pcs_lstm_vam")
+    (out,) = _trainer().predict(model, _loader([small_batch()]))
+    assert out["pred"].shape == (4, 6, 25, 2) and out["probs"].shape == (4, 6)
+    assert torch.equal(out["target_id"], torch.arange(4)) and torch.equal(
+        out["ego_id"], torch.arange(4) + 1000
+    )
+
+
+def test_checkpoint_keeps_variant_and_data_shape(tmp_path: Path) -> None:
+    model = TrajectoryModule("epn_r", grid_rows=13, grid_cols=3, net={"latent_dim": 8})
+    trainer = _trainer(max_steps=1, limit_val_batches=0)
+    grid = GridConfig(kind="lane", rows=13, cols=3)
+    trainer.fit(model, _loader([small_batch(grid=grid)]))
+    path = tmp_path / "model.ckpt"
+    trainer.save_checkpoint(path)
+    loaded = TrajectoryModule.load_from_checkpoint(path).eval()
+    assert loaded.variant == "epn_r" and loaded.hparams.grid_rows == 13 and loaded.hparams.grid_cols == 3
+    assert loaded.hparams.net["latent_dim"] == 8 and loaded.hparams.net["decoder_hidden"] == 128
+    model.eval()
+    batch = small_batch(grid=grid)
+    torch.manual_seed(1)
+    expected, _ = model(batch)
+    torch.manual_seed(1)
+    assert torch.equal(loaded(batch)[0], expected)
+    loaded.check_compatible(history_steps=15, grid_rows=13)
+    with pytest.raises(ValueError, match="grid_rows: model 13 vs data 25"):
+        loaded.check_compatible(grid_rows=25, grid_cols=3)
+
+
+def test_bad_settings_fail_early() -> None:
+    with pytest.raises(ValueError, match="unknown model variant"):
+        TrajectoryModule("epn_x")
+    with pytest.raises(ValueError, match="selection must be"):
+        TrajectoryModule("epn", selection="rmse")
+    with pytest.raises(ValueError, match=r"unknown model.net settings \['decoder'\]"):
+        TrajectoryModule("epn", net={"decoder": 3})
+
+
+def test_model_configs_compose_and_instantiate() -> None:
+    names = sorted(p.stem for p in (CONF_DIR / "model").glob("*.yaml") if not p.stem.startswith("_"))
+    assert names == sorted(VARIANTS)
+    for name in names:
+        with initialize_config_dir(str(CONF_DIR), version_base="1.3"):
+            cfg = compose(overrides=[f"+model={name}"])
+        with open_dict(cfg):
+            grid = {"rows": 13, "cols": 3}
+            cfg.data = {
+                "preprocess": {"history_steps": 15, "future_steps": 25, "sample_rate_hz": 5.0, "grid": grid}
+            }
+        assert cfg.model.variant == name and cfg.model.k == 6 and cfg.model.sigma_t == 1.3
+        model = instantiate(cfg.model)
+        assert isinstance(model, TrajectoryModule) and model.variant == name
+        assert model.hparams.grid_rows == 13 and model.hparams.net["encoder_hidden"] == 64
