@@ -5,10 +5,7 @@ from typing import Any
 
 import torch
 
-from epn_lightning.models.module import TrajectoryModule
-
-DATA_SHAPE_KEYS: tuple[str, ...] = ("history_steps", "future_steps", "sample_rate_hz", "grid_rows", "grid_cols")
-"""Hyperparameters fixed by the data config; a checkpoint only fits data with the same values."""
+from epn_lightning.models.module import SHAPE_HPARAMS, TrajectoryModule
 
 
 class CheckpointMismatchError(ValueError):
@@ -35,7 +32,7 @@ def check_compatible(path: Path, hparams: dict[str, Any], data_shape: dict[str, 
     """Raise CheckpointMismatchError naming every setting that differs."""
     problems = [
         f"{key}: checkpoint {hparams.get(key)!r}, data config {data_shape[key]!r}"
-        for key in DATA_SHAPE_KEYS
+        for key in SHAPE_HPARAMS
         if key in data_shape and hparams.get(key) != data_shape[key]
     ]
     if variant is not None and hparams["variant"] != variant:

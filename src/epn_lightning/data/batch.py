@@ -41,6 +41,10 @@ class TrajectoryBatch:
         """Move every tensor to `device` (Lightning calls this through transfer_batch_to_device)."""
         return TrajectoryBatch(**{f.name: getattr(self, f.name).to(device) for f in fields(self)})
 
+    def pin_memory(self) -> "TrajectoryBatch":
+        """Page-locked copy (the DataLoader calls this when `pin_memory=True`)."""
+        return TrajectoryBatch(**{f.name: getattr(self, f.name).pin_memory() for f in fields(self)})
+
     def select(self, index: torch.Tensor) -> "TrajectoryBatch":
         """The sub-batch of samples `index` (B',), neighbours re-indexed accordingly."""
         keep = torch.zeros(self.batch_size, dtype=torch.bool, device=self.hist.device)

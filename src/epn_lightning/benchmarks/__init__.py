@@ -1,0 +1,1 @@
+"""Speed benchmarks of the data pipeline (figures printed and returned as dicts)."""

@@ -1,0 +1,251 @@
+"""Lightning DataModules: raw recordings -> cached sample arrays -> TrajectoryBatch loaders."""
+
+import importlib.resources
+import json
+import time
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any, ClassVar
+
+import lightning.pytorch as pl
+import numpy as np
+import pandas as pd
+from omegaconf import DictConfig, OmegaConf
+from torch.utils.data import DataLoader
+
+from epn_lightning.data.cache import cache_key, cache_path, load_arrays, save_arrays, save_summary
+from epn_lightning.data.config import PreprocessConfig
+from epn_lightning.data.dataset import TrajectoryDataset, collate_batch
+from epn_lightning.data.samples import build_arrays, summarize
+from epn_lightning.data.schema import Recording
+from epn_lightning.data.split import SPLIT_NAMES
+
+Progress = Callable[[Iterable[Recording]], Iterable[Recording]]
+
+
+def as_preprocess_config(value: dict[str, Any] | DictConfig | PreprocessConfig | None) -> PreprocessConfig:
+    """A PreprocessConfig from a config object, a mapping (unknown keys raise) or None (defaults)."""
+    if value is None:
+        return PreprocessConfig()
+    if isinstance(value, PreprocessConfig):
+        return value
+    if isinstance(value, DictConfig):
+        value = OmegaConf.to_container(value, resolve=True)  # type: ignore[assignment]
+    return PreprocessConfig.from_dict(dict(value))  # type: ignore[arg-type]
+
+
+def validate_preprocess(cfg: PreprocessConfig) -> PreprocessConfig:
+    """Reject settings that cannot produce samples, before any work starts."""
+    problems = []
+    if cfg.kinematics not in ("raw", "smoothed"):
+        problems.append(f"kinematics must be 'raw' or 'smoothed', got {cfg.kinematics!r}")
+    if cfg.grid.kind not in ("metric", "lane"):
+        problems.append(f"grid.kind must be 'metric' or 'lane', got {cfg.grid.kind!r}")
+    if cfg.savgol_window % 2 == 0 or cfg.savgol_window <= cfg.savgol_order:
+        problems.append(f"savgol_window must be odd and > savgol_order, got {cfg.savgol_window}")
+    if cfg.history_steps < 1 or cfg.future_steps < 1:
+        problems.append("history_steps and future_steps must be >= 1")
+    if cfg.grid.rows < 1 or cfg.grid.cols < 1:
+        problems.append("grid.rows and grid.cols must be >= 1")
+    if problems:
+        raise ValueError("invalid preprocessing settings: " + "; ".join(problems))
+    return cfg
+
+
+def bundled_root(dataset: str) -> Path:
+    """The package's bundled SIMULATED sample recordings of `dataset`."""
+    return Path(str(importlib.resources.files("epn_lightning") / "sample_data" / dataset))
+
+
+class TrajectoryDataModule(pl.LightningDataModule):
+    """Base datamodule; subclasses name the dataset and its reader.
+
+    `prepare_data` builds the cache if it is missing (once per node), `setup` loads it.
+    `limit_samples` caps every split at that many samples (a fixed, deterministic subset).
+    """
+
+    dataset_name: ClassVar[str] = "trajectory"
+
+    def __init__(
+        self,
+        root: str | None = None,
+        cache_dir: str = ".cache/epn",
+        batch_size: int = 64,
+        num_workers: int = 0,
+        preprocess: dict[str, Any] | DictConfig | PreprocessConfig | None = None,
+        pin_memory: bool = False,
+        limit_samples: int | None = None,
+        name: str | None = None,
+    ) -> None:
+        super().__init__()
+        if name is not None and name != self.dataset_name:
+            raise ValueError(f"{type(self).__name__} reads {self.dataset_name!r}, config names {name!r}")
+        self.root = Path(root) if root is not None else None
+        self.cache_dir = Path(cache_dir)
+        self.batch_size = int(batch_size)
+        self.num_workers = int(num_workers)
+        self.preprocess = validate_preprocess(as_preprocess_config(preprocess))
+        self.pin_memory = bool(pin_memory)
+        self.limit_samples = None if limit_samples is None else int(limit_samples)
+        self.arrays: dict[str, np.ndarray] | None = None
+        self.datasets: dict[str, TrajectoryDataset] = {}
+        self.recording_names: list[str] = []
+        self.summary: dict[str, Any] = {}
+
+    def raw_files(self, root: Path) -> list[Path]:
+        """The raw files under `root` that go into the cache key."""
+        raise NotImplementedError
+
+    def read_recordings(self, root: Path) -> list[Recording]:
+        """Read and validate every recording under `root` (raises DataFormatError)."""
+        raise NotImplementedError
+
+    def default_root(self) -> Path:
+        return bundled_root(self.dataset_name)
+
+    def input_fingerprint(self) -> str:
+        """Extra cache-key text identifying input that is not in raw files (default: none)."""
+        return ""
+
+    @property
+    def data_root(self) -> Path:
+        return self.root if self.root is not None else self.default_root()
+
+    def cache_file(self) -> Path:
+        files = self.raw_files(self.data_root)
+        key = cache_key(files, self.preprocess, self.dataset_name, self.input_fingerprint())
+        return cache_path(self.cache_dir, self.dataset_name, key)
+
+    def build_cache(self, progress: Progress | None = None) -> dict[str, Any]:
+        """Build the cache unless present; return the summary (with `cache_hit`, `seconds`)."""
+        started = time.perf_counter()
+        path = self.cache_file()
+        summary_path = path.with_suffix(".json")
+        if path.exists():
+            if summary_path.exists():
+                summary = json.loads(summary_path.read_text())
+            else:
+                summary = summarize(load_arrays(path))
+            summary.update(cache_hit=True, seconds=time.perf_counter() - started, cache_file=str(path))
+            return summary
+        recordings = self.read_recordings(self.data_root)
+        arrays = build_arrays(recordings, self.preprocess, progress)
+        save_arrays(path, arrays)
+        summary = {"dataset": self.dataset_name, "root": str(self.data_root), **summarize(arrays)}
+        summary["raw_rows"] = int(sum(len(r.tracks) for r in recordings))
+        summary.update(cache_file=str(path), seconds=time.perf_counter() - started)
+        save_summary(summary_path, summary)
+        summary["cache_hit"] = False
+        return summary
+
+    def prepare_data(self) -> None:
+        self.build_cache()
+
+    def setup(self, stage: str | None = None) -> None:
+        if self.arrays is not None:
+            return
+        path = self.cache_file()
+        if not path.exists():
+            self.build_cache()
+        self.arrays = load_arrays(path)
+        self.recording_names = [str(n) for n in self.arrays["recording_names"]]
+        summary_path = path.with_suffix(".json")
+        self.summary = (
+            json.loads(summary_path.read_text()) if summary_path.exists() else summarize(self.arrays)
+        )
+        self.summary["cache_file"] = str(path)
+        self.datasets = {split: self._dataset(split) for split in SPLIT_NAMES}
+
+    def _dataset(self, split: str) -> TrajectoryDataset:
+        assert self.arrays is not None
+        ids = np.flatnonzero(self.arrays["smp_split"] == SPLIT_NAMES.index(split))
+        if self.limit_samples is not None and ids.shape[0] > self.limit_samples:
+            rng = np.random.default_rng(0)
+            ids = np.sort(rng.choice(ids, self.limit_samples, replace=False))
+        return TrajectoryDataset(self.arrays, split, ids)
+
+    def _loader(self, split: str, shuffle: bool) -> DataLoader:
+        if not self.datasets:
+            self.setup()
+        return DataLoader(
+            self.datasets[split],
+            batch_size=self.batch_size,
+            shuffle=shuffle,
+            num_workers=self.num_workers,
+            collate_fn=collate_batch,
+            pin_memory=self.pin_memory,
+            persistent_workers=self.num_workers > 0,
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        return self._loader("train", shuffle=True)
+
+    def val_dataloader(self) -> DataLoader:
+        return self._loader("val", shuffle=False)
+
+    def test_dataloader(self) -> DataLoader:
+        return self._loader("test", shuffle=False)
+
+    def predict_dataloader(self) -> DataLoader:
+        return self._loader("test", shuffle=False)
+
+
+class NGSIMDataModule(TrajectoryDataModule):
+    """NGSIM (US-101, I-80); default root: the bundled SIMULATED NGSIM-format sample."""
+
+    dataset_name: ClassVar[str] = "ngsim"
+
+    def raw_files(self, root: Path) -> list[Path]:
+        from epn_lightning.data.ngsim import ngsim_raw_files
+
+        return ngsim_raw_files(root)
+
+    def read_recordings(self, root: Path) -> list[Recording]:
+        from epn_lightning.data.ngsim import read_ngsim
+
+        return read_ngsim(root)
+
+
+class HighDDataModule(TrajectoryDataModule):
+    """highD; default root: the bundled SIMULATED highD-format sample."""
+
+    dataset_name: ClassVar[str] = "highd"
+
+    def raw_files(self, root: Path) -> list[Path]:
+        from epn_lightning.data.highd import highd_raw_files
+
+        return highd_raw_files(root)
+
+    def read_recordings(self, root: Path) -> list[Recording]:
+        from epn_lightning.data.highd import read_highd
+
+        return read_highd(root)
+
+
+class InMemoryDataModule(TrajectoryDataModule):
+    """Datamodule over canonical `Recording`s built in memory (tests, synthetic benchmarks).
+
+    The cache key hashes the recordings' contents, so changed tables never reuse a cache.
+    """
+
+    dataset_name: ClassVar[str] = "memory"
+
+    def __init__(self, recordings: list[Recording], cache_dir: str, **kwargs: Any) -> None:
+        super().__init__(root=None, cache_dir=cache_dir, **kwargs)
+        self.recordings = list(recordings)
+
+    def default_root(self) -> Path:
+        return Path(".")
+
+    def raw_files(self, root: Path) -> list[Path]:
+        return []
+
+    def input_fingerprint(self) -> str:
+        parts = [
+            f"{r.name}:{r.frame_rate}:{int(pd.util.hash_pandas_object(r.tracks, index=False).sum())}"
+            for r in self.recordings
+        ]
+        return ";".join(parts)
+
+    def read_recordings(self, root: Path) -> list[Recording]:
+        return self.recordings

@@ -1,0 +1,47 @@
+"""`epn-prepare data=highd|ngsim [data.root=DIR]`: build (or find) the preprocessed sample cache.
+
+Prints a summary and writes `prepare_summary.json` into the cache directory: recordings,
+vehicles, samples per split, lane changes, samples per manoeuvre class, seconds, cache file,
+and whether the cache was already there.
+"""
+
+import json
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import hydra
+from hydra.utils import instantiate
+from omegaconf import DictConfig
+from tqdm import tqdm
+
+from epn_lightning.data.cache import save_summary
+from epn_lightning.data.datamodule import TrajectoryDataModule
+from epn_lightning.data.schema import Recording
+from epn_lightning.hydra_app import CONFIG_DIR
+
+__all__ = ["CONFIG_DIR", "main", "prepare"]
+
+
+def prepare(datamodule: TrajectoryDataModule, show_progress: bool = True) -> dict[str, Any]:
+    """Build the datamodule's cache with a progress bar over recordings; write the summary."""
+
+    def progress(recordings: Iterable[Recording]) -> Iterable[Recording]:
+        return tqdm(list(recordings), desc="recordings", unit="rec", disable=not show_progress)
+
+    summary = datamodule.build_cache(progress)
+    summary_path = Path(datamodule.cache_dir) / "prepare_summary.json"
+    save_summary(summary_path, summary)
+    summary["summary_file"] = str(summary_path)
+    return summary
+
+
+@hydra.main(config_path=CONFIG_DIR, config_name="prepare", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    datamodule = instantiate(cfg.data)
+    summary = prepare(datamodule)
+    print(json.dumps(summary, indent=2))
+
+
+if __name__ == "__main__":
+    main()

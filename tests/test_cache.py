@@ -1,0 +1,121 @@
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from epn_lightning.benchmarks.synthetic import scene_recording
+from epn_lightning.data import datamodule as datamodule_module
+from epn_lightning.data.cache import (
+    CACHE_VERSION,
+    atomic_write_bytes,
+    cache_key,
+    cache_path,
+    load_arrays,
+    save_arrays,
+)
+from epn_lightning.data.config import GridConfig, PreprocessConfig
+from epn_lightning.data.datamodule import InMemoryDataModule, NGSIMDataModule
+from epn_lightning.data.errors import DataFormatError
+
+
+def raw_file(tmp_path: Path, name: str = "a.txt", text: str = "1 2 3\n") -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_key_depends_on_files_settings_and_dataset(tmp_path: Path) -> None:
+    path = raw_file(tmp_path)
+    key = cache_key([path], PreprocessConfig(), "ngsim")
+    assert len(key) == 64 and key == cache_key([path], PreprocessConfig(), "ngsim")
+    assert key != cache_key([path], PreprocessConfig(history_steps=10), "ngsim")
+    assert key != cache_key([path], PreprocessConfig(grid=GridConfig(rows=13)), "ngsim")
+    assert key != cache_key([path], PreprocessConfig(), "highd")
+    stat = path.stat()
+    os.utime(path, ns=(stat.st_atime_ns, stat.st_mtime_ns + 1_000_000))
+    assert key != cache_key([path], PreprocessConfig(), "ngsim")
+    assert CACHE_VERSION >= 1
+
+
+def test_cache_path_name(tmp_path: Path) -> None:
+    assert cache_path(tmp_path, "highd", "ab" * 32) == tmp_path / f"highd-{'ab' * 8}.npz"
+
+
+def test_arrays_round_trip(tmp_path: Path) -> None:
+    arrays = {
+        "a": np.arange(6, dtype=np.int16).reshape(3, 2),
+        "names": np.array(["x", "yz"]),
+        "s": np.array("{}"),
+    }
+    path = tmp_path / "sub" / "c.npz"
+    save_arrays(path, arrays)
+    loaded = load_arrays(path)
+    assert sorted(loaded) == ["a", "names", "s"]
+    np.testing.assert_array_equal(loaded["a"], arrays["a"])
+    assert loaded["a"].dtype == np.int16
+    assert loaded["names"].tolist() == ["x", "yz"] and str(loaded["s"]) == "{}"
+    assert [p.name for p in path.parent.iterdir()] == ["c.npz"]
+
+
+def test_failed_write_leaves_nothing(tmp_path: Path) -> None:
+    def fail(handle) -> None:
+        handle.write(b"partial")
+        raise RuntimeError("disk full")
+
+    with pytest.raises(RuntimeError, match="disk full"):
+        atomic_write_bytes(tmp_path / "c.npz", fail)
+    assert list(tmp_path.iterdir()) == []
+
+
+def scene_module(cache_dir: Path, **kwargs) -> InMemoryDataModule:
+    rec = scene_recording([(1, 2, 0.0, 0.0), (2, 2, 0.0, 20.0), (3, 1, -3.6, 5.0)], 1, 120)
+    return InMemoryDataModule([rec], cache_dir=str(cache_dir), **kwargs)
+
+
+def test_second_build_is_a_cache_hit(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    first = scene_module(tmp_path).build_cache()
+    assert first["cache_hit"] is False and Path(first["cache_file"]).exists()
+
+    def no_rebuild(*args, **kwargs):
+        raise AssertionError("a cache hit must not rebuild")
+
+    monkeypatch.setattr(datamodule_module, "build_arrays", no_rebuild)
+    second = scene_module(tmp_path).build_cache()
+    assert second["cache_hit"] is True and second["cache_file"] == first["cache_file"]
+    assert second["samples"] == first["samples"] > 0
+    dm = scene_module(tmp_path)
+    dm.setup("fit")
+    assert dm.summary["samples"] == first["samples"]
+
+
+def test_changed_setting_is_a_miss(tmp_path: Path) -> None:
+    first = scene_module(tmp_path).build_cache()
+    other = scene_module(tmp_path, preprocess={"history_steps": 10}).build_cache()
+    assert other["cache_hit"] is False and other["cache_file"] != first["cache_file"]
+    assert other["samples"] > first["samples"]  # a shorter history admits more target rows
+
+
+def test_failing_build_leaves_no_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    def broken_save(path: Path, arrays) -> None:
+        def write(handle) -> None:
+            handle.write(b"half")
+            raise OSError("no space left")
+
+        atomic_write_bytes(path, write)
+
+    monkeypatch.setattr(datamodule_module, "save_arrays", broken_save)
+    with pytest.raises(OSError, match="no space"):
+        scene_module(tmp_path / "cache").build_cache()
+    cache = tmp_path / "cache"
+    assert not cache.exists() or list(cache.iterdir()) == []
+
+
+def test_bad_raw_input_raises_before_writing(tmp_path: Path) -> None:
+    raw = tmp_path / "raw"
+    raw.mkdir()
+    (raw / "trajectories.txt").write_text("1 2 3\n")  # 3 columns instead of 18
+    dm = NGSIMDataModule(root=str(raw), cache_dir=str(tmp_path / "cache"))
+    with pytest.raises(DataFormatError, match="trajectories.txt"):
+        dm.prepare_data()
+    assert not (tmp_path / "cache").exists() or list((tmp_path / "cache").iterdir()) == []
