@@ -2,12 +2,12 @@
 # Evaluates a checkpoint on the test split of `data` and writes metrics.json, rmse.md/csv,
 # ade_fde.md/csv, predictions.png and rmse_over_horizon.png into the run directory.
 defaults:
+  - _self_                # first, so experiment/debug files can override top-level keys
   - data: highd            # must match the data settings the checkpoint was trained with
   - trainer: cpu
   - logger: csv            # logger=default adds a wandb run (offline)
   - paths: default
   - hydra: default
-  - _self_
 
 task_name: eval
 seed: 42

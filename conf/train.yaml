@@ -1,6 +1,7 @@
 # Primary config of `epn-train` (python -m epn_lightning.train). Compose with groups:
 #   epn-train data=ngsim model=epn_r trainer=gpu data.root=/data/ngsim
 defaults:
+  - _self_                # first, so experiment/debug files can override top-level keys
   - data: highd            # highd | ngsim (root: null = the bundled SIMULATED sample)
   - model: epn             # see conf/model/: the Table 4 variants and the baselines
   - trainer: cpu           # cpu | gpu | ddp | ddp_sim
@@ -10,7 +11,6 @@ defaults:
   - hydra: default
   - experiment: null       # e.g. experiment=ablation (sweep over the Table 4 variants)
   - debug: null            # debug=fast: a few batches per stage
-  - _self_
 
 task_name: train
 seed: 42                   # seeds python, numpy, torch (and the dataloader workers)

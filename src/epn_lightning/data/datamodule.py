@@ -11,11 +11,12 @@ import lightning.pytorch as pl
 import numpy as np
 import pandas as pd
 from omegaconf import DictConfig, OmegaConf
-from torch.utils.data import DataLoader
+from torch.utils.data import DataLoader, Sampler
 
 from epn_lightning.data.cache import cache_key, cache_path, load_arrays, save_arrays, save_summary
 from epn_lightning.data.config import PreprocessConfig
 from epn_lightning.data.dataset import TrajectoryDataset, collate_batch
+from epn_lightning.data.sampler import EpochShuffleSampler, ShardSampler
 from epn_lightning.data.samples import build_arrays, summarize
 from epn_lightning.data.schema import Recording
 from epn_lightning.data.split import SPLIT_NAMES
@@ -76,6 +77,7 @@ class TrajectoryDataModule(pl.LightningDataModule):
         pin_memory: bool = False,
         limit_samples: int | None = None,
         name: str | None = None,
+        shuffle_seed: int = 0,
     ) -> None:
         super().__init__()
         if name is not None and name != self.dataset_name:
@@ -87,6 +89,7 @@ class TrajectoryDataModule(pl.LightningDataModule):
         self.preprocess = validate_preprocess(as_preprocess_config(preprocess))
         self.pin_memory = bool(pin_memory)
         self.limit_samples = None if limit_samples is None else int(limit_samples)
+        self.shuffle_seed = int(shuffle_seed)
         self.arrays: dict[str, np.ndarray] | None = None
         self.datasets: dict[str, TrajectoryDataset] = {}
         self.recording_names: list[str] = []
@@ -164,13 +167,23 @@ class TrajectoryDataModule(pl.LightningDataModule):
             ids = np.sort(rng.choice(ids, self.limit_samples, replace=False))
         return TrajectoryDataset(self.arrays, split, ids)
 
+    def _sampler(self, dataset: TrajectoryDataset, shuffle: bool) -> Sampler[int] | None:
+        """Train: (seed, epoch)-determined shuffle. Eval under DDP: unpadded shards."""
+        if shuffle:
+            return EpochShuffleSampler(len(dataset), self.shuffle_seed)
+        trainer = self.trainer
+        if trainer is not None and trainer.world_size > 1:
+            return ShardSampler(dataset, trainer.global_rank, trainer.world_size)
+        return None
+
     def _loader(self, split: str, shuffle: bool) -> DataLoader:
         if not self.datasets:
             self.setup()
+        dataset = self.datasets[split]
         return DataLoader(
-            self.datasets[split],
+            dataset,
             batch_size=self.batch_size,
-            shuffle=shuffle,
+            sampler=self._sampler(dataset, shuffle),
             num_workers=self.num_workers,
             collate_fn=collate_batch,
             pin_memory=self.pin_memory,

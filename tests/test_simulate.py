@@ -1,0 +1,264 @@
+"""Tests of the SUMO-based simulator and of the bundled simulated sample data."""
+
+from __future__ import annotations
+
+import gzip
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from epn_lightning.data import sim_writers as sw
+from epn_lightning.units import FT_TO_M
+
+SAMPLE = Path(__file__).resolve().parents[1] / "src" / "epn_lightning" / "sample_data"
+HIGHD_TRACK_COLUMNS = (
+    "frame,id,x,y,width,height,xVelocity,yVelocity,xAcceleration,yAcceleration,frontSightDistance,"
+    "backSightDistance,dhw,thw,ttc,precedingXVelocity,precedingId,followingId,leftPrecedingId,"
+    "leftAlongsideId,leftFollowingId,rightPrecedingId,rightAlongsideId,rightFollowingId,laneId"
+).split(",")
+HIGHD_META_COLUMNS = (
+    "id,width,height,initialFrame,finalFrame,numFrames,class,drivingDirection,traveledDistance,"
+    "minXVelocity,maxXVelocity,meanXVelocity,minDHW,minTHW,minTTC,numLaneChanges"
+).split(",")
+HIGHD_RECORDING_COLUMNS = (
+    "id,frameRate,locationId,speedLimit,month,weekDay,startTime,duration,totalDrivenDistance,"
+    "totalDrivenTime,numVehicles,numCars,numTrucks,upperLaneMarkings,lowerLaneMarkings"
+).split(",")
+NGSIM_NAMES = (
+    "Vehicle_ID Frame_ID Total_Frames Global_Time Local_X Local_Y Global_X Global_Y v_Length v_Width "
+    "v_Class v_Vel v_Acc Lane_ID Preceding Following Space_Headway Time_Headway"
+).split()
+
+
+# --------------------------------------------------------------------------- helpers, by hand
+
+
+def test_per_vehicle_gradient_central_inside_one_sided_at_ends() -> None:
+    values = np.array([0.0, 1.0, 4.0, 10.0, 10.0, 7.0])
+    vid = np.array([1, 1, 1, 2, 2, 3])
+    got = sw.per_vehicle_gradient(values, vid, dt=0.5)
+    # vehicle 1: (1-0)/0.5, (4-0)/1.0, (4-1)/0.5; vehicle 2: constant; vehicle 3: one row
+    np.testing.assert_allclose(got, [2.0, 4.0, 6.0, 0.0, 0.0, 0.0])
+
+
+def test_lane_changes_counts_only_within_a_vehicle() -> None:
+    lane = np.array([2, 2, 3, 3, 6, 7, 7])
+    vid = np.array([1, 1, 1, 1, 2, 2, 2])
+    assert sw.lane_changes(lane, vid).tolist() == [0, 0, 1, 0, 0, 1, 0]
+
+
+def test_find_neighbours_same_lane_and_sides() -> None:
+    frame = np.array([1, 1, 1, 1, 2])
+    lane = np.array([1, 1, 2, 2, 1])
+    s = np.array([0.0, 10.0, 3.0, 30.0, 10.0])
+    length = np.full(5, 4.0)
+    nb = sw.find_neighbours(frame, lane, s, length, lane - 1, lane + 1)
+    assert nb.preceding.tolist() == [1, -1, 3, -1, -1]
+    assert nb.following.tolist() == [-1, 0, -1, 2, -1]
+    # row 0 (s=0): row 2 (s=3) overlaps, |3-0| < 4 -> alongside; row 3 ahead -> right preceding
+    assert nb.right_alongside.tolist() == [2, -1, -1, -1, -1]
+    assert nb.right_preceding.tolist() == [3, 3, -1, -1, -1]
+    # row 1 (s=10): row 2 is 7 m behind (no overlap) -> right following
+    assert nb.right_following.tolist() == [-1, 2, -1, -1, -1]
+    # rows 2 and 3 (lane 2): lane 1 is their left lane; row 2 (s=3) has row 0 alongside
+    assert nb.left_alongside.tolist() == [-1, -1, 0, -1, -1]
+    assert nb.left_preceding.tolist() == [-1, -1, 1, -1, -1]
+    assert nb.left_following.tolist() == [-1, -1, -1, 1, -1]
+    assert sw.ids_of(nb.preceding, np.array([11, 12, 13, 14, 15])).tolist() == [12, 0, 14, 0, 0]
+
+
+def test_gzip_deterministic_and_atomic_write(tmp_path: Path) -> None:
+    data = b"1 2 3\n" * 100
+    assert sw.gzip_deterministic(data) == sw.gzip_deterministic(data)
+    out = sw.write_atomic(tmp_path / "a" / "f.gz", sw.gzip_deterministic(data))
+    assert gzip.decompress(out.read_bytes()) == data
+    assert [p.name for p in out.parent.iterdir()] == ["f.gz"]
+
+
+def test_correlated_noise_std_and_lag_one_correlation() -> None:
+    noise = sw.correlated_noise(200_000, np.random.default_rng(0), std=0.3, corr_steps=2.5)
+    assert noise.std() == pytest.approx(0.3, rel=0.03)
+    lag1 = np.corrcoef(noise[1:], noise[:-1])[0, 1]
+    assert lag1 == pytest.approx(np.exp(-1.0 / (4 * 2.5**2)), abs=0.01)  # Gaussian kernel: exp(-k²/4σ²)
+
+
+def _fcd(rows: list[tuple]) -> pd.DataFrame:
+    cols = ["vid", "step", "x", "y", "heading", "speed", "accel", "lane", "vclass", "length", "width"]
+    return pd.DataFrame(rows, columns=cols)
+
+
+def test_highd_tables_image_axes_top_left_box_and_lanes() -> None:
+    geo = sw.HighDGeometry(490.0, 910.0, 20.0, (8.0, 11.75, 15.5, 19.25), (21.0, 24.75, 28.5, 32.25))
+    fcd = _fcd(
+        [
+            (1, 0, 600.0, -2.875, 0.0, 30.0, 0.0, "east_2", 2, 4.0, 2.0),  # moving right, lower lanes
+            (1, 1, 601.2, -2.875, 0.0, 30.0, 0.0, "east_2", 2, 4.0, 2.0),
+            (2, 0, 700.0, 10.0, np.pi, 30.0, 0.0, "west_0", 3, 16.0, 2.5),  # moving left, upper lanes
+            (3, 0, 100.0, 10.0, np.pi, 30.0, 0.0, "west_0", 2, 4.0, 2.0),  # outside the view
+        ]
+    )
+    tracks, meta, rec = sw.highd_tables(fcd, geo, frame_rate=25.0)
+    assert list(tracks.columns) == HIGHD_TRACK_COLUMNS
+    assert list(meta.columns) == HIGHD_META_COLUMNS
+    assert list(rec.columns) == HIGHD_RECORDING_COLUMNS
+    east = tracks[tracks["id"] == 1].iloc[0]
+    # centre (598, -2.875) -> image (108, 22.875); top-left = centre - (length, width) / 2
+    assert (east["x"], east["y"], east["width"], east["height"]) == (106.0, 21.88, 4.0, 2.0)
+    assert (east["xVelocity"], east["laneId"], east["frame"]) == (30.0, 6, 1)
+    west = tracks[tracks["id"] == 2].iloc[0]
+    # centre (708, 10) -> image (218, 10); box spans x 210..226
+    assert (west["x"], west["y"], west["xVelocity"], west["laneId"]) == (210.0, 8.75, -30.0, 2)
+    assert set(tracks["id"]) == {1, 2}
+    assert meta.set_index("id")["drivingDirection"].to_dict() == {1: 2, 2: 1}
+    assert meta.set_index("id")["class"].to_dict() == {1: "Car", 2: "Truck"}
+    assert rec.loc[0, "upperLaneMarkings"] == "8.00;11.75;15.50;19.25"
+    assert (rec.loc[0, "numCars"], rec.loc[0, "numTrucks"]) == (1, 1)
+
+
+def test_ngsim_table_feet_front_bumper_and_lane(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(sw, "NGSIM_POSITION_NOISE_FT", 0.0)
+    w = 12 * FT_TO_M
+    geo = sw.NgsimGeometry(-60.0, 580.0, 0.0, 12.0, 6, {"ramp_in_0": 7})
+    y_lane3 = -2.5 * w  # centre of lane 3 (from the left edge)
+    fcd = _fcd(
+        [(1, k, -60.0 + 1.0 * k, y_lane3, 0.0, 10.0, 0.0, "aux_3", 2, 4.5, 1.8) for k in range(4)]
+        + [(2, 2, 0.0, -5.5 * w, 0.0, 10.0, 0.0, "ramp_in_0", 3, 12.0, 2.5)]
+    )
+    t = sw.ngsim_table(fcd, geo, step_length=0.1, rng=np.random.default_rng(0))
+    assert list(t.columns) == NGSIM_NAMES
+    v1 = t[t["Vehicle_ID"] == 1]
+    np.testing.assert_allclose(v1["Local_Y"], np.round(np.arange(4) / FT_TO_M, 2))
+    np.testing.assert_allclose(v1["Local_X"], round(30.0, 2))
+    np.testing.assert_allclose(v1["v_Vel"], round(10.0 / FT_TO_M, 2), atol=0.06)  # 1 m per 0.1 s
+    assert v1["Lane_ID"].tolist() == [3, 3, 3, 3]
+    assert v1["Total_Frames"].tolist() == [4] * 4
+    assert (np.diff(v1["Global_Time"]) == 100).all()
+    ramp = t[t["Vehicle_ID"] == 2].iloc[0]
+    assert (ramp["Lane_ID"], ramp["v_Class"], ramp["v_Length"]) == (7, 3, round(12.0 / FT_TO_M, 2))
+    # in frame 3 vehicle 2 (ramp, lane 7) is not in vehicle 1's lane: no preceding
+    assert (v1["Preceding"] == 0).all() and (v1["Time_Headway"] == sw.NGSIM_NO_HEADWAY_S).all()
+
+
+# --------------------------------------------------------------------------- bundled files
+
+
+@pytest.fixture(scope="module")
+def highd() -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
+    d = SAMPLE / "highd"
+    return (
+        pd.read_csv(d / "01_tracks.csv.gz"),
+        pd.read_csv(d / "01_tracksMeta.csv"),
+        pd.read_csv(d / "01_recordingMeta.csv"),
+    )
+
+
+@pytest.fixture(scope="module")
+def ngsim() -> pd.DataFrame:
+    return pd.read_csv(SAMPLE / "ngsim" / "trajectories-sim.txt.gz", sep=r"\s+", header=None)
+
+
+def test_bundled_highd_columns_and_metadata(highd) -> None:
+    tracks, meta, rec = highd
+    assert list(tracks.columns) == HIGHD_TRACK_COLUMNS
+    assert list(meta.columns) == HIGHD_META_COLUMNS
+    assert list(rec.columns) == HIGHD_RECORDING_COLUMNS
+    assert rec.loc[0, "frameRate"] == 25
+    upper = [float(v) for v in rec.loc[0, "upperLaneMarkings"].split(";")]
+    lower = [float(v) for v in rec.loc[0, "lowerLaneMarkings"].split(";")]
+    assert len(upper) == len(lower) == 4
+    np.testing.assert_allclose(np.diff(upper), 3.75, atol=0.02)
+    np.testing.assert_allclose(np.diff(lower), 3.75, atol=0.02)
+    assert upper[-1] < lower[0]
+    assert rec.loc[0, "numVehicles"] == len(meta) >= 300
+    assert set(meta["class"]) == {"Car", "Truck"}
+    assert 0.10 <= (meta["class"] == "Truck").mean() <= 0.25
+
+
+def test_bundled_highd_directions_lanes_and_frames(highd) -> None:
+    tracks, meta, _ = highd
+    direction = tracks["id"].map(meta.set_index("id")["drivingDirection"])
+    assert ((direction == 1) == (tracks["xVelocity"] < 0)).all()
+    assert set(tracks.loc[direction == 1, "laneId"]) == {2, 3, 4}
+    assert set(tracks.loc[direction == 2, "laneId"]) == {6, 7, 8}
+    assert tracks["frame"].min() == 1
+    counts = tracks.groupby("id").size()
+    m = meta.set_index("id")
+    assert (m["numFrames"] == counts).all()
+    assert (m["finalFrame"] - m["initialFrame"] + 1 == m["numFrames"]).all()
+    centre = tracks["x"] + tracks["width"] / 2
+    assert centre.between(0.0, 420.0).all()
+    assert (meta["numLaneChanges"] > 0).mean() >= 0.10
+    speeds = meta.groupby("class")["meanXVelocity"].mean()
+    assert speeds["Truck"] < speeds["Car"]
+
+
+def test_bundled_highd_preceding_is_ahead_in_the_same_lane(highd) -> None:
+    tracks, meta, _ = highd
+    t = tracks[["frame", "id", "x", "laneId", "precedingId", "followingId", "xVelocity"]]
+    pairs = t[t["precedingId"] > 0].merge(
+        t, left_on=["frame", "precedingId"], right_on=["frame", "id"], suffixes=("", "_p")
+    )
+    assert len(pairs) == (t["precedingId"] > 0).sum() > 0
+    assert (pairs["laneId"] == pairs["laneId_p"]).all()
+    ahead = np.sign(pairs["xVelocity"]) * (pairs["x_p"] - pairs["x"])
+    assert (ahead > 0).mean() > 0.99  # top-left x; equal-length boxes are strictly ahead
+    assert (pairs["followingId_p"] == pairs["id"]).all()
+
+
+def test_bundled_ngsim_columns_lanes_and_units(ngsim) -> None:
+    t = ngsim.set_axis(NGSIM_NAMES, axis=1)
+    assert ngsim.shape[1] == 18
+    assert t.notna().all().all()
+    lanes = set(t["Lane_ID"])
+    assert {1, 2, 3, 4, 5, 6, 7, 8} <= lanes
+    assert t["Vehicle_ID"].nunique() >= 800
+    assert set(t["v_Class"]) <= {1, 2, 3}
+    assert 20.0 <= t["v_Vel"].median() <= 100.0  # ft/s, not m/s
+    assert t["v_Length"].median() == pytest.approx(15.0, abs=3.0)  # cars ~ 4.6 m
+    assert t["Local_Y"].between(-5.0, 2105.0).all()
+    counts = t.groupby("Vehicle_ID").size()
+    assert (t.groupby("Vehicle_ID")["Total_Frames"].first() == counts).all()
+    span = t.groupby("Vehicle_ID")["Frame_ID"].agg(lambda f: f.max() - f.min() + 1)
+    assert (span == counts).all()
+    assert ((t["Global_Time"] - t["Global_Time"].min()) == (t["Frame_ID"] - t["Frame_ID"].min()) * 100).all()
+    stopped_or_none = t["Time_Headway"] == 9999.99
+    assert (stopped_or_none | (t["Preceding"] > 0)).all()
+    # the on-ramp lane 7 feeds the auxiliary lane 6: ramp vehicles show both
+    ramp_ids = set(t.loc[t["Lane_ID"] == 7, "Vehicle_ID"])
+    assert len(ramp_ids & set(t.loc[t["Lane_ID"] == 6, "Vehicle_ID"])) >= 0.9 * len(ramp_ids)
+
+
+def test_sample_readme_says_simulated() -> None:
+    text = (SAMPLE / "README.md").read_text()
+    assert "SIMULATED" in text and "SUMO" in text
+    assert "python -m epn_lightning.data.simulate --preset all" in text
+
+
+# --------------------------------------------------------------------------- regeneration
+
+needs_sumo = pytest.mark.skipif(importlib.util.find_spec("sumo") is None, reason="needs the sim extra")
+
+
+@pytest.mark.slow
+@needs_sumo
+def test_regeneration_is_byte_identical_for_a_seed(tmp_path: Path) -> None:
+    from epn_lightning.data.simulate import main
+
+    def run(out: Path, seed: int) -> dict[str, bytes]:
+        for preset in ("highd", "ngsim"):
+            main(["--preset", preset, "--out", str(out), "--seed", str(seed), "--duration", "20", "--quiet"])
+        return {str(p.relative_to(out)): p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()}
+
+    first, second = run(tmp_path / "a", 7), run(tmp_path / "b", 7)
+    assert sorted(first) == [
+        "highd/01_recordingMeta.csv",
+        "highd/01_tracks.csv.gz",
+        "highd/01_tracksMeta.csv",
+        "ngsim/trajectories-sim.txt.gz",
+    ]
+    assert first == second
+    other = run(tmp_path / "c", 8)
+    assert other["ngsim/trajectories-sim.txt.gz"] != first["ngsim/trajectories-sim.txt.gz"]
