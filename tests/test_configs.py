@@ -55,7 +55,12 @@ def test_paper_defaults() -> None:
     cfg = compose_train([])
     pre = cfg.data.preprocess
     assert (pre.history_steps, pre.future_steps, pre.sample_rate_hz) == (15, 25, 5.0)
-    assert (pre.grid.rows, pre.grid.cols, pre.grid.cell_length_ft, pre.grid.cell_width_ft) == (25, 5, 8.0, 7.0)
+    assert (pre.grid.rows, pre.grid.cols, pre.grid.cell_length_ft, pre.grid.cell_width_ft) == (
+        25,
+        5,
+        8.0,
+        7.0,
+    )
     assert cfg.data.batch_size == 64
     assert cfg.model.k == 6 and cfg.model.sigma_t == 1.3 and cfg.model.lr == 1e-3
     assert cfg.model.net.encoder_hidden == 64 and cfg.model.net.decoder_hidden == 128

@@ -7,10 +7,17 @@ from pathlib import Path
 
 import pytest
 
-FAST = ["debug=fast", "data.limit_samples=1500", "trainer.limit_train_batches=3", "trainer.limit_val_batches=2"]
+FAST = [
+    "debug=fast",
+    "data.limit_samples=1500",
+    "trainer.limit_train_batches=3",
+    "trainer.limit_val_batches=2",
+]
 
 
-def run_train(run_dir: Path, cache: Path, *overrides: str, module: str = "epn_lightning.train") -> subprocess.CompletedProcess:
+def run_train(
+    run_dir: Path, cache: Path, *overrides: str, module: str = "epn_lightning.train"
+) -> subprocess.CompletedProcess:
     command = [
         sys.executable,
         "-m",
@@ -46,7 +53,14 @@ def test_train_writes_run_directory(tmp_path: Path, shared_cache_dir: Path) -> N
     ).read_text()
     offline_runs = list((run_dir / "wandb").glob("offline-run-*"))
     assert len(offline_runs) == 1
-    for name in ("rmse.md", "rmse.csv", "ade_fde.md", "ade_fde.csv", "predictions.png", "rmse_over_horizon.png"):
+    for name in (
+        "rmse.md",
+        "rmse.csv",
+        "ade_fde.md",
+        "ade_fde.csv",
+        "predictions.png",
+        "rmse_over_horizon.png",
+    ):
         assert (run_dir / name).stat().st_size > 0, name
 
 
@@ -65,7 +79,18 @@ def test_resume_equals_uninterrupted(tmp_path: Path, shared_cache_dir: Path) -> 
     part = tmp_path / "part"
     run_train(part, shared_cache_dir, *common, "trainer.max_epochs=1", "test_after_fit=false")
     run_train(part, shared_cache_dir, *common, "trainer.max_epochs=2", "ckpt_path=last")
-    assert read_metrics(part) == read_metrics(full)
+    resumed, uninterrupted = read_metrics(part), read_metrics(full)
+    assert_same_metrics(resumed, uninterrupted)
+
+
+def assert_same_metrics(a: dict, b: dict, rel: float = 1e-5) -> None:
+    """Equal protocol, k and sample count; every figure equal to float32 summation precision."""
+    assert (a["protocol"], a["k"], a["samples"]) == (b["protocol"], b["k"], b["samples"])
+    assert a["miss_rate"] == pytest.approx(b["miss_rate"], rel=rel)
+    for quantity in ("rmse", "ade", "fde"):
+        assert a[quantity].keys() == b[quantity].keys()
+        for horizon, value in b[quantity].items():
+            assert a[quantity][horizon] == pytest.approx(value, rel=rel), (quantity, horizon)
 
 
 def test_resume_without_checkpoint_is_a_clear_error(tmp_path: Path, shared_cache_dir: Path) -> None:
@@ -82,8 +107,4 @@ def test_ddp_sim_matches_one_process(tmp_path: Path, shared_cache_dir: Path) -> 
     run_train(one, shared_cache_dir, *common)
     two = tmp_path / "two"
     run_train(two, shared_cache_dir, *common, "trainer=ddp_sim")
-    a, b = read_metrics(one), read_metrics(two)
-    assert a["samples"] == b["samples"]
-    for quantity in ("rmse", "ade", "fde"):
-        for horizon, value in a[quantity].items():
-            assert b[quantity][horizon] == pytest.approx(value, rel=1e-5)
+    assert_same_metrics(read_metrics(two), read_metrics(one))

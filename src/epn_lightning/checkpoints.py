@@ -28,7 +28,9 @@ def read_hyperparameters(path: Path) -> dict[str, Any]:
     return hparams
 
 
-def check_compatible(path: Path, hparams: dict[str, Any], data_shape: dict[str, Any], variant: str | None) -> None:
+def check_compatible(
+    path: Path, hparams: dict[str, Any], data_shape: dict[str, Any], variant: str | None
+) -> None:
     """Raise CheckpointMismatchError naming every setting that differs."""
     problems = [
         f"{key}: checkpoint {hparams.get(key)!r}, data config {data_shape[key]!r}"

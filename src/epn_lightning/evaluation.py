@@ -71,7 +71,9 @@ def write_report_files(payload: dict[str, Any], out_dir: Path, label: str) -> li
         atomic_write_text(out_dir / f"{stem}.csv", csv)
         written += [out_dir / f"{stem}.md", out_dir / f"{stem}.csv"]
     horizons = [float(key.rstrip("s")) for key in payload["rmse"]]
-    plot_rmse_over_horizon(out_dir / "rmse_over_horizon.png", {label: list(payload["rmse"].values())}, horizons)
+    plot_rmse_over_horizon(
+        out_dir / "rmse_over_horizon.png", {label: list(payload["rmse"].values())}, horizons
+    )
     written.append(out_dir / "rmse_over_horizon.png")
     return written
 
@@ -113,4 +115,6 @@ def log_figures_to_wandb(trainer: pl.Trainer, figures: list[Path]) -> None:
 
     for logger in trainer.loggers:
         if isinstance(logger, WandbLogger):
-            logger.log_image(key="test/figures", images=[str(p) for p in figures], caption=[p.stem for p in figures])
+            logger.log_image(
+                key="test/figures", images=[str(p) for p in figures], caption=[p.stem for p in figures]
+            )

@@ -1,7 +1,7 @@
 """`epn-train`: train one model of the EPN family, test it, write metrics.json (Hydra app).
 
-    epn-train data=highd model=epn
-    epn-train --multirun experiment=ablation data=ngsim
+epn-train data=highd model=epn
+epn-train --multirun experiment=ablation data=ngsim
 """
 
 import logging

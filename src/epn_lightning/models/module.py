@@ -244,6 +244,14 @@ class TrajectoryModule(LightningModule):
         metrics.update(pred, batch.fut, probs)
         self.log_dict(metrics, batch_size=batch.batch_size)
 
+    def on_validation_epoch_start(self) -> None:
+        self.val_metrics.reset()
+
+    def on_test_epoch_start(self) -> None:
+        # ddp_spawn pickles the module into shared memory, so every rank's metric states start
+        # as the SAME tensors; reset() gives each process its own before any update.
+        self.test_metrics.reset()
+
     def validation_step(self, batch: TrajectoryBatch, batch_idx: int) -> None:
         self._evaluate("val", batch)
 
