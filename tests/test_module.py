@@ -148,6 +148,7 @@ def test_maneuver_loss_uses_the_true_manoeuvre() -> None:
     model = TrajectoryModule("pcs_lstm")
     batch = small_batch()
     loss, parts = model.compute_loss(batch)
+    batch = model.scaled_batch(batch)  # the loss is computed in the networks' units
     enc = model.encoder(batch)
     lat_logits, lon_logits = model.maneuver.classify(enc)
     ce_lat = -lat_logits.log_softmax(-1)[torch.arange(4), batch.lat_label].mean()

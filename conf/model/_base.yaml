@@ -26,6 +26,9 @@ net:
   dlatent_hidden: [256, 128] # D_latent hidden layers
   dend_hidden: [256, 128]    # D_end (endpoint correction) hidden layers
   leaky_slope: 0.1        # LeakyReLU negative slope
+  position_scale_m: 10.0  # networks see positions / 10 m, predictions are scaled back to metres
+  speed_scale_mps: 10.0   # networks see speeds / 10 m/s
+  accel_scale_mps2: 1.0   # networks see accelerations / 1 m/s^2
   lateral_classes: 3      # manoeuvre head: keep, left, right
   longitudinal_classes: 2 # manoeuvre head: normal, braking
 k: 6                  # endpoint samples per target at validation / test (paper: k = 6)

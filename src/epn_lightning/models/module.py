@@ -37,6 +37,7 @@ from epn_lightning.models.correction import EndpointCorrection
 from epn_lightning.models.cvae import EndpointCVAE, kl_to_standard_normal
 from epn_lightning.models.decoders import ManeuverDecoder, TrajectoryDecoder
 from epn_lightning.models.encoder import FeatureFusionEncoder
+from epn_lightning.models.scaling import scale_batch
 from epn_lightning.models.variants import NetConfig, get_variant
 
 SHAPE_HPARAMS: tuple[str, ...] = ("history_steps", "future_steps", "sample_rate_hz", "grid_rows", "grid_cols")
@@ -185,9 +186,18 @@ class TrajectoryModule(LightningModule):
         )
         return out
 
+    def scaled_batch(self, batch: TrajectoryBatch) -> TrajectoryBatch:
+        """The batch in the networks' units (models/scaling.py)."""
+        net = self.net_config
+        return scale_batch(batch, net.position_scale_m, net.speed_scale_mps, net.accel_scale_mps2)
+
     def forward(self, batch: TrajectoryBatch) -> tuple[Tensor, Tensor | None]:
-        """Inference: pred (B, K, T_f, 2) and probs (B, K) or None (EPN samples, constant velocity)."""
+        """Inference: pred (B, K, T_f, 2) in metres and probs (B, K) or None (EPN, constant velocity)."""
         self._check_batch(batch)
+        pred, probs = self._forward_scaled(self.scaled_batch(batch))
+        return pred * self.net_config.position_scale_m, probs
+
+    def _forward_scaled(self, batch: TrajectoryBatch) -> tuple[Tensor, Tensor | None]:
         if self.baseline is not None:
             return self.baseline(batch.hist), None
         enc = self.encoder(batch)  # (B, E)
@@ -197,8 +207,9 @@ class TrajectoryModule(LightningModule):
         return self.endpoint_outputs(enc)["pred"], None
 
     def compute_loss(self, batch: TrajectoryBatch) -> tuple[Tensor, dict[str, Tensor]]:
-        """Training objective of the variant: (total loss, named parts)."""
+        """Training objective of the variant, in scaled units: (total loss, named parts)."""
         self._check_batch(batch)
+        batch = self.scaled_batch(batch)
         if self.baseline is not None:
             traj = F.mse_loss(self.baseline(batch.hist)[:, 0], batch.fut)
             return traj, {"traj_mse": traj}

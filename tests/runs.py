@@ -1,0 +1,62 @@
+"""Helpers shared by the end-to-end tests: run the Hydra entry points as real subprocesses."""
+
+import json
+import struct
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+FAST = [
+    "debug=fast",
+    "data.limit_samples=1500",
+    "trainer.limit_train_batches=3",
+    "trainer.limit_val_batches=2",
+]
+
+
+def run_train(
+    run_dir: Path, cache: Path, *overrides: str, module: str = "epn_lightning.train"
+) -> subprocess.CompletedProcess:
+    command = [
+        sys.executable,
+        "-m",
+        module,
+        f"hydra.run.dir={run_dir}",
+        f"paths.cache_dir={cache}",
+        f"paths.log_dir={run_dir.parent}",
+        *overrides,
+    ]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    if result.returncode != 0:
+        raise AssertionError(f"{' '.join(command)} failed:\n{result.stdout[-3000:]}\n{result.stderr[-6000:]}")
+    return result
+
+
+def read_metrics(run_dir: Path) -> dict:
+    return json.loads((run_dir / "metrics.json").read_text())
+
+
+def assert_same_metrics(a: dict, b: dict, rel: float = 1e-5) -> None:
+    """Equal protocol, k and sample count; every figure equal to float32 summation precision."""
+    assert (a["protocol"], a["k"], a["samples"]) == (b["protocol"], b["k"], b["samples"])
+    assert a["miss_rate"] == pytest.approx(b["miss_rate"], rel=rel)
+    for quantity in ("rmse", "ade", "fde"):
+        assert a[quantity].keys() == b[quantity].keys()
+        for horizon, value in b[quantity].items():
+            assert a[quantity][horizon] == pytest.approx(value, rel=rel), (quantity, horizon)
+
+
+def test_resume_without_checkpoint_is_a_clear_error(tmp_path: Path, shared_cache_dir: Path) -> None:
+    with pytest.raises(AssertionError, match="ckpt_path=last: no .*last.ckpt"):
+        run_train(tmp_path / "none", shared_cache_dir, *FAST, "logger=csv", "ckpt_path=last")
+    assert "ckpt_path=last" in (tmp_path / "none" / "error.txt").read_text()
+
+
+def png_size(path: Path) -> tuple[int, int]:
+    header = path.read_bytes()[:24]
+    assert header[:8] == PNG_SIGNATURE, f"{path} is not a PNG"
+    return struct.unpack(">II", header[16:24])

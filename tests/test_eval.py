@@ -1,0 +1,90 @@
+"""`epn-eval` on a checkpoint from a short training run, and checkpoint mismatch errors."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from epn_lightning.checkpoints import CheckpointMismatchError, check_compatible, read_hyperparameters
+from epn_lightning.report.figures import PREDICTIONS_SIZE_PX, RMSE_SIZE_PX
+from tests.runs import FAST, png_size, run_train
+
+
+@pytest.fixture(scope="module")
+def trained_checkpoint(tmp_path_factory: pytest.TempPathFactory, shared_cache_dir: Path) -> Path:
+    run_dir = tmp_path_factory.mktemp("train") / "pcs"
+    run_train(run_dir, shared_cache_dir, *FAST, "logger=csv", "model=pcs_lstm_vam", "test_after_fit=false")
+    return run_dir / "checkpoints" / "last.ckpt"
+
+
+def run_eval(run_dir: Path, cache: Path, *overrides: str) -> subprocess.CompletedProcess:
+    command = [
+        sys.executable,
+        "-m",
+        "epn_lightning.evaluate",
+        f"hydra.run.dir={run_dir}",
+        f"paths.cache_dir={cache}",
+        "data.limit_samples=1500",
+        "trainer.limit_test_batches=4",
+        *overrides,
+    ]
+    return subprocess.run(command, capture_output=True, text=True, timeout=600)
+
+
+def test_eval_writes_every_output(tmp_path: Path, shared_cache_dir: Path, trained_checkpoint: Path) -> None:
+    out = tmp_path / "eval"
+    result = run_eval(out, shared_cache_dir, f"ckpt_path={trained_checkpoint}")
+    assert result.returncode == 0, result.stderr[-4000:]
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["model"] == "pcs_lstm_vam" and metrics["k"] == 6
+    assert metrics["protocol"] == "best-of-6 (min ADE)" and metrics["dataset"] == "highd"
+    assert metrics["samples"] == 4 * 64
+    rmse_md = (out / "rmse.md").read_text()
+    for horizon in ("1s", "2s", "3s", "4s", "5s"):
+        assert f"{metrics['rmse'][horizon]:.2f}" in rmse_md
+        ade_fde = f"{metrics['ade'][horizon]:.2f}/{metrics['fde'][horizon]:.2f}"
+        assert ade_fde in (out / "ade_fde.md").read_text()
+    assert (out / "rmse.csv").read_text().count("\n") >= 6
+    assert png_size(out / "predictions.png") == PREDICTIONS_SIZE_PX
+    assert png_size(out / "rmse_over_horizon.png") == RMSE_SIZE_PX
+
+
+def test_eval_rejects_other_data_shape(
+    tmp_path: Path, shared_cache_dir: Path, trained_checkpoint: Path
+) -> None:
+    result = run_eval(
+        tmp_path / "bad",
+        shared_cache_dir,
+        f"ckpt_path={trained_checkpoint}",
+        "data.preprocess.future_steps=20",
+    )
+    assert result.returncode != 0
+    assert (
+        "does not match the requested configuration: future_steps: checkpoint 25, data config 20"
+        in result.stderr
+    )
+
+
+def test_eval_rejects_other_variant(trained_checkpoint: Path) -> None:
+    hparams = read_hyperparameters(trained_checkpoint)
+    shape = {
+        k: hparams[k] for k in ("history_steps", "future_steps", "sample_rate_hz", "grid_rows", "grid_cols")
+    }
+    check_compatible(trained_checkpoint, hparams, shape, "pcs_lstm_vam")
+    with pytest.raises(CheckpointMismatchError, match="variant: checkpoint 'pcs_lstm_vam', requested 'epn'"):
+        check_compatible(trained_checkpoint, hparams, shape, "epn")
+    with pytest.raises(CheckpointMismatchError, match="grid_rows: checkpoint 25, data config 13"):
+        check_compatible(trained_checkpoint, hparams, {**shape, "grid_rows": 13}, None)
+
+
+def test_foreign_checkpoint_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "other.ckpt"
+    torch.save({"state_dict": {"w": torch.zeros(2)}}, path)
+    with pytest.raises(CheckpointMismatchError, match="no epn-lightning hyperparameters"):
+        read_hyperparameters(path)
+    (tmp_path / "garbage.ckpt").write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointMismatchError, match="not a loadable epn-lightning checkpoint"):
+        read_hyperparameters(tmp_path / "garbage.ckpt")
