@@ -128,8 +128,8 @@ PRESETS: dict[str, Preset] = {
         "highd",
         0.04,
         60.0,
-        600.0,
-        (Demand(0.0, 1e9, {"east": 1900.0, "west": 1700.0}),),
+        270.0,
+        (Demand(0.0, 1e9, {"east": 4400.0, "west": 4000.0}),),  # busy: ~1400 veh/h/lane
         "highd",
     ),
     "ngsim": Preset("ngsim", "ngsim", 0.1, 120.0, 600.0, _ngsim_demand(720.0, 1.0), "ngsim"),

@@ -11,18 +11,11 @@ from typing import Any, Final, Literal
 
 from epn_lightning import units
 from epn_lightning.metrics.displacement import horizon_key
+from epn_lightning.models.variants import VARIANTS as MODEL_VARIANTS
 from epn_lightning.report.metrics_json import QUANTITIES
 
-VARIANTS: Final[tuple[tuple[str, str], ...]] = (
-    ("pcs_lstm", "PCS-LSTM"),
-    ("pcs_lstm_v", "PCS-LSTM (V)"),
-    ("pcs_lstm_va", "PCS-LSTM (V+A)"),
-    ("pcs_lstm_vam", "PCS-LSTM (V+A+M)"),
-    ("epn_r", "EPN (R)"),
-    ("epn", "EPN"),
-    ("constant_velocity", "constant velocity"),
-    ("cs_lstm", "CS-LSTM"),
-    ("epn_no_plan", "EPN (no plan)"),
+VARIANTS: Final[tuple[tuple[str, str], ...]] = tuple(
+    (key, spec.label) for key, spec in MODEL_VARIANTS.items()
 )
 """Table 4 rows in paper order (ablation variants, then baselines): config key -> label."""
 

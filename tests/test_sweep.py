@@ -1,0 +1,101 @@
+"""A real `epn-train --multirun experiment=ablation` sweep with tiny limits, and its tables."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from epn_lightning.models.variants import VARIANTS
+from epn_lightning.report.metrics_json import read_metrics_json
+from tests.runs import png_size
+
+TINY = [
+    "debug=fast",
+    "data.limit_samples=400",
+    "trainer.limit_train_batches=2",
+    "trainer.limit_val_batches=1",
+    "trainer.limit_test_batches=2",
+]
+
+
+def run_sweep(sweep_dir: Path, cache: Path, *overrides: str) -> subprocess.CompletedProcess:
+    command = [
+        sys.executable,
+        "-m",
+        "epn_lightning.train",
+        "--multirun",
+        "experiment=ablation",
+        f"hydra.sweep.dir={sweep_dir}",
+        f"paths.cache_dir={cache}",
+        f"paths.log_dir={sweep_dir.parent}",
+        *TINY,
+        *overrides,
+    ]
+    return subprocess.run(command, capture_output=True, text=True, timeout=900)
+
+
+def table_rows(markdown: str) -> dict[str, list[str]]:
+    """First cell (variant label) -> the other cells, for the data rows of a Markdown table."""
+    rows = {}
+    for line in markdown.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if line.startswith("|") and cells[0] not in ("", "Methods", "Method") and not set(cells[0]) <= {"-", ":"}:
+            rows[cells[0]] = cells[1:]
+    return rows
+
+
+@pytest.fixture(scope="module")
+def sweep(tmp_path_factory: pytest.TempPathFactory, shared_cache_dir: Path) -> Path:
+    sweep_dir = tmp_path_factory.mktemp("sweep") / "ablation"
+    result = run_sweep(sweep_dir, shared_cache_dir, "logger=default")
+    assert result.returncode == 0, result.stderr[-6000:]
+    return sweep_dir
+
+
+def test_sweep_runs_every_variant_with_its_own_wandb_run(sweep: Path) -> None:
+    jobs = sorted(p for p in sweep.iterdir() if (p / ".hydra").is_dir())
+    assert [job.name.split("_", 1)[1] for job in jobs] == list(VARIANTS)
+    run_ids = set()
+    for job in jobs:
+        offline = list((job / "wandb").glob("offline-run-*"))
+        assert len(offline) == 1, job
+        run_ids.add(offline[0].name.rsplit("-", 1)[1])
+    assert len(run_ids) == len(jobs)
+
+
+def test_table4_matches_every_job(sweep: Path) -> None:
+    rows = table_rows((sweep / "table4.md").read_text())
+    for job in (p for p in sweep.iterdir() if (p / "metrics.json").is_file()):
+        metrics = read_metrics_json(job / "metrics.json")
+        cells = rows[VARIANTS[metrics["model"]].label]
+        for index, horizon in enumerate(("1s", "2s", "3s", "4s", "5s")):
+            expected = "/".join(f"{metrics[q][horizon]:.2f}" for q in ("rmse", "ade", "fde"))
+            assert cells[index].replace("**", "") == expected, (metrics["model"], horizon)
+        assert metrics["protocol"] in cells[5]
+    assert len(rows) == len(VARIANTS)
+    assert "RMSE" in (sweep / "table1.md").read_text()
+    assert png_size(sweep / "rmse_over_horizon.png")[0] > 0
+
+
+@pytest.mark.slow
+def test_failed_job_is_a_failed_row(tmp_path: Path, shared_cache_dir: Path) -> None:
+    """A job that crashes shows as FAILED in table4.md; the sweep still exits non-zero."""
+    sweep_dir = tmp_path / "broken"
+    result = run_sweep(
+        sweep_dir, shared_cache_dir, "logger=csv", "hydra.sweeper.params.model=constant_velocity,epn", "model.lr=-1"
+    )
+    assert result.returncode != 0
+    rows = table_rows((sweep_dir / "table4.md").read_text())
+    assert "FAILED" in " ".join(rows["EPN"])
+    assert "FAILED" not in " ".join(rows["Constant velocity"])
+
+
+@pytest.mark.slow
+def test_ddp_sim_inside_a_sweep(tmp_path: Path, shared_cache_dir: Path) -> None:
+    sweep_dir = tmp_path / "ddp"
+    overrides = ("logger=csv", "trainer=ddp_sim", "hydra.sweeper.params.model=constant_velocity,pcs_lstm")
+    result = run_sweep(sweep_dir, shared_cache_dir, *overrides)
+    assert result.returncode == 0, result.stderr[-6000:]
+    rows = table_rows((sweep_dir / "table4.md").read_text())
+    assert {"Constant velocity", "PCS-LSTM"} <= set(rows)
