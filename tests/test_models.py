@@ -1,7 +1,6 @@
 """Component tests of the model building blocks (shapes, hand-computed values, masking)."""
 
 import math
-from collections.abc import Iterator
 
 import pytest
 import torch
@@ -29,16 +28,6 @@ from epn_lightning.models import (
 )
 
 LANE_GRID = GridConfig(kind="lane", rows=13, cols=3)
-
-
-@pytest.fixture(autouse=True)
-def _seed_and_one_thread() -> Iterator[None]:
-    """Fixed seed; one intra-op thread (tiny tensors: more threads only oversubscribe the CPU)."""
-    torch.manual_seed(0)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
 
 
 def test_scatter_places_features_in_their_cells() -> None:

@@ -1,6 +1,5 @@
 """TrajectoryModule: variants, losses, sampling, Lightning loops, checkpoints and the model configs."""
 
-from collections.abc import Iterator
 from pathlib import Path
 
 import lightning as L
@@ -17,16 +16,6 @@ from epn_lightning.data.config import GridConfig
 from epn_lightning.models import VARIANTS, TrajectoryModule
 
 CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
-
-
-@pytest.fixture(autouse=True)
-def _seed_and_one_thread() -> Iterator[None]:
-    """Fixed seed; one intra-op thread (tiny tensors: more threads only oversubscribe the CPU)."""
-    torch.manual_seed(0)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
 
 
 def small_batch(seed: int = 0, grid: GridConfig | None = None, speed_scale: float = 1.0) -> TrajectoryBatch:

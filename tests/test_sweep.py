@@ -40,7 +40,11 @@ def table_rows(markdown: str) -> dict[str, list[str]]:
     rows = {}
     for line in markdown.splitlines():
         cells = [c.strip() for c in line.strip().strip("|").split("|")]
-        if line.startswith("|") and cells[0] not in ("", "Methods", "Method") and not set(cells[0]) <= {"-", ":"}:
+        if (
+            line.startswith("|")
+            and cells[0] not in ("", "Methods", "Method")
+            and not set(cells[0]) <= {"-", ":"}
+        ):
             rows[cells[0]] = cells[1:]
     return rows
 
@@ -83,7 +87,11 @@ def test_failed_job_is_a_failed_row(tmp_path: Path, shared_cache_dir: Path) -> N
     """A job that crashes shows as FAILED in table4.md; the sweep still exits non-zero."""
     sweep_dir = tmp_path / "broken"
     result = run_sweep(
-        sweep_dir, shared_cache_dir, "logger=csv", "hydra.sweeper.params.model=constant_velocity,epn", "model.lr=-1"
+        sweep_dir,
+        shared_cache_dir,
+        "logger=csv",
+        "hydra.sweeper.params.model=constant_velocity,epn",
+        "model.lr=-1",
     )
     assert result.returncode != 0
     rows = table_rows((sweep_dir / "table4.md").read_text())
