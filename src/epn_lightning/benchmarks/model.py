@@ -8,6 +8,8 @@ ego one of them); tests use it too.
 import resource
 import statistics
 import time
+from collections.abc import Callable
+from functools import partial
 from typing import Any
 
 import torch
@@ -123,6 +125,23 @@ def _peak_memory_mb(device: torch.device) -> tuple[float, str]:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, "process maxrss (getrusage)"
 
 
+def _timed(
+    work: Callable[[], object], dev: torch.device, warmup: int, repeats: int, calls: int = 1
+) -> list[float]:
+    """Wall seconds of `calls` calls of `work`, once per repeat, after `warmup` untimed calls."""
+    for _ in range(warmup):
+        work()
+    seconds = []
+    for _ in range(repeats):
+        _sync(dev)
+        start = time.perf_counter()
+        for _ in range(calls):
+            work()
+        _sync(dev)
+        seconds.append(time.perf_counter() - start)
+    return seconds
+
+
 def _module(variant: str, k: int, device: torch.device, grid: GridConfig) -> TrajectoryModule:
     return TrajectoryModule(variant, grid_rows=grid.rows, grid_cols=grid.cols, k=k).to(device)
 
@@ -153,16 +172,7 @@ def run_train_benchmark(
         loss.backward()
         optimizer.step()
 
-    for _ in range(warmup):
-        step()
-    rates = []
-    for _ in range(repeats):
-        _sync(dev)
-        start = time.perf_counter()
-        for _ in range(steps):
-            step()
-        _sync(dev)
-        rates.append(steps * batch_size / (time.perf_counter() - start))
+    rates = [steps * batch_size / seconds for seconds in _timed(step, dev, warmup, repeats, steps)]
     return {
         "variant": variant,
         "device": str(dev),
@@ -196,15 +206,7 @@ def run_infer_benchmark(
     with torch.no_grad():
         for size in batch_sizes:
             batch = synthetic_batch(size, neighbours_per_sample, grid=grid, seed=seed).to(dev)
-            for _ in range(warmup):
-                model(batch)
-            times = []
-            for _ in range(iterations):
-                _sync(dev)
-                start = time.perf_counter()
-                model(batch)
-                _sync(dev)
-                times.append((time.perf_counter() - start) * 1e3)
+            times = [s * 1e3 for s in _timed(partial(model, batch), dev, warmup, iterations)]
             q = torch.tensor(times).quantile(torch.tensor([0.5, 0.95])).tolist()
             latency[f"batch_{size}"] = {"p50_ms": q[0], "p95_ms": q[1]}
     peak, how = _peak_memory_mb(dev)
