@@ -86,9 +86,10 @@ _TRUCK_PARAMS = {
     "tau": "1.2",
 }
 
+_HIGHD_CAR = {**_CAR_PARAMS, "lcSpeedGain": "4.0"}  # overtake eagerly in busy traffic
 HIGHD_TYPES: tuple[VehicleType, ...] = (
     *(
-        VehicleType(f"car{i}", 2, length, width, 0.83 / 4, 50.0, "normc(0.92,0.11,0.65,1.3)", _CAR_PARAMS)
+        VehicleType(f"car{i}", 2, length, width, 0.83 / 4, 50.0, "normc(0.92,0.11,0.65,1.3)", _HIGHD_CAR)
         for i, (length, width) in enumerate([(4.2, 1.8), (4.6, 1.85), (4.9, 1.95), (5.3, 2.0)])
     ),
     *(
