@@ -65,7 +65,7 @@ class TrajectoryModule(LightningModule):
         net: Mapping[str, Any] | None = None,
         k: int = 6,
         sigma_t: float = 1.3,
-        kl_weight: float = 1.0,
+        kl_weight: float = 0.01,
         lr: float = 1e-3,
         selection: str = "ade",
         switches: Mapping[str, Any] | None = None,
