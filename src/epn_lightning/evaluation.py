@@ -104,17 +104,26 @@ def evaluate_on_test(
     examples = prediction_examples(model, datamodule.test_dataloader())
     if examples:
         plot_predictions(figure, examples)
-    log_figures_to_wandb(trainer, [p for p in (figure, out_dir / "rmse_over_horizon.png") if p.exists()])
+    log_to_wandb(trainer, payload, [p for p in (figure, out_dir / "rmse_over_horizon.png") if p.exists()])
     log.info("test metrics written to %s", out_dir)
     return payload
 
 
-def log_figures_to_wandb(trainer: pl.Trainer, figures: list[Path]) -> None:
-    """Log PNGs as wandb images and the metrics as the run summary, from rank zero only."""
+def summary_values(payload: dict[str, Any]) -> dict[str, Any]:
+    """metrics.json flattened for a wandb summary: test/rmse_5s, ..., test/protocol."""
+    flat: dict[str, Any] = {f"test/{key}": payload[key] for key in ("protocol", "k", "miss_rate", "samples")}
+    for quantity in ("rmse", "ade", "fde"):
+        flat.update({f"test/{quantity}_{h}": value for h, value in payload[quantity].items()})
+    return flat
+
+
+def log_to_wandb(trainer: pl.Trainer, payload: dict[str, Any], figures: list[Path]) -> None:
+    """Prediction figures as wandb images and the test metrics as the run summary (rank zero)."""
     from lightning.pytorch.loggers import WandbLogger
 
     for logger in trainer.loggers:
         if isinstance(logger, WandbLogger):
-            logger.log_image(
-                key="test/figures", images=[str(p) for p in figures], caption=[p.stem for p in figures]
-            )
+            logger.experiment.summary.update(summary_values(payload))
+            if figures:
+                captions = [p.stem for p in figures]
+                logger.log_image(key="test/figures", images=[str(p) for p in figures], caption=captions)
