@@ -142,7 +142,7 @@ def test_maneuver_loss_uses_the_true_manoeuvre() -> None:
     lat_logits, lon_logits = model.maneuver.classify(enc)
     ce_lat = -lat_logits.log_softmax(-1)[torch.arange(4), batch.lat_label].mean()
     ce_lon = -lon_logits.log_softmax(-1)[torch.arange(4), batch.lon_label].mean()
-    all_modes = model.maneuver.decode_all(enc)  # (4, 6, 25, 2)
+    all_modes = model.maneuver.decode_all(enc) + model.trajectory_prior(batch)  # (4, 6, 25, 2)
     teacher = all_modes[torch.arange(4), batch.lat_label * 2 + batch.lon_label]
     mse = (teacher - batch.fut).square().mean()
     assert torch.allclose(parts["lat_ce"], ce_lat) and torch.allclose(parts["lon_ce"], ce_lon)
@@ -261,3 +261,21 @@ def test_model_configs_compose_and_instantiate() -> None:
         model = instantiate(cfg.model)
         assert isinstance(model, TrajectoryModule) and model.variant == name
         assert model.hparams.grid_rows == 13 and model.hparams.net["encoder_hidden"] == 64
+
+
+@pytest.mark.parametrize("variant", ["epn", "pcs_lstm_va"])
+def test_cv_residual_decodes_deviations_from_constant_velocity(variant: str) -> None:
+    """With a zero decoder output layer, every mode is exactly the constant-velocity trajectory."""
+    model = TrajectoryModule(variant).eval()
+    decoder = model.decoder if model.decoder is not None else model.maneuver
+    output_layers = [m for m in decoder.modules() if isinstance(m, torch.nn.Linear) and m.out_features == 2]
+    for layer in output_layers:
+        torch.nn.init.zeros_(layer.weight)
+        torch.nn.init.zeros_(layer.bias)
+    batch = small_batch()
+    pred, _ = model(batch)  # (B, K, T, 2)
+    step = batch.hist[:, -1] - batch.hist[:, -2]  # (B, 2)
+    expected = step[:, None, :] * torch.arange(1, 26, dtype=torch.float32)[None, :, None]  # (B, T, 2)
+    assert torch.allclose(pred, expected[:, None].expand_as(pred), atol=1e-4)
+    plain = TrajectoryModule(variant, net={"cv_residual": False})
+    assert plain.cv_prior is None and model.cv_prior is not None

@@ -26,6 +26,8 @@ net:
   dlatent_hidden: [256, 128] # D_latent hidden layers
   dend_hidden: [256, 128]    # D_end (endpoint correction) hidden layers
   leaky_slope: 0.1        # LeakyReLU negative slope
+  cv_residual: true       # decoded displacements are added to a constant-velocity extrapolation of the
+                          # last observed step (ours); false = plain displacements (paper eqs. 27-28)
   position_scale_m: 10.0  # networks see positions / 10 m, predictions are scaled back to metres
   speed_scale_mps: 10.0   # networks see speeds / 10 m/s
   accel_scale_mps2: 1.0   # networks see accelerations / 1 m/s^2

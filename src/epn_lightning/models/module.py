@@ -100,11 +100,14 @@ class TrajectoryModule(LightningModule):
     def _build(self, spec: Any, net: NetConfig) -> None:
         hp = self.hparams
         self.encoder = self.cvae = self.correction = self.decoder = self.maneuver = self.baseline = None
+        self.cv_prior = None
         if spec.head == "constant_velocity":
             self.baseline = ConstantVelocity(hp.future_steps)
             self.automatic_optimization = False
             self.num_modes = 1
             return
+        if net.cv_residual:
+            self.cv_prior = ConstantVelocity(hp.future_steps)
         self.encoder = FeatureFusionEncoder(
             hp.grid_rows, hp.grid_cols, net, spec.use_speed, spec.use_accel, spec.use_plan
         )
@@ -157,12 +160,14 @@ class TrajectoryModule(LightningModule):
     # ---- network passes -------------------------------------------------------------------
 
     def endpoint_outputs(
-        self, enc: Tensor, goal: Tensor | None = None, k: int | None = None
+        self, enc: Tensor, goal: Tensor | None = None, k: int | None = None, prior: Tensor | None = None
     ) -> dict[str, Tensor]:
         """CVAE endpoints, correction and decoding.
 
         goal (B, 2) given: one posterior sample (K = 1) plus mu, logvar (B, L); goal None: K = k
         prior samples with std sigma_T. Returns z (B, K, L), g_bar and g_hat (B, K, 2), pred (B, K, T, 2).
+        `prior` (B, 1, T, 2), if given, is added to the decoded trajectory and its last point to
+        D_latent's endpoint, so both networks learn deviations from it (net.cv_residual).
         """
         out: dict[str, Tensor] = {}
         b, e = enc.shape
@@ -174,6 +179,8 @@ class TrajectoryModule(LightningModule):
         n_modes = z.shape[1]
         enc_k = enc.unsqueeze(1).expand(b, n_modes, e).reshape(b * n_modes, e)  # (B*K, E)
         g_bar = self.cvae.decode(enc_k, z.reshape(b * n_modes, -1))  # (B*K, 2)
+        if prior is not None:
+            g_bar = g_bar + prior[:, :, -1].expand(b, n_modes, 2).reshape(b * n_modes, 2)
         g_hat = g_bar
         if self.correction is not None:
             g_hat = g_bar + self.correction(enc_k, self.cvae.encode_endpoint(g_bar))  # (B*K, 2)
@@ -182,7 +189,7 @@ class TrajectoryModule(LightningModule):
             z=z,
             g_bar=g_bar.view(b, n_modes, 2),
             g_hat=g_hat.view(b, n_modes, 2),
-            pred=traj.view(b, n_modes, -1, 2),
+            pred=traj.view(b, n_modes, -1, 2) + (0.0 if prior is None else prior),
         )
         return out
 
@@ -201,10 +208,18 @@ class TrajectoryModule(LightningModule):
         if self.baseline is not None:
             return self.baseline(batch.hist), None
         enc = self.encoder(batch)  # (B, E)
+        prior = self.trajectory_prior(batch)  # (B, 1, T, 2)
         if self.maneuver is not None:
             lat_logits, lon_logits = self.maneuver.classify(enc)
-            return self.maneuver.decode_all(enc), self.maneuver.mode_probs(lat_logits, lon_logits)
-        return self.endpoint_outputs(enc)["pred"], None
+            return self.maneuver.decode_all(enc) + prior, self.maneuver.mode_probs(lat_logits, lon_logits)
+        return self.endpoint_outputs(enc, prior=prior)["pred"], None
+
+    def trajectory_prior(self, batch: TrajectoryBatch) -> Tensor:
+        """What decoded trajectories are added to (B, 1, T, 2): the constant-velocity extrapolation
+        when `net.cv_residual` (decoders then learn the deviation from it), else zeros (paper form)."""
+        if self.cv_prior is not None:
+            return self.cv_prior(batch.hist)
+        return batch.fut.new_zeros(batch.batch_size, 1, *batch.fut.shape[1:])
 
     def compute_loss(self, batch: TrajectoryBatch) -> tuple[Tensor, dict[str, Tensor]]:
         """Training objective of the variant, in scaled units: (total loss, named parts)."""
@@ -214,9 +229,10 @@ class TrajectoryModule(LightningModule):
             traj = F.mse_loss(self.baseline(batch.hist)[:, 0], batch.fut)
             return traj, {"traj_mse": traj}
         enc = self.encoder(batch)  # (B, E)
+        prior = self.trajectory_prior(batch)  # (B, 1, T, 2)
         if self.maneuver is not None:
             lat_logits, lon_logits = self.maneuver.classify(enc)
-            pred = self.maneuver.decode(enc, batch.lat_label, batch.lon_label)  # (B, T, 2)
+            pred = self.maneuver.decode(enc, batch.lat_label, batch.lon_label) + prior[:, 0]  # (B, T, 2)
             parts = {
                 "traj_mse": F.mse_loss(pred, batch.fut),
                 "lat_ce": F.cross_entropy(lat_logits, batch.lat_label),
@@ -224,7 +240,7 @@ class TrajectoryModule(LightningModule):
             }
             return parts["traj_mse"] + parts["lat_ce"] + parts["lon_ce"], parts
         goal = batch.fut[:, -1]  # (B, 2) true endpoint G
-        out = self.endpoint_outputs(enc, goal)
+        out = self.endpoint_outputs(enc, goal, prior=prior)
         parts = {
             "traj_mse": F.mse_loss(out["pred"][:, 0], batch.fut),
             "end_mse": F.mse_loss(out["g_hat"][:, 0], goal),

@@ -81,6 +81,7 @@ class NetConfig:
     dlatent_hidden: tuple[int, ...] = (256, 128)  # D_latent hidden layers
     dend_hidden: tuple[int, ...] = (256, 128)  # D_end hidden layers
     leaky_slope: float = 0.1  # LeakyReLU slope (CS-LSTM)
+    cv_residual: bool = True  # decoders predict the deviation from constant velocity (False: paper form)
     position_scale_m: float = 10.0  # networks see positions / this (see models/scaling.py)
     speed_scale_mps: float = 10.0  # ... speeds / this
     accel_scale_mps2: float = 1.0  # ... accelerations / this
