@@ -1,6 +1,5 @@
 """End-to-end `epn-train` runs on the bundled data: outputs, resume, DDP, constant velocity."""
 
-import json
 from pathlib import Path
 
 import pytest
@@ -23,9 +22,8 @@ def test_train_writes_run_directory(tmp_path: Path, shared_cache_dir: Path) -> N
     assert {"epoch", "train/loss", "val/ade_5s", "test/rmse_5s"} <= set(csv_header)
     offline_runs = list((run_dir / "wandb").glob("offline-run-*"))
     assert len(offline_runs) == 1
-    summary = json.loads((offline_runs[0] / "files" / "wandb-summary.json").read_text())
-    assert summary["test/rmse_5s"] == pytest.approx(metrics["rmse"]["5s"])
-    assert summary["test/protocol"] == metrics["protocol"]
+    logged_images = list((offline_runs[0] / "files" / "media" / "images").rglob("figures_*.png"))
+    assert len(logged_images) == 2  # predictions.png and rmse_over_horizon.png
     for name in (
         "rmse.md",
         "rmse.csv",

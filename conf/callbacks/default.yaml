@@ -11,6 +11,6 @@ model_checkpoint:
 progress_bar:
   _target_: lightning.pytorch.callbacks.TQDMProgressBar
   refresh_rate: 20
-epoch_seed:
-  _target_: epn_lightning.callbacks.EpochSeed
+batch_seed:
+  _target_: epn_lightning.callbacks.BatchSeed
   seed: ${seed}

@@ -1,19 +1,21 @@
 """Lightning callbacks of the project."""
 
 import random
+from typing import Any
 
 import lightning.pytorch as pl
 import numpy as np
 import torch
 
 
-class EpochSeed(pl.Callback):
-    """Reseed every RNG at the start of each training, validation and test epoch.
+class BatchSeed(pl.Callback):
+    """Reseed every RNG before each training, validation and test batch.
 
-    The seed is a function of (seed, epoch, stage, rank). Lightning checkpoints do not carry
-    RNG states, so without this a run resumed from `last.ckpt` would draw different CVAE noise
-    than an uninterrupted run; it also makes evaluation draw the same k latent samples however
-    much randomness ran before it.
+    The seed is a function of (seed, stage, epoch, batch index, rank) only. Lightning
+    checkpoints do not carry RNG states, and a resumed run draws from the global RNG in other
+    places than an uninterrupted one (e.g. when dataloader iterators are created); reseeding per
+    batch makes the CVAE noise of every batch, and the k latent samples of every evaluation, the
+    same whatever ran before.
     """
 
     STAGES = ("train", "val", "test")
@@ -21,20 +23,40 @@ class EpochSeed(pl.Callback):
     def __init__(self, seed: int) -> None:
         self.seed = int(seed)
 
-    def epoch_seed(self, epoch: int, stage: str, rank: int) -> int:
-        return (self.seed * 1_000_003 + epoch * 7_919 + self.STAGES.index(stage) * 101 + rank) % (2**31 - 1)
+    def batch_seed(self, stage: str, epoch: int, batch_idx: int, rank: int) -> int:
+        parts = (self.seed, self.STAGES.index(stage), epoch, batch_idx, rank)
+        value = 0
+        for part in parts:
+            value = (value * 1_000_003 + part) % (2**31 - 1)
+        return value
 
-    def reseed(self, trainer: pl.Trainer, stage: str) -> None:
-        value = self.epoch_seed(trainer.current_epoch, stage, trainer.global_rank)
+    def reseed(self, trainer: pl.Trainer, stage: str, batch_idx: int) -> None:
+        value = self.batch_seed(stage, trainer.current_epoch, batch_idx, trainer.global_rank)
         random.seed(value)
         np.random.seed(value)
         torch.manual_seed(value)
 
-    def on_train_epoch_start(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
-        self.reseed(trainer, "train")
+    def on_train_batch_start(
+        self, trainer: pl.Trainer, pl_module: pl.LightningModule, batch: Any, batch_idx: int
+    ) -> None:
+        self.reseed(trainer, "train", batch_idx)
 
-    def on_validation_epoch_start(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
-        self.reseed(trainer, "val")
+    def on_validation_batch_start(
+        self,
+        trainer: pl.Trainer,
+        pl_module: pl.LightningModule,
+        batch: Any,
+        batch_idx: int,
+        dataloader_idx: int = 0,
+    ) -> None:
+        self.reseed(trainer, "val", batch_idx)
 
-    def on_test_epoch_start(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
-        self.reseed(trainer, "test")
+    def on_test_batch_start(
+        self,
+        trainer: pl.Trainer,
+        pl_module: pl.LightningModule,
+        batch: Any,
+        batch_idx: int,
+        dataloader_idx: int = 0,
+    ) -> None:
+        self.reseed(trainer, "test", batch_idx)

@@ -8,6 +8,7 @@ import lightning.pytorch as pl
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 
+from epn_lightning.callbacks import BatchSeed
 from epn_lightning.checkpoints import load_module
 from epn_lightning.evaluation import evaluate_on_test
 from epn_lightning.hydra_app import CONFIG_DIR, build_loggers, finish_wandb
@@ -31,7 +32,8 @@ def main(cfg: DictConfig) -> float | None:
     pl.seed_everything(int(cfg.seed), workers=True)
     model = load_module(Path(cfg.ckpt_path), data_shape(cfg), cfg.get("expect_variant"))
     datamodule = instantiate(cfg.data)
-    trainer: pl.Trainer = instantiate(cfg.trainer, logger=build_loggers(cfg), callbacks=[])
+    callbacks = [BatchSeed(int(cfg.seed))]  # the same k latent samples on every evaluation
+    trainer: pl.Trainer = instantiate(cfg.trainer, logger=build_loggers(cfg), callbacks=callbacks)
     try:
         payload = evaluate_on_test(trainer, model, datamodule, Path(cfg.paths.output_dir), str(cfg.data.name))
     finally:
