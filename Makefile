@@ -9,7 +9,7 @@ ARGS ?=
 CKPT ?=
 
 .DEFAULT_GOAL := help
-.PHONY: help install test test-slow lint format prepare train ablation eval bench simulate clean
+.PHONY: help install test test-fast lint format prepare train ablation eval bench simulate clean
 
 help: ## Show this help
 	@grep -hE '^[a-zA-Z_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  \033[36m%-10s\033[0m %s\n", $$1, $$2}'
@@ -25,11 +25,11 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP) ## Create .venv and install pinned dependencies (no-op when up to date)
 
-test: install ## Run the test suite (what CI runs; slow tests excluded)
-	$(BIN)/python -m pytest -q -m "not slow"
+test: install ## Run the whole test suite (what CI runs; about 5 minutes on 2 cores)
+	$(BIN)/python -m pytest -q
 
-test-slow: install ## Run the heavier tests (multirun sweep, DDP, simulator regeneration)
-	$(BIN)/python -m pytest -q -m slow
+test-fast: install ## The suite without the tests marked slow (DDP, failing sweeps, SUMO regeneration)
+	$(BIN)/python -m pytest -q -m "not slow"
 
 lint: install ## Lint and check formatting with ruff
 	$(BIN)/ruff check src tests

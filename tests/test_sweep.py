@@ -19,13 +19,16 @@ TINY = [
 ]
 
 
-def run_sweep(sweep_dir: Path, cache: Path, *overrides: str) -> subprocess.CompletedProcess:
+def run_sweep(
+    sweep_dir: Path, cache: Path, *overrides: str, models: str | None = None
+) -> subprocess.CompletedProcess:
+    """All ablation variants (experiment=ablation), or the comma-separated `models` only."""
     command = [
         sys.executable,
         "-m",
         "epn_lightning.train",
         "--multirun",
-        "experiment=ablation",
+        "experiment=ablation" if models is None else f"model={models}",
         f"hydra.sweep.dir={sweep_dir}",
         f"paths.cache_dir={cache}",
         f"paths.log_dir={sweep_dir.parent}",
@@ -87,11 +90,7 @@ def test_failed_job_is_a_failed_row(tmp_path: Path, shared_cache_dir: Path) -> N
     """A job that crashes shows as FAILED in table4.md; the sweep still exits non-zero."""
     sweep_dir = tmp_path / "broken"
     result = run_sweep(
-        sweep_dir,
-        shared_cache_dir,
-        "logger=csv",
-        "hydra.sweeper.params.model=constant_velocity,epn",
-        "model.lr=-1",
+        sweep_dir, shared_cache_dir, "logger=csv", "model.lr=-1", models="constant_velocity,epn"
     )
     assert result.returncode != 0
     rows = table_rows((sweep_dir / "table4.md").read_text())
@@ -102,8 +101,9 @@ def test_failed_job_is_a_failed_row(tmp_path: Path, shared_cache_dir: Path) -> N
 @pytest.mark.slow
 def test_ddp_sim_inside_a_sweep(tmp_path: Path, shared_cache_dir: Path) -> None:
     sweep_dir = tmp_path / "ddp"
-    overrides = ("logger=csv", "trainer=ddp_sim", "hydra.sweeper.params.model=constant_velocity,pcs_lstm")
-    result = run_sweep(sweep_dir, shared_cache_dir, *overrides)
+    result = run_sweep(
+        sweep_dir, shared_cache_dir, "logger=csv", "trainer=ddp_sim", models="constant_velocity,pcs_lstm"
+    )
     assert result.returncode == 0, result.stderr[-6000:]
     rows = table_rows((sweep_dir / "table4.md").read_text())
     assert {"Constant velocity", "PCS-LSTM"} <= set(rows)

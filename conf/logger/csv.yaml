@@ -1,5 +1,5 @@
 csv:
-  _target_: lightning.pytorch.loggers.CSVLogger
+  _target_: epn_lightning.loggers.CSVLogger
   save_dir: ${paths.output_dir}
   name: csv
   version: ""
