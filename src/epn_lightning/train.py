@@ -22,11 +22,9 @@ from epn_lightning.hydra_app import (
     finish_wandb,
     resolved_config,
 )
+from epn_lightning.report.cli import ERROR_FILE
 
 log = logging.getLogger(__name__)
-
-ERROR_FILE = "error.txt"
-"""Written into a job's directory when it fails, so sweep reports show the failure."""
 
 
 def resume_path(ckpt_path: str | None, output_dir: Path) -> str | None:

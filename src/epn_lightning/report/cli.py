@@ -15,6 +15,7 @@ from epn_lightning.report.tables import SweepRow, sort_rows, table1, table4, var
 
 METRICS_FILE = "metrics.json"
 ERROR_FILE = "error.txt"
+"""Written into a job's directory by epn-train when the job fails; read here for the reason."""
 FAILED_MARKER = "FAILED"
 OUTPUTS = ("table4.md", "table4.csv", "table1.md", "rmse_over_horizon.png")
 

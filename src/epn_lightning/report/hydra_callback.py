@@ -9,9 +9,9 @@ from hydra.core.utils import JobReturn, JobStatus
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
-log = logging.getLogger(__name__)
+from epn_lightning.report.cli import ERROR_FILE, aggregate_sweep
 
-ERROR_FILE = "error.txt"
+log = logging.getLogger(__name__)
 
 
 class SweepReportCallback(Callback):
@@ -35,8 +35,6 @@ class SweepReportCallback(Callback):
 
     @staticmethod
     def _report(sweep_dir: Path) -> None:
-        from epn_lightning.report.cli import aggregate_sweep
-
         try:
             aggregate_sweep(sweep_dir)
         except Exception:
