@@ -166,29 +166,31 @@ class TrajectoryModule(LightningModule):
 
         goal (B, 2) given: one posterior sample (K = 1) plus mu, logvar (B, L); goal None: K = k
         prior samples with std sigma_T. Returns z (B, K, L), g_bar and g_hat (B, K, 2), pred (B, K, T, 2).
-        `prior` (B, 1, T, 2), if given, is added to the decoded trajectory and its last point to
-        D_latent's endpoint, so both networks learn deviations from it (net.cv_residual).
+        `prior` (B, 1, T, 2), if given, is the trajectory the decoder's output is added to
+        (net.cv_residual). The CVAE, the correction and E_end then all work on endpoints measured
+        from the prior's last point, so they see the deviation from constant velocity (O(1 m))
+        rather than an absolute endpoint (O(100 m)) whose informative part is a small difference.
         """
         out: dict[str, Tensor] = {}
         b, e = enc.shape
+        origin = enc.new_zeros(b, 2) if prior is None else prior[:, 0, -1]  # (B, 2)
         if goal is not None:
-            out["mu"], out["logvar"] = self.cvae.posterior(enc, goal)  # (B, L) each
+            out["mu"], out["logvar"] = self.cvae.posterior(enc, goal - origin)  # (B, L) each
             z = self.cvae.reparameterize(out["mu"], out["logvar"]).unsqueeze(1)  # (B, 1, L)
         else:
             z = self.cvae.sample_prior(b, k or self.k, self.sigma_t, enc)  # (B, K, L)
         n_modes = z.shape[1]
         enc_k = enc.unsqueeze(1).expand(b, n_modes, e).reshape(b * n_modes, e)  # (B*K, E)
-        g_bar = self.cvae.decode(enc_k, z.reshape(b * n_modes, -1))  # (B*K, 2)
-        if prior is not None:
-            g_bar = g_bar + prior[:, :, -1].expand(b, n_modes, 2).reshape(b * n_modes, 2)
+        g_bar = self.cvae.decode(enc_k, z.reshape(b * n_modes, -1))  # (B*K, 2), from origin
         g_hat = g_bar
         if self.correction is not None:
             g_hat = g_bar + self.correction(enc_k, self.cvae.encode_endpoint(g_bar))  # (B*K, 2)
         traj = self.decoder(torch.cat([enc_k, self.cvae.encode_endpoint(g_hat)], dim=-1))  # (B*K, T, 2)
+        origin_k = origin.unsqueeze(1)  # (B, 1, 2)
         out.update(
             z=z,
-            g_bar=g_bar.view(b, n_modes, 2),
-            g_hat=g_hat.view(b, n_modes, 2),
+            g_bar=g_bar.view(b, n_modes, 2) + origin_k,
+            g_hat=g_hat.view(b, n_modes, 2) + origin_k,
             pred=traj.view(b, n_modes, -1, 2) + (0.0 if prior is None else prior),
         )
         return out
