@@ -10,6 +10,7 @@ from epn_lightning.metrics import (
     ADE,
     FDE,
     RMSE,
+    EndpointSpread,
     MissRate,
     SampleCount,
     protocol_label,
@@ -87,7 +88,11 @@ def test_collection_values_under_both_rules() -> None:
 
 def test_collection_keys() -> None:
     keys = set(trajectory_metrics().keys())
-    expected = {f"{m}_{h}s" for m in ("rmse", "ade", "fde") for h in range(1, 6)} | {"miss_rate", "samples"}
+    expected = {f"{m}_{h}s" for m in ("rmse", "ade", "fde") for h in range(1, 6)} | {
+        "miss_rate",
+        "endpoint_spread",
+        "samples",
+    }
     assert keys == expected
     assert set(trajectory_metrics(prefix="test/").keys(keep_base=False)) == {f"test/{k}" for k in expected}
 
@@ -234,3 +239,19 @@ def test_protocol_labels() -> None:
     assert protocol_label("best_of_k", 1, "ade") == "unimodal"
     with pytest.raises(ValueError, match="unknown protocol"):
         protocol_label("oracle", 6, "ade")
+
+
+def test_endpoint_spread_by_hand() -> None:
+    """Sample 1: endpoints (0, 0), (2, 0), (0, 2), (2, 2) -> mean (1, 1), every distance sqrt(2).
+    Sample 2: four equal endpoints -> 0. Mean over samples = sqrt(2) / 2; unimodal input -> 0."""
+    pred = torch.zeros(2, 4, T, 2)
+    pred[0, :, -1] = torch.tensor([[0.0, 0.0], [2.0, 0.0], [0.0, 2.0], [2.0, 2.0]])
+    pred[1, :, -1] = torch.tensor([5.0, 7.0])
+    target = torch.zeros(2, T, 2)
+    metric = EndpointSpread()
+    metric.update(pred[:1], target[:1])
+    metric.update(pred[1:], target[1:])
+    assert float(metric.compute()) == approx(math.sqrt(2) / 2)
+    unimodal = EndpointSpread()
+    unimodal.update(pred[:, 0], target)
+    assert float(unimodal.compute()) == 0.0

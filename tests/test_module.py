@@ -279,3 +279,29 @@ def test_cv_residual_decodes_deviations_from_constant_velocity(variant: str) -> 
     assert torch.allclose(pred, expected[:, None].expand_as(pred), atol=1e-4)
     plain = TrajectoryModule(variant, net={"cv_residual": False})
     assert plain.cv_prior is None and model.cv_prior is not None
+
+
+@pytest.mark.parametrize("cv_residual", [True, False])
+def test_cvae_sees_endpoints_from_the_constant_velocity_endpoint(cv_residual: bool) -> None:
+    """On a straight line the true endpoint IS the constant-velocity endpoint: with cv_residual the
+    posterior's E_end input is (0, 0) (only the deviation is encoded); without, the absolute endpoint.
+    With D_latent's output layer zeroed, g_bar is the constant-velocity endpoint, resp. (0, 0)."""
+    model = TrajectoryModule("epn", net={"cv_residual": cv_residual}).eval()
+    seen: list[torch.Tensor] = []
+    hook = model.cvae.end_encoder.register_forward_hook(lambda mod, args, out: seen.append(args[0]))
+    batch = straight_line_batch()
+    scaled = model.scaled_batch(batch)
+    with torch.no_grad():
+        out = model.endpoint_outputs(
+            model.encoder(scaled), scaled.fut[:, -1], prior=model.trajectory_prior(scaled)
+        )
+    hook.remove()
+    expected = torch.zeros(4, 2) if cv_residual else scaled.fut[:, -1]
+    assert torch.allclose(seen[0], expected, atol=1e-5)
+    last = model.cvae.latent_decoder[-1]
+    torch.nn.init.zeros_(last.weight)
+    torch.nn.init.zeros_(last.bias)
+    with torch.no_grad():
+        out = model.endpoint_outputs(model.encoder(scaled), prior=model.trajectory_prior(scaled))
+    origin = scaled.fut[:, -1] if cv_residual else torch.zeros(4, 2)
+    assert torch.allclose(out["g_bar"], origin[:, None].expand(4, 6, 2), atol=1e-5)

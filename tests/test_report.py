@@ -3,6 +3,7 @@
 import csv
 import io
 import json
+import math
 import struct
 from pathlib import Path
 
@@ -24,7 +25,15 @@ from epn_lightning.report.metrics_json import (
     read_metrics_json,
     write_metrics_json,
 )
-from epn_lightning.report.tables import SweepRow, ade_fde_table, rmse_table, table1, table4, variant_label
+from epn_lightning.report.tables import (
+    SweepRow,
+    ade_fde_table,
+    rmse_table,
+    seed_table,
+    table1,
+    table4,
+    variant_label,
+)
 
 H = ["1s", "2s", "3s", "4s", "5s"]
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -308,3 +317,37 @@ def test_epn_report_without_jobs_fails_clearly(tmp_path: Path, capsys: pytest.Ca
     assert main([str(tmp_path / "absent")]) == 2
     assert "is not a directory" in capsys.readouterr().err
     assert not (tmp_path / "table4.md").exists()
+
+
+def test_epn_report_summarises_seeds(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Two seeds of EPN (RMSE@5s 2.0 and 3.0 -> mean 2.5, sample std sqrt(0.5) = 0.71) and one
+    constant-velocity job: per-seed rows in table4, mean ± std rows in seeds.md/csv."""
+    for number, (seed, rmse5) in enumerate([(1, 2.0), (2, 3.0)]):
+        job = make_job(tmp_path, f"{number}_epn", f"seed: {seed}\nmodel:\n  variant: epn\n")
+        values = dict(EPN, rmse={**EPN["rmse"], "5s": rmse5})
+        write_metrics_json(job / "metrics.json", values)
+    cv = make_job(tmp_path, "2_constant_velocity", "seed: 1\nmodel:\n  variant: constant_velocity\n")
+    write_metrics_json(cv / "metrics.json", dict(PCS, model="constant_velocity", protocol="unimodal"))
+    assert main([str(tmp_path)]) == 0
+    printed = capsys.readouterr().out
+    assert list(md_rows((tmp_path / "table4.md").read_text()))[1:] == [
+        "EPN [seed 1]",
+        "EPN [seed 2]",
+        "Constant velocity",
+    ]
+    seeds_md = (tmp_path / "seeds.md").read_text()
+    assert seeds_md in printed
+    table = md_rows(seeds_md)
+    assert table["EPN"][0] == "2"
+    assert table["EPN"][5] == "**2.50 ± 0.71**"
+    assert table["EPN"][1] == "**0.38 ± 0.00**"
+    assert table["EPN"][8] == "2.00 (seed 1), 3.00 (seed 2)"
+    assert table["Constant velocity"][:2] == ["1", "0.55"]
+    records = list(csv.DictReader(io.StringIO((tmp_path / "seeds.csv").read_text())))
+    assert records[0]["seeds"] == "1 2"
+    assert float(records[0]["rmse_5s_mean"]) == pytest.approx(2.5)
+    assert float(records[0]["rmse_5s_std"]) == pytest.approx(math.sqrt(0.5))
+
+
+def test_no_seed_summary_for_single_runs() -> None:
+    assert seed_table(rows()) is None

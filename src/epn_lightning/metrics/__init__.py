@@ -4,6 +4,7 @@ from epn_lightning.metrics.displacement import (
     ADE,
     FDE,
     RMSE,
+    EndpointSpread,
     MissRate,
     SampleCount,
     horizon_key,
@@ -18,6 +19,7 @@ from epn_lightning.metrics.selection import (
 
 __all__ = [
     "ADE",
+    "EndpointSpread",
     "FDE",
     "PROTOCOLS",
     "RMSE",

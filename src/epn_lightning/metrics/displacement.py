@@ -155,6 +155,31 @@ class MissRate(_StepMetric):
         return self.misses / self.count
 
 
+class EndpointSpread(_TrajectoryMetric):
+    """Mean over samples of the RMS distance (m) of the K predicted endpoints from their mean.
+
+    0 for a unimodal prediction. A CVAE whose latent is ignored (posterior collapse) gives k
+    nearly equal endpoints and a spread near 0, which makes best-of-k no better than one guess.
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self._add_sum_state("sum_spread")
+        self._add_count_state()
+
+    def update(self, pred: Tensor, target: Tensor, probs: Tensor | None = None) -> None:
+        if pred.dim() == 3:  # (B, T, 2): one trajectory per sample
+            self.count += pred.shape[0]
+            return
+        endpoints = pred.detach()[:, :, -1]  # (B, K, 2)
+        offsets = endpoints - endpoints.mean(dim=1, keepdim=True)  # (B, K, 2)
+        self.sum_spread += offsets.square().sum(dim=-1).mean(dim=1).sqrt().sum()
+        self.count += pred.shape[0]
+
+    def compute(self) -> Tensor:
+        return self.sum_spread / self.count
+
+
 class SampleCount(_TrajectoryMetric):
     """Number of evaluated samples N."""
 
@@ -177,7 +202,7 @@ def trajectory_metrics(
     miss_threshold_m: float = units.MISS_THRESHOLD_M,
     prefix: str | None = None,
 ) -> MetricCollection:
-    """`rmse_1s..`, `ade_1s..`, `fde_1s..`, `miss_rate` (at the last horizon), `samples`.
+    """`rmse_1s..`, `ade_1s..`, `fde_1s..`, `miss_rate` (at the last horizon), `endpoint_spread`, `samples`.
 
     Compute groups are off: metrics of one kind share state names, and grouping by equal
     states after the first batch could merge metrics of different horizons.
@@ -190,5 +215,6 @@ def trajectory_metrics(
     for name, cls in (("rmse", RMSE), ("ade", ADE), ("fde", FDE)):
         metrics.update({f"{name}_{key}": cls(step, **sel) for key, step in steps.items()})
     metrics["miss_rate"] = MissRate(steps[horizon_key(max(horizons_s))], miss_threshold_m, **sel)
+    metrics["endpoint_spread"] = EndpointSpread(**sel)
     metrics["samples"] = SampleCount(**sel)
     return MetricCollection(metrics, prefix=prefix, compute_groups=False)

@@ -11,13 +11,15 @@ from omegaconf import OmegaConf
 
 from epn_lightning.report.figures import plot_rmse_over_horizon
 from epn_lightning.report.metrics_json import MetricsFileError, atomic_write_text, read_metrics_json
-from epn_lightning.report.tables import SweepRow, sort_rows, table1, table4, variant_label
+from epn_lightning.report.tables import SweepRow, seed_table, sort_rows, table1, table4, variant_label
 
 METRICS_FILE = "metrics.json"
 ERROR_FILE = "error.txt"
 """Written into a job's directory by epn-train when the job fails; read here for the reason."""
 FAILED_MARKER = "FAILED"
 OUTPUTS = ("table4.md", "table4.csv", "table1.md", "rmse_over_horizon.png")
+SEED_OUTPUTS = ("seeds.md", "seeds.csv")
+"""Written besides OUTPUTS when some variant ran more than once (several seeds)."""
 
 
 _JOB_NAME = re.compile(r"(\d+)(?:_.*)?")
@@ -40,15 +42,25 @@ def find_jobs(sweep_dir: Path) -> list[Path]:
     return sorted(jobs, key=_job_order)
 
 
-def _variant_from_config(job: Path) -> str | None:
+def _from_config(job: Path, key: str) -> object | None:
+    """`key` of the job's saved config, None when the config is missing or unreadable."""
     config = job / ".hydra" / "config.yaml"
     if not config.is_file():
         return None
     try:
-        value = OmegaConf.select(OmegaConf.load(config), "model.variant", throw_on_resolution_failure=False)
+        return OmegaConf.select(OmegaConf.load(config), key, throw_on_resolution_failure=False)
     except Exception:  # an unreadable config falls back to the overrides
         return None
+
+
+def _variant_from_config(job: Path) -> str | None:
+    value = _from_config(job, "model.variant")
     return None if value is None else str(value)
+
+
+def _seed_from_config(job: Path) -> int | None:
+    value = _from_config(job, "seed")
+    return value if isinstance(value, int) else None
 
 
 def _variant_from_overrides(job: Path) -> str | None:
@@ -99,15 +111,20 @@ def collect_row(job: Path) -> SweepRow:
     variant = _variant_from_config(job) or _variant_from_overrides(job)
     variant = variant or (str(metrics["model"]) if metrics and metrics.get("model") else f"job {job.name}")
     status = "ok" if error is None else "failed"
-    return SweepRow(variant, variant_label(variant), status, metrics, error, job)
+    return SweepRow(variant, variant_label(variant), status, metrics, error, job, _seed_from_config(job))
 
 
 def _disambiguate(rows: list[SweepRow]) -> None:
-    """Rows sharing a label (several seeds or datasets of one variant) get the job name appended."""
+    """Rows sharing a label (several seeds or datasets of one variant) get their seed appended,
+    or the job name where the seed does not tell them apart."""
     counts = Counter(row.label for row in rows)
+    seeds = Counter((row.label, row.seed) for row in rows)
     for row in rows:
         if counts[row.label] > 1:
-            row.label = f"{row.label} [job {row.job_dir.name}]"
+            unique_seed = row.seed is not None and seeds[(row.label, row.seed)] == 1
+            row.label = (
+                f"{row.label} [seed {row.seed}]" if unique_seed else f"{row.label} [job {row.job_dir.name}]"
+            )
 
 
 def _horizon_seconds(key: str) -> float:
@@ -120,6 +137,10 @@ def write_report(sweep_dir: Path, rows: Sequence[SweepRow]) -> str:
     atomic_write_text(sweep_dir / "table4.md", md4)
     atomic_write_text(sweep_dir / "table4.csv", csv4)
     atomic_write_text(sweep_dir / "table1.md", table1(rows))
+    seeds = seed_table(rows)
+    if seeds is not None:
+        for name, text in zip(SEED_OUTPUTS, seeds, strict=True):
+            atomic_write_text(sweep_dir / name, text)
     ok = [row for row in sort_rows(rows) if row.status == "ok" and row.metrics is not None]
     keys = list(ok[0].metrics["rmse"].keys()) if ok else []
     curves = {row.label: [row.metrics["rmse"][k] for k in keys] for row in ok}
@@ -163,6 +184,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"epn-report: {err}", file=sys.stderr)
         return 2
     print(md, end="")
+    seeds = args.sweep_dir / SEED_OUTPUTS[0]
+    if seeds.is_file():
+        print("\n" + seeds.read_text(encoding="utf-8"), end="")
     failed = [row for row in rows if row.status != "ok"]
     if failed:
         print(f"epn-report: {len(failed)} of {len(rows)} jobs failed", file=sys.stderr)

@@ -79,6 +79,8 @@ def build_metrics_json(
     for quantity in QUANTITIES:
         payload[quantity] = {horizon_key(h): float(flat[f"{quantity}_{horizon_key(h)}"]) for h in horizons}
     payload["miss_rate"] = float(flat["miss_rate"])
+    if "endpoint_spread" in flat:  # optional: RMS spread (m) of the k endpoints, a collapse check
+        payload["endpoint_spread"] = float(flat["endpoint_spread"])
     payload["samples"] = int(flat["samples"])
     return payload
 

@@ -4,6 +4,7 @@ import csv
 import io
 import math
 import re
+import statistics
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -69,6 +70,7 @@ class SweepRow:
     metrics: dict[str, Any] | None
     error: str | None
     job_dir: Path
+    seed: int | None = None  # the job's `seed` when its config names one
 
 
 def fmt(value: float) -> str:
@@ -238,3 +240,92 @@ def table1(rows: Sequence[SweepRow]) -> str:
     failures = [f"- {_cell_text(r.label)}: FAILED: {_error_text(r)}" for r in rows if r.status != "ok"]
     notes = ("\n" + "\n".join(failures) + "\n") if failures else ""
     return caption + "\n\n" + _md(["Prediction duration", *[_cell_text(r.label) for r in rows]], body) + notes
+
+
+def _mean_std(values: Sequence[float]) -> tuple[float, float]:
+    """Mean and sample standard deviation (0 for one value)."""
+    return statistics.fmean(values), statistics.stdev(values) if len(values) > 1 else 0.0
+
+
+def _mean_std_text(mean: float, std: float, runs: int) -> str:
+    """ "2.50 ± 0.71"; a single run shows its value alone."""
+    return f"{fmt(mean)} ± {fmt(std)}" if runs > 1 else fmt(mean)
+
+
+def seed_groups(rows: Sequence[SweepRow]) -> list[list[SweepRow]]:
+    """Successful rows grouped by (variant, dataset, protocol), in paper order."""
+    groups: dict[tuple[str, str, str], list[SweepRow]] = {}
+    for row in sort_rows(_ok(rows)):
+        key = (row.variant, str(row.metrics.get("dataset", "?")), str(row.metrics["protocol"]))
+        groups.setdefault(key, []).append(row)
+    return list(groups.values())
+
+
+def seed_table(rows: Sequence[SweepRow]) -> tuple[str, str] | None:
+    """Mean ± sample std over the jobs (seeds) of each variant; None when no variant ran twice.
+
+    Markdown cells: RMSE per horizon, then ADE and FDE at the last horizon, then the RMSE at the
+    last horizon of every job (seed order), so a reader sees the spread behind each mean.
+    Returns (markdown, csv).
+    """
+    groups = seed_groups(rows)
+    if not any(len(group) > 1 for group in groups):
+        return None
+    horizons = _sweep_horizons(rows)
+    last = horizons[-1]
+    columns = [("rmse", h) for h in horizons] + [("ade", last), ("fde", last)]
+    stats = [
+        {col: _mean_std([r.metrics[col[0]][col[1]] for r in group]) for col in columns} for group in groups
+    ]
+    best = {col: min(float(fmt(s[col][0])) for s in stats) for col in columns}
+    body, csv_body = [], []
+    for group, stat in zip(groups, stats, strict=True):
+        first = group[0]
+        seeds = [r.seed for r in group]
+        cells = [
+            _bold(_mean_std_text(*stat[c], runs=len(group)), float(fmt(stat[c][0])) == best[c])
+            for c in columns
+        ]
+        per_seed = ", ".join(
+            f"{fmt(r.metrics['rmse'][last])}" + (f" (seed {r.seed})" if r.seed is not None else "")
+            for r in group
+        )
+        body.append(
+            [
+                _cell_text(variant_label(first.variant)),
+                str(len(group)),
+                *cells,
+                per_seed,
+                _cell_text(first.metrics["protocol"]),
+            ]
+        )
+        csv_body.append(
+            [
+                first.variant,
+                first.metrics["protocol"],
+                len(group),
+                " ".join("" if seed is None else str(seed) for seed in seeds),
+                *[value for c in columns for value in stat[c]],
+            ]
+        )
+    header = [
+        "Method",
+        "runs",
+        *[f"RMSE {h}" for h in horizons],
+        f"ADE {last}",
+        f"FDE {last}",
+        f"RMSE {last} per run",
+        "protocol",
+    ]
+    caption = (
+        f"Mean ± sample standard deviation over runs (seeds) per variant on {_datasets(rows)}, in m. "
+        "Lowest mean per column in bold. Best-of-k (an oracle) and most-likely numbers are not comparable."
+    )
+    csv_header = [
+        "variant",
+        "protocol",
+        "runs",
+        "seeds",
+        *[f"{q}_{h}_{stat}" for q, h in columns for stat in ("mean", "std")],
+    ]
+    return caption + "\n\n" + _md(header, body), _csv(csv_header, csv_body)
