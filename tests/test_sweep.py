@@ -107,3 +107,25 @@ def test_ddp_sim_inside_a_sweep(tmp_path: Path, shared_cache_dir: Path) -> None:
     assert result.returncode == 0, result.stderr[-6000:]
     rows = table_rows((sweep_dir / "table4.md").read_text())
     assert {"Constant velocity", "PCS-LSTM"} <= set(rows)
+
+
+def test_seeds_sweep_summarises_mean_and_spread(tmp_path: Path, shared_cache_dir: Path) -> None:
+    """model × seed: table4 has one row per job, seeds.md one per variant. Constant velocity does
+    not depend on the seed (spread exactly 0); EPN's two runs are listed by seed."""
+    sweep_dir = tmp_path / "seeds"
+    result = run_sweep(sweep_dir, shared_cache_dir, "logger=csv", "seed=1,2", models="constant_velocity,epn")
+    assert result.returncode == 0, result.stderr[-6000:]
+    assert set(table_rows((sweep_dir / "table4.md").read_text())) == {
+        "Constant velocity [seed 1]",
+        "Constant velocity [seed 2]",
+        "EPN [seed 1]",
+        "EPN [seed 2]",
+    }
+    rows = table_rows((sweep_dir / "seeds.md").read_text())
+    assert list(rows) == ["EPN", "Constant velocity"]
+    assert rows["EPN"][0] == rows["Constant velocity"][0] == "2"
+    assert all(cell.replace("**", "").endswith("± 0.00") for cell in rows["Constant velocity"][1:8])
+    first, second = (read_metrics_json(sweep_dir / f"{n}_epn" / "metrics.json") for n in (2, 3))
+    assert rows["EPN"][8].replace("**", "") == (
+        f"{first['rmse']['5s']:.2f} (seed 1), {second['rmse']['5s']:.2f} (seed 2)"
+    )
