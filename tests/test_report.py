@@ -4,14 +4,18 @@ import csv
 import io
 import json
 import math
+import os
+import socket
 import struct
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
-from epn_lightning.report.cli import main
+from epn_lightning.report.cli import RUNNING_FILE, main, write_running_marker
 from epn_lightning.report.figures import (
     PREDICTIONS_SIZE_PX,
     RMSE_SIZE_PX,
@@ -351,3 +355,34 @@ def test_epn_report_summarises_seeds(tmp_path: Path, capsys: pytest.CaptureFixtu
 
 def test_no_seed_summary_for_single_runs() -> None:
     assert seed_table(rows()) is None
+
+
+def test_running_and_killed_jobs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A job with a running marker of a live process is RUNNING; one whose process is gone (killed,
+    no error.txt) is FAILED with that reason; another host's marker is trusted."""
+    done = make_job(tmp_path, "0_epn", "model:\n  variant: epn\n")
+    write_metrics_json(done / "metrics.json", EPN)
+    live = make_job(tmp_path, "1_epn_r", "model:\n  variant: epn_r\n")
+    write_running_marker(live)
+    gone = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True
+    )
+    killed = make_job(tmp_path, "2_pcs_lstm", "model:\n  variant: pcs_lstm\n")
+    marker = {"pid": int(gone.stdout), "host": socket.gethostname(), "started": "2026-01-01T00:00:00"}
+    (killed / RUNNING_FILE).write_text(json.dumps(marker))
+    remote = make_job(tmp_path, "3_cs_lstm", "model:\n  variant: cs_lstm\n")
+    (remote / RUNNING_FILE).write_text(json.dumps({**marker, "host": "node-17", "pid": 1}))
+    assert main([str(tmp_path)]) == 0
+    captured = capsys.readouterr()
+    table = md_rows(captured.out)
+    assert (
+        table["EPN (R)"][0].startswith("RUNNING: since 20")
+        and f"process {os.getpid()}" in table["EPN (R)"][0]
+    )
+    assert table["PCS-LSTM"][0] == (
+        f"FAILED: stopped without a result (process {marker['pid']} started 2026-01-01T00:00:00 is gone)"
+    )
+    assert table["CS-LSTM"][0] == "RUNNING: since 2026-01-01T00:00:00 (process 1 on node-17)"
+    assert "1 of 4 jobs failed" in captured.err and "2 of 4 jobs still running" in captured.err
+    assert md_rows((tmp_path / "table1.md").read_text())["1s"] == ["FAILED", "RUNNING", "**0.38**", "RUNNING"]
+    assert main([str(tmp_path), "--strict"]) == 1

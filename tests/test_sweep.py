@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 
 from epn_lightning.models.variants import VARIANTS
+from epn_lightning.report.cli import RUNNING_FILE
 from epn_lightning.report.metrics_json import read_metrics_json
 from tests.runs import png_size
 
@@ -115,6 +116,7 @@ def test_seeds_sweep_summarises_mean_and_spread(tmp_path: Path, shared_cache_dir
     sweep_dir = tmp_path / "seeds"
     result = run_sweep(sweep_dir, shared_cache_dir, "logger=csv", "seed=1,2", models="constant_velocity,epn")
     assert result.returncode == 0, result.stderr[-6000:]
+    assert not list(sweep_dir.glob(f"*/{RUNNING_FILE}"))  # removed by the callback at each job's end
     assert set(table_rows((sweep_dir / "table4.md").read_text())) == {
         "Constant velocity [seed 1]",
         "Constant velocity [seed 2]",

@@ -1,10 +1,14 @@
 """`epn-report SWEEP_DIR`: Table 4, Table 1 and an RMSE-over-horizon figure from a Hydra multirun."""
 
 import argparse
+import json
+import os
 import re
+import socket
 import sys
 from collections import Counter
 from collections.abc import Sequence
+from datetime import datetime
 from pathlib import Path
 
 from omegaconf import OmegaConf
@@ -17,6 +21,9 @@ METRICS_FILE = "metrics.json"
 ERROR_FILE = "error.txt"
 """Written into a job's directory by epn-train when the job fails; read here for the reason."""
 FAILED_MARKER = "FAILED"
+RUNNING_FILE = "running.json"
+"""Written into a job's directory when the job starts (SweepReportCallback), removed when it ends:
+{"pid": ..., "host": ..., "started": ISO time}."""
 OUTPUTS = ("table4.md", "table4.csv", "table1.md", "rmse_over_horizon.png")
 SEED_OUTPUTS = ("seeds.md", "seeds.csv")
 """Written besides OUTPUTS when some variant ran more than once (several seeds)."""
@@ -99,18 +106,62 @@ def failure_reason(job: Path) -> str | None:
     return None
 
 
+def write_running_marker(job: Path) -> None:
+    """Mark `job` as started by this process (read back by `running_since`)."""
+    info = {
+        "pid": os.getpid(),
+        "host": socket.gethostname(),
+        "started": datetime.now().isoformat(timespec="seconds"),
+    }
+    atomic_write_text(job / RUNNING_FILE, json.dumps(info) + "\n")
+
+
+def _process_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # alive, owned by another user
+        return True
+    return True
+
+
+def running_since(job: Path) -> tuple[str | None, str | None]:
+    """(status text of a job still running, reason it stopped) from its running marker.
+
+    (None, None) without a marker. A marker left by a process of this host that no longer
+    exists means the job was killed: (None, reason). Other hosts' jobs are trusted to run.
+    """
+    marker = job / RUNNING_FILE
+    if not marker.is_file():
+        return None, None
+    try:
+        info = json.loads(marker.read_text(encoding="utf-8"))
+        pid, host, started = int(info["pid"]), str(info["host"]), str(info["started"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return f"since an unknown time ({RUNNING_FILE} unreadable)", None
+    if host == socket.gethostname() and not _process_alive(pid):
+        return None, f"stopped without a result (process {pid} started {started} is gone)"
+    return f"since {started} (process {pid} on {host})", None
+
+
 def collect_row(job: Path) -> SweepRow:
-    """One SweepRow from a job directory."""
-    metrics = None
+    """One SweepRow from a job directory: ok (metrics.json), running (a live marker) or failed."""
+    metrics, status = None, "failed"
     error = failure_reason(job)
     if error is None:
         try:
-            metrics = read_metrics_json(job / METRICS_FILE)
+            metrics, status = read_metrics_json(job / METRICS_FILE), "ok"
         except MetricsFileError as err:
             error = str(err)
+    elif not (job / METRICS_FILE).is_file() and not (job / ERROR_FILE).is_file():
+        running, stopped = running_since(job)
+        if running is not None:
+            status, error = "running", running
+        elif stopped is not None:
+            error = stopped
     variant = _variant_from_config(job) or _variant_from_overrides(job)
     variant = variant or (str(metrics["model"]) if metrics and metrics.get("model") else f"job {job.name}")
-    status = "ok" if error is None else "failed"
     return SweepRow(variant, variant_label(variant), status, metrics, error, job, _seed_from_config(job))
 
 
@@ -187,10 +238,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     seeds = args.sweep_dir / SEED_OUTPUTS[0]
     if seeds.is_file():
         print("\n" + seeds.read_text(encoding="utf-8"), end="")
-    failed = [row for row in rows if row.status != "ok"]
+    failed = [row for row in rows if row.status == "failed"]
+    running = [row for row in rows if row.status == "running"]
     if failed:
         print(f"epn-report: {len(failed)} of {len(rows)} jobs failed", file=sys.stderr)
-    return 1 if failed and args.strict else 0
+    if running:
+        print(f"epn-report: {len(running)} of {len(rows)} jobs still running", file=sys.stderr)
+    return 1 if (failed or running) and args.strict else 0
 
 
 if __name__ == "__main__":

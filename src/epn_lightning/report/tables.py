@@ -66,7 +66,7 @@ class SweepRow:
 
     variant: str
     label: str
-    status: Literal["ok", "failed"]
+    status: Literal["ok", "failed", "running"]
     metrics: dict[str, Any] | None
     error: str | None
     job_dir: Path
@@ -164,10 +164,16 @@ def _error_text(row: SweepRow) -> str:
     return _cell_text(row.error or "unknown error")
 
 
+def _status_text(row: SweepRow) -> str:
+    """What stands in a row's cells when it has no metrics: "RUNNING: ..." or "FAILED: ..."."""
+    return f"{row.status.upper()}: {_error_text(row)}"
+
+
 def table4(rows: Sequence[SweepRow]) -> tuple[str, str]:
     """Table 4: one row per variant, cells "RMSE/ADE/FDE" per horizon, best per quantity in bold.
 
-    Failed jobs stay in the table as "FAILED: <reason>". Returns (markdown, csv).
+    Failed jobs stay in the table as "FAILED: <reason>", unfinished ones as "RUNNING: <since>".
+    Returns (markdown, csv).
     """
     rows = sort_rows(rows)
     horizons = _sweep_horizons(rows)
@@ -175,8 +181,7 @@ def table4(rows: Sequence[SweepRow]) -> tuple[str, str]:
     body: list[list[str]] = []
     for row in rows:
         if row.status != "ok" or row.metrics is None:
-            failed = f"FAILED: {_error_text(row)}"
-            body.append([_cell_text(row.label), failed, *[DASH] * (len(horizons) - 1), DASH])
+            body.append([_cell_text(row.label), _status_text(row), *[DASH] * (len(horizons) - 1), DASH])
             continue
         m = row.metrics
         cells = [
@@ -231,13 +236,13 @@ def table1(rows: Sequence[SweepRow]) -> str:
         cells = [
             _bold(fmt(row.metrics["rmse"][h]), _is_best(row.metrics["rmse"][h], best[h]))
             if row.status == "ok" and row.metrics is not None
-            else "FAILED"
+            else row.status.upper()
             for row in rows
         ]
         body.append([h, *cells])
     body.append(["protocol", *[_cell_text(r.metrics["protocol"]) if r.metrics else DASH for r in rows]])
     caption = f"Table 1: RMSE (m) per prediction duration on {_datasets(rows)}; lowest per row in bold."
-    failures = [f"- {_cell_text(r.label)}: FAILED: {_error_text(r)}" for r in rows if r.status != "ok"]
+    failures = [f"- {_cell_text(r.label)}: {_status_text(r)}" for r in rows if r.status != "ok"]
     notes = ("\n" + "\n".join(failures) + "\n") if failures else ""
     return caption + "\n\n" + _md(["Prediction duration", *[_cell_text(r.label) for r in rows]], body) + notes
 
