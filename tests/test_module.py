@@ -305,3 +305,24 @@ def test_cvae_sees_endpoints_from_the_constant_velocity_endpoint(cv_residual: bo
         out = model.endpoint_outputs(model.encoder(scaled), prior=model.trajectory_prior(scaled))
     origin = scaled.fut[:, -1] if cv_residual else torch.zeros(4, 2)
     assert torch.allclose(out["g_bar"], origin[:, None].expand(4, 6, 2), atol=1e-5)
+
+
+def test_endpoint_loss_parts_and_the_first_stage_reconstruction() -> None:
+    """EPN: total = traj + end + recon_weight * MSE(G, G_bar) + kl_weight * KL; EPN (R) has no
+    separate reconstruction (its G_bar is G_hat); recon_weight=0 gives eqs. 29-30 as printed."""
+    batch = small_batch()
+    epn = TrajectoryModule("epn", kl_weight=0.01, recon_weight=0.5)
+    torch.manual_seed(0)
+    total, parts = epn.compute_loss(batch)
+    assert set(parts) == {"traj_mse", "end_mse", "kl", "recon_mse"}
+    expected = parts["traj_mse"] + parts["end_mse"] + 0.5 * parts["recon_mse"] + 0.01 * parts["kl"]
+    assert torch.allclose(total, expected)
+    torch.manual_seed(0)
+    scaled = epn.scaled_batch(batch)
+    out = epn.endpoint_outputs(epn.encoder(scaled), scaled.fut[:, -1], prior=epn.trajectory_prior(scaled))
+    assert torch.allclose(parts["recon_mse"], ((out["g_bar"][:, 0] - scaled.fut[:, -1]) ** 2).mean())
+    assert not torch.allclose(parts["recon_mse"], parts["end_mse"])
+    _, parts_r = TrajectoryModule("epn_r", recon_weight=0.5).compute_loss(batch)
+    assert set(parts_r) == {"traj_mse", "end_mse", "kl"}
+    _, parts_printed = TrajectoryModule("epn", recon_weight=0.0).compute_loss(batch)
+    assert "recon_mse" not in parts_printed

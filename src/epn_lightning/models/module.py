@@ -8,7 +8,10 @@ losses, metric updates and logging, optimiser.
   given the true endpoint G); the decoder's gradient flows back into G_hat (E_end(G_hat) is an
   ordinary input, not detached). Evaluation draws k latent samples z ~ N(0, sigma_T^2 I),
   vectorised as B*k rows. Loss = MSE(Y, Y_hat) + MSE(G, G_hat) + kl_weight * KL, MSE averaged
-  over all coordinates, KL summed over latent dims and averaged over the batch.
+  over all coordinates, KL summed over latent dims and averaged over the batch. With the
+  correction stage, + recon_weight * MSE(G, G_bar): the CVAE's own reconstruction term (PECNet's),
+  which without correction is MSE(G, G_hat) itself; unsupervised, G_bar drifts and the correction
+  pulls the k endpoints together (less diverse than EPN (R)'s).
 - PCS-LSTM family: teacher forcing with the true manoeuvre, loss = MSE + CE(lat) + CE(lon);
   evaluation returns all 6 manoeuvre trajectories with probs p_lat * p_lon.
 - `val/loss` / `test/loss` are the training objective on that data (posterior z, true manoeuvre);
@@ -66,6 +69,7 @@ class TrajectoryModule(LightningModule):
         k: int = 6,
         sigma_t: float = 1.3,
         kl_weight: float = 0.01,
+        recon_weight: float = 1.0,
         lr: float = 1e-3,
         selection: str = "ade",
         switches: Mapping[str, Any] | None = None,
@@ -89,6 +93,7 @@ class TrajectoryModule(LightningModule):
         self.k = k
         self.sigma_t = sigma_t
         self.kl_weight = kl_weight
+        self.recon_weight = recon_weight
         self.lr = lr
         self._build(spec, net_config)
         metric_protocol = "most_likely" if spec.protocol == "most_likely" else "best_of_k"
@@ -248,7 +253,11 @@ class TrajectoryModule(LightningModule):
             "end_mse": F.mse_loss(out["g_hat"][:, 0], goal),
             "kl": kl_to_standard_normal(out["mu"], out["logvar"]),
         }
-        return parts["traj_mse"] + parts["end_mse"] + self.kl_weight * parts["kl"], parts
+        total = parts["traj_mse"] + parts["end_mse"] + self.kl_weight * parts["kl"]
+        if self.correction is not None and self.recon_weight:
+            parts["recon_mse"] = F.mse_loss(out["g_bar"][:, 0], goal)
+            total = total + self.recon_weight * parts["recon_mse"]
+        return total, parts
 
     # ---- Lightning hooks ------------------------------------------------------------------
 
