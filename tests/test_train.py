@@ -3,6 +3,7 @@
 from pathlib import Path
 
 import pytest
+import torch
 
 from tests.runs import FAST, assert_same_metrics, read_metrics, run_train
 
@@ -63,3 +64,24 @@ def test_ddp_sim_matches_one_process(tmp_path: Path, shared_cache_dir: Path) -> 
     two = tmp_path / "two"
     run_train(two, shared_cache_dir, *common, "trainer=ddp_sim")
     assert_same_metrics(read_metrics(two), read_metrics(one))
+
+
+def test_last_checkpoint_is_the_last_epoch_not_the_best(tmp_path: Path, shared_cache_dir: Path) -> None:
+    """lr = 0 and a deterministic (most-likely) model: validation never improves after epoch 0, so
+    the best checkpoint is epoch 0 while last.ckpt must hold epoch 2 (resume continues from there)."""
+    run_dir = tmp_path / "last"
+    run_train(
+        run_dir,
+        shared_cache_dir,
+        *FAST,
+        "logger=csv",
+        "model=pcs_lstm_va",
+        "model.lr=0",
+        "trainer.max_epochs=3",
+    )
+    checkpoints = run_dir / "checkpoints"
+    assert sorted(p.name for p in checkpoints.iterdir()) == ["best-epoch00.ckpt", "last.ckpt"]
+    last = torch.load(checkpoints / "last.ckpt", map_location="cpu", weights_only=False)
+    best = torch.load(checkpoints / "best-epoch00.ckpt", map_location="cpu", weights_only=False)
+    assert (last["epoch"], best["epoch"]) == (2, 0)
+    assert last["global_step"] == 3 * best["global_step"] > 0

@@ -1,4 +1,6 @@
-# Checkpoints: last.ckpt (resume with ckpt_path=last) and the best by validation ADE at 5 s.
+# Checkpoints: the best by validation ADE at 5 s, and last.ckpt (resume with ckpt_path=last).
+# Two callbacks, because Lightning's save_last only rewrites last.ckpt when a new best is saved:
+# last.ckpt would hold the best epoch, and a resumed run would repeat every epoch after it.
 model_checkpoint:
   _target_: lightning.pytorch.callbacks.ModelCheckpoint
   dirpath: ${paths.output_dir}/checkpoints
@@ -7,7 +9,14 @@ model_checkpoint:
   monitor: val/ade_5s
   mode: min
   save_top_k: 1
-  save_last: true
+  save_last: false
+last_checkpoint:
+  _target_: lightning.pytorch.callbacks.ModelCheckpoint
+  dirpath: ${paths.output_dir}/checkpoints
+  filename: last              # checkpoints/last.ckpt, rewritten after every epoch
+  monitor: null
+  save_top_k: 1
+  enable_version_counter: false
 progress_bar:
   _target_: lightning.pytorch.callbacks.TQDMProgressBar
   refresh_rate: 20
