@@ -49,25 +49,18 @@ def find_jobs(sweep_dir: Path) -> list[Path]:
     return sorted(jobs, key=_job_order)
 
 
-def _from_config(job: Path, key: str) -> object | None:
-    """`key` of the job's saved config, None when the config is missing or unreadable."""
+def _from_config(job: Path) -> tuple[str | None, int | None]:
+    """(model.variant, seed) of the job's saved config, read once; None for what is missing or unreadable."""
     config = job / ".hydra" / "config.yaml"
     if not config.is_file():
-        return None
+        return None, None
     try:
-        return OmegaConf.select(OmegaConf.load(config), key, throw_on_resolution_failure=False)
+        cfg = OmegaConf.load(config)
+        variant = OmegaConf.select(cfg, "model.variant", throw_on_resolution_failure=False)
+        seed = OmegaConf.select(cfg, "seed", throw_on_resolution_failure=False)
     except Exception:  # an unreadable config falls back to the overrides
-        return None
-
-
-def _variant_from_config(job: Path) -> str | None:
-    value = _from_config(job, "model.variant")
-    return None if value is None else str(value)
-
-
-def _seed_from_config(job: Path) -> int | None:
-    value = _from_config(job, "seed")
-    return value if isinstance(value, int) else None
+        return None, None
+    return (None if variant is None else str(variant)), (seed if isinstance(seed, int) else None)
 
 
 def _variant_from_overrides(job: Path) -> str | None:
@@ -160,9 +153,10 @@ def collect_row(job: Path) -> SweepRow:
             status, error = "running", running
         elif stopped is not None:
             error = stopped
-    variant = _variant_from_config(job) or _variant_from_overrides(job)
+    variant, seed = _from_config(job)
+    variant = variant or _variant_from_overrides(job)
     variant = variant or (str(metrics["model"]) if metrics and metrics.get("model") else f"job {job.name}")
-    return SweepRow(variant, variant_label(variant), status, metrics, error, job, _seed_from_config(job))
+    return SweepRow(variant, variant_label(variant), status, metrics, error, job, seed)
 
 
 def _disambiguate(rows: list[SweepRow]) -> None:
