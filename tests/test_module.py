@@ -97,6 +97,29 @@ def test_correction_changes_endpoints_and_epn_r_has_none() -> None:
     assert torch.equal(out_r["g_hat"], out_r["g_bar"])
 
 
+@pytest.mark.parametrize("detach", [False, True])
+def test_correction_detach_stops_the_input_gradient_into_the_cvae(detach: bool) -> None:
+    """The correction offset G_hat - G_bar depends on the CVAE only through its input E_end(G_bar):
+    detached, that offset sends no gradient into D_latent; the forward values do not change."""
+    batch = small_batch()
+    torch.manual_seed(0)
+    model = TrajectoryModule("epn", correction_detach=detach)
+    scaled = model.scaled_batch(batch)
+    torch.manual_seed(1)
+    out = model.endpoint_outputs(model.encoder(scaled), k=3)
+    (out["g_hat"] - out["g_bar"]).pow(2).sum().backward()
+    latent_grads = [p.grad for p in model.cvae.latent_decoder.parameters()]
+    reached = any(g is not None and g.abs().sum() > 0 for g in latent_grads)
+    assert reached is not detach
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in model.correction.parameters())
+    torch.manual_seed(0)
+    other = TrajectoryModule("epn", correction_detach=not detach)
+    torch.manual_seed(1)
+    with torch.no_grad():
+        out_other = other.endpoint_outputs(other.encoder(scaled), k=3)
+    assert torch.allclose(out["g_hat"].detach(), out_other["g_hat"])
+
+
 def _with_speed_shift(batch: TrajectoryBatch) -> TrajectoryBatch:
     shifted = batch.select(torch.arange(batch.batch_size))
     shifted.hist_speed = shifted.hist_speed + 7.0

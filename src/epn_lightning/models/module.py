@@ -11,7 +11,9 @@ losses, metric updates and logging, optimiser.
   over all coordinates, KL summed over latent dims and averaged over the batch. With the
   correction stage, + recon_weight * MSE(G, G_bar): the CVAE's own reconstruction term (PECNet's),
   which without correction is MSE(G, G_hat) itself; unsupervised, G_bar drifts and the correction
-  pulls the k endpoints together (less diverse than EPN (R)'s).
+  pulls the k endpoints together (less diverse than EPN (R)'s). `correction_detach` stops the
+  gradient from the correction's input E_end(G_bar) into the CVAE (the offset still trains D_end
+  and E_end; G_hat = G_bar + offset still passes the decoder's gradient to G_bar).
 - PCS-LSTM family: teacher forcing with the true manoeuvre, loss = MSE + CE(lat) + CE(lon);
   evaluation returns all 6 manoeuvre trajectories with probs p_lat * p_lon.
 - `val/loss` / `test/loss` are the training objective on that data (posterior z, true manoeuvre);
@@ -70,6 +72,7 @@ class TrajectoryModule(LightningModule):
         sigma_t: float = 1.3,
         kl_weight: float = 0.01,
         recon_weight: float = 1.0,
+        correction_detach: bool = False,
         lr: float = 1e-3,
         selection: str = "ade",
         switches: Mapping[str, Any] | None = None,
@@ -94,6 +97,7 @@ class TrajectoryModule(LightningModule):
         self.sigma_t = sigma_t
         self.kl_weight = kl_weight
         self.recon_weight = recon_weight
+        self.correction_detach = correction_detach
         self.lr = lr
         self._build(spec, net_config)
         metric_protocol = "most_likely" if spec.protocol == "most_likely" else "best_of_k"
@@ -189,7 +193,8 @@ class TrajectoryModule(LightningModule):
         g_bar = self.cvae.decode(enc_k, z.reshape(b * n_modes, -1))  # (B*K, 2), from origin
         g_hat = g_bar
         if self.correction is not None:
-            g_hat = g_bar + self.correction(enc_k, self.cvae.encode_endpoint(g_bar))  # (B*K, 2)
+            g_in = g_bar.detach() if self.correction_detach else g_bar  # (B*K, 2)
+            g_hat = g_bar + self.correction(enc_k, self.cvae.encode_endpoint(g_in))  # (B*K, 2)
         traj = self.decoder(torch.cat([enc_k, self.cvae.encode_endpoint(g_hat)], dim=-1))  # (B*K, T, 2)
         origin_k = origin.unsqueeze(1)  # (B, 1, 2)
         out.update(
