@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import torch
 
-from epn_lightning.report.cli import RUNNING_FILE, main, write_running_marker
+from epn_lightning.report.cli import RUNNING_FILE, main, sweep_settings, write_running_marker
 from epn_lightning.report.figures import (
     PREDICTIONS_SIZE_PX,
     RMSE_SIZE_PX,
@@ -282,9 +282,10 @@ def test_epn_report_on_fake_sweep(tmp_path: Path, capsys: pytest.CaptureFixture[
     md = (sweep / "table4.md").read_text()
     assert printed == md
     table = md_rows(md)
-    assert list(table) == ["Method", "PCS-LSTM (V)", "EPN (R)", "EPN", "CS-LSTM", "EPN (no plan)"]
+    pcs_label = "PCS-LSTM (V) (data=ngsim)"  # the only job that overrides data
+    assert list(table) == ["Method", pcs_label, "EPN (R)", "EPN", "CS-LSTM", "EPN (no plan)"]
     assert table["EPN"][0] == "**0.38**/**0.12**/0.24"
-    assert table["PCS-LSTM (V)"][4] == "4.07/1.30/2.98"
+    assert table[pcs_label][4] == "4.07/1.30/2.98"
     assert table["EPN (R)"][0] == "FAILED: RuntimeError: loss is NaN"
     assert table["CS-LSTM"][0] == "FAILED: ValueError: bad lr"
     assert table["EPN (no plan)"][0] == "FAILED: no metrics.json (the job did not finish)"
@@ -351,6 +352,49 @@ def test_epn_report_summarises_seeds(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert records[0]["seeds"] == "1 2"
     assert float(records[0]["rmse_5s_mean"]) == pytest.approx(2.5)
     assert float(records[0]["rmse_5s_std"]) == pytest.approx(math.sqrt(0.5))
+
+
+def test_sweep_settings_are_the_overrides_that_vary() -> None:
+    """Shared overrides, the variant, the seed and hydra.* are not a setting; a key that only some
+    jobs set is one."""
+    jobs = [
+        {"data": "highd", "model": "epn", "seed": "1", "model.kl_weight": "0.1", "hydra.job.chdir": "x"},
+        {"data": "highd", "model": "epn_r", "seed": "2", "model.kl_weight": "0.01", "hydra.job.chdir": "y"},
+        {"data": "highd", "model": "epn", "seed": "1", "model.kl_weight": "0.1", "trainer.max_epochs": "3"},
+    ]
+    assert sweep_settings(jobs) == [
+        "model.kl_weight=0.1",
+        "model.kl_weight=0.01",
+        "model.kl_weight=0.1 trainer.max_epochs=3",
+    ]
+    assert sweep_settings([{"model": "epn", "data": "highd"}] * 2) == ["", ""]
+    assert sweep_settings([]) == []
+
+
+def test_epn_report_groups_seeds_by_setting(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """`model=epn model.correction_detach=true,false seed=1,2`: one seeds.md row per setting
+    (RMSE@5s 2.0/3.0 -> 2.50, 4.0/4.0 -> 4.00 ± 0.00) and setting + seed in table4's labels."""
+    rmse5 = {("true", 1): 2.0, ("true", 2): 3.0, ("false", 1): 4.0, ("false", 2): 4.0}
+    for number, ((detach, seed), value) in enumerate(rmse5.items()):
+        overrides = f"- data=highd\n- model=epn\n- model.correction_detach={detach}\n- seed={seed}\n"
+        job = make_job(tmp_path, number, f"seed: {seed}\nmodel:\n  variant: epn\n", overrides)
+        write_metrics_json(job / "metrics.json", dict(EPN, rmse={**EPN["rmse"], "5s": value}))
+    assert main([str(tmp_path)]) == 0
+    capsys.readouterr()
+    assert list(md_rows((tmp_path / "table4.md").read_text()))[1:] == [
+        "EPN (model.correction_detach=true) [seed 1]",
+        "EPN (model.correction_detach=true) [seed 2]",
+        "EPN (model.correction_detach=false) [seed 1]",
+        "EPN (model.correction_detach=false) [seed 2]",
+    ]
+    table = md_rows((tmp_path / "seeds.md").read_text())
+    assert table["EPN (model.correction_detach=true)"][5] == "**2.50 ± 0.71**"
+    assert table["EPN (model.correction_detach=false)"][5] == "4.00 ± 0.00"
+    records = list(csv.DictReader(io.StringIO((tmp_path / "seeds.csv").read_text())))
+    assert [(r["variant"], r["setting"], r["seeds"]) for r in records] == [
+        ("epn", "model.correction_detach=true", "1 2"),
+        ("epn", "model.correction_detach=false", "1 2"),
+    ]
 
 
 def test_no_seed_summary_for_single_runs() -> None:

@@ -15,7 +15,7 @@ from omegaconf import OmegaConf
 
 from epn_lightning.report.figures import plot_rmse_over_horizon
 from epn_lightning.report.metrics_json import MetricsFileError, atomic_write_text, read_metrics_json
-from epn_lightning.report.tables import SweepRow, seed_table, sort_rows, table1, table4, variant_label
+from epn_lightning.report.tables import SweepRow, seed_table, setting_label, sort_rows, table1, table4
 
 METRICS_FILE = "metrics.json"
 ERROR_FILE = "error.txt"
@@ -63,20 +63,40 @@ def _from_config(job: Path) -> tuple[str | None, int | None]:
     return (None if variant is None else str(variant)), (seed if isinstance(seed, int) else None)
 
 
-def _variant_from_overrides(job: Path) -> str | None:
+_OVERRIDE = re.compile(r"[+~]*([^=]+)=(.*)")
+_NOT_A_SETTING = re.compile(r"model|model\.variant|seed|hydra(\..*)?")
+"""Override keys that are not part of a row's setting: the variant and seed have their own
+columns, hydra.* only says how and where the job ran."""
+
+
+def job_overrides(job: Path) -> dict[str, str]:
+    """The job's command-line overrides (`.hydra/overrides.yaml`) as key -> value, in order;
+    empty when the file is missing or unreadable."""
     overrides = job / ".hydra" / "overrides.yaml"
     if not overrides.is_file():
-        return None
+        return {}
     try:
         entries = OmegaConf.to_container(OmegaConf.load(overrides))
-    except Exception:  # an unreadable overrides file gives no variant
-        return None
+    except Exception:  # an unreadable overrides file gives no overrides
+        return {}
     found: dict[str, str] = {}
     for entry in entries if isinstance(entries, list) else []:
-        match = re.fullmatch(r"[+~]*(model|model\.variant)=(.+)", str(entry).strip())
+        match = _OVERRIDE.fullmatch(str(entry).strip())
         if match:
-            found[match.group(1)] = match.group(2).strip()
-    return found.get("model.variant") or found.get("model")
+            found[match.group(1).strip()] = match.group(2).strip()
+    return found
+
+
+def _variant_from_overrides(overrides: dict[str, str]) -> str | None:
+    return overrides.get("model.variant") or overrides.get("model")
+
+
+def sweep_settings(overrides: Sequence[dict[str, str]]) -> list[str]:
+    """Per job, the overrides whose value differs between jobs (other than model, seed, hydra.*),
+    as `key=value` joined by spaces: what tells two runs of one variant apart besides the seed."""
+    keys = {key for job in overrides for key in job if not _NOT_A_SETTING.fullmatch(key)}
+    varying = sorted(key for key in keys if len({job.get(key) for job in overrides}) > 1)
+    return [" ".join(f"{key}={job[key]}" for key in varying if key in job) for job in overrides]
 
 
 def _reason_line(path: Path) -> str | None:
@@ -138,8 +158,9 @@ def running_since(job: Path) -> tuple[str | None, str | None]:
     return f"since {started} (process {pid} on {host})", None
 
 
-def collect_row(job: Path) -> SweepRow:
-    """One SweepRow from a job directory: ok (metrics.json), running (a live marker) or failed."""
+def collect_row(job: Path, setting: str = "") -> SweepRow:
+    """One SweepRow from a job directory: ok (metrics.json), running (a live marker) or failed;
+    `setting` (see `sweep_settings`) is appended to its label."""
     metrics, status = None, "failed"
     error = failure_reason(job)
     if error is None:
@@ -154,9 +175,9 @@ def collect_row(job: Path) -> SweepRow:
         elif stopped is not None:
             error = stopped
     variant, seed = _from_config(job)
-    variant = variant or _variant_from_overrides(job)
+    variant = variant or _variant_from_overrides(job_overrides(job))
     variant = variant or (str(metrics["model"]) if metrics and metrics.get("model") else f"job {job.name}")
-    return SweepRow(variant, variant_label(variant), status, metrics, error, job, seed)
+    return SweepRow(variant, setting_label(variant, setting), status, metrics, error, job, seed, setting)
 
 
 def _disambiguate(rows: list[SweepRow]) -> None:
@@ -208,7 +229,8 @@ def aggregate_sweep(sweep_dir: str | Path) -> tuple[list[SweepRow], str]:
             f"no job directories in {sweep_dir} (expected Hydra multirun jobs 0/, 1_epn/, ... "
             "each with .hydra/config.yaml and metrics.json)"
         )
-    rows = [collect_row(job) for job in jobs]
+    settings = sweep_settings([job_overrides(job) for job in jobs])
+    rows = [collect_row(job, setting) for job, setting in zip(jobs, settings, strict=True)]
     _disambiguate(rows)
     return rows, write_report(sweep_dir, rows)
 

@@ -53,6 +53,12 @@ def variant_label(variant: str) -> str:
     return dict(VARIANTS)[key] if key else variant
 
 
+def setting_label(variant: str, setting: str = "") -> str:
+    """Paper label of a variant, followed by the sweep's other overrides of that job, if any."""
+    label = variant_label(variant)
+    return f"{label} ({setting})" if setting else label
+
+
 def variant_rank(variant: str) -> int:
     """Position in paper order; unknown variants sort after every known one."""
     key = canonical_variant(variant)
@@ -71,6 +77,7 @@ class SweepRow:
     error: str | None
     job_dir: Path
     seed: int | None = None  # the job's `seed` when its config names one
+    setting: str = ""  # the job's overrides that vary across the sweep, other than model and seed
 
 
 def fmt(value: float) -> str:
@@ -258,10 +265,10 @@ def _mean_std_text(mean: float, std: float, runs: int) -> str:
 
 
 def seed_groups(rows: Sequence[SweepRow]) -> list[list[SweepRow]]:
-    """Successful rows grouped by (variant, dataset, protocol), in paper order."""
-    groups: dict[tuple[str, str, str], list[SweepRow]] = {}
+    """Successful rows grouped by (variant, setting, dataset, protocol), in paper order."""
+    groups: dict[tuple[str, str, str, str], list[SweepRow]] = {}
     for row in sort_rows(_ok(rows)):
-        key = (row.variant, str(row.metrics.get("dataset", "?")), str(row.metrics["protocol"]))
+        key = (row.variant, row.setting, str(row.metrics.get("dataset", "?")), str(row.metrics["protocol"]))
         groups.setdefault(key, []).append(row)
     return list(groups.values())
 
@@ -297,7 +304,7 @@ def seed_table(rows: Sequence[SweepRow]) -> tuple[str, str] | None:
         )
         body.append(
             [
-                _cell_text(variant_label(first.variant)),
+                _cell_text(setting_label(first.variant, first.setting)),
                 str(len(group)),
                 *cells,
                 per_seed,
@@ -307,6 +314,7 @@ def seed_table(rows: Sequence[SweepRow]) -> tuple[str, str] | None:
         csv_body.append(
             [
                 first.variant,
+                first.setting,
                 first.metrics["protocol"],
                 len(group),
                 " ".join("" if seed is None else str(seed) for seed in seeds),
@@ -328,6 +336,7 @@ def seed_table(rows: Sequence[SweepRow]) -> tuple[str, str] | None:
     )
     csv_header = [
         "variant",
+        "setting",
         "protocol",
         "runs",
         "seeds",
