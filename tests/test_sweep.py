@@ -131,3 +131,18 @@ def test_seeds_sweep_summarises_mean_and_spread(tmp_path: Path, shared_cache_dir
     assert rows["EPN"][8].replace("**", "") == (
         f"{first['rmse']['5s']:.2f} (seed 1), {second['rmse']['5s']:.2f} (seed 2)"
     )
+
+
+def test_swept_setting_labels_the_rows(tmp_path: Path, shared_cache_dir: Path) -> None:
+    """A real `model.sigma_t=1.0,1.3` multirun: Hydra's overrides.yaml gives each row its setting;
+    the shared overrides (logger, data limits) and hydra.* do not appear in the labels."""
+    sweep_dir = tmp_path / "setting"
+    result = run_sweep(
+        sweep_dir, shared_cache_dir, "logger=csv", "model.sigma_t=1.0,1.3", models="constant_velocity"
+    )
+    assert result.returncode == 0, result.stderr[-6000:]
+    assert list(table_rows((sweep_dir / "table4.md").read_text())) == [
+        "Constant velocity (model.sigma_t=1.0)",
+        "Constant velocity (model.sigma_t=1.3)",
+    ]
+    assert not (sweep_dir / "seeds.md").exists()  # one run per setting
