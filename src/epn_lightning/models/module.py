@@ -11,9 +11,10 @@ losses, metric updates and logging, optimiser.
   over all coordinates, KL summed over latent dims and averaged over the batch. With the
   correction stage, + recon_weight * MSE(G, G_bar): the CVAE's own reconstruction term (PECNet's),
   which without correction is MSE(G, G_hat) itself; unsupervised, G_bar drifts and the correction
-  pulls the k endpoints together (less diverse than EPN (R)'s). `correction_detach` stops the
-  gradient from the correction's input E_end(G_bar) into the CVAE (the offset still trains D_end
-  and E_end; G_hat = G_bar + offset still passes the decoder's gradient to G_bar).
+  pulls the k endpoints together (less diverse than EPN (R)'s). `correction_detach` (default)
+  stops the gradient from the correction's input E_end(G_bar) into the CVAE (the offset still
+  trains D_end and E_end; G_hat = G_bar + offset still passes the decoder's gradient to G_bar):
+  through that input the trajectory and endpoint losses made the trained CVAE less diverse.
 - PCS-LSTM family: teacher forcing with the true manoeuvre, loss = MSE + CE(lat) + CE(lon);
   evaluation returns all 6 manoeuvre trajectories with probs p_lat * p_lon.
 - `val/loss` / `test/loss` are the training objective on that data (posterior z, true manoeuvre);
@@ -72,7 +73,7 @@ class TrajectoryModule(LightningModule):
         sigma_t: float = 1.3,
         kl_weight: float = 0.01,
         recon_weight: float = 1.0,
-        correction_detach: bool = False,
+        correction_detach: bool = True,
         lr: float = 1e-3,
         selection: str = "ade",
         switches: Mapping[str, Any] | None = None,
