@@ -15,3 +15,7 @@ ckpt_path: ???             # required: path to a .ckpt written by epn-train
 model:
   variant: from_checkpoint # informative only (run dir name); the checkpoint decides the model
 expect_variant: null       # set to a variant name to fail unless the checkpoint is that variant
+sampling:                  # CVAE (EPN) variants only; null = as trained
+  k: null                  # endpoint samples per target (trained: 6)
+  sigma_t: null            # std of the latent prior N(0, sigma_T^2 I) (trained: 1.3)
+  correction: null         # false: skip the endpoint correction (EPN with G_hat = G_bar)

@@ -88,3 +88,50 @@ def test_foreign_checkpoint_is_refused(tmp_path: Path) -> None:
     (tmp_path / "garbage.ckpt").write_bytes(b"not a checkpoint")
     with pytest.raises(CheckpointMismatchError, match="not a loadable epn-lightning checkpoint"):
         read_hyperparameters(tmp_path / "garbage.ckpt")
+
+
+def test_eval_sampling_overrides(tmp_path: Path, shared_cache_dir: Path) -> None:
+    """An EPN checkpoint evaluated with k = 3, sigma_T = 0 and no correction: metrics.json says
+    best-of-3, and with z = 0 for every sample the 3 endpoints coincide (spread 0)."""
+    train_dir = tmp_path / "epn"
+    run_train(train_dir, shared_cache_dir, *FAST, "logger=csv", "model=epn", "test_after_fit=false")
+    ckpt = train_dir / "checkpoints" / "last.ckpt"
+    out = tmp_path / "eval"
+    result = run_eval(
+        out,
+        shared_cache_dir,
+        f"ckpt_path={ckpt}",
+        "sampling.k=3",
+        "sampling.sigma_t=0",
+        "sampling.correction=false",
+    )
+    assert result.returncode == 0, result.stderr[-4000:]
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["k"] == 3 and metrics["protocol"] == "best-of-3 (min ADE)"
+    assert metrics["endpoint_spread"] == pytest.approx(0.0, abs=1e-5)
+
+
+def test_eval_sampling_of_a_manoeuvre_model_is_refused(
+    tmp_path: Path, shared_cache_dir: Path, trained_checkpoint: Path
+) -> None:
+    result = run_eval(tmp_path / "bad", shared_cache_dir, f"ckpt_path={trained_checkpoint}", "sampling.k=3")
+    assert result.returncode != 0
+    assert "k: only the CVAE (EPN) variants sample endpoints, not 'pcs_lstm_vam'" in result.stderr
+    assert not (tmp_path / "bad" / "metrics.json").exists()
+
+
+def test_eval_of_the_tested_checkpoint_repeats_the_training_test_pass(
+    tmp_path: Path, shared_cache_dir: Path
+) -> None:
+    """epn-train's final test pass (best checkpoint, after 2 epochs) and epn-eval of that
+    checkpoint with the same seed draw the same k samples: identical metrics.json."""
+    train_dir = tmp_path / "epn"
+    common = ["data.limit_samples=1500", "trainer.limit_test_batches=4", "seed=7"]
+    run_train(train_dir, shared_cache_dir, *FAST, *common, "logger=csv", "model=epn", "trainer.max_epochs=2")
+    (best,) = (train_dir / "checkpoints").glob("best-*.ckpt")
+    out = tmp_path / "eval"
+    result = run_eval(out, shared_cache_dir, f"ckpt_path={best}", *common)
+    assert result.returncode == 0, result.stderr[-4000:]
+    trained = json.loads((train_dir / "metrics.json").read_text())
+    assert json.loads((out / "metrics.json").read_text()) == trained
+    assert trained["endpoint_spread"] > 0

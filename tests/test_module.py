@@ -349,3 +349,25 @@ def test_endpoint_loss_parts_and_the_first_stage_reconstruction() -> None:
     assert set(parts_r) == {"traj_mse", "end_mse", "kl"}
     _, parts_printed = TrajectoryModule("epn", recon_weight=0.0).compute_loss(batch)
     assert "recon_mse" not in parts_printed
+
+
+def test_set_sampling_changes_k_sigma_and_correction() -> None:
+    """sigma_T = 0 puts every latent sample at z = 0 (identical endpoints); correction=False makes
+    G_hat = G_bar; settings a variant lacks are refused by name."""
+    batch = small_batch()
+    epn = TrajectoryModule("epn").eval()
+    epn.set_sampling(k=4, sigma_t=0.0, correction=False)
+    assert (epn.k, epn.num_modes, epn.sigma_t, epn.correction) == (4, 4, 0.0, None)
+    with torch.no_grad():
+        pred, probs = epn(batch)
+        out = epn.endpoint_outputs(epn.encoder(epn.scaled_batch(batch)))
+    assert pred.shape == (batch.batch_size, 4, 25, 2) and probs is None
+    assert torch.equal(pred, pred[:, :1].expand_as(pred))
+    assert torch.equal(out["g_hat"], out["g_bar"])
+    with pytest.raises(ValueError, match="'epn_r' has no correction stage"):
+        TrajectoryModule("epn_r").set_sampling(correction=True)
+    with pytest.raises(ValueError, match="k, sigma_t: only the CVAE"):
+        TrajectoryModule("pcs_lstm").set_sampling(k=3, sigma_t=1.0)
+    with pytest.raises(ValueError, match="k must be >= 1"):
+        epn.set_sampling(k=0)
+    TrajectoryModule("constant_velocity").set_sampling()  # nothing asked, nothing to refuse

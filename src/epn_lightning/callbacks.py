@@ -11,7 +11,9 @@ import torch
 class BatchSeed(pl.Callback):
     """Reseed every RNG before each training, validation and test batch.
 
-    The seed is a function of (seed, stage, epoch, batch index, rank) only. Lightning
+    The seed is a function of (seed, stage, epoch, batch index, rank) only, and a test batch's
+    of (seed, batch index, rank): the test pass that ends `epn-train` and `epn-eval` of the same
+    checkpoint with the same seed draw the same k samples. Lightning
     checkpoints do not carry RNG states, and a resumed run draws from the global RNG in other
     places than an uninterrupted one (e.g. when dataloader iterators are created); reseeding per
     batch makes the CVAE noise of every batch, and the k latent samples of every evaluation, the
@@ -31,7 +33,8 @@ class BatchSeed(pl.Callback):
         return value
 
     def reseed(self, trainer: pl.Trainer, stage: str, batch_idx: int) -> None:
-        value = self.batch_seed(stage, trainer.current_epoch, batch_idx, trainer.global_rank)
+        epoch = 0 if stage == "test" else trainer.current_epoch
+        value = self.batch_seed(stage, epoch, batch_idx, trainer.global_rank)
         random.seed(value)
         np.random.seed(value)
         torch.manual_seed(value)

@@ -31,6 +31,7 @@ def data_shape(cfg: DictConfig) -> dict[str, float | int]:
 def main(cfg: DictConfig) -> float | None:
     pl.seed_everything(int(cfg.seed), workers=True)
     model = load_module(Path(cfg.ckpt_path), data_shape(cfg), cfg.get("expect_variant"))
+    model.set_sampling(**cfg.get("sampling", {}))
     datamodule = instantiate(cfg.data)
     callbacks = [BatchSeed(int(cfg.seed))]  # the same k latent samples on every evaluation
     trainer: pl.Trainer = instantiate(cfg.trainer, logger=build_loggers(cfg), callbacks=callbacks)

@@ -167,6 +167,29 @@ class TrajectoryModule(LightningModule):
                 f"{batch.plan.shape[1]} steps; model {self.variant!r} expects {th} / {tf} / {tf}"
             )
 
+    def set_sampling(
+        self, k: int | None = None, sigma_t: float | None = None, correction: bool | None = None
+    ) -> None:
+        """Change how a trained CVAE variant samples at evaluation: k endpoint samples, their
+        latent std sigma_T, or `correction=False` to skip the correction stage. None keeps the
+        trained setting; a setting the variant does not have is a ValueError."""
+        wanted = {"k": k, "sigma_t": sigma_t, "correction": correction}
+        if self.cvae is None and any(value is not None for value in wanted.values()):
+            given = ", ".join(name for name, value in wanted.items() if value is not None)
+            raise ValueError(f"{given}: only the CVAE (EPN) variants sample endpoints, not {self.variant!r}")
+        if k is not None:
+            if k < 1:
+                raise ValueError(f"k must be >= 1, got {k}")
+            self.k = self.num_modes = int(k)
+        if sigma_t is not None:
+            if sigma_t < 0:
+                raise ValueError(f"sigma_t must be >= 0, got {sigma_t}")
+            self.sigma_t = float(sigma_t)
+        if correction is True and self.correction is None:
+            raise ValueError(f"correction=true: {self.variant!r} has no correction stage")
+        if correction is False:
+            self.correction = None
+
     # ---- network passes -------------------------------------------------------------------
 
     def endpoint_outputs(
