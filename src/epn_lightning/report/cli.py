@@ -158,9 +158,11 @@ def running_since(job: Path) -> tuple[str | None, str | None]:
     return f"since {started} (process {pid} on {host})", None
 
 
-def collect_row(job: Path, setting: str = "") -> SweepRow:
-    """One SweepRow from a job directory: ok (metrics.json), running (a live marker) or failed;
-    `setting` (see `sweep_settings`) is appended to its label."""
+def collect_row(job: Path, overrides: dict[str, str] | None = None, setting: str = "") -> SweepRow:
+    """One SweepRow from a job directory: ok (metrics.json), running (a live marker) or failed.
+
+    `overrides`: the job's `job_overrides`, if already read; `setting` (see `sweep_settings`) is
+    appended to its label."""
     metrics, status = None, "failed"
     error = failure_reason(job)
     if error is None:
@@ -175,7 +177,8 @@ def collect_row(job: Path, setting: str = "") -> SweepRow:
         elif stopped is not None:
             error = stopped
     variant, seed = _from_config(job)
-    variant = variant or _variant_from_overrides(job_overrides(job))
+    if not variant:
+        variant = _variant_from_overrides(job_overrides(job) if overrides is None else overrides)
     variant = variant or (str(metrics["model"]) if metrics and metrics.get("model") else f"job {job.name}")
     return SweepRow(variant, setting_label(variant, setting), status, metrics, error, job, seed, setting)
 
@@ -229,8 +232,9 @@ def aggregate_sweep(sweep_dir: str | Path) -> tuple[list[SweepRow], str]:
             f"no job directories in {sweep_dir} (expected Hydra multirun jobs 0/, 1_epn/, ... "
             "each with .hydra/config.yaml and metrics.json)"
         )
-    settings = sweep_settings([job_overrides(job) for job in jobs])
-    rows = [collect_row(job, setting) for job, setting in zip(jobs, settings, strict=True)]
+    overrides = [job_overrides(job) for job in jobs]
+    settings = sweep_settings(overrides)
+    rows = [collect_row(*job) for job in zip(jobs, overrides, settings, strict=True)]
     _disambiguate(rows)
     return rows, write_report(sweep_dir, rows)
 
