@@ -5,6 +5,7 @@ import io
 import json
 import math
 import os
+import shutil
 import socket
 import struct
 import subprocess
@@ -32,6 +33,8 @@ from epn_lightning.report.metrics_json import (
 from epn_lightning.report.tables import (
     SweepRow,
     ade_fde_table,
+    mean_interval,
+    paired_table,
     rmse_table,
     seed_table,
     table1,
@@ -395,10 +398,78 @@ def test_epn_report_groups_seeds_by_setting(tmp_path: Path, capsys: pytest.Captu
         ("epn", "model.correction_detach=true", "1 2"),
         ("epn", "model.correction_detach=false", "1 2"),
     ]
+    # paired by seed (4.0 - 2.0, 4.0 - 3.0): mean +1.50; gone again once the seeds no longer pair
+    paired = md_rows((tmp_path / "paired.md").read_text())
+    row = paired["EPN (model.correction_detach=false) − EPN (model.correction_detach=true)"]
+    assert row[:2] == ["2", "+1.50 [-4.85, +7.85]"]
+    for job in ("1", "3"):
+        shutil.rmtree(tmp_path / job)
+    assert main([str(tmp_path)]) == 0
+    assert "Paired differences" not in capsys.readouterr().out
+    assert not (tmp_path / "paired.md").exists() and not (tmp_path / "seeds.md").exists()
 
 
 def test_no_seed_summary_for_single_runs() -> None:
     assert seed_table(rows()) is None
+    assert paired_table(rows()) is None
+
+
+def seeded(variant: str, seed: int, rmse5: float, base: dict = EPN, setting: str = "") -> SweepRow:
+    metrics = dict(base, rmse={**base["rmse"], "5s": rmse5})
+    return SweepRow(variant, variant, "ok", metrics, None, Path(f"{variant}_{seed}"), seed, setting)
+
+
+def test_mean_interval_by_hand() -> None:
+    """-0.1, -0.2, -0.15: mean -0.15, sample std 0.05, t(0.975, 2 df) = 4.3027 -> half width
+    4.3027 * 0.05 / sqrt(3) = 0.1242."""
+    mean, low, high = mean_interval([-0.1, -0.2, -0.15])
+    assert mean == pytest.approx(-0.15)
+    assert (low, high) == (pytest.approx(-0.15 - 0.12421, abs=1e-4), pytest.approx(-0.15 + 0.12421, abs=1e-4))
+    with pytest.raises(ValueError, match="at least 2 values"):
+        mean_interval([1.0])
+
+
+def test_paired_table_by_hand() -> None:
+    """EPN (R) seeds 1-3 at RMSE@5s 3.0/3.2/3.4; EPN at 2.9/3.0/3.3 (diffs -0.1/-0.2/-0.1: mean
+    -0.133, std 0.0577, half width 4.3027 * 0.0577 / sqrt(3) = 0.143 -> [-0.28, +0.01], not
+    separated), and with detach 2.9/3.0/3.25 (diffs -0.1/-0.2/-0.15 -> [-0.27, -0.03], lower).
+    PCS-LSTM (most likely) shares the seeds but not the protocol; CS-LSTM shares one seed only;
+    EPN's duplicate seed 3 (two jobs) is left out of its pairs."""
+    base = [seeded("epn_r", s, v) for s, v in [(1, 3.0), (2, 3.2), (3, 3.4)]]
+    epn = [seeded("epn", s, v) for s, v in [(1, 2.9), (2, 3.0), (3, 3.3)]]
+    detach = [seeded("epn", s, v, setting="d") for s, v in [(1, 2.9), (2, 3.0), (3, 3.25)]]
+    pcs = [seeded("pcs_lstm", s, 4.0 + s, base=PCS) for s in (1, 2, 3)]
+    cs = [seeded("cs_lstm", s, 3.0) for s in (3, 4)]
+    duplicate = [seeded("epn_no_plan", s, 3.0) for s in (1, 2, 3, 3)]
+    md, csv_text = paired_table([*epn, *detach, *pcs, *cs, *duplicate, *base])
+    table = md_rows(md)
+    assert list(table)[1:] == [
+        "EPN − EPN (R)",
+        "EPN (d) − EPN (R)",
+        "EPN (no plan) − EPN (R)",
+        "EPN (d) − EPN",
+        "EPN (no plan) − EPN",
+        "EPN (no plan) − EPN (d)",
+    ]
+    assert table["EPN − EPN (R)"] == [
+        "3",
+        "-0.13 [-0.28, +0.01]",
+        "+0.00 [+0.00, +0.00]",
+        "+0.00 [+0.00, +0.00]",
+        "3 of 3",
+        "not separated",
+    ]
+    assert table["EPN (d) − EPN (R)"][1] == "-0.15 [-0.27, -0.03]"
+    assert table["EPN (d) − EPN (R)"][4:] == ["3 of 3", "later lower"]
+    # seeds 1 and 2 only: diffs 0 and -0.2, t(0.975, 1 df) = 12.706 -> half width 1.27
+    assert table["EPN (no plan) − EPN (R)"][:2] == ["2", "-0.10 [-1.37, +1.17]"]
+    records = list(csv.DictReader(io.StringIO(csv_text)))
+    first = records[0]
+    assert (first["later_variant"], first["earlier_variant"], first["seeds"]) == ("epn", "epn_r", "1 2 3")
+    assert float(first["rmse_5s_diff_mean"]) == pytest.approx(-0.4 / 3)
+    half_width = 4.302653 * math.sqrt(1 / 300) / math.sqrt(3)
+    assert float(first["rmse_5s_diff_high"]) == pytest.approx(-0.4 / 3 + half_width)
+    assert records[1]["later_setting"] == "d" and records[1]["rmse_verdict"] == "later lower"
 
 
 def test_running_and_killed_jobs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -15,7 +15,15 @@ from omegaconf import OmegaConf
 
 from epn_lightning.report.figures import plot_rmse_over_horizon
 from epn_lightning.report.metrics_json import MetricsFileError, atomic_write_text, read_metrics_json
-from epn_lightning.report.tables import SweepRow, seed_table, setting_label, sort_rows, table1, table4
+from epn_lightning.report.tables import (
+    SweepRow,
+    paired_table,
+    seed_table,
+    setting_label,
+    sort_rows,
+    table1,
+    table4,
+)
 
 METRICS_FILE = "metrics.json"
 ERROR_FILE = "error.txt"
@@ -27,6 +35,8 @@ RUNNING_FILE = "running.json"
 OUTPUTS = ("table4.md", "table4.csv", "table1.md", "rmse_over_horizon.png")
 SEED_OUTPUTS = ("seeds.md", "seeds.csv")
 """Written besides OUTPUTS when some variant ran more than once (several seeds)."""
+PAIRED_OUTPUTS = ("paired.md", "paired.csv")
+"""Written besides OUTPUTS when two methods ran with at least two seeds in common."""
 
 
 _JOB_NAME = re.compile(r"(\d+)(?:_.*)?")
@@ -200,21 +210,30 @@ def _horizon_seconds(key: str) -> float:
     return float(key.removesuffix("s"))
 
 
+def _write_or_remove(sweep_dir: Path, names: Sequence[str], texts: Sequence[str] | None) -> None:
+    """Write the optional outputs `names`, or remove earlier copies when there is nothing to write."""
+    for number, name in enumerate(names):
+        if texts is None:
+            (sweep_dir / name).unlink(missing_ok=True)
+        else:
+            atomic_write_text(sweep_dir / name, texts[number])
+
+
 def write_report(sweep_dir: Path, rows: Sequence[SweepRow]) -> str:
-    """Write every output into `sweep_dir`; returns table4's Markdown."""
+    """Write every output into `sweep_dir`; returns what to print: table4's Markdown, then the
+    seeds and paired summaries when there are any."""
     md4, csv4 = table4(rows)
     atomic_write_text(sweep_dir / "table4.md", md4)
     atomic_write_text(sweep_dir / "table4.csv", csv4)
     atomic_write_text(sweep_dir / "table1.md", table1(rows))
-    seeds = seed_table(rows)
-    if seeds is not None:
-        for name, text in zip(SEED_OUTPUTS, seeds, strict=True):
-            atomic_write_text(sweep_dir / name, text)
+    seeds, paired = seed_table(rows), paired_table(rows)
+    _write_or_remove(sweep_dir, SEED_OUTPUTS, seeds)
+    _write_or_remove(sweep_dir, PAIRED_OUTPUTS, paired)
     ok = [row for row in sort_rows(rows) if row.status == "ok" and row.metrics is not None]
     keys = list(ok[0].metrics["rmse"].keys()) if ok else []
     curves = {row.label: [row.metrics["rmse"][k] for k in keys] for row in ok}
     plot_rmse_over_horizon(sweep_dir / "rmse_over_horizon.png", curves, [_horizon_seconds(k) for k in keys])
-    return md4
+    return "\n".join([md4, *(summary[0] for summary in (seeds, paired) if summary is not None)])
 
 
 class NoJobsError(FileNotFoundError):
@@ -222,7 +241,8 @@ class NoJobsError(FileNotFoundError):
 
 
 def aggregate_sweep(sweep_dir: str | Path) -> tuple[list[SweepRow], str]:
-    """Collect every job of `sweep_dir` and write the outputs there; returns (rows, table4 Markdown)."""
+    """Collect every job of `sweep_dir` and write the outputs there; returns (rows, the printed
+    Markdown: table4, then seeds and paired summaries)."""
     sweep_dir = Path(sweep_dir)
     if not sweep_dir.is_dir():
         raise NoJobsError(f"{sweep_dir} is not a directory")
@@ -255,9 +275,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"epn-report: {err}", file=sys.stderr)
         return 2
     print(md, end="")
-    seeds = args.sweep_dir / SEED_OUTPUTS[0]
-    if seeds.is_file():
-        print("\n" + seeds.read_text(encoding="utf-8"), end="")
     failed = [row for row in rows if row.status == "failed"]
     running = [row for row in rows if row.status == "running"]
     if failed:

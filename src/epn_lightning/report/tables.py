@@ -5,10 +5,13 @@ import io
 import math
 import re
 import statistics
+from collections import Counter
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final, Literal
+
+from scipy import stats as scipy_stats
 
 from epn_lightning import units
 from epn_lightning.metrics.displacement import horizon_key
@@ -341,5 +344,113 @@ def seed_table(rows: Sequence[SweepRow]) -> tuple[str, str] | None:
         "runs",
         "seeds",
         *[f"{q}_{h}_{stat}" for q, h in columns for stat in ("mean", "std")],
+    ]
+    return caption + "\n\n" + _md(header, body), _csv(csv_header, csv_body)
+
+
+def _by_seed(group: Sequence[SweepRow], quantity: str, horizon: str) -> dict[int, float]:
+    """Seed -> value for the runs of a group whose seed is known and unique within the group."""
+    counts = Counter(row.seed for row in group)
+    return {
+        row.seed: row.metrics[quantity][horizon]
+        for row in group
+        if row.seed is not None and counts[row.seed] == 1
+    }
+
+
+def mean_interval(values: Sequence[float], confidence: float = 0.95) -> tuple[float, float, float]:
+    """(mean, low, high): the Student-t confidence interval of the mean of >= 2 values."""
+    if len(values) < 2:
+        raise ValueError(f"a confidence interval needs at least 2 values, got {len(values)}")
+    mean, std = _mean_std(values)
+    half = float(scipy_stats.t.ppf(0.5 + confidence / 2, len(values) - 1)) * std / math.sqrt(len(values))
+    return mean, mean - half, mean + half
+
+
+def _signed(value: float) -> str:
+    return f"{value:+.2f}"
+
+
+def paired_table(rows: Sequence[SweepRow], confidence: float = 0.95) -> tuple[str, str] | None:
+    """Per-seed differences between two methods run with the same seeds; None when no two do.
+
+    For every two seed groups (`seed_groups`) with the same dataset and protocol and at least two
+    seeds in common: later method (paper order) minus earlier, seed by seed, at the last horizon
+    (RMSE, ADE, FDE): the mean and its Student-t interval, the seeds in which the later method's
+    RMSE is lower, and whether the interval separates the two. Returns (markdown, csv).
+    """
+    groups = seed_groups(rows)
+    horizons = _sweep_horizons(rows)
+    last = horizons[-1]
+    columns = [("rmse", last), ("ade", last), ("fde", last)]
+    body, csv_body = [], []
+    for i, earlier in enumerate(groups):
+        for later in groups[i + 1 :]:
+            if (earlier[0].metrics.get("dataset"), earlier[0].metrics["protocol"]) != (
+                later[0].metrics.get("dataset"),
+                later[0].metrics["protocol"],
+            ):
+                continue
+            values = {c: (_by_seed(earlier, *c), _by_seed(later, *c)) for c in columns}
+            early_rmse, late_rmse = values[columns[0]]
+            seeds = [seed for seed in early_rmse if seed in late_rmse]
+            if len(seeds) < 2:
+                continue
+            intervals = {
+                column: mean_interval([later_v[s] - early_v[s] for s in seeds], confidence)
+                for column, (early_v, later_v) in values.items()
+            }
+            mean, low, high = intervals[columns[0]]
+            verdict = "later lower" if high < 0 else "later higher" if low > 0 else "not separated"
+            wins = sum(late_rmse[s] < early_rmse[s] for s in seeds)
+            names = [setting_label(g[0].variant, g[0].setting) for g in (later, earlier)]
+            body.append(
+                [
+                    _cell_text(f"{names[0]} − {names[1]}"),
+                    str(len(seeds)),
+                    *[f"{_signed(m)} [{_signed(lo)}, {_signed(hi)}]" for m, lo, hi in intervals.values()],
+                    f"{wins} of {len(seeds)}",
+                    verdict,
+                ]
+            )
+            csv_body.append(
+                [
+                    later[0].variant,
+                    later[0].setting,
+                    earlier[0].variant,
+                    earlier[0].setting,
+                    later[0].metrics["protocol"],
+                    " ".join(map(str, seeds)),
+                    *[value for interval in intervals.values() for value in interval],
+                    wins,
+                    verdict,
+                ]
+            )
+    if not body:
+        return None
+    percent = f"{confidence * 100:g} %"
+    header = [
+        "Later − earlier",
+        "seeds",
+        *[f"{q.upper()} {last}: mean [{percent} CI]" for q, _ in columns],
+        f"later's RMSE {last} lower in",
+        "RMSE verdict",
+    ]
+    caption = (
+        f"Paired differences on {_datasets(rows)}, in m: the later method in paper order minus the "
+        f"earlier, seed by seed over the seeds both ran, then the mean and its {percent} Student-t "
+        "interval. Negative = the later method is better; an interval that contains 0 does not "
+        "separate the two. Only methods with the same dataset and protocol are paired."
+    )
+    csv_header = [
+        "later_variant",
+        "later_setting",
+        "earlier_variant",
+        "earlier_setting",
+        "protocol",
+        "seeds",
+        *[f"{q}_{h}_diff_{part}" for q, h in columns for part in ("mean", "low", "high")],
+        "later_rmse_lower",
+        "rmse_verdict",
     ]
     return caption + "\n\n" + _md(header, body), _csv(csv_header, csv_body)
