@@ -353,17 +353,24 @@ def test_endpoint_loss_parts_and_the_first_stage_reconstruction() -> None:
 
 def test_set_sampling_changes_k_sigma_and_correction() -> None:
     """sigma_T = 0 puts every latent sample at z = 0 (identical endpoints); correction=False makes
-    G_hat = G_bar; settings a variant lacks are refused by name."""
+    G_hat = G_bar but keeps the correction's weights, and correction=True applies them again;
+    settings a variant lacks are refused by name."""
     batch = small_batch()
     epn = TrajectoryModule("epn").eval()
+    keys = set(epn.state_dict())
     epn.set_sampling(k=4, sigma_t=0.0, correction=False)
-    assert (epn.k, epn.num_modes, epn.sigma_t, epn.correction) == (4, 4, 0.0, None)
+    assert (epn.k, epn.num_modes, epn.sigma_t, epn.correction_on) == (4, 4, 0.0, False)
+    assert set(epn.state_dict()) == keys and any(key.startswith("correction.") for key in keys)
     with torch.no_grad():
         pred, probs = epn(batch)
         out = epn.endpoint_outputs(epn.encoder(epn.scaled_batch(batch)))
     assert pred.shape == (batch.batch_size, 4, 25, 2) and probs is None
     assert torch.equal(pred, pred[:, :1].expand_as(pred))
     assert torch.equal(out["g_hat"], out["g_bar"])
+    epn.set_sampling(correction=True)
+    with torch.no_grad():
+        out = epn.endpoint_outputs(epn.encoder(epn.scaled_batch(batch)))
+    assert not torch.equal(out["g_hat"], out["g_bar"])
     with pytest.raises(ValueError, match="'epn_r' has no correction stage"):
         TrajectoryModule("epn_r").set_sampling(correction=True)
     with pytest.raises(ValueError, match="k, sigma_t: only the CVAE"):

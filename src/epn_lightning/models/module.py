@@ -110,6 +110,7 @@ class TrajectoryModule(LightningModule):
     def _build(self, spec: Any, net: NetConfig) -> None:
         hp = self.hparams
         self.encoder = self.cvae = self.correction = self.decoder = self.maneuver = self.baseline = None
+        self.correction_on = spec.correction  # set_sampling(correction=False) switches it off
         self.cv_prior = None
         if spec.head == "constant_velocity":
             self.baseline = ConstantVelocity(hp.future_steps)
@@ -171,8 +172,9 @@ class TrajectoryModule(LightningModule):
         self, k: int | None = None, sigma_t: float | None = None, correction: bool | None = None
     ) -> None:
         """Change how a trained CVAE variant samples at evaluation: k endpoint samples, their
-        latent std sigma_T, or `correction=False` to skip the correction stage. None keeps the
-        trained setting; a setting the variant does not have is a ValueError."""
+        latent std sigma_T, or `correction=False` to skip the correction stage (its weights stay,
+        `correction=True` applies it again). None keeps the trained setting; a setting the variant
+        does not have is a ValueError."""
         wanted = {"k": k, "sigma_t": sigma_t, "correction": correction}
         if self.cvae is None and any(value is not None for value in wanted.values()):
             given = ", ".join(name for name, value in wanted.items() if value is not None)
@@ -187,8 +189,8 @@ class TrajectoryModule(LightningModule):
             self.sigma_t = float(sigma_t)
         if correction is True and self.correction is None:
             raise ValueError(f"correction=true: {self.variant!r} has no correction stage")
-        if correction is False:
-            self.correction = None
+        if correction is not None:
+            self.correction_on = bool(correction)
 
     # ---- network passes -------------------------------------------------------------------
 
@@ -216,7 +218,7 @@ class TrajectoryModule(LightningModule):
         enc_k = enc.unsqueeze(1).expand(b, n_modes, e).reshape(b * n_modes, e)  # (B*K, E)
         g_bar = self.cvae.decode(enc_k, z.reshape(b * n_modes, -1))  # (B*K, 2), from origin
         g_hat = g_bar
-        if self.correction is not None:
+        if self.correction is not None and self.correction_on:
             g_in = g_bar.detach() if self.correction_detach else g_bar  # (B*K, 2)
             g_hat = g_bar + self.correction(enc_k, self.cvae.encode_endpoint(g_in))  # (B*K, 2)
         traj = self.decoder(torch.cat([enc_k, self.cvae.encode_endpoint(g_hat)], dim=-1))  # (B*K, T, 2)
@@ -283,7 +285,7 @@ class TrajectoryModule(LightningModule):
             "kl": kl_to_standard_normal(out["mu"], out["logvar"]),
         }
         total = parts["traj_mse"] + parts["end_mse"] + self.kl_weight * parts["kl"]
-        if self.correction is not None and self.recon_weight:
+        if self.correction is not None and self.correction_on and self.recon_weight:
             parts["recon_mse"] = F.mse_loss(out["g_bar"][:, 0], goal)
             total = total + self.recon_weight * parts["recon_mse"]
         return total, parts
