@@ -9,10 +9,10 @@ ARGS ?=
 CKPT ?=
 
 .DEFAULT_GOAL := help
-.PHONY: help install test test-fast lint format prepare train ablation eval bench simulate clean
+.PHONY: help install test test-fast lint format prepare train ablation eval bench simulate simulate-eval clean
 
 help: ## Show this help
-	@grep -hE '^[a-zA-Z_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  \033[36m%-10s\033[0m %s\n", $$1, $$2}'
+	@grep -hE '^[a-zA-Z_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  \033[36m%-14s\033[0m %s\n", $$1, $$2}'
 	@echo "  Variables: DATASET=highd|ngsim  ARGS='hydra overrides'  CKPT=path/to/last.ckpt"
 
 $(STAMP): pyproject.toml
@@ -57,6 +57,9 @@ bench: install ## Benchmarks: make bench ARGS="prepare|train|infer"
 
 simulate: install ## Regenerate the bundled SIMULATED sample data with SUMO
 	$(BIN)/python -m epn_lightning.data.simulate --preset all
+
+simulate-eval: install ## Simulate the larger highD-format evaluation recording (data=highd_sim_eval) into data/sim/
+	$(BIN)/python -m epn_lightning.data.simulate --preset highd-eval --out data/sim
 
 clean: ## Remove caches, run outputs and the virtual environment
 	rm -rf .cache outputs multirun .pytest_cache .ruff_cache wandb $(VENV)

@@ -5,6 +5,7 @@ defaults:
   - _self_
 
 paths:
+  root_dir: ${oc.env:EPN_ROOT,${hydra:runtime.cwd}}   # as conf/paths/default.yaml (data=highd_sim_eval's root)
   # Preprocessed samples (.npz) and prepare_summary.json: $EPN_CACHE_DIR if set, else
   # .cache/epn under the directory epn-prepare was started from (same key as conf/paths/).
   cache_dir: ${oc.env:EPN_CACHE_DIR,${hydra:runtime.cwd}/.cache/epn}

@@ -23,7 +23,7 @@ def compose_train(overrides: list[str], config_name: str = "train"):
 
 
 def test_every_group_has_options() -> None:
-    assert {"highd", "ngsim"} <= set(DATASETS)
+    assert {"highd", "ngsim", "highd_sim_eval"} <= set(DATASETS)
     assert {"cpu", "gpu", "ddp", "ddp_sim"} <= set(TRAINERS)
     assert {"epn", "epn_r", "pcs_lstm", "pcs_lstm_v", "pcs_lstm_va", "pcs_lstm_vam"} <= set(MODELS)
     assert {"constant_velocity", "cs_lstm", "epn_no_plan"} <= set(MODELS)
@@ -34,7 +34,7 @@ def test_every_group_has_options() -> None:
 def test_train_config_composes_and_resolves(model: str, data: str) -> None:
     cfg = compose_train([f"model={model}", f"data={data}"])
     assert cfg.model.variant == model
-    assert cfg.data.name == data
+    assert data.startswith(cfg.data.name)  # highd_sim_eval reads highD files
     assert cfg.model.future_steps == cfg.data.preprocess.future_steps == 25
     assert cfg.model.history_steps == 15
     resolved = OmegaConf.to_container(cfg.model, resolve=True)

@@ -164,3 +164,26 @@ def test_bundled_sample_batches(module: type[TrajectoryDataModule], tmp_path: Pa
     assert dm.recording_names and dm.summary["samples"] > 0
     check_batch(next(iter(dm.train_dataloader())), 25, 5)
     check_batch(next(iter(dm.test_dataloader())), 25, 5)
+
+
+def test_sim_eval_config_makes_every_vehicle_a_test_vehicle(shared_cache_dir: Path) -> None:
+    """data=highd_sim_eval reads data/sim/highd-eval under the root and puts every sample in the
+    test split; pointed at the bundled recording, its test split holds all of that recording's
+    samples (the bundled 7:1:2 split's three parts together)."""
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        cfg = compose("eval", overrides=["data=highd_sim_eval", "paths.root_dir=/srv/epn", "ckpt_path=x"])
+        prepare_cfg = compose("prepare", overrides=["data=highd_sim_eval", "paths.root_dir=/srv/epn"])
+    assert prepare_cfg.data.root == "/srv/epn/data/sim/highd-eval"
+    assert cfg.data.name == "highd" and cfg.data.root == "/srv/epn/data/sim/highd-eval"
+    assert list(cfg.data.preprocess.split) == [0.0, 0.0, 1.0]
+    bundled = HighDDataModule(cache_dir=str(shared_cache_dir))
+    bundled.setup()
+    sizes = {split: len(dataset) for split, dataset in bundled.datasets.items()}
+    assert min(sizes.values()) > 0
+    dm = instantiate(cfg.data, root=str(bundled_root("highd")), cache_dir=str(shared_cache_dir))
+    dm.setup()
+    assert {split: len(dataset) for split, dataset in dm.datasets.items()} == {
+        "train": 0,
+        "val": 0,
+        "test": sum(sizes.values()),
+    }

@@ -371,6 +371,8 @@ def test_sweep_settings_are_the_overrides_that_vary() -> None:
         "model.kl_weight=0.1 trainer.max_epochs=3",
     ]
     assert sweep_settings([{"model": "epn", "data": "highd"}] * 2) == ["", ""]
+    evaluations = [{"ckpt_path": f"runs/{seed}/best.ckpt", "seed": seed} for seed in ("1", "2")]
+    assert sweep_settings(evaluations) == ["", ""]
     assert sweep_settings([]) == []
 
 
@@ -407,6 +409,24 @@ def test_epn_report_groups_seeds_by_setting(tmp_path: Path, capsys: pytest.Captu
     assert main([str(tmp_path)]) == 0
     assert "Paired differences" not in capsys.readouterr().out
     assert not (tmp_path / "paired.md").exists() and not (tmp_path / "seeds.md").exists()
+
+
+def test_epn_report_over_evaluations_pairs_by_seed(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """epn-eval jobs (config `model.variant: from_checkpoint`, one checkpoint each, the training
+    seed given) are labelled by metrics.json's model and paired by seed: EPN 2.7/2.8 against
+    EPN (R) 2.8/2.85 -> -0.08 on average, lower in 2 of 2."""
+    values = {("epn", 1): 2.7, ("epn", 2): 2.8, ("epn_r", 1): 2.8, ("epn_r", 2): 2.85}
+    for number, ((variant, seed), value) in enumerate(values.items()):
+        overrides = f"- ckpt_path=/runs/{variant}_{seed}/best.ckpt\n- data=highd_sim_eval\n- seed={seed}\n"
+        config = f"seed: {seed}\nmodel:\n  variant: from_checkpoint\n"
+        job = make_job(tmp_path, number, config, overrides)
+        write_metrics_json(job / "metrics.json", dict(EPN, model=variant, rmse={**EPN["rmse"], "5s": value}))
+    assert main([str(tmp_path)]) == 0
+    assert "EPN − EPN (R)" in capsys.readouterr().out
+    assert md_rows((tmp_path / "seeds.md").read_text())["EPN (R)"][0] == "2"
+    assert md_rows((tmp_path / "paired.md").read_text())["EPN − EPN (R)"][0::4] == ["2", "2 of 2"]
 
 
 def test_no_seed_summary_for_single_runs() -> None:

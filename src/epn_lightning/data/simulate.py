@@ -62,6 +62,7 @@ class Preset:
     demand: tuple[Demand, ...]
     out_subdir: str
     bottleneck_lanes: int = 3  # NGSIM: main lanes left after the drop downstream of the view
+    seed: int = 42  # SUMO seed when none is given
 
 
 _CAR_PARAMS = {
@@ -123,16 +124,17 @@ def _ngsim_demand(total_s: float, scale: float) -> tuple[Demand, ...]:
     )
 
 
+_HIGHD_PRESET = Preset(
+    "highd",
+    "highd",
+    0.04,
+    60.0,
+    270.0,
+    (Demand(0.0, 1e9, {"east": 4400.0, "west": 4000.0}),),  # busy: ~1400 veh/h/lane
+    "highd",
+)
 PRESETS: dict[str, Preset] = {
-    "highd": Preset(
-        "highd",
-        "highd",
-        0.04,
-        60.0,
-        270.0,
-        (Demand(0.0, 1e9, {"east": 4400.0, "west": 4000.0}),),  # busy: ~1400 veh/h/lane
-        "highd",
-    ),
+    "highd": _HIGHD_PRESET,
     "ngsim": Preset("ngsim", "ngsim", 0.1, 120.0, 600.0, _ngsim_demand(720.0, 1.0), "ngsim"),
     "ngsim-large": Preset(
         "ngsim-large",
@@ -143,6 +145,11 @@ PRESETS: dict[str, Preset] = {
         _ngsim_demand(1020.0, 1.4),
         "ngsim-large",
         bottleneck_lanes=3,
+    ),
+    # Evaluation only (`data=highd_sim_eval` makes every vehicle a test vehicle): the bundled
+    # recording's road and traffic, twice as long, another seed, so no vehicle in common.
+    "highd-eval": replace(
+        _HIGHD_PRESET, name="highd-eval", duration_s=540.0, out_subdir="highd-eval", seed=7
     ),
 }
 COMMITTED_PRESETS = ("highd", "ngsim")
@@ -397,8 +404,10 @@ def _polygon_xml(x0: float, x1: float, y0: float, y1: float) -> str:
     return f'<additional>\n  <poly id="observed" shape="{shape}" fill="1" color="1,0,0"/>\n</additional>\n'
 
 
-def simulate(preset: Preset, out_dir: Path, seed: int = 42, quiet: bool = False) -> list[Path]:
-    """Simulate `preset` and write its raw files into `out_dir`; return the written paths."""
+def simulate(preset: Preset, out_dir: Path, seed: int | None = None, quiet: bool = False) -> list[Path]:
+    """Simulate `preset` (with its own seed unless `seed` is given) and write its raw files into
+    `out_dir`; return the written paths."""
+    seed = preset.seed if seed is None else seed
     out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix=f"epn-sim-{preset.name}-") as tmp:
         work = Path(tmp)
@@ -436,7 +445,7 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--preset", default="all", choices=[*PRESETS, "all"])
     parser.add_argument("--out", type=Path, default=SAMPLE_DATA_DIR, help="root; files go to OUT/<preset>/")
-    parser.add_argument("--seed", type=int, default=42)
+    parser.add_argument("--seed", type=int, default=None, help="SUMO seed (default: the preset's)")
     parser.add_argument("--duration", type=float, default=None, help="recorded seconds (default: preset's)")
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)

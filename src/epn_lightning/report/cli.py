@@ -39,6 +39,10 @@ PAIRED_OUTPUTS = ("paired.md", "paired.csv")
 """Written besides OUTPUTS when two methods ran with at least two seeds in common."""
 
 
+EVAL_VARIANT = "from_checkpoint"
+"""`model.variant` in an epn-eval job's config (conf/eval.yaml): the checkpoint decides, and
+metrics.json's `model` names it."""
+
 _JOB_NAME = re.compile(r"(\d+)(?:_.*)?")
 
 
@@ -74,9 +78,10 @@ def _from_config(job: Path) -> tuple[str | None, int | None]:
 
 
 _OVERRIDE = re.compile(r"[+~]*([^=]+)=(.*)")
-_NOT_A_SETTING = re.compile(r"model|model\.variant|seed|hydra(\..*)?")
+_NOT_A_SETTING = re.compile(r"model|model\.variant|seed|ckpt_path|hydra(\..*)?")
 """Override keys that are not part of a row's setting: the variant and seed have their own
-columns, hydra.* only says how and where the job ran."""
+columns, an evaluated checkpoint stands for its training run (as the seed does), hydra.* only
+says how and where the job ran."""
 
 
 def job_overrides(job: Path) -> dict[str, str]:
@@ -187,7 +192,7 @@ def collect_row(job: Path, overrides: dict[str, str] | None = None, setting: str
         elif stopped is not None:
             error = stopped
     variant, seed = _from_config(job)
-    if not variant:
+    if not variant or variant == EVAL_VARIANT:
         variant = _variant_from_overrides(job_overrides(job) if overrides is None else overrides)
     variant = variant or (str(metrics["model"]) if metrics and metrics.get("model") else f"job {job.name}")
     return SweepRow(variant, setting_label(variant, setting), status, metrics, error, job, seed, setting)
