@@ -187,3 +187,13 @@ def test_sim_eval_config_makes_every_vehicle_a_test_vehicle(shared_cache_dir: Pa
         "val": 0,
         "test": sum(sizes.values()),
     }
+
+
+def test_training_on_a_split_without_train_share_fails_clearly(tmp_path: Path) -> None:
+    rec = synthetic_recording(num_vehicles=20, duration_s=30.0, seed=5)
+    dm = InMemoryDataModule([rec], cache_dir=str(tmp_path), preprocess={"split": [0.0, 0.0, 1.0]})
+    dm.setup()
+    assert len(dm.datasets["test"]) > 0
+    assert len(next(iter(dm.test_dataloader())).fut) > 0
+    with pytest.raises(ValueError, match=r"no training samples in .*split = \[0\.0, 0\.0, 1\.0\].*epn-eval"):
+        dm.train_dataloader()
