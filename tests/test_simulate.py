@@ -262,3 +262,23 @@ def test_regeneration_is_byte_identical_for_a_seed(tmp_path: Path) -> None:
     assert first == second
     other = run(tmp_path / "c", 8)
     assert other["ngsim/trajectories-sim.txt.gz"] != first["ngsim/trajectories-sim.txt.gz"]
+
+
+@pytest.mark.slow
+@needs_sumo
+def test_eval_preset_is_the_highd_road_with_its_own_seed(tmp_path: Path) -> None:
+    """`--preset highd-eval` without --seed is the highD preset simulated with seed 7 (into
+    OUT/highd-eval/), so it shares no vehicle with the bundled recording (seed 42)."""
+    from epn_lightning.data.simulate import PRESETS, main
+
+    assert (PRESETS["highd-eval"].seed, PRESETS["highd"].seed) == (7, 42)
+
+    def run(out: Path, *args: str) -> dict[str, bytes]:
+        main([*args, "--out", str(out), "--duration", "20", "--quiet"])
+        return {p.name: p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()}
+
+    evaluation = run(tmp_path / "eval", "--preset", "highd-eval")
+    assert sorted(evaluation) == ["01_recordingMeta.csv", "01_tracks.csv.gz", "01_tracksMeta.csv"]
+    assert (tmp_path / "eval" / "highd-eval" / "01_tracks.csv.gz").is_file()
+    assert evaluation == run(tmp_path / "seed7", "--preset", "highd", "--seed", "7")
+    assert evaluation["01_tracks.csv.gz"] != run(tmp_path / "seed42", "--preset", "highd")["01_tracks.csv.gz"]
