@@ -3,7 +3,7 @@
 # ade_fde.md/csv, predictions.png and rmse_over_horizon.png into the run directory.
 defaults:
   - _self_                # first, so experiment/debug files can override top-level keys
-  - data: highd            # must match the data settings the checkpoint was trained with
+  - data: highd            # the checkpoint's data shape (T_h, T_f, rate, grid); highd_sim_eval = larger simulated test set
   - trainer: cpu
   - logger: csv            # logger=default adds a wandb run (offline)
   - paths: default
