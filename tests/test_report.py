@@ -37,6 +37,7 @@ from epn_lightning.report.tables import (
     paired_table,
     rmse_table,
     seed_table,
+    signed,
     table1,
     table4,
     variant_label,
@@ -447,6 +448,7 @@ def test_mean_interval_by_hand() -> None:
     assert (low, high) == (pytest.approx(-0.15 - 0.12421, abs=1e-4), pytest.approx(-0.15 + 0.12421, abs=1e-4))
     with pytest.raises(ValueError, match="at least 2 values"):
         mean_interval([1.0])
+    assert [signed(v) for v in (-0.004, 0.0, -0.005001, 0.126)] == ["+0.00", "+0.00", "-0.01", "+0.13"]
 
 
 def test_paired_table_by_hand() -> None:

@@ -367,8 +367,9 @@ def mean_interval(values: Sequence[float], confidence: float = 0.95) -> tuple[fl
     return mean, mean - half, mean + half
 
 
-def _signed(value: float) -> str:
-    return f"{value:+.2f}"
+def signed(value: float) -> str:
+    """Two decimals with a sign; a value that rounds to zero is "+0.00", never "-0.00"."""
+    return f"{round(value, 2) or 0.0:+.2f}"
 
 
 def paired_table(rows: Sequence[SweepRow], confidence: float = 0.95) -> tuple[str, str] | None:
@@ -408,7 +409,7 @@ def paired_table(rows: Sequence[SweepRow], confidence: float = 0.95) -> tuple[st
                 [
                     _cell_text(f"{names[0]} − {names[1]}"),
                     str(len(seeds)),
-                    *[f"{_signed(m)} [{_signed(lo)}, {_signed(hi)}]" for m, lo, hi in intervals.values()],
+                    *[f"{signed(m)} [{signed(lo)}, {signed(hi)}]" for m, lo, hi in intervals.values()],
                     f"{wins} of {len(seeds)}",
                     verdict,
                 ]
