@@ -191,16 +191,15 @@ class TrajectoryDataModule(pl.LightningDataModule):
         )
 
     def train_dataloader(self) -> DataLoader:
-        if not self.datasets:
-            self.setup()
-        if len(self.datasets["train"]) == 0:
+        loader = self._loader("train", shuffle=True)
+        if len(loader.dataset) == 0:
             root = self.root if self.root is not None else self.default_root()
             raise ValueError(
                 f"no training samples in {root}: preprocess.split = {list(self.preprocess.split)} "
                 "(train : val : test) gives the train split nothing; a split without a train share, "
                 "as data=highd_sim_eval's, is for epn-eval"
             )
-        return self._loader("train", shuffle=True)
+        return loader
 
     def val_dataloader(self) -> DataLoader:
         return self._loader("val", shuffle=False)

@@ -145,6 +145,11 @@ class TrajectoryModule(LightningModule):
             raise ValueError(f"unknown head {spec.head!r}")
 
     @property
+    def applies_correction(self) -> bool:
+        """Whether G_hat = G_bar + offset: the variant has the stage and it is switched on."""
+        return self.correction is not None and self.correction_on
+
+    @property
     def has_trainable_parameters(self) -> bool:
         return any(p.requires_grad for p in self.parameters())
 
@@ -218,7 +223,7 @@ class TrajectoryModule(LightningModule):
         enc_k = enc.unsqueeze(1).expand(b, n_modes, e).reshape(b * n_modes, e)  # (B*K, E)
         g_bar = self.cvae.decode(enc_k, z.reshape(b * n_modes, -1))  # (B*K, 2), from origin
         g_hat = g_bar
-        if self.correction is not None and self.correction_on:
+        if self.applies_correction:
             g_in = g_bar.detach() if self.correction_detach else g_bar  # (B*K, 2)
             g_hat = g_bar + self.correction(enc_k, self.cvae.encode_endpoint(g_in))  # (B*K, 2)
         traj = self.decoder(torch.cat([enc_k, self.cvae.encode_endpoint(g_hat)], dim=-1))  # (B*K, T, 2)
@@ -285,7 +290,7 @@ class TrajectoryModule(LightningModule):
             "kl": kl_to_standard_normal(out["mu"], out["logvar"]),
         }
         total = parts["traj_mse"] + parts["end_mse"] + self.kl_weight * parts["kl"]
-        if self.correction is not None and self.correction_on and self.recon_weight:
+        if self.applies_correction and self.recon_weight:
             parts["recon_mse"] = F.mse_loss(out["g_bar"][:, 0], goal)
             total = total + self.recon_weight * parts["recon_mse"]
         return total, parts

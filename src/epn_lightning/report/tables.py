@@ -348,14 +348,10 @@ def seed_table(rows: Sequence[SweepRow]) -> tuple[str, str] | None:
     return caption + "\n\n" + _md(header, body), _csv(csv_header, csv_body)
 
 
-def _by_seed(group: Sequence[SweepRow], quantity: str, horizon: str) -> dict[int, float]:
-    """Seed -> value for the runs of a group whose seed is known and unique within the group."""
+def _by_seed(group: Sequence[SweepRow]) -> dict[int, SweepRow]:
+    """Seed -> run, for the runs of a group whose seed is known and unique within the group."""
     counts = Counter(row.seed for row in group)
-    return {
-        row.seed: row.metrics[quantity][horizon]
-        for row in group
-        if row.seed is not None and counts[row.seed] == 1
-    }
+    return {row.seed: row for row in group if row.seed is not None and counts[row.seed] == 1}
 
 
 def mean_interval(values: Sequence[float], confidence: float = 0.95) -> tuple[float, float, float]:
@@ -384,26 +380,25 @@ def paired_table(rows: Sequence[SweepRow], confidence: float = 0.95) -> tuple[st
     horizons = _sweep_horizons(rows)
     last = horizons[-1]
     columns = [("rmse", last), ("ade", last), ("fde", last)]
+    by_seed = {id(group): _by_seed(group) for group in groups}
     body, csv_body = [], []
     for i, earlier in enumerate(groups):
         for later in groups[i + 1 :]:
-            if (earlier[0].metrics.get("dataset"), earlier[0].metrics["protocol"]) != (
-                later[0].metrics.get("dataset"),
-                later[0].metrics["protocol"],
-            ):
+            same = ("dataset", "protocol")
+            if any(earlier[0].metrics.get(key) != later[0].metrics.get(key) for key in same):
                 continue
-            values = {c: (_by_seed(earlier, *c), _by_seed(later, *c)) for c in columns}
-            early_rmse, late_rmse = values[columns[0]]
-            seeds = [seed for seed in early_rmse if seed in late_rmse]
+            early_runs, late_runs = by_seed[id(earlier)], by_seed[id(later)]
+            seeds = [seed for seed in early_runs if seed in late_runs]
             if len(seeds) < 2:
                 continue
-            intervals = {
-                column: mean_interval([later_v[s] - early_v[s] for s in seeds], confidence)
-                for column, (early_v, later_v) in values.items()
+            diffs = {
+                (q, h): [late_runs[s].metrics[q][h] - early_runs[s].metrics[q][h] for s in seeds]
+                for q, h in columns
             }
+            intervals = {column: mean_interval(values, confidence) for column, values in diffs.items()}
             mean, low, high = intervals[columns[0]]
             verdict = "later lower" if high < 0 else "later higher" if low > 0 else "not separated"
-            wins = sum(late_rmse[s] < early_rmse[s] for s in seeds)
+            wins = sum(diff < 0 for diff in diffs[columns[0]])
             names = [setting_label(g[0].variant, g[0].setting) for g in (later, earlier)]
             body.append(
                 [
