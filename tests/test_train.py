@@ -1,5 +1,6 @@
 """End-to-end `epn-train` runs on the bundled data: outputs, resume, DDP, constant velocity."""
 
+import csv
 from pathlib import Path
 
 import pytest
@@ -53,6 +54,19 @@ def test_resume_equals_uninterrupted(tmp_path: Path, shared_cache_dir: Path) -> 
     run_train(part, shared_cache_dir, *common, "trainer.max_epochs=2", "ckpt_path=last")
     resumed, uninterrupted = read_metrics(part), read_metrics(full)
     assert_same_metrics(resumed, uninterrupted)
+    # metrics.csv keeps the first attempt's epoch and matches the uninterrupted run's, epoch by epoch
+    resumed_val, uninterrupted_val = val_ade_by_epoch(part), val_ade_by_epoch(full)
+    assert sorted(resumed_val) == sorted(uninterrupted_val) == [0, 1]
+    for epoch, value in uninterrupted_val.items():
+        assert resumed_val[epoch] == pytest.approx(value, rel=1e-5), epoch
+
+
+def val_ade_by_epoch(run_dir: Path) -> dict[int, float]:
+    """Epoch -> val/ade_5s from the run's csv/metrics.csv."""
+    with (run_dir / "csv" / "metrics.csv").open(newline="") as file:
+        rows = [row for row in csv.DictReader(file) if row.get("val/ade_5s")]
+    assert len({row["epoch"] for row in rows}) == len(rows), "one validation row per epoch"
+    return {int(row["epoch"]): float(row["val/ade_5s"]) for row in rows}
 
 
 @pytest.mark.slow

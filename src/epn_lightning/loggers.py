@@ -1,24 +1,38 @@
 """Logger subclasses for behaviour Lightning's own loggers lack."""
 
 import csv
-from typing import Any
 
 from lightning.pytorch.loggers import CSVLogger as LightningCSVLogger
+from lightning.pytorch.loggers.csv_logs import ExperimentWriter
+from lightning.pytorch.loggers.logger import rank_zero_experiment
+
+
+class ContinuingExperimentWriter(ExperimentWriter):
+    """ExperimentWriter that keeps an existing metrics.csv and appends under its columns.
+
+    Lightning's writer deletes a metrics.csv it finds when it is created, so a run resumed with
+    `ckpt_path=last` lost the rows of the epochs before the interruption. Here they stay; rows of
+    an epoch that was interrupted part-way appear twice, once per attempt.
+    """
+
+    def _check_log_dir_exists(self) -> None:
+        if self._fs.isfile(self.metrics_file_path):
+            with self._fs.open(self.metrics_file_path, mode="r", newline="") as file:
+                header = next(csv.reader(file), [])
+            self.metrics_keys = sorted(key for key in header if key)
 
 
 class CSVLogger(LightningCSVLogger):
-    """CSVLogger that continues a metrics.csv written by another process.
+    """CSVLogger that continues a metrics.csv written by an earlier run or another process.
 
     A resumed run, or a test pass after a `ddp_spawn` fit (another process), appends to the same
-    file; Lightning's writer knows only the columns it logged itself and fails when it rewrites
-    the header. Here the writer starts from the existing file's columns.
+    file, with the file's columns plus any new ones (`ContinuingExperimentWriter`).
     """
 
     @property
-    def experiment(self) -> Any:
-        writer = super().experiment
-        if not writer.metrics_keys and writer._fs.isfile(writer.metrics_file_path):
-            with writer._fs.open(writer.metrics_file_path, mode="r", newline="") as file:
-                header = next(csv.reader(file), [])
-            writer.metrics_keys = sorted(key for key in header if key)
-        return writer
+    @rank_zero_experiment
+    def experiment(self) -> ExperimentWriter:
+        if self._experiment is None:
+            self._fs.makedirs(self.root_dir, exist_ok=True)
+            self._experiment = ContinuingExperimentWriter(log_dir=self.log_dir)
+        return self._experiment
