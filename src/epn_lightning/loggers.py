@@ -11,22 +11,32 @@ class ContinuingExperimentWriter(ExperimentWriter):
     """ExperimentWriter that keeps an existing metrics.csv and appends under its columns.
 
     Lightning's writer deletes a metrics.csv it finds when it is created, so a run resumed with
-    `ckpt_path=last` lost the rows of the epochs before the interruption. Here they stay; rows of
-    an epoch that was interrupted part-way appear twice, once per attempt.
+    `ckpt_path=last` lost the rows of the epochs before the interruption, and it knows only the
+    columns it logged itself, so it failed rewriting a header that another process (a `ddp_spawn`
+    fit before the test pass) had extended. Here the file stays, and every save writes under the
+    union of the file's columns and this writer's. Rows of an epoch that was interrupted part-way
+    appear twice, once per attempt.
     """
 
     def _check_log_dir_exists(self) -> None:
-        if self._fs.isfile(self.metrics_file_path):
+        """Keep what is there (Lightning deletes metrics.csv here)."""
+
+    def save(self) -> None:
+        if self.metrics and self._fs.isfile(self.metrics_file_path):
             with self._fs.open(self.metrics_file_path, mode="r", newline="") as file:
-                header = next(csv.reader(file), [])
-            self.metrics_keys = sorted(key for key in header if key)
+                header = [key for key in next(csv.reader(file), []) if key]
+            columns = sorted(set(self.metrics_keys) | set(header))
+            if columns != header:
+                self._rewrite_with_new_header(columns)
+            self.metrics_keys = columns
+        super().save()
 
 
 class CSVLogger(LightningCSVLogger):
     """CSVLogger that continues a metrics.csv written by an earlier run or another process.
 
     A resumed run, or a test pass after a `ddp_spawn` fit (another process), appends to the same
-    file, with the file's columns plus any new ones (`ContinuingExperimentWriter`).
+    file, under the file's columns plus any new ones (`ContinuingExperimentWriter`).
     """
 
     @property
