@@ -1,5 +1,6 @@
 """Helpers shared by the end-to-end tests: run the Hydra entry points as real subprocesses."""
 
+import csv
 import json
 import struct
 import subprocess
@@ -34,6 +35,13 @@ def run_train(
     if result.returncode != 0:
         raise AssertionError(f"{' '.join(command)} failed:\n{result.stdout[-3000:]}\n{result.stderr[-6000:]}")
     return result
+
+
+def read_csv(path: Path) -> tuple[list[str], list[dict[str, str]]]:
+    """A CSV file's header and its rows as dicts."""
+    with path.open(newline="") as file:
+        reader = csv.DictReader(file)
+        return list(reader.fieldnames or []), list(reader)
 
 
 def read_metrics(run_dir: Path) -> dict:

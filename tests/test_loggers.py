@@ -1,15 +1,9 @@
 """The CSV writer keeps and extends a metrics.csv that an earlier run or another process wrote."""
 
-import csv
 from pathlib import Path
 
 from epn_lightning.loggers import ContinuingExperimentWriter
-
-
-def read_rows(path: Path) -> tuple[list[str], list[dict[str, str]]]:
-    with path.open(newline="") as file:
-        reader = csv.DictReader(file)
-        return list(reader.fieldnames or []), list(reader)
+from tests.runs import read_csv
 
 
 def test_writer_keeps_an_existing_file_and_appends_under_its_columns(tmp_path: Path) -> None:
@@ -19,7 +13,7 @@ def test_writer_keeps_an_existing_file_and_appends_under_its_columns(tmp_path: P
     assert metrics_file.read_text() == "epoch,step,val/ade_5s\n0,9,0.5\n"  # not deleted on creation
     writer.log_metrics({"epoch": 1, "val/ade_5s": 0.4}, step=19)
     writer.save()
-    header, rows = read_rows(metrics_file)
+    header, rows = read_csv(metrics_file)
     assert header == ["epoch", "step", "val/ade_5s"]
     assert [(r["epoch"], r["step"], r["val/ade_5s"]) for r in rows] == [("0", "9", "0.5"), ("1", "19", "0.4")]
 
@@ -31,7 +25,7 @@ def test_writer_merges_columns_another_process_added(tmp_path: Path) -> None:
     metrics_file.write_text("epoch,step,train/loss\n0,4,0.25\n")
     writer.log_metrics({"test/rmse_5s": 3.0}, step=5)
     writer.save()
-    header, rows = read_rows(metrics_file)
+    header, rows = read_csv(metrics_file)
     assert header == ["epoch", "step", "test/rmse_5s", "train/loss"]
     assert rows[0] == {"epoch": "0", "step": "4", "test/rmse_5s": "", "train/loss": "0.25"}
     assert rows[1] == {"epoch": "", "step": "5", "test/rmse_5s": "3.0", "train/loss": ""}

@@ -1,12 +1,11 @@
 """End-to-end `epn-train` runs on the bundled data: outputs, resume, DDP, constant velocity."""
 
-import csv
 from pathlib import Path
 
 import pytest
 import torch
 
-from tests.runs import FAST, assert_same_metrics, read_metrics, run_train
+from tests.runs import FAST, assert_same_metrics, read_csv, read_metrics, run_train
 
 
 def test_train_writes_run_directory(tmp_path: Path, shared_cache_dir: Path) -> None:
@@ -63,8 +62,7 @@ def test_resume_equals_uninterrupted(tmp_path: Path, shared_cache_dir: Path) -> 
 
 def val_ade_by_epoch(run_dir: Path) -> dict[int, float]:
     """Epoch -> val/ade_5s from the run's csv/metrics.csv."""
-    with (run_dir / "csv" / "metrics.csv").open(newline="") as file:
-        rows = [row for row in csv.DictReader(file) if row.get("val/ade_5s")]
+    rows = [row for row in read_csv(run_dir / "csv" / "metrics.csv")[1] if row.get("val/ade_5s")]
     assert len({row["epoch"] for row in rows}) == len(rows), "one validation row per epoch"
     return {int(row["epoch"]): float(row["val/ade_5s"]) for row in rows}
 
