@@ -13,6 +13,9 @@ CONFIG_DIR = str(Path(__file__).resolve().parents[2] / "conf")
 """Absolute path of the repository's conf/ (the package is installed editable)."""
 
 
+CSV_LOGGER_TARGET = "epn_lightning.loggers.CSVLogger"
+
+
 def in_multirun() -> bool:
     return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
 
@@ -24,11 +27,14 @@ def sweep_name() -> str | None:
     return Path(HydraConfig.get().sweep.dir).name
 
 
-def build_loggers(cfg: DictConfig) -> list[pl.loggers.Logger]:
-    """Instantiate every entry of `cfg.logger`, filling wandb's group and tags."""
+def build_loggers(cfg: DictConfig, resuming: bool = False) -> list[pl.loggers.Logger]:
+    """Instantiate every entry of `cfg.logger`, filling wandb's group and tags. The CSV logger
+    continues the directory's metrics.csv only when `resuming`; otherwise it starts a new one."""
     loggers: list[pl.loggers.Logger] = []
     for name, logger_cfg in (cfg.get("logger") or {}).items():
         overrides: dict[str, Any] = {}
+        if logger_cfg.get("_target_") == CSV_LOGGER_TARGET:
+            overrides["continue_existing"] = resuming
         if name == "wandb":
             variant, dataset = str(cfg.model.variant), str(cfg.data.name)
             if logger_cfg.get("group") is None:

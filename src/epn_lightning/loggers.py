@@ -1,10 +1,13 @@
 """Logger subclasses for behaviour Lightning's own loggers lack."""
 
 import csv
+import os
+from typing import Any
 
 from lightning.pytorch.loggers import CSVLogger as LightningCSVLogger
 from lightning.pytorch.loggers.csv_logs import ExperimentWriter
 from lightning.pytorch.loggers.logger import rank_zero_experiment
+from lightning.pytorch.utilities import rank_zero_only, rank_zero_warn
 
 
 class ContinuingExperimentWriter(ExperimentWriter):
@@ -37,7 +40,20 @@ class CSVLogger(LightningCSVLogger):
 
     A resumed run, or a test pass after a `ddp_spawn` fit (another process), appends to the same
     file, under the file's columns plus any new ones (`ContinuingExperimentWriter`).
+    `continue_existing=False` (a fresh run) removes a metrics.csv left in its directory by an
+    earlier run when the logger is created, with a warning, so the file holds this run's rows only.
     """
+
+    def __init__(self, *args: Any, continue_existing: bool = True, **kwargs: Any):
+        super().__init__(*args, **kwargs)
+        if not continue_existing and rank_zero_only.rank == 0:
+            metrics_file = os.path.join(self.log_dir, ExperimentWriter.NAME_METRICS_FILE)
+            if self._fs.isfile(metrics_file):
+                rank_zero_warn(
+                    f"{metrics_file}: removed the metrics of the earlier run in this directory; "
+                    "a fresh run starts its own (resume with ckpt_path=last to continue a run)"
+                )
+                self._fs.rm(metrics_file)
 
     @property
     @rank_zero_experiment

@@ -54,7 +54,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     pl.seed_everything(int(cfg.seed), workers=True)
     datamodule = instantiate(cfg.data)
     model = instantiate(cfg.model)
-    loggers = build_loggers(cfg)
+    loggers = build_loggers(cfg, resuming=cfg.ckpt_path is not None)
     trainer: pl.Trainer = instantiate(cfg.trainer, logger=loggers, callbacks=build_callbacks(cfg))
     for logger in loggers:
         logger.log_hyperparams(resolved_config(cfg))
