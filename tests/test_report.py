@@ -440,6 +440,16 @@ def seeded(variant: str, seed: int, rmse5: float, base: dict = EPN, setting: str
     return SweepRow(variant, variant, "ok", metrics, None, Path(f"{variant}_{seed}"), seed, setting)
 
 
+def test_seed_table_lists_runs_in_seed_order() -> None:
+    """Jobs collected in name order (seed 1, 42, 5) are listed by seed; mean (3.0+3.2+3.4)/3."""
+    runs = [seeded("epn", s, v) for s, v in [(1, 3.0), (42, 3.4), (5, 3.2)]]
+    md, csv_text = seed_table(runs)
+    assert md_rows(md)["EPN"][:1] == ["3"]
+    assert md_rows(md)["EPN"][5] == "**3.20 ± 0.20**"  # the only row, so the best
+    assert md_rows(md)["EPN"][-2] == "3.00 (seed 1), 3.20 (seed 5), 3.40 (seed 42)"
+    assert list(csv.DictReader(io.StringIO(csv_text)))[0]["seeds"] == "1 5 42"
+
+
 def test_mean_interval_by_hand() -> None:
     """-0.1, -0.2, -0.15: mean -0.15, sample std 0.05, t(0.975, 2 df) = 4.3027 -> half width
     4.3027 * 0.05 / sqrt(3) = 0.1242."""

@@ -268,12 +268,17 @@ def _mean_std_text(mean: float, std: float, runs: int) -> str:
 
 
 def seed_groups(rows: Sequence[SweepRow]) -> list[list[SweepRow]]:
-    """Successful rows grouped by (variant, setting, dataset, protocol), in paper order."""
+    """Successful rows grouped by (variant, setting, dataset, protocol), in paper order; within a
+    group by seed (rows without one last, in their given order)."""
     groups: dict[tuple[str, str, str, str], list[SweepRow]] = {}
     for row in sort_rows(_ok(rows)):
         key = (row.variant, row.setting, str(row.metrics.get("dataset", "?")), str(row.metrics["protocol"]))
         groups.setdefault(key, []).append(row)
-    return list(groups.values())
+    return [sorted(group, key=_seed_order) for group in groups.values()]
+
+
+def _seed_order(row: SweepRow) -> tuple[bool, int]:
+    return row.seed is None, row.seed if row.seed is not None else 0
 
 
 def seed_table(rows: Sequence[SweepRow]) -> tuple[str, str] | None:
