@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 from epn_lightning.loggers import ContinuingExperimentWriter, CSVLogger
-from tests.runs import FAST, read_csv, run_train
+from tests.runs import read_csv
 
 
 def test_writer_keeps_an_existing_file_and_appends_under_its_columns(tmp_path: Path) -> None:
@@ -43,14 +43,3 @@ def test_fresh_logger_removes_an_earlier_runs_file_and_a_resuming_one_keeps_it(t
     with pytest.warns(UserWarning, match=r"metrics\.csv: removed the metrics of the earlier run"):
         CSVLogger(save_dir=str(tmp_path), name="csv", version="", continue_existing=False)
     assert not metrics_file.exists()
-
-
-def test_a_fresh_run_in_a_reused_directory_logs_its_own_rows(tmp_path: Path, shared_cache_dir: Path) -> None:
-    """Two fresh runs into one hydra.run.dir: metrics.csv holds one test pass (the second run's)."""
-    run_dir = tmp_path / "reused"
-    common = [*FAST, "logger=csv", "model=constant_velocity"]
-    run_train(run_dir, shared_cache_dir, *common, "seed=1")
-    result = run_train(run_dir, shared_cache_dir, *common, "seed=2")
-    assert "removed the metrics of the earlier run" in result.stderr + result.stdout
-    test_rows = [row for row in read_csv(run_dir / "csv" / "metrics.csv")[1] if row.get("test/rmse_5s")]
-    assert len(test_rows) == 1

@@ -5,6 +5,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from epn_lightning.report.cli import failure_reason
 from tests.runs import FAST, assert_same_metrics, read_csv, read_metrics, run_train
 
 
@@ -58,6 +59,24 @@ def test_resume_equals_uninterrupted(tmp_path: Path, shared_cache_dir: Path) -> 
     assert sorted(resumed_val) == sorted(uninterrupted_val) == [0, 1]
     for epoch, value in uninterrupted_val.items():
         assert resumed_val[epoch] == pytest.approx(value, rel=1e-5), epoch
+
+
+def test_a_fresh_run_in_a_reused_directory_replaces_the_earlier_records(
+    tmp_path: Path, shared_cache_dir: Path
+) -> None:
+    """A failed attempt, then two fresh runs in one hydra.run.dir: the first success clears the
+    failure (epn-report sees a finished job), and metrics.csv holds the last run's test pass only."""
+    run_dir = tmp_path / "reused"
+    common = [*FAST, "logger=csv", "model=constant_velocity"]
+    with pytest.raises(AssertionError, match="ckpt_path=last: no "):
+        run_train(run_dir, shared_cache_dir, *common, "model=epn_r", "ckpt_path=last")
+    assert failure_reason(run_dir) is not None
+    run_train(run_dir, shared_cache_dir, *common, "seed=1")
+    assert failure_reason(run_dir) is None and (run_dir / "metrics.json").is_file()
+    result = run_train(run_dir, shared_cache_dir, *common, "seed=2")
+    assert "removed the metrics of the earlier run" in result.stderr + result.stdout
+    test_rows = [row for row in read_csv(run_dir / "csv" / "metrics.csv")[1] if row.get("test/rmse_5s")]
+    assert len(test_rows) == 1
 
 
 def val_ade_by_epoch(run_dir: Path) -> dict[int, float]:

@@ -75,6 +75,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
 def main(cfg: DictConfig) -> float | None:
     """Hydra entry point; returns the test RMSE at 5 s (for sweepers that optimise it)."""
     output_dir = Path(cfg.paths.output_dir)
+    (output_dir / ERROR_FILE).unlink(missing_ok=True)  # an earlier attempt's failure no longer applies
     try:
         payload = train(cfg)
     except BaseException:
