@@ -67,13 +67,13 @@ def test_a_fresh_run_in_a_reused_directory_replaces_the_earlier_records(
     """A failed attempt, then two fresh runs in one hydra.run.dir: the first success clears the
     failure (epn-report sees a finished job), and metrics.csv holds the last run's test pass only."""
     run_dir = tmp_path / "reused"
-    common = [*FAST, "logger=csv", "model=constant_velocity"]
     with pytest.raises(AssertionError, match="ckpt_path=last: no "):
-        run_train(run_dir, shared_cache_dir, *common, "model=epn_r", "ckpt_path=last")
+        run_train(run_dir, shared_cache_dir, *FAST, "logger=csv", "model=epn_r", "ckpt_path=last")
     assert failure_reason(run_dir) is not None
-    run_train(run_dir, shared_cache_dir, *common, "seed=1")
+    fresh = [*FAST, "logger=csv", "model=constant_velocity"]
+    run_train(run_dir, shared_cache_dir, *fresh, "seed=1")
     assert failure_reason(run_dir) is None and (run_dir / "metrics.json").is_file()
-    result = run_train(run_dir, shared_cache_dir, *common, "seed=2")
+    result = run_train(run_dir, shared_cache_dir, *fresh, "seed=2")
     assert "removed the metrics of the earlier run" in result.stderr + result.stdout
     test_rows = [row for row in read_csv(run_dir / "csv" / "metrics.csv")[1] if row.get("test/rmse_5s")]
     assert len(test_rows) == 1
