@@ -122,9 +122,12 @@ def test_cvae_and_correction_shapes() -> None:
     mu, logvar = cvae.posterior(enc, goal)
     assert mu.shape == logvar.shape == (5, 16)
     assert cvae.encode_endpoint(goal).shape == (5, 16)
-    assert cvae.decode(enc, cvae.reparameterize(mu, logvar)).shape == (5, 2)
-    assert cvae.sample_prior(5, 6, 1.3, enc).shape == (5, 6, 16)
-    assert EndpointCorrection(20, 16)(enc, cvae.encode_endpoint(goal)).shape == (5, 2)
+    assert cvae.decode(enc, cvae.reparameterize(mu, logvar).unsqueeze(1)).shape == (5, 1, 2)
+    z = cvae.sample_prior(5, 6, 1.3, enc)
+    assert z.shape == (5, 6, 16)
+    endpoints = cvae.decode(enc, z)  # (5, 6, 2)
+    assert endpoints.shape == (5, 6, 2)
+    assert EndpointCorrection(20, 16)(enc, cvae.encode_endpoint(endpoints)).shape == (5, 6, 2)
 
 
 def test_trajectory_decoder_cumulates_displacements() -> None:

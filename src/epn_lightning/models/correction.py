@@ -2,18 +2,17 @@
 
 from collections.abc import Sequence
 
-import torch
 from torch import Tensor, nn
 
-from epn_lightning.models.cvae import mlp
+from epn_lightning.models.cvae import mlp, mlp_modes
 
 
 class EndpointCorrection(nn.Module):
-    """D_end: enc (M, E), end_refine = E_end(G_bar) (M, F) -> offset d_offset (M, 2)."""
+    """D_end: enc (B, E), end_refine = E_end(G_bar) (B, K, F) -> offset d_offset (B, K, 2)."""
 
     def __init__(self, enc_size: int, end_feature: int = 16, hidden: Sequence[int] = (256, 128)):
         super().__init__()
         self.decoder = mlp(enc_size + end_feature, hidden, 2)
 
     def forward(self, enc: Tensor, end_refine: Tensor) -> Tensor:
-        return self.decoder(torch.cat([enc, end_refine], dim=-1))  # (M, 2)
+        return mlp_modes(self.decoder, enc, end_refine)  # (B, K, 2)

@@ -3,6 +3,7 @@
 from collections.abc import Sequence
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 
@@ -15,6 +16,20 @@ def mlp(in_features: int, hidden: Sequence[int], out_features: int) -> nn.Sequen
         if i < len(sizes) - 2:
             layers.append(nn.ReLU())
     return nn.Sequential(*layers)
+
+
+def mlp_modes(net: nn.Sequential, shared: Tensor, per_mode: Tensor) -> Tensor:
+    """net(concat(shared, per_mode)) for K modes, the shared part projected once per sample.
+
+    net: an `mlp` whose first layer takes S + F features; shared (B, S), per_mode (B, K, F)
+    -> (B, K, out). Equal to running net on the K concatenations, with K times fewer
+    multiply-adds for the shared columns of the first layer.
+    """
+    first = net[0]
+    s = shared.shape[-1]
+    hidden = F.linear(shared, first.weight[:, :s], first.bias).unsqueeze(1)  # (B, 1, H1)
+    hidden = hidden + F.linear(per_mode, first.weight[:, s:])  # (B, K, H1)
+    return net[1:](hidden)  # (B, K, out)
 
 
 def kl_to_standard_normal(mu: Tensor, logvar: Tensor) -> Tensor:
@@ -56,8 +71,8 @@ class EndpointCVAE(nn.Module):
         return mu, logvar
 
     def decode(self, enc: Tensor, z: Tensor) -> Tensor:
-        """D_latent: enc (M, E), z (M, L) -> endpoint G_bar (M, 2)."""
-        return self.latent_decoder(torch.cat([enc, z], dim=-1))
+        """D_latent: enc (B, E), z (B, K, L) -> endpoints G_bar (B, K, 2)."""
+        return mlp_modes(self.latent_decoder, enc, z)
 
     @staticmethod
     def reparameterize(mu: Tensor, logvar: Tensor) -> Tensor:

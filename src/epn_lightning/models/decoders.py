@@ -1,8 +1,35 @@
-"""LSTM trajectory decoders: endpoint-conditioned (EPN) and manoeuvre-conditioned (CS-LSTM / PCS-LSTM)."""
+"""LSTM trajectory decoders: endpoint-conditioned (EPN) and manoeuvre-conditioned (CS-LSTM / PCS-LSTM).
+
+Both decoders feed the same input vector at every one of the T_f steps. `nn.LSTM` would
+recompute the input projection W_ih·x at each step; here it is computed once per sequence and
+only the recurrent part is stepped (the same weights, `lstm.weight_ih_l0` etc., so checkpoints
+are unchanged). The input is also given in two parts, one shared by the modes of a sample
+(enc) and one per mode (E_end(G_hat) or the manoeuvre one-hots), so the shared part of the
+projection is computed once per sample rather than once per mode.
+"""
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
+
+
+def lstm_constant_input(lstm: nn.LSTM, input_gates: Tensor, steps: int) -> Tensor:
+    """Hidden states of a one-layer LSTM whose input is the same at every step.
+
+    input_gates (M, 4H) = W_ih·x + b_ih + b_hh, computed once; zero initial state, PyTorch's
+    gate order (i, f, g, o). Returns (M, steps, H), equal to `lstm` over `steps` copies of x.
+    """
+    w_hh = lstm.weight_hh_l0  # (4H, H)
+    h = c = None
+    states = []
+    for _ in range(steps):
+        gates = input_gates if h is None else torch.addmm(input_gates, h, w_hh.t())  # (M, 4H)
+        i, f, g, o = gates.chunk(4, dim=-1)  # (M, H) each
+        i, g, o = torch.sigmoid(i), torch.tanh(g), torch.sigmoid(o)
+        c = i * g if c is None else torch.sigmoid(f) * c + i * g  # (M, H)
+        h = o * torch.tanh(c)  # (M, H)
+        states.append(h)
+    return torch.stack(states, dim=1)  # (M, steps, H)
 
 
 class TrajectoryDecoder(nn.Module):
@@ -18,10 +45,25 @@ class TrajectoryDecoder(nn.Module):
         self.lstm = nn.LSTM(input_size, hidden, batch_first=True)
         self.output = nn.Linear(hidden, 2)
 
+    def _input_bias(self) -> Tensor:
+        return self.lstm.bias_ih_l0 + self.lstm.bias_hh_l0  # (4H,)
+
+    def _decode_gates(self, input_gates: Tensor) -> Tensor:
+        states = lstm_constant_input(self.lstm, input_gates, self.future_steps)  # (M, T_f, H)
+        return self.output(states).cumsum(dim=1)  # (M, T_f, 2)
+
     def forward(self, x: Tensor) -> Tensor:
-        steps = x.unsqueeze(1).expand(-1, self.future_steps, -1)  # (M, T_f, I)
-        out, _ = self.lstm(steps)  # (M, T_f, hidden)
-        return self.output(out).cumsum(dim=1)  # (M, T_f, 2)
+        """x (M, I) -> trajectory (M, T_f, 2)."""
+        return self._decode_gates(torch.addmm(self._input_bias(), x, self.lstm.weight_ih_l0.t()))
+
+    def forward_modes(self, shared: Tensor, per_mode: Tensor) -> Tensor:
+        """forward(concat(shared, per_mode)) for K modes: (B, S), (B, K, F) -> (B, K, T_f, 2)."""
+        b, k = per_mode.shape[:2]
+        w_ih = self.lstm.weight_ih_l0  # (4H, S + F)
+        s = shared.shape[-1]
+        gates_shared = torch.addmm(self._input_bias(), shared, w_ih[:, :s].t())  # (B, 4H)
+        gates = gates_shared.unsqueeze(1) + F.linear(per_mode, w_ih[:, s:])  # (B, K, 4H)
+        return self._decode_gates(gates.reshape(b * k, -1)).view(b, k, self.future_steps, 2)
 
 
 class ManeuverDecoder(nn.Module):
@@ -59,17 +101,20 @@ class ManeuverDecoder(nn.Module):
         outer = lat_logits.softmax(-1).unsqueeze(-1) * lon_logits.softmax(-1).unsqueeze(-2)  # (B, 3, 2)
         return outer.flatten(1)  # (B, 6)
 
+    def _one_hots(self, lat: Tensor, lon: Tensor, dtype: torch.dtype) -> Tensor:
+        """(..., ) int64 manoeuvres -> (..., 3 + 2) concatenated one-hots."""
+        return torch.cat(
+            [F.one_hot(lat, self.lat_classes).to(dtype), F.one_hot(lon, self.lon_classes).to(dtype)], dim=-1
+        )
+
     def decode(self, enc: Tensor, lat: Tensor, lon: Tensor) -> Tensor:
         """Trajectory for given manoeuvres: enc (M, E), lat (M,), lon (M,) int64 -> (M, T_f, 2)."""
-        lat_1h = F.one_hot(lat, self.lat_classes).to(enc.dtype)  # (M, 3)
-        lon_1h = F.one_hot(lon, self.lon_classes).to(enc.dtype)  # (M, 2)
-        return self.decoder(torch.cat([enc, lat_1h, lon_1h], dim=-1))
+        per_mode = self._one_hots(lat, lon, enc.dtype).unsqueeze(1)  # (M, 1, 5)
+        return self.decoder.forward_modes(enc, per_mode)[:, 0]
 
     def decode_all(self, enc: Tensor) -> Tensor:
         """All manoeuvre trajectories in one decoder call: enc (B, E) -> (B, 6, T_f, 2)."""
-        b, m = enc.shape[0], self.num_modes
-        modes = torch.arange(m, device=enc.device)  # (6,)
-        lat = (modes // self.lon_classes).repeat(b)  # (B*6,)
-        lon = (modes % self.lon_classes).repeat(b)  # (B*6,)
-        enc_m = enc.unsqueeze(1).expand(b, m, enc.shape[-1]).reshape(b * m, -1)  # (B*6, E)
-        return self.decode(enc_m, lat, lon).view(b, m, -1, 2)  # (B, 6, T_f, 2)
+        modes = torch.arange(self.num_modes, device=enc.device)  # (6,)
+        one_hots = self._one_hots(modes // self.lon_classes, modes % self.lon_classes, enc.dtype)  # (6, 5)
+        per_mode = one_hots.unsqueeze(0).expand(enc.shape[0], -1, -1)  # (B, 6, 5)
+        return self.decoder.forward_modes(enc, per_mode)  # (B, 6, T_f, 2)

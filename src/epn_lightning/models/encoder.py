@@ -1,20 +1,59 @@
-"""Feature-fusion encoder: histories, social tensors, ego plan -> environment vector enc (paper §IV-A)."""
+"""Feature-fusion encoder: histories, social tensors, ego plan -> environment vector enc (paper §IV-A).
+
+The encoder has two parts:
+
+- `encode_targets` (plan-independent): the target's and its neighbours' histories, enc_dyn,
+  and the neighbour branch of the social pooling. It depends only on the target row (a target
+  at one time step), so it runs once per distinct row of a batch: a target selected by several
+  egos is one row, encoded once and gathered for each of its samples.
+- `encode_plan` (plan-dependent): the ego-plan encoder and the plan branch, once per sample
+  (or per candidate plan).
+
+`forward(batch)` is the two in sequence and equals the paper's single pass.
+"""
+
+from dataclasses import dataclass
 
 import torch
 from torch import Tensor, nn
 
 from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.models.history_encoder import HistoryEncoder, StreamEncoder
-from epn_lightning.models.social import SocialPooling, scatter_to_grid
+from epn_lightning.models.social import SocialPooling
 from epn_lightning.models.variants import NetConfig
+
+
+@dataclass
+class TargetContext:
+    """Plan-independent encoding of U distinct target rows, and which row each sample is."""
+
+    social_nei: Tensor  # (U, branch_features) pooled neighbour branch
+    enc_dyn: Tensor  # (U, dyn_size)
+    row: Tensor  # (B,) int64 index into the U rows
+
+
+def distinct_target_rows(batch: TrajectoryBatch) -> tuple[Tensor, Tensor]:
+    """(first (U,), row (B,)): the first sample of each distinct (recording, target, frame) and
+    the distinct row of every sample. A target row's history and neighbours are the same in all
+    its samples (only the ego and its plan differ); a batch where they are not is refused."""
+    key = torch.stack([batch.recording, batch.target_id, batch.frame], dim=1)  # (B, 3)
+    _, row = torch.unique(key, dim=0, return_inverse=True)  # row (B,)
+    b = batch.batch_size
+    count = int(row.max()) + 1 if b else 0
+    order = torch.arange(b, device=row.device)
+    first = torch.full((count,), b, dtype=torch.int64, device=row.device)
+    first = first.scatter_reduce(0, row, order, reduce="amin")  # (U,)
+    if count < b and not torch.equal(batch.hist, batch.hist[first[row]]):
+        raise ValueError("samples with the same (recording, target_id, frame) have different histories")
+    return first, row
 
 
 class FeatureFusionEncoder(nn.Module):
     """enc = concat(enc_social, enc_dyn): (TrajectoryBatch) -> (B, out_features).
 
     Target and neighbour histories go through one shared HistoryEncoder in a single call;
-    neighbours are scattered into the target-centred grid (t_nei), the encoded ego plan into
-    the ego's cell (t_plan, only with `use_plan`).
+    neighbours are pooled from their grid cells (t_nei), the encoded ego plan from the ego's
+    cell (t_plan, only with `use_plan`).
     """
 
     def __init__(
@@ -48,23 +87,50 @@ class FeatureFusionEncoder(nn.Module):
         )
         self.out_features = self.social.out_features + net.dyn_size
 
-    def forward(self, batch: TrajectoryBatch) -> Tensor:
-        b = batch.batch_size
-        valid = torch.cat(
-            [torch.ones_like(batch.hist[..., 0], dtype=torch.bool), batch.nbr_valid]
-        )  # (B+N, Th)
+    @property
+    def uses_plan(self) -> bool:
+        return self.plan is not None
+
+    def encode_targets(self, batch: TrajectoryBatch) -> TargetContext:
+        """The plan-independent part, once per distinct target row of the batch."""
+        first, row = distinct_target_rows(batch)
+        u = first.shape[0]
+        nbr_row = row[batch.nbr_sample]  # (N,) distinct row of each neighbour's sample
+        if u < batch.batch_size:  # keep one copy of each row's neighbours
+            keep = first[nbr_row] == batch.nbr_sample  # (N,)
+            nbr_row = nbr_row[keep]
+            nbr_hist, nbr_speed = batch.nbr_hist[keep], batch.nbr_speed[keep]
+            nbr_accel, nbr_valid, nbr_cell = batch.nbr_accel[keep], batch.nbr_valid[keep], batch.nbr_cell[keep]
+            hist, hist_speed, hist_accel = batch.hist[first], batch.hist_speed[first], batch.hist_accel[first]
+        else:
+            nbr_hist, nbr_speed, nbr_accel = batch.nbr_hist, batch.nbr_speed, batch.nbr_accel
+            nbr_valid, nbr_cell = batch.nbr_valid, batch.nbr_cell
+            hist, hist_speed, hist_accel = batch.hist, batch.hist_speed, batch.hist_accel
+        valid = torch.cat([torch.ones_like(hist[..., 0], dtype=torch.bool), nbr_valid])  # (U+N, Th)
         fused = self.history(
-            torch.cat([batch.hist, batch.nbr_hist]),  # (B+N, Th, 2)
-            torch.cat([batch.hist_speed, batch.nbr_speed]),  # (B+N, Th)
-            torch.cat([batch.hist_accel, batch.nbr_accel]),  # (B+N, Th)
+            torch.cat([hist, nbr_hist]),  # (U+N, Th, 2)
+            torch.cat([hist_speed, nbr_speed]),  # (U+N, Th)
+            torch.cat([hist_accel, nbr_accel]),  # (U+N, Th)
             valid,
-        )  # (B+N, fused)
-        enc_dyn = self.dynamics(fused[:b])  # (B, dyn)
-        t_nei = scatter_to_grid(fused[b:], batch.nbr_sample, batch.nbr_cell, b, self.rows, self.cols)
-        t_plan = None
+        )  # (U+N, fused)
+        nei_map = self.social.nei.forward_cells(fused[u:], nbr_row, nbr_cell, u, self.rows, self.cols)
+        return TargetContext(
+            social_nei=self.social.pool_branch(nei_map),  # (U, branch_features)
+            enc_dyn=self.dynamics(fused[:u]),  # (U, dyn)
+            row=row,
+        )
+
+    def encode_plan(self, context: TargetContext, plan: Tensor, ego_cell: Tensor) -> Tensor:
+        """enc for each sample: plan (B, Tf, 2), ego_cell (B,) -> (B, out_features)."""
+        parts = [context.social_nei[context.row]]  # [(B, branch_features)]
         if self.plan is not None:
-            plan_state = self.plan(batch.plan)  # (B, plan_hidden)
-            samples = torch.arange(b, device=batch.plan.device)  # (B,)
-            t_plan = scatter_to_grid(plan_state, samples, batch.ego_cell, b, self.rows, self.cols)
-        enc_social = self.social(t_nei, t_plan)  # (B, social)
-        return torch.cat([enc_social, enc_dyn], dim=-1)  # (B, out_features)
+            b = plan.shape[0]
+            plan_state = self.plan(plan)  # (B, plan_hidden)
+            samples = torch.arange(b, device=plan.device)  # (B,)
+            plan_map = self.social.plan.forward_cells(plan_state, samples, ego_cell, b, self.rows, self.cols)
+            parts.append(self.social.pool_branch(plan_map))
+        parts.append(context.enc_dyn[context.row])
+        return torch.cat(parts, dim=-1)  # (B, out_features)
+
+    def forward(self, batch: TrajectoryBatch) -> Tensor:
+        return self.encode_plan(self.encode_targets(batch), batch.plan, batch.ego_cell)

@@ -212,27 +212,25 @@ class TrajectoryModule(LightningModule):
         rather than an absolute endpoint (O(100 m)) whose informative part is a small difference.
         """
         out: dict[str, Tensor] = {}
-        b, e = enc.shape
+        b = enc.shape[0]
         origin = enc.new_zeros(b, 2) if prior is None else prior[:, 0, -1]  # (B, 2)
         if goal is not None:
             out["mu"], out["logvar"] = self.cvae.posterior(enc, goal - origin)  # (B, L) each
             z = self.cvae.reparameterize(out["mu"], out["logvar"]).unsqueeze(1)  # (B, 1, L)
         else:
             z = self.cvae.sample_prior(b, k or self.k, self.sigma_t, enc)  # (B, K, L)
-        n_modes = z.shape[1]
-        enc_k = enc.unsqueeze(1).expand(b, n_modes, e).reshape(b * n_modes, e)  # (B*K, E)
-        g_bar = self.cvae.decode(enc_k, z.reshape(b * n_modes, -1))  # (B*K, 2), from origin
+        g_bar = self.cvae.decode(enc, z)  # (B, K, 2), from origin
         g_hat = g_bar
         if self.applies_correction:
-            g_in = g_bar.detach() if self.correction_detach else g_bar  # (B*K, 2)
-            g_hat = g_bar + self.correction(enc_k, self.cvae.encode_endpoint(g_in))  # (B*K, 2)
-        traj = self.decoder(torch.cat([enc_k, self.cvae.encode_endpoint(g_hat)], dim=-1))  # (B*K, T, 2)
+            g_in = g_bar.detach() if self.correction_detach else g_bar  # (B, K, 2)
+            g_hat = g_bar + self.correction(enc, self.cvae.encode_endpoint(g_in))  # (B, K, 2)
+        traj = self.decoder.forward_modes(enc, self.cvae.encode_endpoint(g_hat))  # (B, K, T, 2)
         origin_k = origin.unsqueeze(1)  # (B, 1, 2)
         out.update(
             z=z,
-            g_bar=g_bar.view(b, n_modes, 2) + origin_k,
-            g_hat=g_hat.view(b, n_modes, 2) + origin_k,
-            pred=traj.view(b, n_modes, -1, 2) + (0.0 if prior is None else prior),
+            g_bar=g_bar + origin_k,
+            g_hat=g_hat + origin_k,
+            pred=traj + (0.0 if prior is None else prior),
         )
         return out
 

@@ -79,6 +79,37 @@ class SocialConv(nn.Module):
     def forward(self, grid: Tensor) -> Tensor:
         return self.net(grid)  # (B, conv2_channels, H', W')
 
+    def forward_cells(
+        self, features: Tensor, sample: Tensor, cell: Tensor, batch_size: int, rows: int, cols: int
+    ) -> Tensor:
+        """`self(scatter_to_grid(features, sample, cell, batch_size, rows, cols))` without the
+        dense conv1 over empty cells: (N, C) -> (B, conv2_channels, H', W').
+
+        Conv1 (no padding, stride 1) of a grid is its bias plus, for every occupied cell, the
+        kernel applied to that cell's features, stamped onto the output positions whose window
+        covers the cell. That costs N stamps instead of B * (H-2) * (W-2) windows; a grid
+        holds a few vehicles in 125 cells (and the plan grid one). Cells < 0 are dropped, and
+        two vehicles in one cell add up, as in `scatter_to_grid`.
+        """
+        conv1 = self.net[0]
+        kh, kw = conv1.kernel_size
+        out_h, out_w = rows - kh + 1, cols - kw + 1
+        channels_out = conv1.out_channels
+        kernel = conv1.weight.permute(1, 2, 3, 0).reshape(conv1.in_channels, kh * kw * channels_out)
+        stamps = (features @ kernel).view(-1, kh * kw, channels_out)  # (N, kh*kw, O)
+        offsets = torch.arange(kh * kw, device=cell.device)  # (kh*kw,)
+        out_row = (cell // cols).unsqueeze(1) - (offsets // kw).unsqueeze(0)  # (N, kh*kw)
+        out_col = (cell % cols).unsqueeze(1) - (offsets % kw).unsqueeze(0)  # (N, kh*kw)
+        covered = (cell >= 0).unsqueeze(1) & (out_row >= 0) & (out_row < out_h)
+        covered &= (out_col >= 0) & (out_col < out_w)  # (N, kh*kw)
+        flat = (sample.unsqueeze(1) * out_h + out_row) * out_w + out_col  # (N, kh*kw)
+        flat = torch.where(covered, flat, 0)
+        stamps = stamps * covered.unsqueeze(-1).to(stamps.dtype)  # (N, kh*kw, O)
+        out = stamps.new_zeros(batch_size * out_h * out_w, channels_out)  # (B*H1*W1, O)
+        out = out.index_add(0, flat.reshape(-1), stamps.reshape(-1, channels_out))
+        out = out.view(batch_size, out_h, out_w, channels_out).permute(0, 3, 1, 2)  # (B, O, H1, W1)
+        return self.net[1:](out + conv1.bias.view(1, -1, 1, 1))  # (B, conv2_channels, H', W')
+
 
 class SocialPooling(nn.Module):
     """enc_social = flatten(MP2(concat(SocialConv(t_nei), SocialConv(t_plan)))), t_plan optional."""
@@ -113,6 +144,19 @@ class SocialPooling(nn.Module):
         out_w = _pooled_length(conv_w, pool_kernel[1], pool_padding[1])
         channels = conv2_channels * (2 if self.plan is not None else 1)
         self.out_features = channels * out_h * out_w
+
+    @property
+    def branch_features(self) -> int:
+        """Features one branch (neighbours or plan) contributes to enc_social."""
+        return self.out_features // (2 if self.plan is not None else 1)
+
+    def pool_branch(self, conv_map: Tensor) -> Tensor:
+        """MP2 and flatten of one branch's map: (B, C2, H', W') -> (B, branch_features).
+
+        MP2 pools each channel on its own, so pooling the branches apart and concatenating
+        (neighbours first) equals pooling their channel concatenation.
+        """
+        return self.pool(conv_map).flatten(1)
 
     def forward(self, t_nei: Tensor, t_plan: Tensor | None = None) -> Tensor:
         """t_nei (B, C_nei, H, W), t_plan (B, C_plan, H, W) or None -> (B, out_features)."""

@@ -1,0 +1,200 @@
+"""The restructured model (constant-input decoders, sparse conv1, shared target rows, per-mode
+split MLPs) against the straightforward references in tests/reference_models.py: same outputs
+and parameter gradients, float32 tolerance."""
+
+import pytest
+import torch
+
+from epn_lightning.benchmarks.model import synthetic_batch
+from epn_lightning.models.decoders import ManeuverDecoder, TrajectoryDecoder
+from epn_lightning.models.encoder import FeatureFusionEncoder, distinct_target_rows
+from epn_lightning.models.module import TrajectoryModule
+from epn_lightning.models.social import SocialConv, scatter_to_grid
+from tests.reference_models import (
+    decoder_reference,
+    encoder_reference,
+    endpoint_reference,
+    maneuver_all_reference,
+    repeat_samples,
+)
+
+ATOL = 1e-5
+
+
+def _grads(module: torch.nn.Module) -> dict[str, torch.Tensor]:
+    return {name: p.grad.clone() for name, p in module.named_parameters() if p.grad is not None}
+
+
+def _assert_same_grads(fast: dict[str, torch.Tensor], ref: dict[str, torch.Tensor]) -> None:
+    assert fast.keys() == ref.keys()
+    for name in fast:
+        torch.testing.assert_close(fast[name], ref[name], atol=ATOL, rtol=1e-4, msg=name)
+
+
+def test_constant_input_decoder_equals_nn_lstm_outputs_and_gradients() -> None:
+    torch.manual_seed(0)
+    dec = TrajectoryDecoder(input_size=40, hidden=32, future_steps=25)
+    x = torch.randn(12, 40)
+    fast = dec(x)
+    fast.square().sum().backward()
+    fast_grads = _grads(dec)
+    dec.zero_grad()
+    ref = decoder_reference(dec, x)
+    ref.square().sum().backward()
+    torch.testing.assert_close(fast, ref, atol=ATOL, rtol=1e-5)
+    _assert_same_grads(fast_grads, _grads(dec))
+
+
+def test_forward_modes_equals_concatenated_inputs() -> None:
+    torch.manual_seed(1)
+    dec = TrajectoryDecoder(input_size=30 + 4, hidden=16, future_steps=10)
+    shared, per_mode = torch.randn(5, 30), torch.randn(5, 3, 4)  # (B, S), (B, K, F)
+    concatenated = torch.cat([shared.unsqueeze(1).expand(-1, 3, -1), per_mode], dim=-1).reshape(15, 34)
+    expected = decoder_reference(dec, concatenated).view(5, 3, 10, 2)
+    torch.testing.assert_close(dec.forward_modes(shared, per_mode), expected, atol=ATOL, rtol=1e-5)
+
+
+def test_maneuver_decode_all_equals_reference() -> None:
+    torch.manual_seed(2)
+    dec = ManeuverDecoder(enc_size=20, hidden=16, future_steps=25)
+    model = type("Holder", (), {"maneuver": dec})()
+    enc = torch.randn(4, 20)
+    torch.testing.assert_close(dec.decode_all(enc), maneuver_all_reference(model, enc), atol=ATOL, rtol=1e-5)
+
+
+@pytest.mark.parametrize(("rows", "cols"), [(25, 5), (13, 3)])
+def test_sparse_conv1_equals_dense_grid_convolution(rows: int, cols: int) -> None:
+    torch.manual_seed(3)
+    conv = SocialConv(8, conv1_channels=6, conv2_channels=4)
+    # corner cells, a cell outside the grid (-1) and two vehicles sharing a cell
+    cell = torch.tensor([0, cols - 1, rows * cols - 1, 7, 7, -1, cols * 2 + 1])
+    sample = torch.tensor([0, 0, 1, 1, 1, 2, 2])
+    features = torch.randn(7, 8, requires_grad=True)
+    fast = conv.forward_cells(features, sample, cell, 3, rows, cols)
+    (fast * torch.linspace(-1, 1, fast.numel()).view_as(fast)).sum().backward()
+    fast_grads, fast_feature_grad = _grads(conv), features.grad.clone()
+    conv.zero_grad()
+    features.grad = None
+    ref = conv(scatter_to_grid(features, sample, cell, 3, rows, cols))
+    (ref * torch.linspace(-1, 1, ref.numel()).view_as(ref)).sum().backward()
+    torch.testing.assert_close(fast, ref, atol=ATOL, rtol=1e-5)
+    torch.testing.assert_close(fast_feature_grad, features.grad, atol=ATOL, rtol=1e-5)
+    _assert_same_grads(fast_grads, _grads(conv))
+
+
+def test_distinct_target_rows_groups_samples_of_one_target_row() -> None:
+    batch = repeat_samples(synthetic_batch(4, 3, seed=0), torch.tensor([2, 0, 2, 1, 0, 2]))
+    first, row = distinct_target_rows(batch)
+    assert first.tolist() == [1, 3, 0]  # sorted by target id 0, 1, 2: first samples 1, 3, 0
+    assert row.tolist() == [2, 0, 2, 1, 0, 2]
+
+
+def test_distinct_target_rows_refuses_a_key_shared_by_different_histories() -> None:
+    batch = synthetic_batch(3, 2, seed=0)
+    batch.target_id[:] = 7
+    with pytest.raises(ValueError, match="same \\(recording, target_id, frame\\)"):
+        distinct_target_rows(batch)
+
+
+@pytest.mark.parametrize("use_plan", [True, False])
+def test_encoder_with_shared_rows_equals_per_sample_reference(use_plan: bool) -> None:
+    torch.manual_seed(4)
+    encoder = FeatureFusionEncoder(25, 5, use_plan=use_plan)
+    batch = repeat_samples(synthetic_batch(6, 15, seed=1), torch.tensor([0, 1, 1, 2, 3, 3, 3, 4, 5, 0]))
+    fast = encoder(batch)
+    fast.sum().backward()
+    fast_grads = _grads(encoder)
+    encoder.zero_grad()
+    ref = encoder_reference(encoder, batch)
+    ref.sum().backward()
+    torch.testing.assert_close(fast, ref, atol=ATOL, rtol=1e-5)
+    _assert_same_grads(fast_grads, _grads(encoder))
+
+
+def _reference_forward(model: TrajectoryModule, batch, seed: int) -> tuple[torch.Tensor, torch.Tensor | None]:
+    scaled = model.scaled_batch(batch)
+    enc = encoder_reference(model.encoder, scaled)
+    prior = model.trajectory_prior(scaled)
+    if model.maneuver is not None:
+        lat, lon = model.maneuver.classify(enc)
+        return maneuver_all_reference(model, enc) + prior, model.maneuver.mode_probs(lat, lon)
+    torch.manual_seed(seed)
+    z = model.cvae.sample_prior(batch.batch_size, model.k, model.sigma_t, enc)
+    return endpoint_reference(model, enc, z, prior)["pred"], None
+
+
+@pytest.mark.parametrize("variant", ["epn", "epn_r", "epn_no_plan", "pcs_lstm_vam", "cs_lstm"])
+def test_module_inference_equals_reference(variant: str) -> None:
+    torch.manual_seed(5)
+    model = TrajectoryModule(variant).eval()
+    batch = repeat_samples(synthetic_batch(8, 15, seed=2), torch.tensor([0, 1, 2, 3, 4, 5, 6, 7, 0, 3]))
+    with torch.no_grad():
+        torch.manual_seed(11)
+        pred, probs = model(batch)
+        ref_pred, ref_probs = _reference_forward(model, batch, seed=11)
+    torch.testing.assert_close(pred, ref_pred * model.net_config.position_scale_m, atol=1e-4, rtol=1e-5)
+    if ref_probs is None:
+        assert probs is None
+    else:
+        torch.testing.assert_close(probs, ref_probs, atol=ATOL, rtol=1e-5)
+
+
+@pytest.mark.parametrize("variant", ["epn", "pcs_lstm"])
+def test_training_loss_gradients_equal_reference(variant: str) -> None:
+    """The training objective through the fast paths and through the references: same loss and
+    the same gradient for every parameter."""
+    torch.manual_seed(6)
+    model = TrajectoryModule(variant).train()
+    batch = repeat_samples(synthetic_batch(8, 15, seed=3), torch.tensor([0, 1, 2, 2, 3, 4, 5, 6, 7, 7]))
+    torch.manual_seed(12)
+    loss, _ = model.compute_loss(batch)
+    loss.backward()
+    fast_grads = _grads(model)
+    model.zero_grad()
+
+    scaled = model.scaled_batch(batch)
+    enc = encoder_reference(model.encoder, scaled)
+    prior = model.trajectory_prior(scaled)
+    if variant == "pcs_lstm":
+        lat, lon = model.maneuver.classify(enc)
+        lat_1h = torch.nn.functional.one_hot(scaled.lat_label, 3).float()
+        lon_1h = torch.nn.functional.one_hot(scaled.lon_label, 2).float()
+        pred = decoder_reference(model.maneuver.decoder, torch.cat([enc, lat_1h, lon_1h], -1)) + prior[:, 0]
+        ref_loss = (
+            torch.nn.functional.mse_loss(pred, scaled.fut)
+            + torch.nn.functional.cross_entropy(lat, scaled.lat_label)
+            + torch.nn.functional.cross_entropy(lon, scaled.lon_label)
+        )
+    else:
+        torch.manual_seed(12)
+        goal = scaled.fut[:, -1]
+        mu, logvar = model.cvae.posterior(enc, goal - prior[:, 0, -1])
+        z = model.cvae.reparameterize(mu, logvar).unsqueeze(1)
+        out = endpoint_reference(model, enc, z, prior)
+        kl = (-0.5 * (1.0 + logvar - mu.square() - logvar.exp()).sum(-1)).mean()
+        ref_loss = (
+            torch.nn.functional.mse_loss(out["pred"][:, 0], scaled.fut)
+            + torch.nn.functional.mse_loss(out["g_hat"][:, 0], goal)
+            + model.kl_weight * kl
+            + model.recon_weight * torch.nn.functional.mse_loss(out["g_bar"][:, 0], goal)
+        )
+    ref_loss.backward()
+    torch.testing.assert_close(loss, ref_loss, atol=ATOL, rtol=1e-5)
+    _assert_same_grads(fast_grads, _grads(model))
+
+
+def test_state_dict_keys_are_unchanged() -> None:
+    """Checkpoints written before the restructuring load: the parameter names are the same."""
+    keys = set(TrajectoryModule("epn").state_dict())
+    for expected in (
+        "decoder.lstm.weight_ih_l0",
+        "decoder.lstm.weight_hh_l0",
+        "decoder.lstm.bias_ih_l0",
+        "decoder.output.weight",
+        "encoder.social.nei.net.0.weight",
+        "encoder.social.plan.net.3.bias",
+        "cvae.latent_decoder.0.weight",
+        "correction.decoder.0.weight",
+        "encoder.history.position.lstm.weight_ih_l0",
+    ):
+        assert expected in keys
