@@ -43,9 +43,7 @@ def encoder_reference(encoder: FeatureFusionEncoder, batch: TrajectoryBatch) -> 
     return torch.cat([encoder.social(t_nei, t_plan), encoder.dynamics(fused[:b])], dim=-1)
 
 
-def endpoint_reference(
-    model: TrajectoryModule, enc: Tensor, z: Tensor, prior: Tensor
-) -> dict[str, Tensor]:
+def endpoint_reference(model: TrajectoryModule, enc: Tensor, z: Tensor, prior: Tensor) -> dict[str, Tensor]:
     """The CVAE, correction and decoder on B*K concatenated rows: z (B, K, L)."""
     b, k, _ = z.shape
     origin = prior[:, 0, -1]  # (B, 2)

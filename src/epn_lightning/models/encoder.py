@@ -96,16 +96,15 @@ class FeatureFusionEncoder(nn.Module):
         first, row = distinct_target_rows(batch)
         u = first.shape[0]
         nbr_row = row[batch.nbr_sample]  # (N,) distinct row of each neighbour's sample
-        if u < batch.batch_size:  # keep one copy of each row's neighbours
+        targets = batch.hist, batch.hist_speed, batch.hist_accel
+        nbrs = batch.nbr_hist, batch.nbr_speed, batch.nbr_accel, batch.nbr_valid, batch.nbr_cell
+        if u < batch.batch_size:  # keep one copy of each row's target and neighbours
             keep = first[nbr_row] == batch.nbr_sample  # (N,)
             nbr_row = nbr_row[keep]
-            nbr_hist, nbr_speed = batch.nbr_hist[keep], batch.nbr_speed[keep]
-            nbr_accel, nbr_valid, nbr_cell = batch.nbr_accel[keep], batch.nbr_valid[keep], batch.nbr_cell[keep]
-            hist, hist_speed, hist_accel = batch.hist[first], batch.hist_speed[first], batch.hist_accel[first]
-        else:
-            nbr_hist, nbr_speed, nbr_accel = batch.nbr_hist, batch.nbr_speed, batch.nbr_accel
-            nbr_valid, nbr_cell = batch.nbr_valid, batch.nbr_cell
-            hist, hist_speed, hist_accel = batch.hist, batch.hist_speed, batch.hist_accel
+            targets = tuple(tensor[first] for tensor in targets)
+            nbrs = tuple(tensor[keep] for tensor in nbrs)
+        hist, hist_speed, hist_accel = targets
+        nbr_hist, nbr_speed, nbr_accel, nbr_valid, nbr_cell = nbrs
         valid = torch.cat([torch.ones_like(hist[..., 0], dtype=torch.bool), nbr_valid])  # (U+N, Th)
         fused = self.history(
             torch.cat([hist, nbr_hist]),  # (U+N, Th, 2)
