@@ -197,3 +197,18 @@ def test_training_on_a_split_without_train_share_fails_clearly(tmp_path: Path) -
     assert len(next(iter(dm.test_dataloader())).fut) > 0
     with pytest.raises(ValueError, match=r"no training samples in .*split = \[0\.0, 0\.0, 1\.0\].*epn-eval"):
         dm.train_dataloader()
+
+
+def test_group_target_sampler_puts_a_target_rows_samples_in_one_batch(shared_cache_dir: Path) -> None:
+    """data.sampler=group_target: the bundled highD sample's 19,583 training samples come from
+    fewer target rows; grouped, a batch holds fewer distinct rows than a shuffled one."""
+    distinct = {}
+    for sampler in ("shuffle", "group_target"):
+        dm = HighDDataModule(cache_dir=str(shared_cache_dir), batch_size=64, sampler=sampler)
+        dm.setup()
+        batch = next(iter(dm.train_dataloader()))
+        keys = torch.stack([batch.recording, batch.target_id, batch.frame], dim=1)
+        distinct[sampler] = torch.unique(keys, dim=0).shape[0]
+    assert distinct["group_target"] < 50 < distinct["shuffle"]
+    with pytest.raises(ValueError, match="data.sampler must be one of"):
+        HighDDataModule(cache_dir=str(shared_cache_dir), sampler="grouped")

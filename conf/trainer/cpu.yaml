@@ -2,6 +2,7 @@
 _target_: lightning.pytorch.trainer.Trainer
 accelerator: cpu
 devices: 1
+precision: 32-true          # 32-true | bf16-mixed (bfloat16 autocast; see docs/results.md for its accuracy check)
 max_epochs: 15
 gradient_clip_val: null      # e.g. 5.0 to clip gradient norms
 deterministic: false

@@ -1,34 +1,97 @@
-"""`epn-bench prepare|train|infer|all`: speed and memory figures, printed (never asserted)."""
+"""`epn-bench prepare|train|infer|fit|profile|all`: speed and memory figures, printed (never asserted).
+
+train / infer: float32 and bfloat16 autocast, on a synthetic 15-neighbour batch and on a real
+batch of the bundled NGSIM-format sample. fit: a real `trainer.fit` on the bundled highD-format
+sample. profile: the top operators of one training step and one inference call.
+"""
 
 import argparse
 import json
 from pathlib import Path
 
+from epn_lightning.benchmarks.model import PRECISIONS
+
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="epn-bench", description=__doc__)
-    parser.add_argument("what", choices=["prepare", "train", "infer", "all"], nargs="?", default="all")
+    parser.add_argument(
+        "what", choices=["prepare", "train", "infer", "fit", "profile", "all"], nargs="?", default="all"
+    )
     parser.add_argument(
         "--raw-root",
         type=Path,
         default=None,
         help="prepare: an NGSIM-format directory (default: simulate an NGSIM-size recording with SUMO)",
     )
+    parser.add_argument("--variant", default="epn", help="model variant (default: epn)")
+    parser.add_argument(
+        "--precision",
+        choices=[*PRECISIONS, "both"],
+        default="both",
+        help="train/infer/fit/profile: float32 (32), bfloat16 autocast (bf16) or both (default; profile: 32)",
+    )
+    parser.add_argument("--batches", type=int, default=60, help="fit: training batches per run (default 60)")
+    parser.add_argument(
+        "--dataset",
+        choices=["highd", "ngsim"],
+        default=None,
+        help="fit: highd (default); profile: ngsim (default)",
+    )
+    parser.add_argument("--device", default=None, help="cpu or cuda (default: cuda if available)")
     parser.add_argument("--json", type=Path, default=None, help="also write the figures to this JSON file")
     args = parser.parse_args(argv)
+    precisions = PRECISIONS if args.precision == "both" else (args.precision,)
     figures: dict[str, object] = {}
     if args.what in ("prepare", "all"):
         from epn_lightning.benchmarks.prepare import run_prepare_benchmark
 
         figures["prepare"] = run_prepare_benchmark(args.raw_root)
+    if args.what in ("train", "infer", "all"):
+        from epn_lightning.benchmarks.model import bundled_batch
+
+        real = bundled_batch("ngsim")
     if args.what in ("train", "all"):
         from epn_lightning.benchmarks.model import run_train_benchmark
 
-        figures["train"] = run_train_benchmark()
+        figures["train"] = run_train_benchmark(
+            args.variant, device=args.device, precisions=precisions, real_batch=real
+        )
     if args.what in ("infer", "all"):
         from epn_lightning.benchmarks.model import run_infer_benchmark
 
-        figures["infer"] = run_infer_benchmark()
+        figures["infer"] = run_infer_benchmark(
+            args.variant, device=args.device, precisions=precisions, real_batch=real
+        )
+    if args.what in ("fit", "all"):
+        from epn_lightning.benchmarks.fit import run_fit_benchmark
+
+        trainer_precision = {"32": "32-true", "bf16": "bf16-mixed"}
+        accelerator = (
+            ()
+            if args.device is None
+            else (f"trainer.accelerator={'gpu' if args.device == 'cuda' else 'cpu'}",)
+        )
+        figures["fit"] = {
+            p: run_fit_benchmark(
+                args.dataset or "highd",
+                args.variant,
+                args.batches,
+                precision=trainer_precision[p],
+                overrides=accelerator,
+            )
+            for p in precisions
+        }
+    if args.what == "profile":
+        from epn_lightning.benchmarks.profile import run_profile
+
+        precision = "32" if args.precision == "both" else args.precision
+        tables = run_profile(args.variant, args.dataset or "ngsim", precision=precision, device=args.device)
+        for name, table in tables.items():
+            print(f"== {name} ({args.variant}, {precision}) ==\n{table}")
+        figures["profile"] = tables
+        if args.json is not None:
+            args.json.write_text(json.dumps(figures, indent=2))
+        return
     text = json.dumps(figures, indent=2, default=str)
     print(text)
     if args.json is not None:

@@ -16,10 +16,13 @@ from torch.utils.data import DataLoader, Sampler
 from epn_lightning.data.cache import cache_key, cache_path, load_arrays, save_arrays, save_summary
 from epn_lightning.data.config import PreprocessConfig
 from epn_lightning.data.dataset import TrajectoryDataset, collate_batch
-from epn_lightning.data.sampler import EpochShuffleSampler, ShardSampler
+from epn_lightning.data.sampler import EpochShuffleSampler, GroupedShuffleSampler, ShardSampler
 from epn_lightning.data.samples import build_arrays, summarize
 from epn_lightning.data.schema import Recording
 from epn_lightning.data.split import SPLIT_NAMES
+
+TRAIN_SAMPLERS: tuple[str, ...] = ("shuffle", "group_target")
+"""Training orders: a plain shuffle, or a shuffle that keeps the samples of one target row together."""
 
 Progress = Callable[[Iterable[Recording]], Iterable[Recording]]
 
@@ -78,6 +81,7 @@ class TrajectoryDataModule(pl.LightningDataModule):
         limit_samples: int | None = None,
         name: str | None = None,
         shuffle_seed: int = 0,
+        sampler: str = "shuffle",
     ) -> None:
         super().__init__()
         if name is not None and name != self.dataset_name:
@@ -90,6 +94,9 @@ class TrajectoryDataModule(pl.LightningDataModule):
         self.pin_memory = bool(pin_memory)
         self.limit_samples = None if limit_samples is None else int(limit_samples)
         self.shuffle_seed = int(shuffle_seed)
+        if sampler not in TRAIN_SAMPLERS:
+            raise ValueError(f"data.sampler must be one of {TRAIN_SAMPLERS}, got {sampler!r}")
+        self.sampler = sampler
         self.arrays: dict[str, np.ndarray] | None = None
         self.datasets: dict[str, TrajectoryDataset] = {}
         self.recording_names: list[str] = []
@@ -169,6 +176,8 @@ class TrajectoryDataModule(pl.LightningDataModule):
 
     def _sampler(self, dataset: TrajectoryDataset, shuffle: bool) -> Sampler[int] | None:
         """Train: (seed, epoch)-determined shuffle. Eval under DDP: unpadded shards."""
+        if shuffle and self.sampler == "group_target":
+            return GroupedShuffleSampler(dataset.arrays["smp_target"][dataset.sample_ids], self.shuffle_seed)
         if shuffle:
             return EpochShuffleSampler(len(dataset), self.shuffle_seed)
         trainer = self.trainer

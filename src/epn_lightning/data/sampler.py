@@ -2,6 +2,7 @@
 
 from collections.abc import Iterator
 
+import numpy as np
 import torch
 from torch.utils.data import Dataset, DistributedSampler, Sampler
 
@@ -46,3 +47,25 @@ class ShardSampler(DistributedSampler):
 
     def __iter__(self) -> Iterator[int]:
         return iter(self.indices)
+
+
+class GroupedShuffleSampler(EpochShuffleSampler):
+    """Like EpochShuffleSampler, but the samples of one group (e.g. one target row: a target at
+    one time step, selected by several egos) come out next to each other.
+
+    The groups are visited in an order drawn from (seed, epoch), and each group's samples in a
+    random order too, so a batch holds a few whole groups. The model encodes a target row's
+    histories once per batch, so grouping makes batches cheaper; they are less independent.
+    """
+
+    def __init__(self, groups: np.ndarray, seed: int = 0) -> None:
+        super().__init__(len(groups), seed)
+        _, self.group_index = np.unique(np.asarray(groups), return_inverse=True)  # (n,) in 0..G-1
+
+    def __iter__(self) -> Iterator[int]:
+        generator = torch.Generator().manual_seed(self.seed * 100_003 + self.epoch)
+        n_groups = int(self.group_index.max()) + 1 if self.num_samples else 0
+        group_rank = torch.randperm(n_groups, generator=generator).numpy()  # (G,)
+        tie_break = torch.randperm(self.num_samples, generator=generator).numpy()  # (n,)
+        order = np.lexsort((tie_break, group_rank[self.group_index]))  # by group rank, then tie_break
+        return iter(order.tolist())

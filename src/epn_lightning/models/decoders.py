@@ -18,12 +18,15 @@ def lstm_constant_input(lstm: nn.LSTM, input_gates: Tensor, steps: int) -> Tenso
 
     input_gates (M, 4H) = W_ih·x + b_ih + b_hh, computed once; zero initial state, PyTorch's
     gate order (i, f, g, o). Returns (M, steps, H), equal to `lstm` over `steps` copies of x.
+    Under bfloat16 autocast only the matrix products run in bfloat16: the gates, the cell and
+    the hidden state are kept in float32, so rounding does not accumulate over the steps.
     """
-    w_hh = lstm.weight_hh_l0  # (4H, H)
+    w_hh = lstm.weight_hh_l0.t()  # (H, 4H)
+    input_gates = input_gates.float()
     h = c = None
     states = []
     for _ in range(steps):
-        gates = input_gates if h is None else torch.addmm(input_gates, h, w_hh.t())  # (M, 4H)
+        gates = input_gates if h is None else input_gates + (h @ w_hh).float()  # (M, 4H)
         i, f, g, o = gates.chunk(4, dim=-1)  # (M, H) each
         i, g, o = torch.sigmoid(i), torch.tanh(g), torch.sigmoid(o)
         c = i * g if c is None else torch.sigmoid(f) * c + i * g  # (M, H)
@@ -50,7 +53,7 @@ class TrajectoryDecoder(nn.Module):
 
     def _decode_gates(self, input_gates: Tensor) -> Tensor:
         states = lstm_constant_input(self.lstm, input_gates, self.future_steps)  # (M, T_f, H)
-        return self.output(states).cumsum(dim=1)  # (M, T_f, 2)
+        return self.output(states).float().cumsum(dim=1)  # (M, T_f, 2), summed in float32
 
     def forward(self, x: Tensor) -> Tensor:
         """x (M, I) -> trajectory (M, T_f, 2)."""

@@ -345,4 +345,6 @@ class TrajectoryModule(LightningModule):
         params = [p for p in self.parameters() if p.requires_grad]
         if not params:
             return None
-        return torch.optim.Adam(params, lr=self.lr)
+        # fused: one kernel for all parameters instead of a loop of small ops per tensor (the
+        # same update rule; on CPU the default is that per-tensor loop)
+        return torch.optim.Adam(params, lr=self.lr, fused=True)

@@ -1,0 +1,54 @@
+"""`epn-bench profile`: the top operators by self CPU time of one training step and one
+inference call on a real batch of the bundled sample (torch.profiler)."""
+
+from typing import Any
+
+import torch
+from torch.profiler import ProfilerActivity, profile
+
+from epn_lightning.benchmarks.model import autocast, bundled_batch
+from epn_lightning.models.module import TrajectoryModule
+
+
+def _table(prof: Any, rows: int, cuda: bool) -> str:
+    sort = "self_cuda_time_total" if cuda else "self_cpu_time_total"
+    return prof.key_averages().table(sort_by=sort, row_limit=rows)
+
+
+def run_profile(
+    variant: str = "epn",
+    dataset: str = "ngsim",
+    batch_size: int = 64,
+    rows: int = 15,
+    precision: str = "32",
+    device: str | None = None,
+    warmup: int = 3,
+) -> dict[str, str]:
+    """Profiler tables (text) of one training step and one inference call, after `warmup` untimed ones."""
+    dev = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
+    torch.manual_seed(0)
+    model = TrajectoryModule(variant).to(dev)
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
+    batch = bundled_batch(dataset, batch_size).to(dev)
+    activities = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if dev.type == "cuda" else [])
+
+    def train_step() -> None:
+        optimizer.zero_grad(set_to_none=True)
+        with autocast(precision, dev):
+            loss, _ = model.compute_loss(batch)
+        loss.backward()
+        optimizer.step()
+
+    def infer() -> None:
+        with torch.no_grad(), autocast(precision, dev):
+            model(batch)
+
+    tables = {}
+    for name, work, mode in (("train_step", train_step, True), ("inference", infer, False)):
+        model.train(mode)
+        for _ in range(warmup):
+            work()
+        with profile(activities=activities) as prof:
+            work()
+        tables[name] = _table(prof, rows, dev.type == "cuda")
+    return tables
