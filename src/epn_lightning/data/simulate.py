@@ -51,6 +51,18 @@ class Demand:
 
 
 @dataclass(frozen=True)
+class Brakers:
+    """Extra vehicles that brake hard at a random place in the view to a random low speed, hold it
+    over a short zone and re-accelerate (SUMO waypoints), departing as a Poisson stream per route."""
+
+    vph: float  # per route in `routes`
+    routes: tuple[str, ...]  # keys of BRAKE_EDGES
+    speed: tuple[float, float] = (1.0, 12.0)  # m/s, uniform: the speed held in the slow zone
+    start_m: tuple[float, float] = (620.0, 860.0)  # slow zone start, metres along the stop edge
+    zone_m: tuple[float, float] = (10.0, 60.0)  # slow zone length
+
+
+@dataclass(frozen=True)
 class Preset:
     """Everything that defines one simulated recording."""
 
@@ -63,6 +75,8 @@ class Preset:
     out_subdir: str
     bottleneck_lanes: int = 3  # NGSIM: main lanes left after the drop downstream of the view
     seed: int = 42  # SUMO seed when none is given
+    highd_bottleneck: bool = False  # highD: on-ramp merge and a 4 -> 2 lane drop after the view
+    brakers: Brakers | None = None
 
 
 _CAR_PARAMS = {
@@ -124,6 +138,16 @@ def _ngsim_demand(total_s: float, scale: float) -> tuple[Demand, ...]:
     )
 
 
+def _highd_interaction_demand(total_s: float) -> tuple[Demand, ...]:
+    """Per direction: light, then above the downstream lane drop's capacity (queues and shock
+    waves reach the view), then light again while the queue dissolves."""
+    phases = ((0.0, 0.35, 2200.0, 150.0), (0.35, 0.7, 3800.0, 400.0), (0.7, 1.0, 2000.0, 100.0))
+    return tuple(
+        Demand(a * total_s, b * total_s, {"east": main, "west": main, "ramp_east": ramp, "ramp_west": ramp})
+        for a, b, main, ramp in phases
+    )
+
+
 _HIGHD_PRESET = Preset(
     "highd",
     "highd",
@@ -151,13 +175,37 @@ PRESETS: dict[str, Preset] = {
     "highd-eval": replace(
         _HIGHD_PRESET, name="highd-eval", duration_s=540.0, out_subdir="highd-eval", seed=7
     ),
+    # Interaction-rich (issue 15): queues from a downstream bottleneck, and hard brakers in the view.
+    "highd-interaction": Preset(
+        "highd-interaction",
+        "highd",
+        0.04,
+        90.0,
+        210.0,
+        _highd_interaction_demand(300.0),
+        "highd-interaction",
+        highd_bottleneck=True,
+        brakers=Brakers(150.0, ("east", "west")),
+    ),
+    "ngsim-interaction": Preset(
+        "ngsim-interaction",
+        "ngsim",
+        0.1,
+        120.0,
+        270.0,
+        _ngsim_demand(390.0, 1.0),
+        "ngsim-interaction",
+        brakers=Brakers(500.0, ("main_main",), start_m=(120.0, 330.0)),
+    ),
 }
-COMMITTED_PRESETS = ("highd", "ngsim")
+COMMITTED_PRESETS = ("highd", "ngsim", "highd-interaction", "ngsim-interaction")
 
 # Geometry (SUMO coordinates, metres; normalisation of offsets is disabled so these hold).
 HIGHD_ROAD_M = 1400.0
 HIGHD_OBS_M = (490.0, 910.0)  # observed x-range: the drone's view, 420 m
 HIGHD_MEDIAN_M = 2.0
+HIGHD_BOTTLENECK_X = (0.0, 1000.0, 1250.0, 1700.0)  # east: view edge, merge, lane drop, end
+HIGHD_RAMP_SHAPE = ((800.0, -90.0), (945.0, -60.0), (1000.0, -1.0))  # east on-ramp, outside the view
 NGSIM_OBS_M = (-60.0, 580.0)  # observed x-range: 640 m = 2100 ft
 NGSIM_MERGE_X, NGSIM_DIVERGE_X, NGSIM_DROP_X, NGSIM_END_X = 0.0, 450.0, 700.0, 1100.0
 
@@ -192,7 +240,38 @@ def _vtypes_xml(types: tuple[VehicleType, ...]) -> str:
     return '<vTypeDistribution id="mix">\n' + "\n".join(rows) + "\n</vTypeDistribution>\n"
 
 
-def _routes_xml(types: tuple[VehicleType, ...], routes: dict[str, str], preset: Preset) -> str:
+def _braker_vehicles(preset: Preset, rng: np.random.Generator) -> list[tuple[float, str]]:
+    """(depart, <vehicle> XML) of the preset's brakers: Poisson departures per route, each with one
+    waypoint on a random lane of its stop edge (it departs in the matching lane)."""
+    b = preset.brakers
+    if b is None:
+        return []
+    end = preset.warmup_s + preset.duration_s
+    out = []
+    for rid in b.routes:
+        edge, offset, lanes = BRAKE_EDGES[rid]
+        depart = float(rng.exponential(3600.0 / b.vph))
+        k = 0
+        while depart < end:
+            lane = int(rng.integers(lanes))
+            start = float(rng.uniform(*b.start_m))
+            zone = float(rng.uniform(*b.zone_m))
+            speed = float(rng.uniform(*b.speed))
+            out.append(
+                (
+                    depart,
+                    f'<vehicle id="brake_{rid}.{k}" type="mix" route="{rid}" depart="{depart:.2f}" '
+                    f'departLane="{lane}" departSpeed="desired" departPosLat="center">\n'
+                    f'  <stop lane="{edge}_{lane + offset}" startPos="{start:.1f}" '
+                    f'endPos="{start + zone:.1f}" speed="{speed:.2f}"/>\n</vehicle>\n',
+                )
+            )
+            depart += float(rng.exponential(3600.0 / b.vph))
+            k += 1
+    return out
+
+
+def _routes_xml(types: tuple[VehicleType, ...], routes: dict[str, str], preset: Preset, seed: int) -> str:
     end = preset.warmup_s + preset.duration_s
     parts = ["<routes>\n", _vtypes_xml(types)]
     parts += [f'<route id="{rid}" edges="{edges}"/>\n' for rid, edges in routes.items()]
@@ -210,6 +289,7 @@ def _routes_xml(types: tuple[VehicleType, ...], routes: dict[str, str], preset: 
                         f'departSpeed="desired" departPosLat="center"/>\n',
                     )
                 )
+    flows += _braker_vehicles(preset, np.random.default_rng(seed))
     parts += [f for _, f in sorted(flows, key=lambda p: p[0])]
     parts.append("</routes>\n")
     return "".join(parts)
@@ -228,6 +308,39 @@ def _highd_network() -> tuple[str, str, str]:
         f'  <edge id="west" from="w0" to="w1" {common}/>\n</edges>\n'
     )
     return nodes, edges, "<connections/>\n"
+
+
+def _mirrored(point: tuple[float, float], direction: str) -> tuple[float, float]:
+    """An east-carriageway point, or for "west" its mirror image about the view's centre."""
+    x, y = point
+    return (x, y) if direction == "east" else (HIGHD_ROAD_M - x, -y)
+
+
+def _highd_bottleneck_network() -> tuple[str, str, str]:
+    """The 3 + 3-lane carriageways of `_highd_network` over the view; after it each continues into
+    an on-ramp merge (4 lanes) and a lane drop to 2 lanes. West mirrors east."""
+    nodes, edges, cons = ["<nodes>"], ["<edges>"], ["<connections>"]
+    c = f'width="{HIGHD_LANE_WIDTH_M}" spreadType="right"'
+    for d in ("east", "west"):
+        pts = {f"{d}{i}": _mirrored((x, -HIGHD_MEDIAN_M / 2), d) for i, x in enumerate(HIGHD_BOTTLENECK_X)}
+        pts[f"{d}_r"] = _mirrored(HIGHD_RAMP_SHAPE[0], d)
+        nodes += [f'  <node id="{n}" x="{x:g}" y="{y:g}"/>' for n, (x, y) in pts.items()]
+        for i, (eid, lanes) in enumerate(((d, 3), (f"{d}_merge", 4), (f"{d}_drop", 2))):
+            edges.append(
+                f'  <edge id="{eid}" from="{d}{i}" to="{d}{i + 1}" numLanes="{lanes}" speed="36.11" {c}/>'
+            )
+        shape = _shape([_mirrored(p, d) for p in HIGHD_RAMP_SHAPE])
+        edges.append(
+            f'  <edge id="ramp_{d}" from="{d}_r" to="{d}1" numLanes="1" speed="22.22" {c} shape="{shape}"/>'
+        )
+        links = [(f"ramp_{d}", f"{d}_merge", 0, 0)]
+        links += [(d, f"{d}_merge", i, i + 1) for i in range(3)]
+        links += [(f"{d}_merge", f"{d}_drop", a, b) for a, b in ((0, 0), (1, 0), (2, 1), (3, 1))]
+        cons += [f'  <connection from="{a}" to="{b}" fromLane="{i}" toLane="{j}"/>' for a, b, i, j in links]
+    nodes.append("</nodes>")
+    edges.append("</edges>")
+    cons.append("</connections>")
+    return "\n".join(nodes) + "\n", "\n".join(edges) + "\n", "\n".join(cons) + "\n"
 
 
 def _shape(points: list[tuple[float, float]]) -> str:
@@ -288,6 +401,17 @@ NGSIM_ROUTES = {
     "ramp_off": "ramp_in aux off_ramp",
 }
 HIGHD_ROUTES = {"east": "east", "west": "west"}
+HIGHD_BOTTLENECK_ROUTES = {
+    "east": "east east_merge east_drop",
+    "west": "west west_merge west_drop",
+    "ramp_east": "ramp_east east_merge east_drop",
+    "ramp_west": "ramp_west west_merge west_drop",
+}
+BRAKE_EDGES = {  # route -> (edge of the waypoint, its lane = departure lane + offset, lanes to draw from)
+    "east": ("east", 0, 3),
+    "west": ("west", 0, 3),
+    "main_main": ("aux", 1, 5),
+}
 
 
 def _write(path: Path, text: str) -> Path:
@@ -295,9 +419,14 @@ def _write(path: Path, text: str) -> Path:
     return path
 
 
-def build_network(kind: str, workdir: Path, bottleneck_lanes: int = 3) -> Path:
+def build_network(
+    kind: str, workdir: Path, bottleneck_lanes: int = 3, highd_bottleneck: bool = False
+) -> Path:
     """Write the plain-XML network of `kind` and compile it with netconvert; return the .net.xml."""
-    nodes, edges, cons = _highd_network() if kind == "highd" else _ngsim_network(bottleneck_lanes)
+    if kind == "highd":
+        nodes, edges, cons = _highd_bottleneck_network() if highd_bottleneck else _highd_network()
+    else:
+        nodes, edges, cons = _ngsim_network(bottleneck_lanes)
     net = workdir / f"{kind}.net.xml"
     cmd = [
         str(sumo_binary("netconvert")),
@@ -411,14 +540,15 @@ def simulate(preset: Preset, out_dir: Path, seed: int | None = None, quiet: bool
     out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix=f"epn-sim-{preset.name}-") as tmp:
         work = Path(tmp)
-        net = build_network(preset.kind, work, preset.bottleneck_lanes)
+        net = build_network(preset.kind, work, preset.bottleneck_lanes, preset.highd_bottleneck)
         if preset.kind == "highd":
-            types, routes = HIGHD_TYPES, HIGHD_ROUTES
+            types = HIGHD_TYPES
+            routes = HIGHD_BOTTLENECK_ROUTES if preset.highd_bottleneck else HIGHD_ROUTES
             poly = _polygon_xml(HIGHD_OBS_M[0] - 30, HIGHD_OBS_M[1] + 30, -40, 40)
         else:
             types, routes = NGSIM_TYPES, NGSIM_ROUTES
             poly = _polygon_xml(NGSIM_OBS_M[0] - 30, NGSIM_OBS_M[1] + 30, -100, 20)
-        rou = _write(work / "routes.rou.xml", _routes_xml(types, routes, preset))
+        rou = _write(work / "routes.rou.xml", _routes_xml(types, routes, preset, seed))
         shapes = _write(work / "observed.add.xml", poly)
         fcd_path = work / "fcd.csv"
         wall = run_sumo(net, rou, shapes, preset, seed, fcd_path, quiet)
