@@ -11,6 +11,7 @@ import pandas as pd
 import pytest
 
 from epn_lightning.data import sim_writers as sw
+from epn_lightning.data.maneuvers import longitudinal_labels
 from epn_lightning.units import FT_TO_M
 
 SAMPLE = Path(__file__).resolve().parents[1] / "src" / "epn_lightning" / "sample_data"
@@ -145,23 +146,32 @@ def test_ngsim_table_feet_front_bumper_and_lane(monkeypatch: pytest.MonkeyPatch)
 # --------------------------------------------------------------------------- bundled files
 
 
-@pytest.fixture(scope="module")
-def highd() -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
-    d = SAMPLE / "highd"
+HIGHD_FOLDERS = ("highd", "highd-interaction")
+NGSIM_FILES = {  # file, at least this many vehicles
+    "ngsim/trajectories-sim.txt.gz": 800,
+    "ngsim-interaction/trajectories-ngsim-interaction.txt.gz": 400,
+}
+
+
+@pytest.fixture(scope="module", params=HIGHD_FOLDERS)
+def highd(request: pytest.FixtureRequest) -> tuple[str, pd.DataFrame, pd.DataFrame, pd.DataFrame]:
+    d = SAMPLE / request.param
     return (
+        request.param,
         pd.read_csv(d / "01_tracks.csv.gz"),
         pd.read_csv(d / "01_tracksMeta.csv"),
         pd.read_csv(d / "01_recordingMeta.csv"),
     )
 
 
-@pytest.fixture(scope="module")
-def ngsim() -> pd.DataFrame:
-    return pd.read_csv(SAMPLE / "ngsim" / "trajectories-sim.txt.gz", sep=r"\s+", header=None)
+@pytest.fixture(scope="module", params=sorted(NGSIM_FILES))
+def ngsim(request: pytest.FixtureRequest) -> tuple[pd.DataFrame, int]:
+    table = pd.read_csv(SAMPLE / request.param, sep=r"\s+", header=None)
+    return table, NGSIM_FILES[request.param]
 
 
 def test_bundled_highd_columns_and_metadata(highd) -> None:
-    tracks, meta, rec = highd
+    _, tracks, meta, rec = highd
     assert list(tracks.columns) == HIGHD_TRACK_COLUMNS
     assert list(meta.columns) == HIGHD_META_COLUMNS
     assert list(rec.columns) == HIGHD_RECORDING_COLUMNS
@@ -178,9 +188,11 @@ def test_bundled_highd_columns_and_metadata(highd) -> None:
 
 
 def test_bundled_highd_directions_lanes_and_frames(highd) -> None:
-    tracks, meta, _ = highd
+    name, tracks, meta, _ = highd
     direction = tracks["id"].map(meta.set_index("id")["drivingDirection"])
-    assert ((direction == 1) == (tracks["xVelocity"] < 0)).all()
+    moving = tracks["xVelocity"] != 0  # a vehicle stopped in a queue has no sign
+    assert moving.mean() > 0.99
+    assert ((direction == 1) == (tracks["xVelocity"] < 0))[moving].all()
     assert set(tracks.loc[direction == 1, "laneId"]) == {2, 3, 4}
     assert set(tracks.loc[direction == 2, "laneId"]) == {6, 7, 8}
     assert tracks["frame"].min() == 1
@@ -191,30 +203,33 @@ def test_bundled_highd_directions_lanes_and_frames(highd) -> None:
     centre = tracks["x"] + tracks["width"] / 2
     assert centre.between(0.0, 420.0).all()
     assert (meta["numLaneChanges"] > 0).mean() >= 0.10
-    speeds = meta.groupby("class")["meanXVelocity"].mean()
-    assert speeds["Truck"] < speeds["Car"]
+    if name == "highd":  # free flow: trucks are slower (in the interaction queues everyone is)
+        speeds = meta.groupby("class")["meanXVelocity"].mean()
+        assert speeds["Truck"] < speeds["Car"]
 
 
 def test_bundled_highd_preceding_is_ahead_in_the_same_lane(highd) -> None:
-    tracks, meta, _ = highd
+    _, tracks, meta, _ = highd
     t = tracks[["frame", "id", "x", "laneId", "precedingId", "followingId", "xVelocity"]]
     pairs = t[t["precedingId"] > 0].merge(
         t, left_on=["frame", "precedingId"], right_on=["frame", "id"], suffixes=("", "_p")
     )
     assert len(pairs) == (t["precedingId"] > 0).sum() > 0
     assert (pairs["laneId"] == pairs["laneId_p"]).all()
-    ahead = np.sign(pairs["xVelocity"]) * (pairs["x_p"] - pairs["x"])
+    travel = np.where(pairs["id"].map(meta.set_index("id")["drivingDirection"]) == 1, -1.0, 1.0)
+    ahead = travel * (pairs["x_p"] - pairs["x"])
     assert (ahead > 0).mean() > 0.99  # top-left x; equal-length boxes are strictly ahead
     assert (pairs["followingId_p"] == pairs["id"]).all()
 
 
 def test_bundled_ngsim_columns_lanes_and_units(ngsim) -> None:
-    t = ngsim.set_axis(NGSIM_NAMES, axis=1)
-    assert ngsim.shape[1] == 18
+    raw, min_vehicles = ngsim
+    t = raw.set_axis(NGSIM_NAMES, axis=1)
+    assert raw.shape[1] == 18
     assert t.notna().all().all()
     lanes = set(t["Lane_ID"])
     assert {1, 2, 3, 4, 5, 6, 7, 8} <= lanes
-    assert t["Vehicle_ID"].nunique() >= 800
+    assert t["Vehicle_ID"].nunique() >= min_vehicles
     assert set(t["v_Class"]) <= {1, 2, 3}
     assert 20.0 <= t["v_Vel"].median() <= 100.0  # ft/s, not m/s
     assert t["v_Length"].median() == pytest.approx(15.0, abs=3.0)  # cars ~ 4.6 m
@@ -229,6 +244,94 @@ def test_bundled_ngsim_columns_lanes_and_units(ngsim) -> None:
     # the on-ramp lane 7 feeds the auxiliary lane 6: ramp vehicles show both
     ramp_ids = set(t.loc[t["Lane_ID"] == 7, "Vehicle_ID"])
     assert len(ramp_ids & set(t.loc[t["Lane_ID"] == 6, "Vehicle_ID"])) >= 0.9 * len(ramp_ids)
+
+
+@pytest.mark.parametrize(
+    ("folder", "reader", "names"),
+    [
+        ("highd-interaction", "highd", ["01_upper", "01_lower"]),
+        ("ngsim-interaction", "ngsim", ["trajectories-ngsim-interaction"]),
+    ],
+)
+def test_bundled_interaction_recordings_parse_with_the_readers(
+    folder: str, reader: str, names: list[str]
+) -> None:
+    from epn_lightning.data.highd import read_highd
+    from epn_lightning.data.ngsim import read_ngsim
+
+    recordings = (read_highd if reader == "highd" else read_ngsim)(SAMPLE / folder)
+    assert [r.name for r in recordings] == names
+    for r in recordings:
+        assert r.frame_rate == (25.0 if reader == "highd" else 10.0)
+        assert r.num_vehicles >= 150 and len(r.tracks) > 100_000 / len(names)
+
+
+def _interaction_counts(module: type, folder: str, cache_dir: Path) -> dict[str, float]:
+    """Samples, braking samples (lon_label brake) and follower samples (the ego directly ahead in
+    the target's lane at t) whose ego brakes (the braking rule applied to the ego), preprocessed by
+    the project's own datamodule with the default settings."""
+    dm = module(root=str(SAMPLE / folder), cache_dir=str(cache_dir))
+    dm.setup()
+    a, pre = dm.arrays, dm.preprocess
+    target, ego = a["smp_target"].astype(np.int64), a["smp_ego"].astype(np.int64)
+    follower = (a["row_lane"][target] == a["row_lane"][ego]) & (
+        a["row_pos"][ego, 1] > a["row_pos"][target, 1]
+    )
+    rate = pre.sample_rate_hz
+    past, future = round(pre.brake_past_s * rate), round(pre.brake_future_s * rate)
+    start, end = a["row_track_start"], a["row_track_end"]
+    ego_brakes = longitudinal_labels(ego, a["row_speed"], start, end, past, future, pre.brake_ratio) == 1
+    return {
+        "samples": target.size,
+        "brake": int((a["smp_lon"] == 1).sum()),
+        "follower_share": float(follower.mean()),
+        "follower_ego_brakes": int((follower & ego_brakes).sum()),
+    }
+
+
+def test_interaction_presets_have_followers_whose_ego_brakes(shared_cache_dir: Path) -> None:
+    """The point of the interaction presets: braking is common and so are followers whose ego (whose
+    plan) brakes; in the free-flow highD-format sample both are rare."""
+    from epn_lightning.data.datamodule import HighDDataModule, NGSIMDataModule
+
+    free = _interaction_counts(HighDDataModule, "highd", shared_cache_dir)
+    highd = _interaction_counts(HighDDataModule, "highd-interaction", shared_cache_dir)
+    ngsim = _interaction_counts(NGSIMDataModule, "ngsim-interaction", shared_cache_dir)
+    assert free["brake"] < 0.01 * free["samples"] and free["follower_ego_brakes"] < 50
+    assert highd["samples"] > 40_000 and highd["brake"] > 0.10 * highd["samples"]
+    assert ngsim["samples"] > 200_000 and ngsim["brake"] > 0.10 * ngsim["samples"]
+    assert highd["follower_ego_brakes"] >= 500 and ngsim["follower_ego_brakes"] >= 5_000
+    assert highd["follower_share"] > 3 * free["follower_share"]
+
+
+def test_brakers_are_waypoints_on_their_departure_lane_and_seeded() -> None:
+    """A preset's brakers: Poisson departures in time order, each with one waypoint (a stop with a
+    speed) in the view on the lane it departed in, drawn from the preset's ranges; same seed, same
+    routes; a preset without brakers has none."""
+    import xml.etree.ElementTree as ET
+
+    from epn_lightning.data import simulate as sim
+
+    preset = sim.PRESETS["ngsim-interaction"]
+    b = preset.brakers
+    assert b is not None
+    text = sim._routes_xml(sim.NGSIM_TYPES, sim.NGSIM_ROUTES, preset, seed=3)
+    assert text == sim._routes_xml(sim.NGSIM_TYPES, sim.NGSIM_ROUTES, preset, seed=3)
+    assert text != sim._routes_xml(sim.NGSIM_TYPES, sim.NGSIM_ROUTES, preset, seed=4)
+    vehicles = ET.fromstring(text).findall("vehicle")
+    expected = b.vph * (preset.warmup_s + preset.duration_s) / 3600.0
+    assert abs(len(vehicles) - expected) < 4 * np.sqrt(expected)
+    departs = [float(v.attrib["depart"]) for v in vehicles]
+    assert departs == sorted(departs)
+    for v in vehicles:
+        (stop,) = v.findall("stop")
+        assert v.attrib["route"] == "main_main"
+        assert stop.attrib["lane"] == f"aux_{int(v.attrib['departLane']) + 1}"
+        start, end, speed = (float(stop.attrib[k]) for k in ("startPos", "endPos", "speed"))
+        assert b.start_m[0] <= start <= b.start_m[1] and b.zone_m[0] <= end - start <= b.zone_m[1]
+        assert b.speed[0] <= speed <= b.speed[1]
+    plain = sim._routes_xml(sim.NGSIM_TYPES, sim.NGSIM_ROUTES, sim.PRESETS["ngsim"], seed=3)
+    assert "<vehicle" not in plain and "<stop" not in plain
 
 
 def test_sample_readme_says_simulated() -> None:
@@ -282,3 +385,17 @@ def test_eval_preset_is_the_highd_road_with_its_own_seed(tmp_path: Path) -> None
     assert (tmp_path / "eval" / "highd-eval" / "01_tracks.csv.gz").is_file()
     assert evaluation == run(tmp_path / "seed7", "--preset", "highd", "--seed", "7")
     assert evaluation["01_tracks.csv.gz"] != run(tmp_path / "seed42", "--preset", "highd")["01_tracks.csv.gz"]
+
+
+@pytest.mark.slow
+@needs_sumo
+@pytest.mark.parametrize("preset", ["highd-interaction", "ngsim-interaction"])
+def test_interaction_preset_regenerates_the_bundled_files(tmp_path: Path, preset: str) -> None:
+    """The full preset (about 30 s of SUMO each) rebuilds the shipped files byte for byte."""
+    from epn_lightning.data.simulate import main
+
+    main(["--preset", preset, "--out", str(tmp_path), "--quiet"])
+    made = {p.name: p.read_bytes() for p in sorted((tmp_path / preset).iterdir())}
+    shipped = {p.name: p.read_bytes() for p in sorted((SAMPLE / preset).iterdir())}
+    assert sorted(made) == sorted(shipped) and len(made) in (1, 3)
+    assert made == shipped
