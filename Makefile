@@ -55,7 +55,7 @@ eval: install ## Evaluate a checkpoint: make eval CKPT=path/to/last.ckpt
 bench: install ## Benchmarks: make bench ARGS="prepare|train|infer"
 	$(BIN)/epn-bench $(or $(ARGS),all)
 
-simulate: install ## Regenerate the bundled SIMULATED sample data with SUMO
+simulate: install ## Regenerate the bundled SIMULATED sample data with SUMO (free-flow and interaction presets)
 	$(BIN)/python -m epn_lightning.data.simulate --preset all
 
 simulate-eval: install ## Simulate the larger highD-format evaluation recording (data=highd_sim_eval) into data/sim/
