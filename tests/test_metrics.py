@@ -14,9 +14,11 @@ from epn_lightning.metrics import (
     MissRate,
     SampleCount,
     protocol_label,
+    select_batch,
     select_trajectory,
     trajectory_metrics,
 )
+from epn_lightning.metrics.selection import ade_upto, fde_at, pointwise_errors
 
 T = 25  # future steps at 5 Hz
 
@@ -161,7 +163,7 @@ def test_shape_errors_are_clear() -> None:
     with pytest.raises(ValueError, match="probs must be"):
         select_trajectory(torch.zeros(1, 6, T, 2), target, torch.ones(1, 5), protocol="most_likely")
     with pytest.raises(ValueError, match="beyond"):
-        RMSE(step=T).update(target, target)
+        RMSE(step=T).update(select_batch(target, target))
 
 
 def random_batch(n: int, k: int = 6, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -196,9 +198,9 @@ def test_sum_states_merge_like_ddp() -> None:
         (MissRate, {"step": 24}),
     ):
         whole, rank0, rank1 = cls(**kwargs), cls(**kwargs), cls(**kwargs)
-        whole.update(pred, target)
-        rank0.update(pred[:5], target[:5])
-        rank1.update(pred[5:], target[5:])
+        whole.update(select_batch(pred, target))
+        rank0.update(select_batch(pred[:5], target[:5]))
+        rank1.update(select_batch(pred[5:], target[5:]))
         rank0.merge_state(rank1)
         assert float(rank0.compute()) == approx(float(whole.compute())), cls.__name__
 
@@ -221,14 +223,14 @@ def test_single_metrics_and_custom_threshold() -> None:
     errs = torch.tensor([0.5, 1.5, 2.5, 3.5])
     pred = target + torch.stack([errs, torch.zeros(4)], -1)[:, None, :]  # (4, T, 2)
     miss = MissRate(step=24, threshold=3.0)
-    miss.update(pred, target)
+    miss.update(select_batch(pred, target))
     assert float(miss.compute()) == approx(0.25)
     count = SampleCount()
-    count.update(pred, target)
-    count.update(pred[:1], target[:1])
+    count.update(select_batch(pred, target))
+    count.update(select_batch(pred[:1], target[:1]))
     assert int(count.compute()) == 5
     fde = FDE(step=4)
-    fde.update(pred, target)
+    fde.update(select_batch(pred, target))
     assert float(fde.compute()) == approx(2.0)
 
 
@@ -249,9 +251,48 @@ def test_endpoint_spread_by_hand() -> None:
     pred[1, :, -1] = torch.tensor([5.0, 7.0])
     target = torch.zeros(2, T, 2)
     metric = EndpointSpread()
-    metric.update(pred[:1], target[:1])
-    metric.update(pred[1:], target[1:])
+    metric.update(select_batch(pred[:1], target[:1]))
+    metric.update(select_batch(pred[1:], target[1:]))
     assert float(metric.compute()) == approx(math.sqrt(2) / 2)
     unimodal = EndpointSpread()
-    unimodal.update(pred[:, 0], target)
+    unimodal.update(select_batch(pred[:, 0], target))
     assert float(unimodal.compute()) == 0.0
+
+
+def per_metric_reference(
+    batches: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]], protocol: str, rule: str
+) -> dict[str, float]:
+    """The straightforward path the collection replaced: every metric selects on its own."""
+    sums: dict[str, float] = {}
+    n = 0
+    for pred, target, probs in batches:
+        for h in units.HORIZONS_S:
+            step = units.horizon_step(h)
+            errors = pointwise_errors(select_trajectory(pred, target, probs, protocol, rule), target)
+            sums[f"rmse_{h}s"] = sums.get(f"rmse_{h}s", 0.0) + float(fde_at(errors, step).square().sum())
+            errors = pointwise_errors(select_trajectory(pred, target, probs, protocol, rule), target)
+            sums[f"ade_{h}s"] = sums.get(f"ade_{h}s", 0.0) + float(ade_upto(errors, step).sum())
+            errors = pointwise_errors(select_trajectory(pred, target, probs, protocol, rule), target)
+            sums[f"fde_{h}s"] = sums.get(f"fde_{h}s", 0.0) + float(fde_at(errors, step).sum())
+        errors = pointwise_errors(select_trajectory(pred, target, probs, protocol, rule), target)
+        sums["miss_rate"] = sums.get("miss_rate", 0.0) + float((errors[:, -1] > units.MISS_THRESHOLD_M).sum())
+        n += target.shape[0]
+    out = {key: value / n for key, value in sums.items()}
+    out.update({key: math.sqrt(value) for key, value in out.items() if key.startswith("rmse")})
+    return out
+
+
+@pytest.mark.parametrize(
+    ("protocol", "rule"), [("best_of_k", "ade"), ("best_of_k", "fde"), ("most_likely", "ade")]
+)
+def test_one_selection_per_batch_equals_the_per_metric_path(protocol: str, rule: str) -> None:
+    """Selecting once per batch gives exactly the values of selecting once per metric."""
+    batches = [random_batch(7, seed=3), random_batch(5, seed=4)]
+    metrics = trajectory_metrics(protocol=protocol, rule=rule)
+    for batch in batches:
+        metrics.update(*batch)
+    got = as_floats(metrics.compute())
+    expected = per_metric_reference(batches, protocol, rule)
+    for key, value in expected.items():
+        assert got[key] == approx(value), key
+    assert got["samples"] == 12

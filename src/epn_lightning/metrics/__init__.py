@@ -7,13 +7,16 @@ from epn_lightning.metrics.displacement import (
     EndpointSpread,
     MissRate,
     SampleCount,
+    TrajectoryMetrics,
     horizon_key,
     trajectory_metrics,
 )
 from epn_lightning.metrics.selection import (
     PROTOCOLS,
+    Selection,
     pointwise_errors,
     protocol_label,
+    select_batch,
     select_trajectory,
 )
 
@@ -25,9 +28,12 @@ __all__ = [
     "RMSE",
     "MissRate",
     "SampleCount",
+    "Selection",
+    "TrajectoryMetrics",
     "horizon_key",
     "pointwise_errors",
     "protocol_label",
+    "select_batch",
     "select_trajectory",
     "trajectory_metrics",
 ]

@@ -1,7 +1,8 @@
 """torchmetrics displacement metrics (RMSE / ADE / FDE per horizon, miss rate, sample count).
 
-Every metric selects one trajectory per sample (`select_trajectory`) and keeps only sums and
-counts (`dist_reduce_fx="sum"`), so values are identical on one process and under DDP.
+The collection (`TrajectoryMetrics`) selects one trajectory per sample once per batch
+(`select_batch`) and hands that `Selection` to every metric; each keeps only sums and counts
+(`dist_reduce_fx="sum"`), so values are identical on one process and under DDP.
 """
 
 from collections.abc import Sequence
@@ -15,10 +16,10 @@ from epn_lightning import units
 from epn_lightning.metrics.selection import (
     Protocol,
     Rule,
+    Selection,
     ade_upto,
     fde_at,
-    pointwise_errors,
-    select_trajectory,
+    select_batch,
 )
 
 
@@ -28,27 +29,11 @@ def horizon_key(horizon_s: float) -> str:
 
 
 class _TrajectoryMetric(Metric):
-    """Base: selects the trajectory given at construction and yields per-step errors (B, T)."""
+    """Base: reads one batch's `Selection` (selected once for the whole collection)."""
 
     is_differentiable = False
     higher_is_better = False
     full_state_update = False
-
-    def __init__(self, protocol: Protocol = "best_of_k", rule: Rule = "ade", **kwargs: Any) -> None:
-        super().__init__(**kwargs)
-        self.protocol = protocol
-        self.rule = rule
-
-    def _errors(self, pred: Tensor, target: Tensor, probs: Tensor | None) -> Tensor:
-        """(B, K, T, 2) | (B, T, 2) prediction, (B, T, 2) target -> (B, T) selected errors."""
-        selected = select_trajectory(
-            pred.detach(),
-            target.detach(),
-            None if probs is None else probs.detach(),
-            protocol=self.protocol,
-            rule=self.rule,
-        )  # (B, T, 2)
-        return pointwise_errors(selected, target.detach())  # (B, T)
 
     def _add_sum_state(self, name: str) -> None:
         self.add_state(name, default=torch.tensor(0.0), dist_reduce_fx="sum")
@@ -58,16 +43,14 @@ class _TrajectoryMetric(Metric):
 
 
 class _StepMetric(_TrajectoryMetric):
-    def __init__(
-        self, step: int, protocol: Protocol = "best_of_k", rule: Rule = "ade", **kwargs: Any
-    ) -> None:
-        super().__init__(protocol=protocol, rule=rule, **kwargs)
+    def __init__(self, step: int, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
         if step < 0:
             raise ValueError(f"step must be a non-negative future index, got {step}")
         self.step = step
 
-    def _step_errors(self, pred: Tensor, target: Tensor, probs: Tensor | None) -> Tensor:
-        errors = self._errors(pred, target, probs)  # (B, T)
+    def _step_errors(self, selection: Selection) -> Tensor:
+        errors = selection.errors  # (B, T)
         if self.step >= errors.shape[-1]:
             raise ValueError(f"step {self.step} is beyond the {errors.shape[-1]} future steps")
         return errors
@@ -76,15 +59,13 @@ class _StepMetric(_TrajectoryMetric):
 class RMSE(_StepMetric):
     """sqrt(Σ_i ‖ŷ_i,h − y_i,h‖² / N), pooled over samples."""
 
-    def __init__(
-        self, step: int, protocol: Protocol = "best_of_k", rule: Rule = "ade", **kwargs: Any
-    ) -> None:
-        super().__init__(step, protocol=protocol, rule=rule, **kwargs)
+    def __init__(self, step: int, **kwargs: Any) -> None:
+        super().__init__(step, **kwargs)
         self._add_sum_state("sum_squared_error")
         self._add_count_state()
 
-    def update(self, pred: Tensor, target: Tensor, probs: Tensor | None = None) -> None:
-        errors = self._step_errors(pred, target, probs)  # (B, T)
+    def update(self, selection: Selection) -> None:
+        errors = self._step_errors(selection)  # (B, T)
         self.sum_squared_error += fde_at(errors, self.step).square().sum()
         self.count += errors.shape[0]
 
@@ -95,15 +76,13 @@ class RMSE(_StepMetric):
 class ADE(_StepMetric):
     """(1/N) Σ_i mean over steps 0..h of ‖ŷ_i,t − y_i,t‖."""
 
-    def __init__(
-        self, step: int, protocol: Protocol = "best_of_k", rule: Rule = "ade", **kwargs: Any
-    ) -> None:
-        super().__init__(step, protocol=protocol, rule=rule, **kwargs)
+    def __init__(self, step: int, **kwargs: Any) -> None:
+        super().__init__(step, **kwargs)
         self._add_sum_state("sum_ade")
         self._add_count_state()
 
-    def update(self, pred: Tensor, target: Tensor, probs: Tensor | None = None) -> None:
-        errors = self._step_errors(pred, target, probs)  # (B, T)
+    def update(self, selection: Selection) -> None:
+        errors = self._step_errors(selection)  # (B, T)
         self.sum_ade += ade_upto(errors, self.step).sum()
         self.count += errors.shape[0]
 
@@ -114,15 +93,13 @@ class ADE(_StepMetric):
 class FDE(_StepMetric):
     """(1/N) Σ_i ‖ŷ_i,h − y_i,h‖."""
 
-    def __init__(
-        self, step: int, protocol: Protocol = "best_of_k", rule: Rule = "ade", **kwargs: Any
-    ) -> None:
-        super().__init__(step, protocol=protocol, rule=rule, **kwargs)
+    def __init__(self, step: int, **kwargs: Any) -> None:
+        super().__init__(step, **kwargs)
         self._add_sum_state("sum_fde")
         self._add_count_state()
 
-    def update(self, pred: Tensor, target: Tensor, probs: Tensor | None = None) -> None:
-        errors = self._step_errors(pred, target, probs)  # (B, T)
+    def update(self, selection: Selection) -> None:
+        errors = self._step_errors(selection)  # (B, T)
         self.sum_fde += fde_at(errors, self.step).sum()
         self.count += errors.shape[0]
 
@@ -133,21 +110,14 @@ class FDE(_StepMetric):
 class MissRate(_StepMetric):
     """Fraction of samples whose error at `step` exceeds `threshold` metres."""
 
-    def __init__(
-        self,
-        step: int,
-        threshold: float = units.MISS_THRESHOLD_M,
-        protocol: Protocol = "best_of_k",
-        rule: Rule = "ade",
-        **kwargs: Any,
-    ) -> None:
-        super().__init__(step, protocol=protocol, rule=rule, **kwargs)
+    def __init__(self, step: int, threshold: float = units.MISS_THRESHOLD_M, **kwargs: Any) -> None:
+        super().__init__(step, **kwargs)
         self.threshold = threshold
         self._add_sum_state("misses")
         self._add_count_state()
 
-    def update(self, pred: Tensor, target: Tensor, probs: Tensor | None = None) -> None:
-        errors = self._step_errors(pred, target, probs)  # (B, T)
+    def update(self, selection: Selection) -> None:
+        errors = self._step_errors(selection)  # (B, T)
         self.misses += (fde_at(errors, self.step) > self.threshold).sum()
         self.count += errors.shape[0]
 
@@ -167,14 +137,11 @@ class EndpointSpread(_TrajectoryMetric):
         self._add_sum_state("sum_spread")
         self._add_count_state()
 
-    def update(self, pred: Tensor, target: Tensor, probs: Tensor | None = None) -> None:
-        if pred.dim() == 3:  # (B, T, 2): one trajectory per sample
-            self.count += pred.shape[0]
-            return
-        endpoints = pred.detach()[:, :, -1]  # (B, K, 2)
+    def update(self, selection: Selection) -> None:
+        endpoints = selection.pred[:, :, -1]  # (B, K, 2)
         offsets = endpoints - endpoints.mean(dim=1, keepdim=True)  # (B, K, 2)
         self.sum_spread += offsets.square().sum(dim=-1).mean(dim=1).sqrt().sum()
-        self.count += pred.shape[0]
+        self.count += endpoints.shape[0]
 
     def compute(self) -> Tensor:
         return self.sum_spread / self.count
@@ -187,11 +154,29 @@ class SampleCount(_TrajectoryMetric):
         super().__init__(**kwargs)
         self._add_count_state()
 
-    def update(self, pred: Tensor, target: Tensor, probs: Tensor | None = None) -> None:
-        self.count += target.shape[0]
+    def update(self, selection: Selection) -> None:
+        self.count += selection.target.shape[0]
 
     def compute(self) -> Tensor:
         return self.count.clone()
+
+
+class TrajectoryMetrics(MetricCollection):
+    """A MetricCollection that selects one trajectory per sample once per batch (`select_batch`)
+    and passes that `Selection` to every member's `update`."""
+
+    def __init__(
+        self, metrics: dict[str, Metric], protocol: Protocol, rule: Rule, prefix: str | None = None
+    ) -> None:
+        super().__init__(metrics, prefix=prefix, compute_groups=False)
+        self.protocol = protocol
+        self.rule = rule
+
+    def update(  # type: ignore[override]
+        self, pred: Tensor, target: Tensor, probs: Tensor | None = None, groups: Tensor | None = None
+    ) -> None:
+        """pred (B, K, T, 2) | (B, T, 2), target (B, T, 2), probs (B, K), groups (B, G) bool."""
+        super().update(select_batch(pred, target, probs, self.protocol, self.rule, groups))
 
 
 def trajectory_metrics(
@@ -201,7 +186,7 @@ def trajectory_metrics(
     rate_hz: float = units.SAMPLE_RATE_HZ,
     miss_threshold_m: float = units.MISS_THRESHOLD_M,
     prefix: str | None = None,
-) -> MetricCollection:
+) -> TrajectoryMetrics:
     """`rmse_1s..`, `ade_1s..`, `fde_1s..`, `miss_rate` (at the last horizon), `endpoint_spread`, `samples`.
 
     Compute groups are off: metrics of one kind share state names, and grouping by equal
@@ -210,11 +195,10 @@ def trajectory_metrics(
     if not horizons_s:
         raise ValueError("horizons_s must name at least one horizon")
     steps = {horizon_key(h): units.horizon_step(h, rate_hz) for h in horizons_s}
-    sel = {"protocol": protocol, "rule": rule}
     metrics: dict[str, Metric] = {}
     for name, cls in (("rmse", RMSE), ("ade", ADE), ("fde", FDE)):
-        metrics.update({f"{name}_{key}": cls(step, **sel) for key, step in steps.items()})
-    metrics["miss_rate"] = MissRate(steps[horizon_key(max(horizons_s))], miss_threshold_m, **sel)
-    metrics["endpoint_spread"] = EndpointSpread(**sel)
-    metrics["samples"] = SampleCount(**sel)
-    return MetricCollection(metrics, prefix=prefix, compute_groups=False)
+        metrics.update({f"{name}_{key}": cls(step) for key, step in steps.items()})
+    metrics["miss_rate"] = MissRate(steps[horizon_key(max(horizons_s))], miss_threshold_m)
+    metrics["endpoint_spread"] = EndpointSpread()
+    metrics["samples"] = SampleCount()
+    return TrajectoryMetrics(metrics, protocol, rule, prefix=prefix)

@@ -1,5 +1,6 @@
 """Per-step displacement errors and the choice of one trajectory per sample (best-of-k, most likely)."""
 
+from dataclasses import dataclass
 from typing import Final, Literal
 
 import torch
@@ -98,3 +99,32 @@ def select_trajectory(
     else:
         raise ValueError(f"unknown protocol {protocol!r}; expected 'best_of_k' or 'most_likely'")
     return pred[torch.arange(batch, device=pred.device), index]  # (B, T, 2)
+
+
+@dataclass(frozen=True)
+class Selection:
+    """One batch's predictions and the trajectory the protocol chose per sample, computed once
+    and read by every metric of a collection."""
+
+    pred: Tensor  # (B, K, T, 2) every mode (K = 1 for a unimodal prediction)
+    selected: Tensor  # (B, T, 2) the chosen trajectory
+    target: Tensor  # (B, T, 2)
+    errors: Tensor  # (B, T) Euclidean error of `selected` per step
+    groups: Tensor | None = None  # (B, G) bool: membership of the breakdown groups, if given
+
+
+def select_batch(
+    pred: Tensor,
+    target: Tensor,
+    probs: Tensor | None = None,
+    protocol: Protocol = "best_of_k",
+    rule: Rule = "ade",
+    groups: Tensor | None = None,
+) -> Selection:
+    """`select_trajectory` once for a batch, detached: (B, K, T, 2) | (B, T, 2) -> Selection."""
+    pred, target = pred.detach(), target.detach()
+    selected = select_trajectory(
+        pred, target, None if probs is None else probs.detach(), protocol=protocol, rule=rule
+    )  # (B, T, 2)
+    modes = pred if pred.dim() == 4 else pred.unsqueeze(1)  # (B, K, T, 2)
+    return Selection(modes, selected, target, pointwise_errors(selected, target), groups)
