@@ -119,3 +119,13 @@ def test_bad_raw_input_raises_before_writing(tmp_path: Path) -> None:
     with pytest.raises(DataFormatError, match="trajectories.txt"):
         dm.prepare_data()
     assert not (tmp_path / "cache").exists() or list((tmp_path / "cache").iterdir()) == []
+
+
+def test_the_sample_format_is_part_of_the_cache_file_name(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A change of what a sample holds (SAMPLE_FORMAT) gives another cache file."""
+    dm = NGSIMDataModule(cache_dir=str(tmp_path))
+    before = dm.cache_file()
+    monkeypatch.setattr(datamodule_module, "SAMPLE_FORMAT", "samples-changed")
+    assert dm.cache_file() != before

@@ -26,7 +26,18 @@ from epn_lightning.data.maneuvers import MANEUVER_NAMES
 from epn_lightning.prepare import CONFIG_DIR, prepare
 
 TH, TF = 15, 25
-FLOAT_FIELDS = {"hist", "hist_speed", "hist_accel", "fut", "nbr_hist", "nbr_speed", "nbr_accel", "plan"}
+FLOAT_FIELDS = {
+    "hist",
+    "hist_speed",
+    "hist_accel",
+    "fut",
+    "nbr_hist",
+    "nbr_speed",
+    "nbr_accel",
+    "plan",
+    "ego_hist",
+    "ego_speed",
+}
 
 
 @pytest.fixture(scope="module")
@@ -57,6 +68,8 @@ def check_batch(batch: TrajectoryBatch, rows: int, cols: int) -> None:
     centre = (rows // 2) * cols + cols // 2
     assert not torch.any(batch.nbr_cell == centre) and not torch.any(batch.ego_cell == centre)
     assert torch.all(batch.lat_label <= 2) and torch.all(batch.lon_label <= 1)
+    assert torch.all((batch.relation >= 0) & (batch.relation <= 3))
+    assert batch.ego_hist.shape == (b, TH, 2) and batch.ego_speed.shape == (b,)
     assert torch.all(batch.target_id != batch.ego_id)
 
 

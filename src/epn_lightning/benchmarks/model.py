@@ -107,6 +107,9 @@ def synthetic_batch(
         target_id=torch.arange(b, dtype=torch.int64),
         ego_id=torch.arange(b, dtype=torch.int64) + 1000,
         frame=torch.full((b,), 100, dtype=torch.int64),
+        relation=torch.randint(0, 4, (b,), generator=gen),
+        ego_hist=nbr_hist[ego].clone(),
+        ego_speed=nbr_speed[ego, -1].clone(),
     )
 
 

@@ -32,6 +32,11 @@ class TrajectoryBatch:
     target_id: torch.Tensor  # (B,) int64 target vehicle id
     ego_id: torch.Tensor  # (B,) int64 ego vehicle id
     frame: torch.Tensor  # (B,) int64 raw frame number of time t
+    relation: torch.Tensor  # (B,) int64 target's relation to the ego (data/relations.py): 0 follower,
+    # 1 leader, 2 side, 3 other
+    ego_hist: torch.Tensor  # (B, Th, 2) ego positions t-Th+1 .. t (relative to the target at t); steps
+    # before the ego's first observation repeat its first observed position
+    ego_speed: torch.Tensor  # (B,) ego speed at t, m/s
 
     @property
     def batch_size(self) -> int:

@@ -17,7 +17,7 @@ from epn_lightning.data.cache import cache_key, cache_path, load_arrays, save_ar
 from epn_lightning.data.config import PreprocessConfig
 from epn_lightning.data.dataset import TrajectoryDataset, collate_batch
 from epn_lightning.data.sampler import EpochShuffleSampler, ShardSampler
-from epn_lightning.data.samples import build_arrays, summarize
+from epn_lightning.data.samples import SAMPLE_FORMAT, build_arrays, summarize
 from epn_lightning.data.schema import Recording
 from epn_lightning.data.split import SPLIT_NAMES
 
@@ -116,7 +116,8 @@ class TrajectoryDataModule(pl.LightningDataModule):
 
     def cache_file(self) -> Path:
         files = self.raw_files(self.data_root)
-        key = cache_key(files, self.preprocess, self.dataset_name, self.input_fingerprint())
+        extra = f"{SAMPLE_FORMAT};{self.input_fingerprint()}"
+        key = cache_key(files, self.preprocess, self.dataset_name, extra)
         return cache_path(self.cache_dir, self.dataset_name, key)
 
     def build_cache(self, progress: Progress | None = None) -> dict[str, Any]:

@@ -67,6 +67,9 @@ class TrajectoryDataset(Dataset[TrajectoryBatch]):
         nbr_rows = np.maximum(nbr_rows, start[:, None])
         nbr_pos = np.take(pos, nbr_rows, axis=0) - np.take(origin, owner, axis=0)[:, None, :]  # (N, Th, 2)
         nbr_pos *= valid[..., None]
+        ego_rows = np.maximum(
+            ego[:, None] + self._hist_offsets[None, :], np.take(a["row_track_start"], ego)[:, None]
+        )
         return TrajectoryBatch(
             hist=torch.from_numpy(np.take(pos, hist_rows, axis=0) - origin[:, None, :]),
             hist_speed=torch.from_numpy(np.take(speed, hist_rows)),
@@ -86,4 +89,7 @@ class TrajectoryDataset(Dataset[TrajectoryBatch]):
             target_id=torch.from_numpy(np.take(a["row_vehicle"], target)),
             ego_id=torch.from_numpy(np.take(a["row_vehicle"], ego)),
             frame=torch.from_numpy(np.take(a["row_frame"], target)),
+            relation=torch.from_numpy(np.take(a["smp_relation"], ids).astype(np.int64)),
+            ego_hist=torch.from_numpy(np.take(pos, ego_rows, axis=0) - origin[:, None, :]),
+            ego_speed=torch.from_numpy(np.take(speed, ego)),
         )

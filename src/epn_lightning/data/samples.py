@@ -14,7 +14,7 @@ Arrays (R rows, M neighbour entries, S samples):
   row (only rows that are some sample's target have any): every vehicle at the same time inside
   the row's grid A_nei except itself, one per cell (the nearest), centre cell empty;
   smp_target, smp_ego (S,) int32 rows at t; smp_ego_cell (S,) int16; smp_lat, smp_lon,
-  smp_split (S,) int8;
+  smp_relation (the target's relation to the ego, data/relations.py), smp_split (S,) int8;
   recording_names (n_rec,) str; preprocess_json () str.
 """
 
@@ -28,6 +28,7 @@ from epn_lightning.data.config import PreprocessConfig
 from epn_lightning.data.grid import grid_cells, grid_half_extent_m
 from epn_lightning.data.kinematics import downsample_step, downsampled_rows, segment_bounds
 from epn_lightning.data.maneuvers import MANEUVER_NAMES, lateral_labels, longitudinal_labels, maneuver_class
+from epn_lightning.data.relations import RELATION_NAMES, ego_relations
 from epn_lightning.data.schema import Recording
 from epn_lightning.data.split import SPLIT_NAMES, vehicle_split
 
@@ -42,7 +43,18 @@ ROW_KEYS: tuple[str, ...] = (
     "row_track_start",
     "row_track_end",
 )
-SAMPLE_KEYS: tuple[str, ...] = ("smp_target", "smp_ego", "smp_ego_cell", "smp_lat", "smp_lon", "smp_split")
+SAMPLE_KEYS: tuple[str, ...] = (
+    "smp_target",
+    "smp_ego",
+    "smp_ego_cell",
+    "smp_lat",
+    "smp_lon",
+    "smp_relation",
+    "smp_split",
+)
+SAMPLE_FORMAT: str = "samples-v2"
+"""Names what a sample holds (v2: smp_relation; batches carry the ego's history); part of the
+cache key, so a change of sample content never reuses an older cache."""
 TARGET_AHEAD, TARGET_BEHIND, TARGET_LEFT, TARGET_RIGHT = 0, 1, 2, 3
 
 
@@ -205,6 +217,7 @@ def recording_arrays(recording: Recording, index: int, cfg: PreprocessConfig) ->
         "smp_ego_cell": ego_cell.astype(np.int16),
         "smp_lat": lat.astype(np.int8),
         "smp_lon": lon.astype(np.int8),
+        "smp_relation": ego_relations(ego, target, first, second, rows["pos"], rows["lane"]),
         "smp_split": split[target],
     }
 
@@ -263,5 +276,8 @@ def summarize(arrays: dict[str, np.ndarray]) -> dict[str, Any]:
         "samples_per_split": {name: int(np.count_nonzero(split == i)) for i, name in enumerate(SPLIT_NAMES)},
         "lane_changes": lane_changes,
         "samples_per_maneuver": {name: int(c) for name, c in zip(MANEUVER_NAMES, per_class, strict=True)},
+        "samples_per_relation": {
+            name: int(np.count_nonzero(arrays["smp_relation"] == i)) for i, name in enumerate(RELATION_NAMES)
+        },
         "neighbours": int(arrays["nbr_row"].shape[0]),
     }

@@ -20,6 +20,8 @@ def scale_batch(
         fut=batch.fut / position_scale,  # (B, Tf, 2)
         nbr_hist=batch.nbr_hist / position_scale,  # (N, Th, 2)
         plan=batch.plan / position_scale,  # (B, Tf, 2)
+        ego_hist=batch.ego_hist / position_scale,  # (B, Th, 2)
+        ego_speed=batch.ego_speed / speed_scale,  # (B,)
         hist_speed=batch.hist_speed / speed_scale,
         nbr_speed=batch.nbr_speed / speed_scale,
         hist_accel=batch.hist_accel / accel_scale,
