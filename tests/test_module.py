@@ -218,8 +218,10 @@ def test_fast_dev_run_fit_and_test(variant: str) -> None:
         "test/loss",
     }
     assert keys <= set(result)
+    assert result["test/breakdown/all/samples"] == 4
     if variant == "constant_velocity":
         assert result["test/fde_5s"] == pytest.approx(0.0, abs=1e-5)
+        assert result["test/breakdown/all/lateral/fde_5s"] == pytest.approx(0.0, abs=1e-5)
         assert result["test/miss_rate"] == 0.0
 
 

@@ -13,6 +13,7 @@ from torch import Tensor
 from torchmetrics import Metric, MetricCollection
 
 from epn_lightning import units
+from epn_lightning.metrics.breakdown import DisplacementBreakdown
 from epn_lightning.metrics.selection import (
     Protocol,
     Rule,
@@ -178,6 +179,21 @@ class TrajectoryMetrics(MetricCollection):
         """pred (B, K, T, 2) | (B, T, 2), target (B, T, 2), probs (B, K), groups (B, G) bool."""
         super().update(select_batch(pred, target, probs, self.protocol, self.rule, groups))
 
+    def loggable(self) -> dict[str, Metric]:
+        """Prefixed name -> member with one value (what Lightning logs per batch); not the breakdown."""
+        return {
+            str(name): metric
+            for name, metric in self.items(keep_base=False)
+            if not isinstance(metric, DisplacementBreakdown)
+        }
+
+    def breakdown_values(self) -> dict[str, Tensor]:
+        """The breakdown's values as `<prefix>breakdown/<group>/...` (synchronised), {} without one."""
+        found = [
+            (str(name), m) for name, m in self.items(keep_base=False) if isinstance(m, DisplacementBreakdown)
+        ]
+        return {f"{name}/{key}": value for name, metric in found for key, value in metric.compute().items()}
+
 
 def trajectory_metrics(
     protocol: Protocol = "best_of_k",
@@ -186,8 +202,10 @@ def trajectory_metrics(
     rate_hz: float = units.SAMPLE_RATE_HZ,
     miss_threshold_m: float = units.MISS_THRESHOLD_M,
     prefix: str | None = None,
+    breakdown: bool = False,
 ) -> TrajectoryMetrics:
-    """`rmse_1s..`, `ade_1s..`, `fde_1s..`, `miss_rate` (at the last horizon), `endpoint_spread`, `samples`.
+    """`rmse_1s..`, `ade_1s..`, `fde_1s..`, `miss_rate` (at the last horizon), `endpoint_spread`, `samples`;
+    with `breakdown`, also `breakdown` (DisplacementBreakdown: update then needs `groups`).
 
     Compute groups are off: metrics of one kind share state names, and grouping by equal
     states after the first batch could merge metrics of different horizons.
@@ -201,4 +219,6 @@ def trajectory_metrics(
     metrics["miss_rate"] = MissRate(steps[horizon_key(max(horizons_s))], miss_threshold_m)
     metrics["endpoint_spread"] = EndpointSpread()
     metrics["samples"] = SampleCount()
+    if breakdown:
+        metrics["breakdown"] = DisplacementBreakdown(steps)
     return TrajectoryMetrics(metrics, protocol, rule, prefix=prefix)

@@ -37,6 +37,7 @@ from torch import Tensor
 
 from epn_lightning import units
 from epn_lightning.data.batch import TrajectoryBatch
+from epn_lightning.metrics.breakdown import breakdown_groups
 from epn_lightning.metrics.displacement import trajectory_metrics
 from epn_lightning.models.baselines import ConstantVelocity
 from epn_lightning.models.correction import EndpointCorrection
@@ -105,7 +106,9 @@ class TrajectoryModule(LightningModule):
         horizons = [h for h in units.HORIZONS_S if units.horizon_step(h, sample_rate_hz) < future_steps]
         metric_args = {"protocol": metric_protocol, "rule": selection, "horizons_s": horizons}
         self.val_metrics = trajectory_metrics(rate_hz=sample_rate_hz, prefix="val/", **metric_args)
-        self.test_metrics = trajectory_metrics(rate_hz=sample_rate_hz, prefix="test/", **metric_args)
+        self.test_metrics = trajectory_metrics(
+            rate_hz=sample_rate_hz, prefix="test/", breakdown=True, **metric_args
+        )
 
     def _build(self, spec: Any, net: NetConfig) -> None:
         hp = self.hparams
@@ -315,8 +318,9 @@ class TrajectoryModule(LightningModule):
         self._log_loss(stage, batch)
         pred, probs = self(batch)
         metrics = self.val_metrics if stage == "val" else self.test_metrics
-        metrics.update(pred, batch.fut, probs)
-        self.log_dict(metrics, batch_size=batch.batch_size)
+        groups = breakdown_groups(batch.lat_label, batch.lon_label, batch.relation)  # (B, G)
+        metrics.update(pred, batch.fut, probs, groups=groups)
+        self.log_dict(metrics.loggable(), batch_size=batch.batch_size)
 
     def on_validation_epoch_start(self) -> None:
         self.val_metrics.reset()
@@ -325,6 +329,11 @@ class TrajectoryModule(LightningModule):
         # ddp_spawn pickles the module into shared memory, so every rank's metric states start
         # as the SAME tensors; reset() gives each process its own before any update.
         self.test_metrics.reset()
+
+    def on_test_epoch_end(self) -> None:
+        # The breakdown's values are synchronised by compute(); logged once, they reach
+        # trainer.test's results (also from ddp_spawn workers).
+        self.log_dict(self.test_metrics.breakdown_values())
 
     def validation_step(self, batch: TrajectoryBatch, batch_idx: int) -> None:
         self._evaluate("val", batch)
