@@ -1,15 +1,23 @@
 """Breakdown metrics (per axis, manoeuvre class, relation to the ego; lateral oracle), by hand."""
 
+import csv
+import io
+import json
 import math
+from pathlib import Path
 
 import pytest
 import torch
 
 from epn_lightning.data.relations import FOLLOWER, LEADER, OTHER, SIDE
+from epn_lightning.evaluation import summary_values, write_report_files
 from epn_lightning.metrics import trajectory_metrics
-from epn_lightning.metrics.breakdown import GROUPS, breakdown_groups
+from epn_lightning.metrics.breakdown import AXES, GROUPS, breakdown_groups
+from epn_lightning.report.cli import main
+from epn_lightning.report.metrics_json import build_metrics_json, write_metrics_json
 
 T = 25
+H = ["1s", "2s", "3s", "4s", "5s"]
 
 
 def approx(expected: float):
@@ -100,3 +108,72 @@ def test_breakdown_needs_groups() -> None:
     pred, target, _ = two_mode_batch()
     with pytest.raises(ValueError, match="groups"):
         trajectory_metrics(breakdown=True).update(pred, target)
+
+
+def breakdown_payload(lateral_scale: float = 1.0) -> dict:
+    """metrics.json of `two_mode_batch` with its lateral offsets times `lateral_scale`."""
+    pred, target, groups = two_mode_batch()
+    pred[..., 0] *= lateral_scale
+    metrics = trajectory_metrics(prefix="test/", breakdown=True)
+    metrics.update(pred, target, groups=groups)
+    values = {key: value for key, value in metrics.compute().items()}
+    values.update(metrics.breakdown_values())
+    return build_metrics_json(values, "best_of_k", 2, "ade", "epn", "highd", prefix="test/")
+
+
+def test_metrics_json_breakdown_block_and_tables(tmp_path: Path) -> None:
+    payload = breakdown_payload()
+    block = payload["breakdown"]
+    assert block["by_axis"]["samples"] == 2
+    assert block["by_axis"]["lateral"]["rmse"]["5s"] == approx(math.sqrt(4.5))
+    assert block["by_axis"]["longitudinal"]["fde"]["1s"] == approx(3.0)
+    assert block["by_maneuver"]["left"]["samples"] == 1
+    assert block["by_maneuver"]["left"]["lateral"]["rmse"]["5s"] == approx(3.0)
+    assert block["by_maneuver"]["lane_change"]["rmse"]["5s"] == approx(5.0)
+    assert block["by_relation"]["leader"] == {
+        "samples": 0,
+        **{q: dict.fromkeys(H) for q in ("rmse", "ade", "fde")},
+        **{axis: {q: dict.fromkeys(H) for q in ("rmse", "ade", "fde")} for axis in AXES[1:]},
+    }
+    assert block["lateral_oracle"]["label"].startswith("oracle")
+    assert block["lateral_oracle"]["rmse"]["5s"] == approx(math.sqrt(0.5))
+    written = write_report_files(payload, tmp_path, "EPN")
+    assert tmp_path / "breakdown.md" in written and tmp_path / "breakdown.csv" in written
+    assert (
+        json.loads((tmp_path / "metrics.json").read_text())["breakdown"]["by_relation"]["leader"]["rmse"][
+            "5s"
+        ]
+        is None
+    )
+    md = (tmp_path / "breakdown.md").read_text()
+    assert "| follower | 1 | 5.00 | 3.00 | 4.00 | 1.00 |" in md  # 2-D, lateral, longitudinal, oracle
+    records = list(csv.DictReader(io.StringIO((tmp_path / "breakdown.csv").read_text())))
+    side = [
+        r for r in records if r["group"] == "side" and r["axis"] == "longitudinal" and r["quantity"] == "rmse"
+    ]
+    assert [float(r["value"]) for r in side] == [2.0] * 5
+    flat = summary_values(payload)
+    assert flat["test/breakdown/by_relation/follower/lateral/rmse/5s"] == approx(3.0)
+
+
+def test_sweep_breakdown_mean_and_std_over_seeds(tmp_path: Path) -> None:
+    """Two seeds of EPN whose lateral offsets differ by a factor 3: all-samples lateral RMSE at
+    5 s sqrt(4.5) and 3 sqrt(4.5) -> mean 2 sqrt(4.5) = 4.24, std sqrt(2) sqrt(4.5) = 3.00."""
+    for number, (seed, scale) in enumerate([(1, 1.0), (2, 3.0)]):
+        job = tmp_path / f"{number}_epn"
+        (job / ".hydra").mkdir(parents=True)
+        (job / ".hydra" / "config.yaml").write_text(f"seed: {seed}\nmodel:\n  variant: epn\n")
+        write_metrics_json(job / "metrics.json", breakdown_payload(scale))
+    assert main([str(tmp_path)]) == 0
+    table = (tmp_path / "breakdown.md").read_text()
+    row = next(line for line in table.splitlines() if line.startswith("| EPN |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[1] == "2"
+    assert cells[3] == "4.24 ± 3.00"
+    records = list(csv.DictReader(io.StringIO((tmp_path / "breakdown.csv").read_text())))
+    follower = next(
+        r
+        for r in records
+        if (r["group"], r["axis"], r["quantity"], r["horizon"]) == ("follower", "lateral", "rmse", "5s")
+    )
+    assert float(follower["mean"]) == approx(6.0) and float(follower["std"]) == approx(math.sqrt(18))

@@ -8,6 +8,7 @@ import lightning.pytorch as pl
 import torch
 
 from epn_lightning.data.batch import TrajectoryBatch
+from epn_lightning.report.breakdown import breakdown_table
 from epn_lightning.report.figures import PredictionExample, plot_predictions, plot_rmse_over_horizon
 from epn_lightning.report.metrics_json import atomic_write_text, build_metrics_json, write_metrics_json
 from epn_lightning.report.tables import ade_fde_table, rmse_table
@@ -62,11 +63,15 @@ def prediction_examples(model: pl.LightningModule, loader: Any) -> list[Predicti
 
 
 def write_report_files(payload: dict[str, Any], out_dir: Path, label: str) -> list[Path]:
-    """metrics.json, rmse.md/csv (Tables 1-2 layout), ade_fde.md/csv (Table 3), RMSE figure."""
+    """metrics.json, rmse.md/csv (Tables 1-2 layout), ade_fde.md/csv (Table 3), breakdown.md/csv
+    (when the payload has a breakdown), RMSE figure."""
     out_dir.mkdir(parents=True, exist_ok=True)
     write_metrics_json(out_dir / "metrics.json", payload)
     written = [out_dir / "metrics.json"]
-    for stem, (markdown, csv) in {"rmse": rmse_table(payload), "ade_fde": ade_fde_table(payload)}.items():
+    tables = {"rmse": rmse_table(payload), "ade_fde": ade_fde_table(payload)}
+    if "breakdown" in payload:
+        tables["breakdown"] = breakdown_table(payload)
+    for stem, (markdown, csv) in tables.items():
         atomic_write_text(out_dir / f"{stem}.md", markdown)
         atomic_write_text(out_dir / f"{stem}.csv", csv)
         written += [out_dir / f"{stem}.md", out_dir / f"{stem}.csv"]
@@ -87,7 +92,8 @@ def evaluate_on_test(
     ckpt_path: str | None = None,
 ) -> dict[str, Any]:
     """Run the test split, write every output file, log figures to wandb; returns metrics.json."""
-    results = trainer.test(model, datamodule=datamodule, ckpt_path=ckpt_path)
+    # verbose=False: the breakdown adds hundreds of values; the tables written below hold them all.
+    results = trainer.test(model, datamodule=datamodule, ckpt_path=ckpt_path, verbose=False)
     values = {key: float(value) for key, value in results[0].items()}
     payload = build_metrics_json(
         values,
@@ -105,7 +111,7 @@ def evaluate_on_test(
     if examples:
         plot_predictions(figure, examples)
     log_to_wandb(trainer, payload, [p for p in (figure, out_dir / "rmse_over_horizon.png") if p.exists()])
-    log.info("test metrics written to %s", out_dir)
+    log.info("test RMSE (m): %s; metrics written to %s", payload["rmse"], out_dir)
     return payload
 
 
@@ -114,6 +120,19 @@ def summary_values(payload: dict[str, Any]) -> dict[str, Any]:
     flat: dict[str, Any] = {f"test/{key}": payload[key] for key in ("protocol", "k", "miss_rate", "samples")}
     for quantity in ("rmse", "ade", "fde"):
         flat.update({f"test/{quantity}_{h}": value for h, value in payload[quantity].items()})
+    for key in ("breakdown", "plan", "plan_shift"):
+        if key in payload:
+            flat.update(_flatten_nested(payload[key], f"test/{key}"))
+    return flat
+
+
+def _flatten_nested(value: Any, prefix: str) -> dict[str, Any]:
+    """{"a": {"b": 1}} -> {"<prefix>/a/b": 1}."""
+    if not isinstance(value, dict):
+        return {prefix: value}
+    flat: dict[str, Any] = {}
+    for key, inner in value.items():
+        flat.update(_flatten_nested(inner, f"{prefix}/{key}"))
     return flat
 
 

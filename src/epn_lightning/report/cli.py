@@ -13,11 +13,13 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
+from epn_lightning.report.breakdown import sweep_breakdown_table
 from epn_lightning.report.figures import plot_rmse_over_horizon
 from epn_lightning.report.metrics_json import MetricsFileError, atomic_write_text, read_metrics_json
 from epn_lightning.report.tables import (
     SweepRow,
     paired_table,
+    seed_groups,
     seed_table,
     setting_label,
     sort_rows,
@@ -37,6 +39,8 @@ SEED_OUTPUTS = ("seeds.md", "seeds.csv")
 """Written besides OUTPUTS when some variant ran more than once (several seeds)."""
 PAIRED_OUTPUTS = ("paired.md", "paired.csv")
 """Written besides OUTPUTS when two methods ran with at least two seeds in common."""
+BREAKDOWN_OUTPUTS = ("breakdown.md", "breakdown.csv")
+"""Written besides OUTPUTS when some job's metrics.json has a breakdown (mean ± std over seeds)."""
 
 
 EVAL_VARIANT = "from_checkpoint"
@@ -234,11 +238,25 @@ def write_report(sweep_dir: Path, rows: Sequence[SweepRow]) -> str:
     seeds, paired = seed_table(rows), paired_table(rows)
     _write_or_remove(sweep_dir, SEED_OUTPUTS, seeds)
     _write_or_remove(sweep_dir, PAIRED_OUTPUTS, paired)
+    _write_or_remove(sweep_dir, BREAKDOWN_OUTPUTS, sweep_breakdown(rows))
     ok = [row for row in sort_rows(rows) if row.status == "ok" and row.metrics is not None]
     keys = list(ok[0].metrics["rmse"].keys()) if ok else []
     curves = {row.label: [row.metrics["rmse"][k] for k in keys] for row in ok}
     plot_rmse_over_horizon(sweep_dir / "rmse_over_horizon.png", curves, [_horizon_seconds(k) for k in keys])
     return "\n".join([md4, *(summary[0] for summary in (seeds, paired) if summary is not None)])
+
+
+def sweep_breakdown(rows: Sequence[SweepRow]) -> tuple[str, str] | None:
+    """breakdown.md / .csv of a sweep: per variant and setting, mean ± std over its seeds."""
+    groups = [
+        (
+            setting_label(group[0].variant, group[0].setting),
+            str(group[0].metrics["protocol"]),
+            [row.metrics for row in group],
+        )
+        for group in seed_groups(rows)
+    ]
+    return sweep_breakdown_table(groups)
 
 
 class NoJobsError(FileNotFoundError):

@@ -10,6 +10,7 @@ from typing import Any
 
 from epn_lightning.metrics.displacement import horizon_key
 from epn_lightning.metrics.selection import protocol_label
+from epn_lightning.report.breakdown import breakdown_block
 
 QUANTITIES: tuple[str, ...] = ("rmse", "ade", "fde")
 """Per-horizon quantities, each a {"1s": ..., "5s": ...} mapping in metrics.json."""
@@ -82,6 +83,9 @@ def build_metrics_json(
     if "endpoint_spread" in flat:  # optional: RMS spread (m) of the k endpoints, a collapse check
         payload["endpoint_spread"] = float(flat["endpoint_spread"])
     payload["samples"] = int(flat["samples"])
+    breakdown = breakdown_block(flat, [horizon_key(h) for h in horizons])
+    if breakdown is not None:  # optional: per axis, manoeuvre class and relation to the ego
+        payload["breakdown"] = breakdown
     return payload
 
 
