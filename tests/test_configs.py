@@ -26,7 +26,7 @@ def test_every_group_has_options() -> None:
     assert {"highd", "ngsim", "highd_sim_eval"} <= set(DATASETS)
     assert {"cpu", "gpu", "ddp", "ddp_sim"} <= set(TRAINERS)
     assert {"epn", "epn_r", "pcs_lstm", "pcs_lstm_v", "pcs_lstm_va", "pcs_lstm_vam"} <= set(MODELS)
-    assert {"constant_velocity", "cs_lstm", "epn_no_plan"} <= set(MODELS)
+    assert {"constant_velocity", "cs_lstm", "epn_no_plan", "lane_keeping", "plan_following"} <= set(MODELS)
 
 
 @pytest.mark.parametrize("model", MODELS)

@@ -40,7 +40,7 @@ def straight_line_batch(speed: float = 12.5, lateral: float = 0.3) -> Trajectory
 def test_forward_shapes(variant: str) -> None:
     model = TrajectoryModule(variant).eval()
     pred, probs = model(small_batch())
-    modes = {"endpoint": 6, "maneuver": 6, "constant_velocity": 1}[VARIANTS[variant].head]
+    modes = {"endpoint": 6, "maneuver": 6}.get(VARIANTS[variant].head, 1)
     assert model.num_modes == modes
     assert pred.shape == (4, modes, 25, 2)
     assert model.label == VARIANTS[variant].label and model.protocol == VARIANTS[variant].protocol

@@ -44,3 +44,4 @@ correction_detach: true   # the correction reads E_end(stop_gradient(G_bar)): it
 lr: 1.0e-3            # Adam (paper)
 selection: ade        # best-of-k rule: ade | fde
 switches: null        # optional overrides of the variant's switches (use_speed, use_accel, use_plan, correction, protocol)
+baseline: null        # settings of the lane_keeping / plan_following baselines (see their conf/model files)

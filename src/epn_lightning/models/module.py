@@ -21,7 +21,8 @@ losses, metric updates and logging, optimiser.
   the metrics use inference (prior samples, all manoeuvres).
 - Device transfer: Lightning's default `transfer_batch_to_device` calls `TrajectoryBatch.to`
   (any object with a `to` method is moved that way), so no override is needed.
-- Constant velocity has no parameters: `automatic_optimization` is off and
+- The baselines (constant velocity, lane keeping, plan following) have no parameters and
+  predict in metres (models/baselines.py): `automatic_optimization` is off and
   `configure_optimizers` returns None, so `trainer.fit` only logs its loss and `trainer.test`
   evaluates it directly; `has_trainable_parameters` lets a training script skip `fit`.
 """
@@ -39,7 +40,7 @@ from epn_lightning import units
 from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.metrics.breakdown import breakdown_groups
 from epn_lightning.metrics.displacement import trajectory_metrics
-from epn_lightning.models.baselines import ConstantVelocity
+from epn_lightning.models.baselines import BASELINE_HEADS, BaselineConfig, ConstantVelocity, build_baseline
 from epn_lightning.models.correction import EndpointCorrection
 from epn_lightning.models.cvae import EndpointCVAE, kl_to_standard_normal
 from epn_lightning.models.decoders import ManeuverDecoder, TrajectoryDecoder
@@ -78,8 +79,10 @@ class TrajectoryModule(LightningModule):
         lr: float = 1e-3,
         selection: str = "ade",
         switches: Mapping[str, Any] | None = None,
+        baseline: Mapping[str, Any] | None = None,
     ):
-        """`switches` optionally overrides the variant's use_speed/use_accel/use_plan/correction/protocol."""
+        """`switches` optionally overrides the variant's use_speed/use_accel/use_plan/correction/protocol;
+        `baseline` sets the no-learning baselines (models/baselines.py BaselineConfig)."""
         super().__init__()
         switches = _plain(switches) or {}
         spec = get_variant(variant, switches)
@@ -115,8 +118,9 @@ class TrajectoryModule(LightningModule):
         self.encoder = self.cvae = self.correction = self.decoder = self.maneuver = self.baseline = None
         self.correction_on = spec.correction  # set_sampling(correction=False) switches it off
         self.cv_prior = None
-        if spec.head == "constant_velocity":
-            self.baseline = ConstantVelocity(hp.future_steps)
+        if spec.head in BASELINE_HEADS:
+            config = BaselineConfig.from_dict(_plain(hp.baseline))
+            self.baseline = build_baseline(spec.head, hp.future_steps, hp.sample_rate_hz, config)
             self.automatic_optimization = False
             self.num_modes = 1
             return
@@ -247,12 +251,12 @@ class TrajectoryModule(LightningModule):
     def forward(self, batch: TrajectoryBatch) -> tuple[Tensor, Tensor | None]:
         """Inference: pred (B, K, T_f, 2) in metres and probs (B, K) or None (EPN, constant velocity)."""
         self._check_batch(batch)
+        if self.baseline is not None:  # baselines work in metres
+            return self.baseline(batch), None
         pred, probs = self._forward_scaled(self.scaled_batch(batch))
         return pred * self.net_config.position_scale_m, probs
 
     def _forward_scaled(self, batch: TrajectoryBatch) -> tuple[Tensor, Tensor | None]:
-        if self.baseline is not None:
-            return self.baseline(batch.hist), None
         enc = self.encoder(batch)  # (B, E)
         prior = self.trajectory_prior(batch)  # (B, 1, T, 2)
         if self.maneuver is not None:
@@ -270,10 +274,11 @@ class TrajectoryModule(LightningModule):
     def compute_loss(self, batch: TrajectoryBatch) -> tuple[Tensor, dict[str, Tensor]]:
         """Training objective of the variant, in scaled units: (total loss, named parts)."""
         self._check_batch(batch)
-        batch = self.scaled_batch(batch)
         if self.baseline is not None:
-            traj = F.mse_loss(self.baseline(batch.hist)[:, 0], batch.fut)
+            scale = self.net_config.position_scale_m
+            traj = F.mse_loss(self.baseline(batch)[:, 0] / scale, batch.fut / scale)
             return traj, {"traj_mse": traj}
+        batch = self.scaled_batch(batch)
         enc = self.encoder(batch)  # (B, E)
         prior = self.trajectory_prior(batch)  # (B, 1, T, 2)
         if self.maneuver is not None:
