@@ -12,6 +12,8 @@ defaults:
 task_name: eval
 seed: 42
 ckpt_path: ???             # required: path to a .ckpt written by epn-train
+plan: recorded             # ego plan shown to the model: recorded | constant_velocity | brake (plans.py);
+                           # another than recorded also writes plan_shift into metrics.json
 model:
   variant: from_checkpoint # informative only (run dir name); the checkpoint decides the model
 expect_variant: null       # set to a variant name to fail unless the checkpoint is that variant

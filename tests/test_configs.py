@@ -90,3 +90,10 @@ def test_eval_config_composes() -> None:
 def test_unknown_key_fails_at_composition() -> None:
     with pytest.raises(Exception, match="no_such_key"):
         compose_train(["data.no_such_key=1"])
+
+
+def test_plan_is_a_setting_of_train_and_eval() -> None:
+    """`make ablation ARGS="plan=brake"` = epn-train --multirun experiment=ablation plan=brake."""
+    assert compose_train([]).plan == "recorded"
+    assert compose_train(["experiment=ablation", "plan=brake"]).plan == "brake"
+    assert compose_train(["plan=constant_velocity"], config_name="eval").plan == "constant_velocity"

@@ -36,7 +36,9 @@ def main(cfg: DictConfig) -> float | None:
     callbacks = [BatchSeed(int(cfg.seed))]  # the same k latent samples on every evaluation
     trainer: pl.Trainer = instantiate(cfg.trainer, logger=build_loggers(cfg), callbacks=callbacks)
     try:
-        payload = evaluate_on_test(trainer, model, datamodule, Path(cfg.paths.output_dir), str(cfg.data.name))
+        payload = evaluate_on_test(
+            trainer, model, datamodule, Path(cfg.paths.output_dir), str(cfg.data.name), plan=str(cfg.plan)
+        )
     finally:
         finish_wandb()
     log.info("%s", payload)

@@ -90,8 +90,11 @@ def evaluate_on_test(
     out_dir: Path,
     dataset: str,
     ckpt_path: str | None = None,
+    plan: str = "recorded",
 ) -> dict[str, Any]:
-    """Run the test split, write every output file, log figures to wandb; returns metrics.json."""
+    """Run the test split under the ego plan `plan` (plans.py), write every output file, log
+    figures to wandb; returns metrics.json."""
+    model.set_eval_plan(plan)
     # verbose=False: the breakdown adds hundreds of values; the tables written below hold them all.
     results = trainer.test(model, datamodule=datamodule, ckpt_path=ckpt_path, verbose=False)
     values = {key: float(value) for key, value in results[0].items()}
@@ -102,6 +105,7 @@ def evaluate_on_test(
         rule=getattr(model.hparams, "selection", None) if model.protocol == "best_of_k" else None,
         model=model.variant,
         dataset=dataset,
+        plan=plan,
     )
     if not trainer.is_global_zero:
         return payload

@@ -68,7 +68,9 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         log.info("%s has no trainable parameters: skipping fit, evaluating directly", cfg.model.variant)
     if not cfg.test_after_fit:
         return {}
-    return evaluate_on_test(trainer, model, datamodule, output_dir, str(cfg.data.name), ckpt_path=test_ckpt)
+    return evaluate_on_test(
+        trainer, model, datamodule, output_dir, str(cfg.data.name), ckpt_path=test_ckpt, plan=str(cfg.plan)
+    )
 
 
 @hydra.main(config_path=CONFIG_DIR, config_name="train", version_base="1.3")

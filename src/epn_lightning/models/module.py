@@ -39,7 +39,8 @@ from torch import Tensor
 from epn_lightning import units
 from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.metrics.breakdown import breakdown_groups
-from epn_lightning.metrics.displacement import trajectory_metrics
+from epn_lightning.metrics.displacement import horizon_key, trajectory_metrics
+from epn_lightning.metrics.plan_shift import PlanShift
 from epn_lightning.models.baselines import BASELINE_HEADS, BaselineConfig, ConstantVelocity, build_baseline
 from epn_lightning.models.correction import EndpointCorrection
 from epn_lightning.models.cvae import EndpointCVAE, kl_to_standard_normal
@@ -47,6 +48,7 @@ from epn_lightning.models.decoders import ManeuverDecoder, TrajectoryDecoder
 from epn_lightning.models.encoder import FeatureFusionEncoder
 from epn_lightning.models.scaling import scale_batch
 from epn_lightning.models.variants import NetConfig, get_variant
+from epn_lightning.plans import apply_plan, check_plan
 
 SHAPE_HPARAMS: tuple[str, ...] = ("history_steps", "future_steps", "sample_rate_hz", "grid_rows", "grid_cols")
 """Data-shape settings stored in every checkpoint; `check_compatible` compares them."""
@@ -111,6 +113,10 @@ class TrajectoryModule(LightningModule):
         self.val_metrics = trajectory_metrics(rate_hz=sample_rate_hz, prefix="val/", **metric_args)
         self.test_metrics = trajectory_metrics(
             rate_hz=sample_rate_hz, prefix="test/", breakdown=True, **metric_args
+        )
+        self.eval_plan = "recorded"  # set_eval_plan: the ego plan the test pass shows the model
+        self.plan_shift = PlanShift(
+            units.horizon_step(horizons[-1], sample_rate_hz), horizon_key(horizons[-1])
         )
 
     def _build(self, spec: Any, net: NetConfig) -> None:
@@ -319,9 +325,24 @@ class TrajectoryModule(LightningModule):
             return None
         return self._log_loss("train", batch)
 
+    def set_eval_plan(self, plan: str) -> None:
+        """The ego plan of the test pass (plans.py: recorded, constant_velocity, brake); with
+        another than `recorded`, the test also measures `plan_shift` against the recorded plan."""
+        self.eval_plan = check_plan(plan)
+
     def _evaluate(self, stage: str, batch: TrajectoryBatch) -> None:
+        recorded = batch
+        if stage == "test":
+            batch = apply_plan(batch, self.eval_plan, self.hparams.sample_rate_hz)
         self._log_loss(stage, batch)
+        reference = None
+        if batch is not recorded:  # the same latent samples under the recorded plan
+            cuda = [self.device.index or 0] if self.device.type == "cuda" else []
+            with torch.random.fork_rng(devices=cuda):
+                reference, _ = self(recorded)
         pred, probs = self(batch)
+        if reference is not None:
+            self.plan_shift.update(pred, reference, batch.relation)
         metrics = self.val_metrics if stage == "val" else self.test_metrics
         groups = breakdown_groups(batch.lat_label, batch.lon_label, batch.relation)  # (B, G)
         metrics.update(pred, batch.fut, probs, groups=groups)
@@ -334,11 +355,16 @@ class TrajectoryModule(LightningModule):
         # ddp_spawn pickles the module into shared memory, so every rank's metric states start
         # as the SAME tensors; reset() gives each process its own before any update.
         self.test_metrics.reset()
+        self.plan_shift.reset()
 
     def on_test_epoch_end(self) -> None:
         # The breakdown's values are synchronised by compute(); logged once, they reach
         # trainer.test's results (also from ddp_spawn workers).
         self.log_dict(self.test_metrics.breakdown_values())
+        if self.eval_plan != "recorded":
+            self.log_dict(
+                {f"test/plan_shift/{key}": value for key, value in self.plan_shift.compute().items()}
+            )
 
     def validation_step(self, batch: TrajectoryBatch, batch_idx: int) -> None:
         self._evaluate("val", batch)

@@ -1,6 +1,7 @@
 """metrics.json of an evaluation (schema in DESIGN.md "Outputs"): build, atomic write, checked read."""
 
 import json
+import math
 import os
 import re
 import tempfile
@@ -56,6 +57,7 @@ def build_metrics_json(
     dataset: str,
     horizons_s: Sequence[float] | None = None,
     prefix: str | None = None,
+    plan: str = "recorded",
 ) -> dict[str, Any]:
     """The metrics.json payload from flat metric values (`rmse_1s`, `test/ade_3s`, ... tensors or floats).
 
@@ -76,6 +78,7 @@ def build_metrics_json(
         "selection": rule if protocol == "best_of_k" and k > 1 else None,
         "model": model,
         "dataset": dataset,
+        "plan": plan,
     }
     for quantity in QUANTITIES:
         payload[quantity] = {horizon_key(h): float(flat[f"{quantity}_{horizon_key(h)}"]) for h in horizons}
@@ -86,6 +89,14 @@ def build_metrics_json(
     breakdown = breakdown_block(flat, [horizon_key(h) for h in horizons])
     if breakdown is not None:  # optional: per axis, manoeuvre class and relation to the ego
         payload["breakdown"] = breakdown
+    shifts = {
+        tuple(key.split("/")[1:3]): value for key, value in flat.items() if key.startswith("plan_shift/")
+    }
+    if shifts:  # a non-recorded plan: mean longitudinal endpoint shift against the recorded plan
+        payload["plan_shift"] = {}
+        for (relation, name), value in shifts.items():
+            number = float(value)
+            payload["plan_shift"].setdefault(relation, {})[name] = None if math.isnan(number) else number
     return payload
 
 
