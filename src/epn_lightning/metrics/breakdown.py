@@ -95,7 +95,7 @@ class DisplacementBreakdown(Metric):
         }  # each (G, A, H)
         out: dict[str, Tensor] = {}
         for g, group in enumerate(GROUPS):
-            out[f"{group}/samples"] = self.count[g].clone()
+            out[f"{group}/samples"] = self.count[g].to(self.sum_ade.dtype)  # float: Lightning logs floats
             for a, axis in enumerate(AXES):
                 for quantity, table in values.items():
                     for h, horizon in enumerate(self.horizons):

@@ -29,14 +29,14 @@ _HORIZON_KEY = re.compile(r"rmse_(\d+(?:\.\d+)?)s")
 def _flatten(values: Mapping[str, Any], prefix: str | None) -> dict[str, Any]:
     """Metric names without their logging prefix ("test/rmse_1s" -> "rmse_1s").
 
-    With `prefix`, only keys starting with it are kept; without, any "<stage>/" is stripped and
-    two keys that strip to the same name are an error.
+    With `prefix`, only keys starting with it are kept; without, the leading "<stage>/" is
+    stripped and two keys that strip to the same name are an error.
     """
     if prefix is not None:
         return {key[len(prefix) :]: value for key, value in values.items() if key.startswith(prefix)}
     flat: dict[str, Any] = {}
     for key, value in values.items():
-        name = key.rsplit("/", 1)[-1]
+        name = key.split("/", 1)[1] if "/" in key else key  # "test/breakdown/all/..." keeps its path
         if name in flat:
             raise ValueError(f"metric values hold {name!r} under two prefixes; pass prefix= to choose one")
         flat[name] = value
