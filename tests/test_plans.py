@@ -119,3 +119,20 @@ def test_a_plan_equal_to_the_recorded_one_shifts_nothing() -> None:
     assert shifts and all(v == 0.0 for v in shifts)
     assert changed["test/rmse_5s"] == recorded["test/rmse_5s"]
     assert "test/plan_shift/side/longitudinal_5s" not in recorded
+
+
+def test_the_follower_example_is_drawn_under_both_plans() -> None:
+    """prediction_examples adds the first follower, predicted under the recorded and the braking plan."""
+    from epn_lightning.evaluation import prediction_examples
+
+    batch = straight_ego(synthetic_batch(2, 1))
+    k = torch.arange(-14, 1, dtype=torch.float32)
+    batch.hist = torch.stack([torch.zeros(15), 4.0 * k], -1).expand(2, 15, 2).clone()
+    batch.relation = torch.tensor([SIDE, FOLLOWER])
+    batch.lat_label = torch.tensor([0, 0])
+    examples = prediction_examples(TrajectoryModule("plan_following"), [batch])
+    assert [e.title for e in examples] == ["lane keep", "follower: recorded and braking plan"]
+    follower = examples[1]
+    assert follower.alt_preds.shape == follower.preds.shape == (1, 25, 2)
+    assert follower.alt_preds[0, -1, 1] < follower.preds[0, -1, 1] - 10.0
+    assert follower.alt_plan[-1, 1] < follower.plan[-1, 1]

@@ -238,13 +238,16 @@ def example(title: str, lateral_end: float) -> PredictionExample:
 
 
 def test_figures_png_and_size(tmp_path: Path) -> None:
+    follower = example("follower: recorded and braking plan", 0.0)
+    follower.alt_preds, follower.alt_plan = follower.preds - np.array([0.0, 20.0]), follower.plan / 2
     samples = [
         example("left lane change", -3.5),
         example("lane keep", 0.0),
         example("right lane change", 3.5),
+        follower,
     ]
     path = plot_predictions(tmp_path / "pred.png", samples)
-    assert png_size(path) == PREDICTIONS_SIZE_PX == (1200, 400)
+    assert png_size(path) == PREDICTIONS_SIZE_PX == (1200, 700)
     curve = plot_rmse_over_horizon(
         tmp_path / "rmse.png", {"EPN": [0.38, 0.79, 1.12, 1.56, 2.31]}, [1, 2, 3, 4, 5]
     )

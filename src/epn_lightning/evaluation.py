@@ -5,9 +5,12 @@ from pathlib import Path
 from typing import Any
 
 import lightning.pytorch as pl
+import numpy as np
 import torch
 
 from epn_lightning.data.batch import TrajectoryBatch
+from epn_lightning.data.relations import FOLLOWER
+from epn_lightning.plans import apply_plan
 from epn_lightning.report.breakdown import breakdown_table
 from epn_lightning.report.figures import PredictionExample, plot_predictions, plot_rmse_over_horizon
 from epn_lightning.report.metrics_json import atomic_write_text, build_metrics_json, write_metrics_json
@@ -19,44 +22,65 @@ LATERAL_EXAMPLES: dict[int, str] = {1: "left lane change", 0: "lane keep", 2: "r
 """lat_label -> panel title, in the order of the paper's Fig. 3."""
 
 
-def find_examples(loader: Any, max_batches: int = 200) -> dict[int, tuple[TrajectoryBatch, int]]:
-    """First test sample of each lateral manoeuvre: lat_label -> (its batch, index in it)."""
-    found: dict[int, tuple[TrajectoryBatch, int]] = {}
+FOLLOWER_EXAMPLE = "follower"
+"""Key of the follower example (drawn under the recorded and the braking plan) in find_examples."""
+
+
+def find_examples(loader: Any, max_batches: int = 200) -> dict[int | str, tuple[TrajectoryBatch, int]]:
+    """First test sample of each lateral manoeuvre (lat_label -> (its batch, index in it)) and
+    of a follower (FOLLOWER_EXAMPLE -> ...)."""
+    found: dict[int | str, tuple[TrajectoryBatch, int]] = {}
+    wanted: dict[int | str, Any] = {
+        label: lambda b, label=label: b.lat_label == label for label in LATERAL_EXAMPLES
+    }
+    wanted[FOLLOWER_EXAMPLE] = lambda b: b.relation == FOLLOWER
     for batch_number, batch in enumerate(loader):
-        for label in LATERAL_EXAMPLES:
-            if label in found:
+        for key, select in wanted.items():
+            if key in found:
                 continue
-            hits = torch.nonzero(batch.lat_label == label).flatten()
+            hits = torch.nonzero(select(batch)).flatten()
             if hits.numel():
-                found[label] = (batch, int(hits[0]))
-        if len(found) == len(LATERAL_EXAMPLES) or batch_number + 1 >= max_batches:
+                found[key] = (batch, int(hits[0]))
+        if len(found) == len(wanted) or batch_number + 1 >= max_batches:
             break
     return found
 
 
+def _predict(model: pl.LightningModule, one: TrajectoryBatch) -> np.ndarray:
+    pred, _ = model(one)  # (1, K, T, 2) or (1, T, 2)
+    return (pred if pred.dim() == 4 else pred.unsqueeze(1))[0].cpu().numpy()  # (K, T, 2)
+
+
 @torch.no_grad()
 def prediction_examples(model: pl.LightningModule, loader: Any) -> list[PredictionExample]:
-    """Predict the k trajectories of one left-change, keep and right-change test sample."""
+    """Predict the k trajectories of one left-change, keep and right-change test sample, and of
+    one follower under the recorded and (dotted) the braking plan, with the same latent samples."""
     model.eval()
     examples: list[PredictionExample] = []
     found = find_examples(loader)
-    for label, title in LATERAL_EXAMPLES.items():
-        if label not in found:
+    rate = float(model.hparams.sample_rate_hz)
+    for key, title in [*LATERAL_EXAMPLES.items(), (FOLLOWER_EXAMPLE, "follower: recorded and braking plan")]:
+        if key not in found:
             continue
-        batch, index = found[label]
+        batch, index = found[key]
         one = batch.select(torch.tensor([index])).to(model.device)
-        pred, _ = model(one)  # (1, K, T, 2)
-        if pred.dim() == 3:
-            pred = pred.unsqueeze(1)
-        ego = one.nbr_hist[one.nbr_cell == one.ego_cell[0]]
+        alt = {}
+        if key == FOLLOWER_EXAMPLE:
+            braked = apply_plan(one, "brake", rate)
+            with torch.random.fork_rng(
+                devices=[model.device.index or 0] if model.device.type == "cuda" else []
+            ):
+                alt = {"alt_preds": _predict(model, braked), "alt_plan": braked.plan[0].cpu().numpy()}
         examples.append(
             PredictionExample(
                 title=title,
                 hist=one.hist[0].cpu().numpy(),
                 plan=one.plan[0].cpu().numpy(),
                 fut=one.fut[0].cpu().numpy(),
-                preds=pred[0].cpu().numpy(),
-                ego_hist=ego[0].cpu().numpy() if len(ego) else None,
+                preds=_predict(model, one),
+                ego_hist=one.ego_hist[0].cpu().numpy(),
+                rate_hz=rate,
+                **alt,
             )
         )
     return examples

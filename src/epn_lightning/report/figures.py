@@ -18,8 +18,8 @@ from matplotlib.figure import Figure
 from epn_lightning.report.metrics_json import atomic_write
 
 DPI: Final[int] = 100
-PREDICTIONS_FIGSIZE_IN: Final[tuple[float, float]] = (12.0, 4.0)
-PREDICTIONS_SIZE_PX: Final[tuple[int, int]] = (1200, 400)
+PREDICTIONS_FIGSIZE_IN: Final[tuple[float, float]] = (12.0, 7.0)
+PREDICTIONS_SIZE_PX: Final[tuple[int, int]] = (1200, 700)
 """(width, height) of `plot_predictions` PNGs."""
 RMSE_FIGSIZE_IN: Final[tuple[float, float]] = (6.0, 4.0)
 RMSE_SIZE_PX: Final[tuple[int, int]] = (600, 400)
@@ -48,6 +48,14 @@ class PredictionExample:
     fut: np.ndarray  # (Tf, 2) target ground-truth future
     preds: np.ndarray  # (K, Tf, 2) predicted trajectories
     ego_hist: np.ndarray | None = None  # (Th, 2) ego history
+    alt_plan: np.ndarray | None = None  # (Tf, 2) another ego plan (e.g. braking)
+    alt_preds: np.ndarray | None = None  # (K, Tf, 2) predictions under alt_plan
+    alt_label: str = "braking plan"
+    rate_hz: float = 5.0  # sample rate: time axis of the lateral-offset panel
+
+
+MIN_LATERAL_SPAN_M: Final[float] = 2.0
+"""The lateral-offset panel shows at least this many metres, so centimetre wiggles look small."""
 
 
 def mode_colours(k: int) -> list:
@@ -68,8 +76,61 @@ def _road(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return points[..., 1], points[..., 0]
 
 
+def _modes(preds: np.ndarray) -> np.ndarray:
+    preds = np.asarray(preds, dtype=float)
+    return preds[None] if preds.ndim == 2 else preds  # (K, Tf, 2)
+
+
+def _road_panel(ax, sample: PredictionExample) -> None:
+    preds = _modes(sample.preds)  # (K, Tf, 2)
+    colours = mode_colours(preds.shape[0])
+    for mode, colour in enumerate(colours):
+        ax.plot(*_road(preds[mode]), color=colour, lw=1.2, label=f"prediction {mode + 1}")
+    if sample.alt_preds is not None:
+        for mode, colour in enumerate(colours):
+            label = f"under the {sample.alt_label}" if mode == 0 else None
+            ax.plot(*_road(_modes(sample.alt_preds)[mode]), color=colour, lw=1.2, ls=":", label=label)
+    ax.plot(*_road(sample.hist), color="black", lw=2.0, marker=".", ms=3, label="target history")
+    ax.plot(*_road(sample.fut), color="tab:green", lw=2.0, ls="--", label="ground truth")
+    if sample.ego_hist is not None:
+        ax.plot(*_road(sample.ego_hist), color="tab:gray", lw=2.0, marker=".", ms=3, label="ego history")
+    ax.plot(*_road(sample.plan), color="tab:red", lw=2.0, ls="-.", label="ego plan")
+    if sample.alt_plan is not None:
+        ax.plot(*_road(sample.alt_plan), color="tab:red", lw=2.0, ls=":", label=f"ego {sample.alt_label}")
+    ax.set_title(sample.title)
+    ax.set_xlabel("longitudinal y (m)")
+    ax.set_ylabel("lateral x (m)")
+    ax.invert_yaxis()
+    ax.grid(True, alpha=0.3)
+
+
+def _lateral_panel(ax, sample: PredictionExample) -> None:
+    """Lateral offset x over time (history t <= 0, future t > 0), at least MIN_LATERAL_SPAN_M tall."""
+    hist, fut, preds = np.asarray(sample.hist, float), np.asarray(sample.fut, float), _modes(sample.preds)
+    t_hist = np.arange(-hist.shape[0] + 1, 1) / sample.rate_hz  # (Th,)
+    t_fut = np.arange(1, fut.shape[0] + 1) / sample.rate_hz  # (Tf,)
+    colours = mode_colours(preds.shape[0])
+    for mode, colour in enumerate(colours):
+        ax.plot(t_fut, preds[mode, :, 0], color=colour, lw=1.2)
+    if sample.alt_preds is not None:
+        for mode, colour in enumerate(colours):
+            ax.plot(t_fut, _modes(sample.alt_preds)[mode, :, 0], color=colour, lw=1.2, ls=":")
+    ax.plot(t_hist, hist[:, 0], color="black", lw=2.0, marker=".", ms=3)
+    ax.plot(t_fut, fut[:, 0], color="tab:green", lw=2.0, ls="--")
+    values = np.concatenate([hist[:, 0], fut[:, 0], preds[..., 0].ravel()])
+    low, high = float(values.min()), float(values.max())
+    pad = max(0.0, MIN_LATERAL_SPAN_M - (high - low)) / 2 + 0.1
+    ax.set_ylim(high + pad, low - pad)  # inverted: the driver's left upwards, as above
+    ax.axvline(0.0, color="tab:gray", lw=0.8)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("lateral offset x (m)")
+    ax.grid(True, alpha=0.3)
+
+
 def plot_predictions(path: str | os.PathLike, samples: Sequence[PredictionExample]) -> Path:
-    """One panel per example: target history, ego history and plan, ground truth, all k predictions.
+    """One column per example. Top: target history, ego history and plan, ground truth, all k
+    predictions (and, if given, the predictions under another plan, dotted). Bottom: the lateral
+    offset over time on a readable scale.
 
     Longitudinal distance runs to the right (direction of travel), lateral distance upwards
     towards the driver's left (the lateral axis is inverted, since x grows to the right).
@@ -77,25 +138,16 @@ def plot_predictions(path: str | os.PathLike, samples: Sequence[PredictionExampl
     if not samples:
         raise ValueError("plot_predictions needs at least one PredictionExample")
     fig = Figure(figsize=PREDICTIONS_FIGSIZE_IN, dpi=DPI, layout="constrained")
-    axes = fig.subplots(1, len(samples), squeeze=False)[0]
-    for ax, sample in zip(axes, samples, strict=True):
-        preds = np.asarray(sample.preds, dtype=float)  # (K, Tf, 2)
-        if preds.ndim == 2:
-            preds = preds[None]
-        for mode, colour in enumerate(mode_colours(preds.shape[0])):
-            ax.plot(*_road(preds[mode]), color=colour, lw=1.2, label=f"prediction {mode + 1}")
-        ax.plot(*_road(sample.hist), color="black", lw=2.0, marker=".", ms=3, label="target history")
-        ax.plot(*_road(sample.fut), color="tab:green", lw=2.0, ls="--", label="ground truth")
-        if sample.ego_hist is not None:
-            ax.plot(*_road(sample.ego_hist), color="tab:gray", lw=2.0, marker=".", ms=3, label="ego history")
-        ax.plot(*_road(sample.plan), color="tab:red", lw=2.0, ls="-.", label="ego plan")
-        ax.set_title(sample.title)
-        ax.set_xlabel("longitudinal y (m)")
-        ax.set_ylabel("lateral x (m)")
-        ax.invert_yaxis()
-        ax.grid(True, alpha=0.3)
-    handles, labels = axes[-1].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside right upper", fontsize="x-small")
+    axes = fig.subplots(2, len(samples), squeeze=False, height_ratios=(3, 2))
+    for column, sample in enumerate(samples):
+        _road_panel(axes[0, column], sample)
+        _lateral_panel(axes[1, column], sample)
+    handles: dict[str, object] = {}  # label -> first handle, over every panel
+    for ax in axes[0]:
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            handles.setdefault(label, handle)
+    labels = list(handles)
+    fig.legend([handles[label] for label in labels], labels, loc="outside right upper", fontsize="x-small")
     return _save(fig, path)
 
 
