@@ -2,13 +2,16 @@
 
 The run is composed from conf/train.yaml like `epn-train` (Lightning, the CSV logger, the
 callbacks, the DataLoader), limited to a fixed number of training batches and no validation,
-in a temporary run directory. The rate counts the batches after `warmup`, from the start of the
-first counted batch to the end of the last, so the loader's work between batches is included.
+in a temporary run directory; the cache is the one `epn-train` uses from this directory
+(`.cache/epn`, or `$EPN_ROOT` / `$EPN_CACHE_DIR`). The rate counts the batches after
+`warmup`, from the start of the first counted batch to the end of the last, so the loader's
+work between batches is included.
 """
 
 import statistics
 import tempfile
 import time
+from pathlib import Path
 from typing import Any
 
 import lightning.pytorch as pl
@@ -57,7 +60,9 @@ def run_fit_benchmark(
                     f"model={variant}",
                     f"seed={seed}",
                     "logger=csv",
+                    f"paths.root_dir={Path.cwd()}",
                     f"paths.output_dir={run_dir}",
+                    f"paths.log_dir={run_dir}",
                     f"trainer.limit_train_batches={batches}",
                     "trainer.limit_val_batches=0",
                     "trainer.num_sanity_val_steps=0",

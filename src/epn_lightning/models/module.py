@@ -21,7 +21,8 @@ losses, metric updates and logging, optimiser.
   the metrics use inference (prior samples, all manoeuvres).
 - Device transfer: Lightning's default `transfer_batch_to_device` calls `TrajectoryBatch.to`
   (any object with a `to` method is moved that way), so no override is needed.
-- Constant velocity has no parameters: `automatic_optimization` is off and
+- The baselines (constant velocity, lane keeping, plan following) have no parameters and
+  predict in metres (models/baselines.py): `automatic_optimization` is off and
   `configure_optimizers` returns None, so `trainer.fit` only logs its loss and `trainer.test`
   evaluates it directly; `has_trainable_parameters` lets a training script skip `fit`.
 """
@@ -37,14 +38,17 @@ from torch import Tensor
 
 from epn_lightning import units
 from epn_lightning.data.batch import TrajectoryBatch
-from epn_lightning.metrics.displacement import trajectory_metrics
-from epn_lightning.models.baselines import ConstantVelocity
+from epn_lightning.metrics.breakdown import breakdown_groups
+from epn_lightning.metrics.displacement import horizon_key, trajectory_metrics
+from epn_lightning.metrics.plan_shift import PlanShift
+from epn_lightning.models.baselines import BASELINE_HEADS, BaselineConfig, ConstantVelocity, build_baseline
 from epn_lightning.models.correction import EndpointCorrection
 from epn_lightning.models.cvae import EndpointCVAE, kl_to_standard_normal
 from epn_lightning.models.decoders import ManeuverDecoder, TrajectoryDecoder
 from epn_lightning.models.encoder import FeatureFusionEncoder
 from epn_lightning.models.scaling import scale_batch
 from epn_lightning.models.variants import NetConfig, get_variant
+from epn_lightning.plans import apply_plan, check_plan
 
 SHAPE_HPARAMS: tuple[str, ...] = ("history_steps", "future_steps", "sample_rate_hz", "grid_rows", "grid_cols")
 """Data-shape settings stored in every checkpoint; `check_compatible` compares them."""
@@ -77,8 +81,10 @@ class TrajectoryModule(LightningModule):
         lr: float = 1e-3,
         selection: str = "ade",
         switches: Mapping[str, Any] | None = None,
+        baseline: Mapping[str, Any] | None = None,
     ):
-        """`switches` optionally overrides the variant's use_speed/use_accel/use_plan/correction/protocol."""
+        """`switches` optionally overrides the variant's use_speed/use_accel/use_plan/correction/protocol;
+        `baseline` sets the no-learning baselines (models/baselines.py BaselineConfig)."""
         super().__init__()
         switches = _plain(switches) or {}
         spec = get_variant(variant, switches)
@@ -105,15 +111,22 @@ class TrajectoryModule(LightningModule):
         horizons = [h for h in units.HORIZONS_S if units.horizon_step(h, sample_rate_hz) < future_steps]
         metric_args = {"protocol": metric_protocol, "rule": selection, "horizons_s": horizons}
         self.val_metrics = trajectory_metrics(rate_hz=sample_rate_hz, prefix="val/", **metric_args)
-        self.test_metrics = trajectory_metrics(rate_hz=sample_rate_hz, prefix="test/", **metric_args)
+        self.test_metrics = trajectory_metrics(
+            rate_hz=sample_rate_hz, prefix="test/", breakdown=True, **metric_args
+        )
+        self.eval_plan = "recorded"  # set_eval_plan: the ego plan the test pass shows the model
+        self.plan_shift = PlanShift(
+            units.horizon_step(horizons[-1], sample_rate_hz), horizon_key(horizons[-1])
+        )
 
     def _build(self, spec: Any, net: NetConfig) -> None:
         hp = self.hparams
         self.encoder = self.cvae = self.correction = self.decoder = self.maneuver = self.baseline = None
         self.correction_on = spec.correction  # set_sampling(correction=False) switches it off
         self.cv_prior = None
-        if spec.head == "constant_velocity":
-            self.baseline = ConstantVelocity(hp.future_steps)
+        if spec.head in BASELINE_HEADS:
+            config = BaselineConfig.from_dict(_plain(hp.baseline))
+            self.baseline = build_baseline(spec.head, hp.future_steps, hp.sample_rate_hz, config)
             self.automatic_optimization = False
             self.num_modes = 1
             return
@@ -242,12 +255,12 @@ class TrajectoryModule(LightningModule):
     def forward(self, batch: TrajectoryBatch) -> tuple[Tensor, Tensor | None]:
         """Inference: pred (B, K, T_f, 2) in metres and probs (B, K) or None (EPN, constant velocity)."""
         self._check_batch(batch)
+        if self.baseline is not None:  # baselines work in metres
+            return self.baseline(batch), None
         pred, probs = self._forward_scaled(self.scaled_batch(batch))
         return pred * self.net_config.position_scale_m, probs
 
     def _forward_scaled(self, batch: TrajectoryBatch) -> tuple[Tensor, Tensor | None]:
-        if self.baseline is not None:
-            return self.baseline(batch.hist), None
         enc = self.encoder(batch)  # (B, E)
         prior = self.trajectory_prior(batch)  # (B, 1, T, 2)
         if self.maneuver is not None:
@@ -265,10 +278,11 @@ class TrajectoryModule(LightningModule):
     def compute_loss(self, batch: TrajectoryBatch) -> tuple[Tensor, dict[str, Tensor]]:
         """Training objective of the variant, in scaled units: (total loss, named parts)."""
         self._check_batch(batch)
-        batch = self.scaled_batch(batch)
         if self.baseline is not None:
-            traj = F.mse_loss(self.baseline(batch.hist)[:, 0], batch.fut)
+            scale = self.net_config.position_scale_m
+            traj = F.mse_loss(self.baseline(batch)[:, 0] / scale, batch.fut / scale)
             return traj, {"traj_mse": traj}
+        batch = self.scaled_batch(batch)
         enc = self.encoder(batch)  # (B, E)
         prior = self.trajectory_prior(batch)  # (B, 1, T, 2)
         if self.maneuver is not None:
@@ -309,12 +323,28 @@ class TrajectoryModule(LightningModule):
             return None
         return self._log_loss("train", batch)
 
+    def set_eval_plan(self, plan: str) -> None:
+        """The ego plan of the test pass (plans.py: recorded, constant_velocity, brake); with
+        another than `recorded`, the test also measures `plan_shift` against the recorded plan."""
+        self.eval_plan = check_plan(plan)
+
     def _evaluate(self, stage: str, batch: TrajectoryBatch) -> None:
+        recorded = batch
+        if stage == "test":
+            batch = apply_plan(batch, self.eval_plan, self.hparams.sample_rate_hz)
         self._log_loss(stage, batch)
+        reference = None
+        if batch is not recorded:  # the same latent samples under the recorded plan
+            cuda = [self.device.index or 0] if self.device.type == "cuda" else []
+            with torch.random.fork_rng(devices=cuda):
+                reference, _ = self(recorded)
         pred, probs = self(batch)
+        if reference is not None:
+            self.plan_shift.update(pred, reference, batch.relation)
         metrics = self.val_metrics if stage == "val" else self.test_metrics
-        metrics.update(pred, batch.fut, probs)
-        self.log_dict(metrics, batch_size=batch.batch_size)
+        groups = breakdown_groups(batch.lat_label, batch.lon_label, batch.relation)  # (B, G)
+        metrics.update(pred, batch.fut, probs, groups=groups)
+        self.log_dict(metrics.loggable(), batch_size=batch.batch_size)
 
     def on_validation_epoch_start(self) -> None:
         self.val_metrics.reset()
@@ -323,6 +353,16 @@ class TrajectoryModule(LightningModule):
         # ddp_spawn pickles the module into shared memory, so every rank's metric states start
         # as the SAME tensors; reset() gives each process its own before any update.
         self.test_metrics.reset()
+        self.plan_shift.reset()
+
+    def on_test_epoch_end(self) -> None:
+        # The breakdown's values are synchronised by compute(); logged once, they reach
+        # trainer.test's results (also from ddp_spawn workers).
+        self.log_dict(self.test_metrics.breakdown_values())
+        if self.eval_plan != "recorded":
+            self.log_dict(
+                {f"test/plan_shift/{key}": value for key, value in self.plan_shift.compute().items()}
+            )
 
     def validation_step(self, batch: TrajectoryBatch, batch_idx: int) -> None:
         self._evaluate("val", batch)

@@ -1,6 +1,7 @@
 """metrics.json of an evaluation (schema in DESIGN.md "Outputs"): build, atomic write, checked read."""
 
 import json
+import math
 import os
 import re
 import tempfile
@@ -10,6 +11,7 @@ from typing import Any
 
 from epn_lightning.metrics.displacement import horizon_key
 from epn_lightning.metrics.selection import protocol_label
+from epn_lightning.report.breakdown import breakdown_block
 
 QUANTITIES: tuple[str, ...] = ("rmse", "ade", "fde")
 """Per-horizon quantities, each a {"1s": ..., "5s": ...} mapping in metrics.json."""
@@ -27,14 +29,14 @@ _HORIZON_KEY = re.compile(r"rmse_(\d+(?:\.\d+)?)s")
 def _flatten(values: Mapping[str, Any], prefix: str | None) -> dict[str, Any]:
     """Metric names without their logging prefix ("test/rmse_1s" -> "rmse_1s").
 
-    With `prefix`, only keys starting with it are kept; without, any "<stage>/" is stripped and
-    two keys that strip to the same name are an error.
+    With `prefix`, only keys starting with it are kept; without, the leading "<stage>/" is
+    stripped and two keys that strip to the same name are an error.
     """
     if prefix is not None:
         return {key[len(prefix) :]: value for key, value in values.items() if key.startswith(prefix)}
     flat: dict[str, Any] = {}
     for key, value in values.items():
-        name = key.rsplit("/", 1)[-1]
+        name = key.split("/", 1)[1] if "/" in key else key  # "test/breakdown/all/..." keeps its path
         if name in flat:
             raise ValueError(f"metric values hold {name!r} under two prefixes; pass prefix= to choose one")
         flat[name] = value
@@ -55,6 +57,7 @@ def build_metrics_json(
     dataset: str,
     horizons_s: Sequence[float] | None = None,
     prefix: str | None = None,
+    plan: str = "recorded",
 ) -> dict[str, Any]:
     """The metrics.json payload from flat metric values (`rmse_1s`, `test/ade_3s`, ... tensors or floats).
 
@@ -75,6 +78,7 @@ def build_metrics_json(
         "selection": rule if protocol == "best_of_k" and k > 1 else None,
         "model": model,
         "dataset": dataset,
+        "plan": plan,
     }
     for quantity in QUANTITIES:
         payload[quantity] = {horizon_key(h): float(flat[f"{quantity}_{horizon_key(h)}"]) for h in horizons}
@@ -82,6 +86,17 @@ def build_metrics_json(
     if "endpoint_spread" in flat:  # optional: RMS spread (m) of the k endpoints, a collapse check
         payload["endpoint_spread"] = float(flat["endpoint_spread"])
     payload["samples"] = int(flat["samples"])
+    breakdown = breakdown_block(flat, [horizon_key(h) for h in horizons])
+    if breakdown is not None:  # optional: per axis, manoeuvre class and relation to the ego
+        payload["breakdown"] = breakdown
+    shifts = {
+        tuple(key.split("/")[1:3]): value for key, value in flat.items() if key.startswith("plan_shift/")
+    }
+    if shifts:  # a non-recorded plan: mean longitudinal endpoint shift against the recorded plan
+        payload["plan_shift"] = {}
+        for (relation, name), value in shifts.items():
+            number = float(value)
+            payload["plan_shift"].setdefault(relation, {})[name] = None if math.isnan(number) else number
     return payload
 
 
