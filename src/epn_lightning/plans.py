@@ -1,7 +1,8 @@
 """Ego plans at evaluation: what the model is told the ego will do (`epn-eval plan=...`).
 
 recorded: the ego's ground-truth future (the paper's plan). constant_velocity: the ego's last
-history displacement extrapolated (models/baselines.py ConstantVelocity on batch.ego_hist).
+history displacement extrapolated (extrapolation.py, as the constant-velocity baseline, on
+batch.ego_hist).
 brake: from the ego's current speed, BRAKE_DECEL_MPS2 to standstill, along its recorded path
 (the polyline from its position at t through the recorded plan; where the path is shorter than
 the braking distance, the plan stops at its end). Positions in metres, as the batch.
@@ -14,7 +15,7 @@ import torch
 from torch import Tensor
 
 from epn_lightning.data.batch import TrajectoryBatch
-from epn_lightning.models.baselines import ConstantVelocity
+from epn_lightning.extrapolation import constant_velocity
 
 PLANS: Final[tuple[str, ...]] = ("recorded", "constant_velocity", "brake")
 BRAKE_DECEL_MPS2: Final[float] = 3.0
@@ -28,7 +29,7 @@ def check_plan(plan: str) -> str:
 
 def constant_velocity_plan(ego_hist: Tensor, future_steps: int) -> Tensor:
     """ego_hist (B, Th, 2) -> (B, Tf, 2): x_t + tau (x_t - x_{t-1}), tau = 1..Tf."""
-    return ConstantVelocity(future_steps)(ego_hist)[:, 0]
+    return constant_velocity(ego_hist, future_steps)
 
 
 def braking_distance(speed: Tensor, future_steps: int, rate_hz: float, decel: float) -> Tensor:

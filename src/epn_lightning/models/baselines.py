@@ -9,6 +9,7 @@ from torch import Tensor, nn
 
 from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.data.relations import FOLLOWER
+from epn_lightning.extrapolation import constant_velocity
 
 
 class ConstantVelocity(nn.Module):
@@ -22,10 +23,7 @@ class ConstantVelocity(nn.Module):
         self.future_steps = future_steps
 
     def forward(self, hist: Tensor) -> Tensor:
-        step = hist[:, -1] - hist[:, -2]  # (B, 2) displacement per sample interval
-        tau = torch.arange(1, self.future_steps + 1, device=hist.device, dtype=hist.dtype)  # (T_f,)
-        pred = hist[:, -1:, :] + tau.view(1, -1, 1) * step.unsqueeze(1)  # (B, T_f, 2)
-        return pred.unsqueeze(1)  # (B, 1, T_f, 2)
+        return constant_velocity(hist, self.future_steps).unsqueeze(1)  # (B, 1, T_f, 2)
 
 
 @dataclass(frozen=True)
