@@ -21,6 +21,15 @@ from tests.reference_models import (
 ATOL = 1e-5
 
 
+def shuffled_ids(batch):
+    """The batch with its target ids permuted, so that sorted ids are not the batch order (as
+    in real batches); a row-ordering slip in the shared-row encoding then shows."""
+    batch.target_id = batch.target_id[
+        torch.randperm(batch.batch_size, generator=torch.Generator().manual_seed(9))
+    ]
+    return batch
+
+
 def _grads(module: torch.nn.Module) -> dict[str, torch.Tensor]:
     return {name: p.grad.clone() for name, p in module.named_parameters() if p.grad is not None}
 
@@ -96,11 +105,24 @@ def test_distinct_target_rows_refuses_a_key_shared_by_different_histories() -> N
         distinct_target_rows(batch)
 
 
+@pytest.mark.parametrize("repeat", [True, False])
+def test_encoder_on_distinct_rows_in_any_id_order_equals_reference(repeat: bool) -> None:
+    torch.manual_seed(4)
+    encoder = FeatureFusionEncoder(25, 5)
+    batch = shuffled_ids(synthetic_batch(6, 15, seed=1))
+    if repeat:
+        batch = repeat_samples(batch, torch.tensor([3, 1, 4, 1, 5]))
+    with torch.no_grad():
+        torch.testing.assert_close(encoder(batch), encoder_reference(encoder, batch), atol=ATOL, rtol=1e-5)
+
+
 @pytest.mark.parametrize("use_plan", [True, False])
 def test_encoder_with_shared_rows_equals_per_sample_reference(use_plan: bool) -> None:
     torch.manual_seed(4)
     encoder = FeatureFusionEncoder(25, 5, use_plan=use_plan)
-    batch = repeat_samples(synthetic_batch(6, 15, seed=1), torch.tensor([0, 1, 1, 2, 3, 3, 3, 4, 5, 0]))
+    batch = repeat_samples(
+        shuffled_ids(synthetic_batch(6, 15, seed=1)), torch.tensor([0, 1, 1, 2, 3, 3, 3, 4, 5, 0])
+    )
     fast = encoder(batch)
     fast.sum().backward()
     fast_grads = _grads(encoder)
@@ -127,7 +149,9 @@ def _reference_forward(model: TrajectoryModule, batch, seed: int) -> tuple[torch
 def test_module_inference_equals_reference(variant: str) -> None:
     torch.manual_seed(5)
     model = TrajectoryModule(variant).eval()
-    batch = repeat_samples(synthetic_batch(8, 15, seed=2), torch.tensor([0, 1, 2, 3, 4, 5, 6, 7, 0, 3]))
+    batch = repeat_samples(
+        shuffled_ids(synthetic_batch(8, 15, seed=2)), torch.tensor([0, 1, 2, 3, 4, 5, 6, 7, 0, 3])
+    )
     with torch.no_grad():
         torch.manual_seed(11)
         pred, probs = model(batch)
@@ -145,7 +169,9 @@ def test_training_loss_gradients_equal_reference(variant: str) -> None:
     the same gradient for every parameter."""
     torch.manual_seed(6)
     model = TrajectoryModule(variant).train()
-    batch = repeat_samples(synthetic_batch(8, 15, seed=3), torch.tensor([0, 1, 2, 2, 3, 4, 5, 6, 7, 7]))
+    batch = repeat_samples(
+        shuffled_ids(synthetic_batch(8, 15, seed=3)), torch.tensor([0, 1, 2, 2, 3, 4, 5, 6, 7, 7])
+    )
     torch.manual_seed(12)
     loss, _ = model.compute_loss(batch)
     loss.backward()
@@ -198,3 +224,20 @@ def test_state_dict_keys_are_unchanged() -> None:
         "encoder.history.position.lstm.weight_ih_l0",
     ):
         assert expected in keys
+
+
+def test_inference_on_a_bundled_sample_batch_equals_reference(shared_cache_dir) -> None:
+    """A real batch (the bundled highD-format sample's shuffled train loader: real neighbour
+    counts, target ids in no particular order) through the fast paths and the references."""
+    from epn_lightning.data.datamodule import HighDDataModule
+
+    dm = HighDDataModule(cache_dir=str(shared_cache_dir), batch_size=64, shuffle_seed=42)
+    dm.setup()
+    batch = next(iter(dm.train_dataloader()))
+    torch.manual_seed(42)
+    model = TrajectoryModule("epn").eval()
+    with torch.no_grad():
+        torch.manual_seed(8)
+        pred, _ = model(batch)
+        ref_pred, _ = _reference_forward(model, batch, seed=8)
+    torch.testing.assert_close(pred, ref_pred * model.net_config.position_scale_m, atol=1e-4, rtol=1e-5)

@@ -34,16 +34,18 @@ class TargetContext:
 
 def distinct_target_rows(batch: TrajectoryBatch) -> tuple[Tensor, Tensor]:
     """(first (U,), row (B,)): the first sample of each distinct (recording, target, frame) and
-    the distinct row of every sample. A target row's history and neighbours are the same in all
+    the distinct row of every sample (both the identity when no two samples share a row). A target row's history and neighbours are the same in all
     its samples (only the ego and its plan differ); a batch where they are not is refused."""
     key = torch.stack([batch.recording, batch.target_id, batch.frame], dim=1)  # (B, 3)
     _, row = torch.unique(key, dim=0, return_inverse=True)  # row (B,)
     b = batch.batch_size
     count = int(row.max()) + 1 if b else 0
     order = torch.arange(b, device=row.device)
+    if count == b:  # all distinct: every sample is its own row, in batch order
+        return order, order
     first = torch.full((count,), b, dtype=torch.int64, device=row.device)
     first = first.scatter_reduce(0, row, order, reduce="amin")  # (U,)
-    if count < b and not torch.equal(batch.hist, batch.hist[first[row]]):
+    if not torch.equal(batch.hist, batch.hist[first[row]]):
         raise ValueError("samples with the same (recording, target_id, frame) have different histories")
     return first, row
 
