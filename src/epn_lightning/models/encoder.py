@@ -34,8 +34,10 @@ class TargetContext:
 
 def distinct_target_rows(batch: TrajectoryBatch) -> tuple[Tensor, Tensor]:
     """(first (U,), row (B,)): the first sample of each distinct (recording, target, frame) and
-    the distinct row of every sample (both the identity when no two samples share a row). A target row's history and neighbours are the same in all
-    its samples (only the ego and its plan differ); a batch where they are not is refused."""
+    the distinct row of every sample (both the identity when no two samples share a row).
+
+    A target row's history and neighbours are the same in all its samples (only the ego and
+    its plan differ); a batch where they are not is refused."""
     key = torch.stack([batch.recording, batch.target_id, batch.frame], dim=1)  # (B, 3)
     _, row = torch.unique(key, dim=0, return_inverse=True)  # row (B,)
     b = batch.batch_size
