@@ -62,7 +62,9 @@ def sweep(tmp_path_factory: pytest.TempPathFactory, shared_cache_dir: Path) -> P
 
 
 def test_sweep_runs_every_variant_with_its_own_wandb_run(sweep: Path) -> None:
-    jobs = sorted(p for p in sweep.iterdir() if (p / ".hydra").is_dir())
+    jobs = sorted(
+        (p for p in sweep.iterdir() if (p / ".hydra").is_dir()), key=lambda p: int(p.name.split("_")[0])
+    )
     assert [job.name.split("_", 1)[1] for job in jobs] == list(VARIANTS)
     run_ids = set()
     for job in jobs:
