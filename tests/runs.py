@@ -59,7 +59,10 @@ def assert_same_metrics(a: dict, b: dict, rel: float = 1e-5) -> None:
 
 
 def test_resume_without_checkpoint_is_a_clear_error(tmp_path: Path, shared_cache_dir: Path) -> None:
-    with pytest.raises(AssertionError, match="ckpt_path=last: no .*last.ckpt"):
+    with pytest.raises(
+        AssertionError,
+        match=r"last.ckpt: expected the last.ckpt of a run \(ckpt_path=last\), found no such file",
+    ):
         run_train(tmp_path / "none", shared_cache_dir, *FAST, "logger=csv", "ckpt_path=last")
     assert "ckpt_path=last" in (tmp_path / "none" / "error.txt").read_text()
 

@@ -17,6 +17,7 @@ from epn_lightning.data.cache import (
 from epn_lightning.data.config import GridConfig, PreprocessConfig
 from epn_lightning.data.datamodule import InMemoryDataModule, NGSIMDataModule
 from epn_lightning.data.errors import DataFormatError
+from tests.test_bad_input import ngsim_line
 
 
 def raw_file(tmp_path: Path, name: str = "a.txt", text: str = "1 2 3\n") -> Path:
@@ -114,8 +115,8 @@ def test_failing_build_leaves_no_cache(tmp_path: Path, monkeypatch: pytest.Monke
 def test_bad_raw_input_raises_before_writing(tmp_path: Path) -> None:
     raw = tmp_path / "raw"
     raw.mkdir()
-    (raw / "trajectories.txt").write_text("1 2 3\n")  # 3 columns instead of 18
+    (raw / "trajectories.txt").write_text(ngsim_line(1, 1) + "\n1 2 3\n")  # line 2: 3 columns instead of 18
     dm = NGSIMDataModule(root=str(raw), cache_dir=str(tmp_path / "cache"))
-    with pytest.raises(DataFormatError, match="trajectories.txt"):
+    with pytest.raises(DataFormatError, match="trajectories.txt, line 2"):
         dm.prepare_data()
     assert not (tmp_path / "cache").exists() or list((tmp_path / "cache").iterdir()) == []

@@ -23,6 +23,7 @@ from epn_lightning.data.datamodule import (
     bundled_root,
 )
 from epn_lightning.data.maneuvers import MANEUVER_NAMES
+from epn_lightning.errors import ConfigValueError
 from epn_lightning.prepare import CONFIG_DIR, prepare
 
 TH, TF = 15, 25
@@ -141,12 +142,19 @@ def test_data_configs_compose_with_every_setting(dataset: str, tmp_path: Path) -
 
 
 def test_bad_settings_fail_at_construction(tmp_path: Path) -> None:
-    with pytest.raises(ValueError, match="unknown preprocessing settings"):
+    with pytest.raises(ConfigValueError, match="data.preprocess.histroy_steps: expected a known"):
         InMemoryDataModule([], cache_dir=str(tmp_path), preprocess={"histroy_steps": 3})
-    with pytest.raises(ValueError, match="kinematics must be 'raw' or 'smoothed'"):
+    with pytest.raises(
+        ConfigValueError,
+        match="config data.preprocess.kinematics: expected 'raw' or 'smoothed', found 'fancy'",
+    ):
         InMemoryDataModule([], cache_dir=str(tmp_path), preprocess={"kinematics": "fancy"})
-    with pytest.raises(ValueError, match="reads 'highd', config names 'ngsim'"):
+    with pytest.raises(ConfigValueError, match="data.name: expected 'highd'.*found 'ngsim'"):
         HighDDataModule(cache_dir=str(tmp_path), name="ngsim")
+    with pytest.raises(ConfigValueError) as err:
+        InMemoryDataModule([], cache_dir=str(tmp_path), preprocess={"history_steps": 0, "grid": {"rows": 0}})
+    assert err.value.key == "data.preprocess.history_steps"
+    assert err.value.hint is not None and "data.preprocess.grid.rows" in err.value.hint
 
 
 def has_bundled(dataset: str) -> bool:

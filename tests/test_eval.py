@@ -8,7 +8,14 @@ from pathlib import Path
 import pytest
 import torch
 
-from epn_lightning.checkpoints import CheckpointMismatchError, check_compatible, read_hyperparameters
+from epn_lightning.checkpoints import (
+    CheckpointMismatchError,
+    check_compatible,
+    compare_data,
+    data_identity,
+    read_checkpoint,
+    read_hyperparameters,
+)
 from epn_lightning.report.figures import PREDICTIONS_SIZE_PX, RMSE_SIZE_PX
 from tests.runs import FAST, png_size, run_train
 
@@ -63,8 +70,8 @@ def test_eval_rejects_other_data_shape(
     )
     assert result.returncode != 0
     assert (
-        "does not match the requested configuration: future_steps: checkpoint 25, data config 20"
-        in result.stderr
+        "expected a checkpoint of the requested configuration, "
+        "found future_steps: checkpoint 25, data config 20" in result.stderr
     )
 
 
@@ -86,7 +93,10 @@ def test_foreign_checkpoint_is_refused(tmp_path: Path) -> None:
     with pytest.raises(CheckpointMismatchError, match="no epn-lightning hyperparameters"):
         read_hyperparameters(path)
     (tmp_path / "garbage.ckpt").write_bytes(b"not a checkpoint")
-    with pytest.raises(CheckpointMismatchError, match="not a loadable epn-lightning checkpoint"):
+    with pytest.raises(
+        CheckpointMismatchError,
+        match="garbage.ckpt: expected a loadable epn-lightning checkpoint, found UnpicklingError",
+    ):
         read_hyperparameters(tmp_path / "garbage.ckpt")
 
 
@@ -115,7 +125,10 @@ def test_eval_sampling_of_a_manoeuvre_model_is_refused(
     tmp_path: Path, shared_cache_dir: Path, trained_checkpoint: Path
 ) -> None:
     result = run_eval(tmp_path / "bad", shared_cache_dir, f"ckpt_path={trained_checkpoint}", "sampling.k=3")
-    assert result.returncode != 0
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert (
+        "epn-eval: error: config sampling: expected sampling settings 'pcs_lstm_vam' accepts" in result.stderr
+    )
     assert "k: only the CVAE (EPN) variants sample endpoints, not 'pcs_lstm_vam'" in result.stderr
     assert not (tmp_path / "bad" / "metrics.json").exists()
 
@@ -135,3 +148,90 @@ def test_eval_of_the_tested_checkpoint_repeats_the_training_test_pass(
     trained = json.loads((train_dir / "metrics.json").read_text())
     assert json.loads((out / "metrics.json").read_text()) == trained
     assert trained["endpoint_spread"] > 0
+
+
+def test_checkpoint_records_its_data(trained_checkpoint: Path) -> None:
+    identity = data_identity(read_checkpoint(trained_checkpoint))
+    assert identity is not None
+    assert identity["dataset"] == "highd" and identity["root"].endswith("sample_data/highd")
+    assert identity["preprocess"]["history_steps"] == 15 and identity["preprocess"]["grid"]["rows"] == 25
+    assert identity["split"] == {"split": [0.7, 0.1, 0.2], "split_seed": 0}
+    assert identity["cache_key"].startswith("highd-")
+
+
+def test_compare_data_refuses_sample_settings_and_notes_the_rest() -> None:
+    trained = {
+        "dataset": "ngsim",
+        "root": "/data/ngsim",
+        "preprocess": {"history_steps": 15, "grid": {"rows": 25, "cell_length_ft": 8.0}, "max_targets": 8},
+        "split": {"split": [0.7, 0.1, 0.2], "split_seed": 0},
+    }
+    same = compare_data(trained, trained)
+    assert same == ([], [])
+    other = {
+        "dataset": "highd",
+        "root": "/data/highd",
+        "preprocess": {"history_steps": 10, "grid": {"rows": 25, "cell_length_ft": 15.0}, "max_targets": 4},
+        "split": {"split": [0.7, 0.1, 0.2], "split_seed": 3},
+    }
+    refusals, notes = compare_data(trained, other)
+    assert refusals == [
+        "data.preprocess.grid.cell_length_ft: trained with 8.0, data config 15.0",
+        "data.preprocess.history_steps: trained with 15, data config 10",
+    ]
+    assert notes == [
+        "dataset: trained on 'ngsim', evaluating on 'highd'",
+        "root: trained on '/data/ngsim', evaluating on '/data/highd'",
+        "data.preprocess.max_targets: trained with 8, data config 4",
+        "data.preprocess.split_seed: trained with 0, data config 3",
+    ]
+
+
+def test_eval_refuses_other_preprocessing_and_states_other_split(
+    tmp_path: Path, shared_cache_dir: Path, trained_checkpoint: Path
+) -> None:
+    refused = run_eval(
+        tmp_path / "smoothed",
+        shared_cache_dir,
+        f"ckpt_path={trained_checkpoint}",
+        "data.preprocess.kinematics=smoothed",
+    )
+    assert refused.returncode == 2 and "Traceback" not in refused.stderr
+    assert (
+        f"epn-eval: error: {trained_checkpoint}: expected a checkpoint trained with the data config's sample "
+        "settings, found data.preprocess.kinematics: trained with 'raw', data config 'smoothed'"
+        in refused.stderr
+    )
+    out = tmp_path / "resplit"
+    result = run_eval(
+        out, shared_cache_dir, f"ckpt_path={trained_checkpoint}", "data.preprocess.split_seed=3"
+    )
+    assert result.returncode == 0, result.stderr[-4000:]
+    assert (
+        "epn-eval: warning: evaluating on other data than trained on: "
+        "data.preprocess.split_seed: trained with 0, data config 3" in result.stderr
+    )
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["trained_on"]["split"]["split_seed"] == 0
+    assert metrics["evaluated_on"]["split"]["split_seed"] == 3
+    assert metrics["trained_on"]["cache_key"] != metrics["evaluated_on"]["cache_key"]
+
+
+def test_eval_ckpt_path_last_in_a_run_directory(
+    tmp_path: Path, shared_cache_dir: Path, trained_checkpoint: Path
+) -> None:
+    run_dir = trained_checkpoint.parent.parent
+    command = [
+        sys.executable,
+        "-m",
+        "epn_lightning.evaluate",
+        f"hydra.run.dir={tmp_path / 'eval'}",
+        f"paths.cache_dir={shared_cache_dir}",
+        "data.limit_samples=300",
+        "trainer.limit_test_batches=1",
+        "ckpt_path=last",
+    ]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=600, cwd=run_dir)
+    assert result.returncode == 0, result.stderr[-4000:]
+    metrics = json.loads((tmp_path / "eval" / "metrics.json").read_text())
+    assert metrics["model"] == "pcs_lstm_vam" and metrics["trained_on"] == metrics["evaluated_on"]

@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from epn_lightning.data.errors import UnitsWarning
+from epn_lightning.data.errors import DataFormatError, SkippedFileWarning, UnitsWarning
 from epn_lightning.data.highd import highd_raw_files, read_highd, read_highd_recording
 from epn_lightning.data.ngsim import ngsim_raw_files, read_ngsim, read_ngsim_file
 from epn_lightning.data.schema import TRACK_COLUMNS
@@ -197,11 +197,37 @@ def test_ngsim_file_listing_and_directory_read(tmp_path: Path) -> None:
     write(tmp_path / "b.txt", ngsim_text([ngsim_row(1, 1)]))
     write(tmp_path / "sub" / "a.txt.gz", ngsim_text([ngsim_row(2, 1)]), gz=True)
     write(tmp_path / "notes.pdf", "x")
-    files = ngsim_raw_files(tmp_path)
+    with pytest.warns(SkippedFileWarning, match="notes.pdf: skipped"):
+        files = ngsim_raw_files(tmp_path)
     assert [p.relative_to(tmp_path).as_posix() for p in files] == ["b.txt", "sub/a.txt.gz"]
     assert ngsim_raw_files(tmp_path / "b.txt") == [tmp_path / "b.txt"]
-    recs = read_ngsim(tmp_path)
+    with pytest.warns(SkippedFileWarning):
+        recs = read_ngsim(tmp_path)
     assert sorted(r.name for r in recs) == ["a", "b"]
+
+
+def test_ngsim_directory_with_readme_and_provenance(tmp_path: Path) -> None:
+    write(tmp_path / "trajectories-0750am-0805am.txt", ngsim_text([ngsim_row(1, 1), ngsim_row(1, 2)]))
+    write(tmp_path / "README.txt", "US-101 trajectories\nsee the data dictionary\n")
+    write(tmp_path / "PROVENANCE.txt", "downloaded from data.transportation.gov 2024-03-01\n")
+    with pytest.warns(SkippedFileWarning) as caught:
+        recs = read_ngsim(tmp_path)
+    assert [r.name for r in recs] == ["trajectories-0750am-0805am"]
+    messages = sorted(str(w.message) for w in caught)
+    assert len(messages) == 2
+    assert messages[0].startswith(f"{tmp_path / 'PROVENANCE.txt'}: skipped, not an NGSIM trajectory file")
+    assert (
+        messages[1].startswith(f"{tmp_path / 'README.txt'}: skipped")
+        and "'US-101 trajectories'" in messages[1]
+    )
+
+
+def test_ngsim_directory_without_trajectories_names_what_it_holds(tmp_path: Path) -> None:
+    write(tmp_path / "README.txt", "nothing here yet\n")
+    with pytest.warns(SkippedFileWarning), pytest.raises(DataFormatError) as err:
+        read_ngsim(tmp_path)
+    assert str(err.value).startswith(f"{tmp_path}: expected NGSIM trajectory files")
+    assert "README.txt (first line 'nothing here yet')" in str(err.value)
 
 
 # ----------------------------------------------------------------------------------- highD
@@ -306,3 +332,23 @@ def test_highd_gz_and_file_listing(tmp_path: Path) -> None:
     for a, b in zip(read_highd(tmp_path / "plain"), read_highd(tmp_path / "gz"), strict=True):
         assert a.name == b.name
         pd.testing.assert_frame_equal(a.tracks, b.tracks)
+
+
+def test_highd_directory_skips_readme_and_incomplete_recordings(tmp_path: Path) -> None:
+    write_highd(tmp_path, HIGHD_TRACKS, HIGHD_META)
+    write(tmp_path / "Readme.txt", "highD release notes\n")
+    write(tmp_path / "02_tracks.csv", TRACKS_HEADER + "\n")
+    with pytest.warns(SkippedFileWarning) as caught:
+        recs = read_highd(tmp_path)
+    assert [r.name for r in recs] == ["01_upper", "01_lower"]
+    messages = sorted(str(w.message) for w in caught)
+    assert messages == [
+        f"{tmp_path / '02_tracks.csv'}: skipped, recording 02 lacks its companion 02_tracksMeta.csv"
+        " (or .csv.gz)",
+        f"{tmp_path / 'Readme.txt'}: skipped, not named XX_tracks.csv, XX_tracksMeta.csv"
+        " or XX_recordingMeta.csv",
+    ]
+    (tmp_path / "01_tracksMeta.csv").unlink()
+    with pytest.warns(SkippedFileWarning), pytest.raises(DataFormatError) as err:
+        read_highd(tmp_path)
+    assert "01_tracks.csv (recording 01 lacks its companion 01_tracksMeta.csv" in str(err.value)

@@ -321,10 +321,12 @@ def test_epn_report_malformed_metrics_is_a_failed_row(
 
 def test_epn_report_without_jobs_fails_clearly(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     (tmp_path / "notes").mkdir()
-    assert main([str(tmp_path)]) == 2
-    assert "no job directories" in capsys.readouterr().err
-    assert main([str(tmp_path / "absent")]) == 2
-    assert "is not a directory" in capsys.readouterr().err
+    for sweep, reason in ((tmp_path, "found no job directories"), (tmp_path / "absent", "not a directory")):
+        with pytest.raises(SystemExit) as exit_info:
+            main([str(sweep)])
+        assert exit_info.value.code == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"epn-report: error: {sweep}: expected ") and reason in err
     assert not (tmp_path / "table4.md").exists()
 
 

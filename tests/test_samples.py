@@ -5,6 +5,7 @@ from scipy.signal import savgol_filter
 from epn_lightning.benchmarks.synthetic import scene_recording, synthetic_recording
 from epn_lightning.data.config import PreprocessConfig
 from epn_lightning.data.dataset import TrajectoryDataset
+from epn_lightning.data.errors import DataFormatError
 from epn_lightning.data.kinematics import downsample_step, savgol_segments, smoothed_kinematics
 from epn_lightning.data.samples import build_arrays, pairs_within
 from epn_lightning.data.split import SPLIT_NAMES, vehicle_split
@@ -23,8 +24,10 @@ def sample_table(arrays: dict[str, np.ndarray]) -> set[tuple[int, int, int]]:
 def test_downsample_step() -> None:
     assert downsample_step(10.0, 5.0) == 2
     assert downsample_step(25.0, 5.0) == 5
-    with pytest.raises(ValueError, match="integer multiple"):
-        downsample_step(12.0, 5.0)
+    with pytest.raises(
+        DataFormatError, match="rec.txt: expected a frame rate .* integer multiple .* 5, found '12 Hz'"
+    ):
+        downsample_step(12.0, 5.0, "rec.txt")
 
 
 def test_savgol_segments_equal_scipy_per_run() -> None:

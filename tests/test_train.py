@@ -67,7 +67,7 @@ def test_a_fresh_run_in_a_reused_directory_replaces_the_earlier_records(
     """A failed attempt, then two fresh runs in one hydra.run.dir: the first success clears the
     failure (epn-report sees a finished job), and metrics.csv holds the last run's test pass only."""
     run_dir = tmp_path / "reused"
-    with pytest.raises(AssertionError, match="ckpt_path=last: no "):
+    with pytest.raises(AssertionError, match=r"expected the last.ckpt of a run \(ckpt_path=last\)"):
         run_train(run_dir, shared_cache_dir, *FAST, "logger=csv", "model=epn_r", "ckpt_path=last")
     assert failure_reason(run_dir) is not None
     fresh = [*FAST, "logger=csv", "model=constant_velocity"]

@@ -4,7 +4,10 @@ import argparse
 import json
 from pathlib import Path
 
+from epn_lightning.errors import reports_user_errors
 
+
+@reports_user_errors("epn-bench")
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="epn-bench", description=__doc__)
     parser.add_argument("what", choices=["prepare", "train", "infer", "all"], nargs="?", default="all")

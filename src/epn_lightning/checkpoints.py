@@ -1,31 +1,121 @@
-"""Safe checkpoint loading with clear errors for checkpoints of another model or dataset."""
+"""Checkpoints: finding them (`ckpt_path=last`), safe loading (`weights_only=True`), and clear
+errors for checkpoints that are unreadable or belong to another model or other data."""
 
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from epn_lightning.models.module import SHAPE_HPARAMS, TrajectoryModule
+from epn_lightning.data.datamodule import DATA_IDENTITY_KEY
+from epn_lightning.errors import InputFileError, UserError
+from epn_lightning.models.module import SHAPE_HPARAMS
+
+SAMPLE_SETTINGS: tuple[str, ...] = (
+    "history_steps",
+    "future_steps",
+    "sample_rate_hz",
+    "grid",
+    "kinematics",
+    "savgol_window",
+    "savgol_order",
+)
+"""Preprocessing settings that change what a model's inputs mean: evaluation refuses a
+checkpoint trained with other values (the other settings only choose which samples exist)."""
 
 
-class CheckpointMismatchError(ValueError):
-    """A checkpoint that does not fit the requested model or data configuration."""
+class CheckpointMismatchError(UserError, ValueError):
+    """A checkpoint that cannot be read or does not fit the requested model or data."""
+
+
+def resolve_checkpoint(ckpt_path: str, run_dirs: list[Path]) -> Path:
+    """`last`: the first `<dir>/checkpoints/last.ckpt` of `run_dirs`; anything else a path.
+    Raises InputFileError when no such file exists."""
+    if ckpt_path == "last":
+        candidates = [Path(d) / "checkpoints" / "last.ckpt" for d in run_dirs]
+        for candidate in candidates:
+            if candidate.is_file():
+                return candidate
+        raise InputFileError(
+            candidates[0],
+            "the last.ckpt of a run (ckpt_path=last)",
+            found="no such file"
+            + (f" (nor {', '.join(map(str, candidates[1:]))})" if candidates[1:] else ""),
+            hint="start inside the run's directory (epn-train: hydra.run.dir=<that run dir>) "
+            "or pass ckpt_path=<path to a .ckpt>",
+        )
+    path = Path(ckpt_path)
+    if not path.is_file():
+        raise InputFileError(path, "a checkpoint file (ckpt_path)", found="no such file")
+    return path
+
+
+def read_checkpoint(path: Path) -> dict[str, Any]:
+    """The whole checkpoint, loaded with `weights_only=True` (no pickled code runs)."""
+    if not path.is_file():
+        raise InputFileError(path, "a checkpoint file", found="no such file")
+    try:
+        checkpoint = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:
+        raise CheckpointMismatchError(
+            path,
+            "a loadable epn-lightning checkpoint",
+            found=f"{type(error).__name__}: {error}".splitlines()[0][:200],
+            hint="a truncated file (a run killed while writing, a partial copy) cannot be loaded",
+        ) from error
+    if not isinstance(checkpoint, dict):
+        raise CheckpointMismatchError(path, "a checkpoint dictionary", found=type(checkpoint).__name__)
+    return checkpoint
+
+
+def hyperparameters(path: Path, checkpoint: dict[str, Any]) -> dict[str, Any]:
+    hparams = checkpoint.get("hyper_parameters")
+    if not isinstance(hparams, dict) or "variant" not in hparams:
+        raise CheckpointMismatchError(
+            path,
+            "epn-lightning hyperparameters (variant, data shape)",
+            found="no epn-lightning hyperparameters",
+        )
+    return hparams
 
 
 def read_hyperparameters(path: Path) -> dict[str, Any]:
     """The hyperparameters stored in a checkpoint, loaded with `weights_only=True`."""
-    if not path.is_file():
-        raise FileNotFoundError(f"checkpoint {path} does not exist")
-    try:
-        checkpoint = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as error:
-        raise CheckpointMismatchError(f"{path}: not a loadable epn-lightning checkpoint ({error})") from error
-    hparams = checkpoint.get("hyper_parameters") if isinstance(checkpoint, dict) else None
-    if not isinstance(hparams, dict) or "variant" not in hparams:
-        raise CheckpointMismatchError(
-            f"{path}: no epn-lightning hyperparameters (variant, data shape) in this checkpoint"
-        )
-    return hparams
+    return hyperparameters(path, read_checkpoint(path))
+
+
+def data_identity(checkpoint: dict[str, Any]) -> dict[str, Any] | None:
+    """What the checkpoint's model was trained on (`TrajectoryDataModule.data_identity`), or
+    None for checkpoints written before it was recorded."""
+    for value in checkpoint.values():
+        if isinstance(value, dict) and isinstance(value.get(DATA_IDENTITY_KEY), dict):
+            return value[DATA_IDENTITY_KEY]
+    return None
+
+
+def _flat(settings: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in settings.items():
+        if isinstance(value, dict):
+            out.update(_flat(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def compare_data(trained: dict[str, Any], evaluated: dict[str, Any]) -> tuple[list[str], list[str]]:
+    """(refusals, notes) between two data identities: a refusal for each SAMPLE_SETTINGS value
+    that differs; a note for another dataset, root, split or other preprocessing setting."""
+    refusals, notes = [], []
+    for key in ("dataset", "root"):
+        if trained.get(key) != evaluated.get(key):
+            notes.append(f"{key}: trained on {trained.get(key)!r}, evaluating on {evaluated.get(key)!r}")
+    old = _flat({**trained.get("preprocess", {}), **trained.get("split", {})})
+    new = _flat({**evaluated.get("preprocess", {}), **evaluated.get("split", {})})
+    for key in sorted(set(old) | set(new)):
+        if old.get(key) != new.get(key):
+            line = f"data.preprocess.{key}: trained with {old.get(key)!r}, data config {new.get(key)!r}"
+            (refusals if key.split(".")[0] in SAMPLE_SETTINGS else notes).append(line)
+    return refusals, notes
 
 
 def check_compatible(
@@ -41,12 +131,5 @@ def check_compatible(
         problems.insert(0, f"variant: checkpoint {hparams['variant']!r}, requested {variant!r}")
     if problems:
         raise CheckpointMismatchError(
-            f"{path} does not match the requested configuration: " + "; ".join(problems)
+            path, "a checkpoint of the requested configuration", found="; ".join(problems)
         )
-
-
-def load_module(path: Path, data_shape: dict[str, Any], variant: str | None = None) -> TrajectoryModule:
-    """Load a TrajectoryModule after checking it fits `data_shape` (and `variant` if given)."""
-    hparams = read_hyperparameters(path)
-    check_compatible(path, hparams, data_shape, variant)
-    return TrajectoryModule.load_from_checkpoint(path, map_location="cpu", weights_only=True)

@@ -1,17 +1,34 @@
-"""`epn-eval ckpt_path=PATH`: evaluate a checkpoint on the test split (Hydra app)."""
+"""`epn-eval ckpt_path=PATH|last`: evaluate a checkpoint on the test split (Hydra app).
+
+`ckpt_path=last` is `checkpoints/last.ckpt` of the directory the command starts in (a run
+directory), else of the Hydra run directory. A checkpoint trained with other sample settings
+(horizons, rate, grid, kinematics) is refused; another dataset, root or split is evaluated, with
+a warning, and `trained_on` / `evaluated_on` in metrics.json say what each was.
+"""
 
 import logging
+import sys
 from pathlib import Path
 
 import hydra
 import lightning.pytorch as pl
-from hydra.utils import instantiate
+from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from epn_lightning.callbacks import BatchSeed
-from epn_lightning.checkpoints import load_module
+from epn_lightning.checkpoints import (
+    CheckpointMismatchError,
+    check_compatible,
+    compare_data,
+    data_identity,
+    hyperparameters,
+    read_checkpoint,
+    resolve_checkpoint,
+)
+from epn_lightning.errors import ConfigValueError, reports_user_errors
 from epn_lightning.evaluation import evaluate_on_test
-from epn_lightning.hydra_app import CONFIG_DIR, build_loggers, finish_wandb
+from epn_lightning.hydra_app import CONFIG_DIR, build_loggers, finish_wandb, instantiate_config
+from epn_lightning.models.module import TrajectoryModule
 
 log = logging.getLogger(__name__)
 
@@ -27,16 +44,52 @@ def data_shape(cfg: DictConfig) -> dict[str, float | int]:
     }
 
 
+def announce(lines: list[str]) -> None:
+    """Warn on stderr and in the log, one line each: the evaluation data differ from training."""
+    for line in lines:
+        print(f"epn-eval: warning: evaluating on other data than trained on: {line}", file=sys.stderr)
+        log.warning("evaluating on other data than trained on: %s", line)
+
+
 @hydra.main(config_path=CONFIG_DIR, config_name="eval", version_base="1.3")
+@reports_user_errors("epn-eval")
 def main(cfg: DictConfig) -> float | None:
     pl.seed_everything(int(cfg.seed), workers=True)
-    model = load_module(Path(cfg.ckpt_path), data_shape(cfg), cfg.get("expect_variant"))
-    model.set_sampling(**cfg.get("sampling", {}))
-    datamodule = instantiate(cfg.data)
-    callbacks = [BatchSeed(int(cfg.seed))]  # the same k latent samples on every evaluation
-    trainer: pl.Trainer = instantiate(cfg.trainer, logger=build_loggers(cfg), callbacks=callbacks)
+    output_dir = Path(cfg.paths.output_dir)
+    path = resolve_checkpoint(str(cfg.ckpt_path), [Path(HydraConfig.get().runtime.cwd), output_dir])
+    checkpoint = read_checkpoint(path)
+    check_compatible(path, hyperparameters(path, checkpoint), data_shape(cfg), cfg.get("expect_variant"))
+    datamodule = instantiate_config(cfg.data, "data")
+    evaluated_on = datamodule.data_identity()
+    trained_on = data_identity(checkpoint)
+    if trained_on is None:
+        announce([f"{path} does not record its training data (written before epn-lightning stored it)"])
+    else:
+        refusals, notes = compare_data(trained_on, evaluated_on)
+        if refusals:
+            raise CheckpointMismatchError(
+                path,
+                "a checkpoint trained with the data config's sample settings",
+                found="; ".join(refusals),
+                hint="set these data.preprocess values as in training (its .hydra/config.yaml)",
+            )
+        announce(notes)
+    model = TrajectoryModule.load_from_checkpoint(path, map_location="cpu", weights_only=True)
     try:
-        payload = evaluate_on_test(trainer, model, datamodule, Path(cfg.paths.output_dir), str(cfg.data.name))
+        model.set_sampling(**cfg.get("sampling", {}))
+    except ValueError as error:
+        raise ConfigValueError(
+            "sampling", f"sampling settings {model.variant!r} accepts", str(error)
+        ) from error
+    callbacks = [BatchSeed(int(cfg.seed))]  # the same k latent samples on every evaluation
+    trainer: pl.Trainer = instantiate_config(
+        cfg.trainer, "trainer", logger=build_loggers(cfg), callbacks=callbacks
+    )
+    provenance = {"trained_on": trained_on, "evaluated_on": evaluated_on}
+    try:
+        payload = evaluate_on_test(
+            trainer, model, datamodule, output_dir, str(cfg.data.name), provenance=provenance
+        )
     finally:
         finish_wandb()
     log.info("%s", payload)

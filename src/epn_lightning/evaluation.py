@@ -85,8 +85,10 @@ def evaluate_on_test(
     out_dir: Path,
     dataset: str,
     ckpt_path: str | None = None,
+    provenance: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Run the test split, write every output file, log figures to wandb; returns metrics.json."""
+    """Run the test split, write every output file, log figures to wandb; returns metrics.json
+    (with `provenance`'s entries, e.g. `trained_on` / `evaluated_on`, added)."""
     results = trainer.test(model, datamodule=datamodule, ckpt_path=ckpt_path)
     values = {key: float(value) for key, value in results[0].items()}
     payload = build_metrics_json(
@@ -97,6 +99,7 @@ def evaluate_on_test(
         model=model.variant,
         dataset=dataset,
     )
+    payload.update(provenance or {})
     if not trainer.is_global_zero:
         return payload
     write_report_files(payload, out_dir, model.label)

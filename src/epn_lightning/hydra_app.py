@@ -5,9 +5,12 @@ from typing import Any
 
 import lightning.pytorch as pl
 from hydra.core.hydra_config import HydraConfig
+from hydra.errors import InstantiationException
 from hydra.types import RunMode
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
+
+from epn_lightning.errors import ConfigValueError, UserError
 
 CONFIG_DIR = str(Path(__file__).resolve().parents[2] / "conf")
 """Absolute path of the repository's conf/ (the package is installed editable)."""
@@ -44,6 +47,22 @@ def build_loggers(cfg: DictConfig, resuming: bool = False) -> list[pl.loggers.Lo
             Path(str(logger_cfg.save_dir)).mkdir(parents=True, exist_ok=True)
         loggers.append(instantiate(logger_cfg, **overrides))
     return loggers
+
+
+def instantiate_config(node: DictConfig, key: str, **kwargs: Any) -> Any:
+    """`instantiate(node)`, with errors of the config values unwrapped from Hydra's
+    InstantiationException: a UserError as itself, a ValueError / TypeError of the constructor
+    as a ConfigValueError naming `key` (e.g. `model`, `data`)."""
+    try:
+        return instantiate(node, **kwargs)
+    except InstantiationException as error:
+        cause = error.__cause__
+        if isinstance(cause, UserError):
+            raise cause from None
+        if isinstance(cause, (ValueError, TypeError)):
+            target = node.get("_target_", "?")
+            raise ConfigValueError(key, f"settings {target} accepts", str(cause)) from error
+        raise
 
 
 def build_callbacks(cfg: DictConfig) -> list[pl.Callback]:

@@ -11,14 +11,14 @@ from pathlib import Path
 from typing import Any
 
 import hydra
-from hydra.utils import instantiate
 from omegaconf import DictConfig
 from tqdm import tqdm
 
 from epn_lightning.data.cache import save_summary
 from epn_lightning.data.datamodule import TrajectoryDataModule
 from epn_lightning.data.schema import Recording
-from epn_lightning.hydra_app import CONFIG_DIR
+from epn_lightning.errors import reports_user_errors
+from epn_lightning.hydra_app import CONFIG_DIR, instantiate_config
 
 __all__ = ["CONFIG_DIR", "main", "prepare"]
 
@@ -37,8 +37,9 @@ def prepare(datamodule: TrajectoryDataModule, show_progress: bool = True) -> dic
 
 
 @hydra.main(config_path=CONFIG_DIR, config_name="prepare", version_base="1.3")
+@reports_user_errors("epn-prepare")
 def main(cfg: DictConfig) -> None:
-    datamodule = instantiate(cfg.data)
+    datamodule = instantiate_config(cfg.data, "data")
     summary = prepare(datamodule)
     print(json.dumps(summary, indent=2))
 

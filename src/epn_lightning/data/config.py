@@ -7,6 +7,7 @@ all of them, so a changed setting never reuses a stale cache.
 from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
+from epn_lightning.errors import ConfigValueError
 from epn_lightning.units import FT_TO_M
 
 
@@ -67,7 +68,12 @@ class PreprocessConfig:
         known = set(cls.__dataclass_fields__)
         unknown = sorted(set(values) - known)
         if unknown:
-            raise ValueError(f"unknown preprocessing settings {unknown}; known: {sorted(known)}")
+            raise ConfigValueError(
+                f"data.preprocess.{unknown[0]}",
+                "a known preprocessing setting",
+                unknown[0],
+                hint=f"known settings: {', '.join(sorted(known))}",
+            )
         return cls(grid=grid, **values)
 
     def to_dict(self) -> dict[str, Any]:

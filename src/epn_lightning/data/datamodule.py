@@ -16,12 +16,19 @@ from torch.utils.data import DataLoader, Sampler
 from epn_lightning.data.cache import cache_key, cache_path, load_arrays, save_arrays, save_summary
 from epn_lightning.data.config import PreprocessConfig
 from epn_lightning.data.dataset import TrajectoryDataset, collate_batch
+from epn_lightning.data.plausibility import total_checks
 from epn_lightning.data.sampler import EpochShuffleSampler, ShardSampler
 from epn_lightning.data.samples import build_arrays, summarize
 from epn_lightning.data.schema import Recording
 from epn_lightning.data.split import SPLIT_NAMES
+from epn_lightning.errors import ConfigValueError
 
 Progress = Callable[[Iterable[Recording]], Iterable[Recording]]
+
+DATA_IDENTITY_KEY = "epn_data_identity"
+"""Key of `TrajectoryDataModule.data_identity()` in the datamodule's checkpoint state."""
+SPLIT_SETTINGS: tuple[str, ...] = ("split", "split_seed")
+"""Preprocessing settings that choose the split, not the samples' content."""
 
 
 def as_preprocess_config(value: dict[str, Any] | DictConfig | PreprocessConfig | None) -> PreprocessConfig:
@@ -36,20 +43,32 @@ def as_preprocess_config(value: dict[str, Any] | DictConfig | PreprocessConfig |
 
 
 def validate_preprocess(cfg: PreprocessConfig) -> PreprocessConfig:
-    """Reject settings that cannot produce samples, before any work starts."""
-    problems = []
+    """Reject settings that cannot produce samples, before any work starts (ConfigValueError
+    naming the first bad key; the others, if any, in its hint)."""
+    problems: list[tuple[str, str, object]] = []  # (key under data.preprocess, expected, found)
     if cfg.kinematics not in ("raw", "smoothed"):
-        problems.append(f"kinematics must be 'raw' or 'smoothed', got {cfg.kinematics!r}")
+        problems.append(("kinematics", "'raw' or 'smoothed'", cfg.kinematics))
     if cfg.grid.kind not in ("metric", "lane"):
-        problems.append(f"grid.kind must be 'metric' or 'lane', got {cfg.grid.kind!r}")
+        problems.append(("grid.kind", "'metric' or 'lane'", cfg.grid.kind))
     if cfg.savgol_window % 2 == 0 or cfg.savgol_window <= cfg.savgol_order:
-        problems.append(f"savgol_window must be odd and > savgol_order, got {cfg.savgol_window}")
-    if cfg.history_steps < 1 or cfg.future_steps < 1:
-        problems.append("history_steps and future_steps must be >= 1")
-    if cfg.grid.rows < 1 or cfg.grid.cols < 1:
-        problems.append("grid.rows and grid.cols must be >= 1")
+        problems.append(
+            ("savgol_window", f"an odd number > savgol_order ({cfg.savgol_order})", cfg.savgol_window)
+        )
+    for key in ("history_steps", "future_steps"):
+        if getattr(cfg, key) < 1:
+            problems.append((key, "an integer >= 1", getattr(cfg, key)))
+    for key in ("rows", "cols"):
+        if getattr(cfg.grid, key) < 1:
+            problems.append((f"grid.{key}", "an integer >= 1", getattr(cfg.grid, key)))
+    if cfg.sample_rate_hz <= 0:
+        problems.append(("sample_rate_hz", "a positive rate (Hz)", cfg.sample_rate_hz))
+    if len(cfg.split) != 3 or min(cfg.split) < 0 or sum(cfg.split) <= 0:
+        problems.append(("split", "three non-negative fractions (train, val, test)", list(cfg.split)))
     if problems:
-        raise ValueError("invalid preprocessing settings: " + "; ".join(problems))
+        key, expected, found = problems[0]
+        others = [f"data.preprocess.{k} (expected {e}, found {f!r})" for k, e, f in problems[1:]]
+        hint = "also wrong: " + "; ".join(others) if others else None
+        raise ConfigValueError(f"data.preprocess.{key}", expected, found, hint=hint)
     return cfg
 
 
@@ -81,7 +100,9 @@ class TrajectoryDataModule(pl.LightningDataModule):
     ) -> None:
         super().__init__()
         if name is not None and name != self.dataset_name:
-            raise ValueError(f"{type(self).__name__} reads {self.dataset_name!r}, config names {name!r}")
+            raise ConfigValueError(
+                "data.name", f"{self.dataset_name!r} (the dataset {type(self).__name__} reads)", name
+            )
         self.root = Path(root) if root is not None else None
         self.cache_dir = Path(cache_dir)
         self.batch_size = int(batch_size)
@@ -94,14 +115,22 @@ class TrajectoryDataModule(pl.LightningDataModule):
         self.datasets: dict[str, TrajectoryDataset] = {}
         self.recording_names: list[str] = []
         self.summary: dict[str, Any] = {}
+        self._cache_file: Path | None = None
+        self._input_files: list[Path] | None = None
 
     def raw_files(self, root: Path) -> list[Path]:
-        """The raw files under `root` that go into the cache key."""
+        """The raw files under `root` that go into the cache key (listed once, see `input_files`)."""
         raise NotImplementedError
 
-    def read_recordings(self, root: Path) -> list[Recording]:
-        """Read and validate every recording under `root` (raises DataFormatError)."""
+    def read_recordings(self, files: list[Path]) -> list[Recording]:
+        """Read and validate every recording of `files` (raises DataFormatError)."""
         raise NotImplementedError
+
+    def input_files(self) -> list[Path]:
+        """`raw_files(data_root)`, listed (and unusable files warned about) once."""
+        if self._input_files is None:
+            self._input_files = self.raw_files(self.data_root)
+        return self._input_files
 
     def default_root(self) -> Path:
         return bundled_root(self.dataset_name)
@@ -115,9 +144,31 @@ class TrajectoryDataModule(pl.LightningDataModule):
         return self.root if self.root is not None else self.default_root()
 
     def cache_file(self) -> Path:
-        files = self.raw_files(self.data_root)
-        key = cache_key(files, self.preprocess, self.dataset_name, self.input_fingerprint())
-        return cache_path(self.cache_dir, self.dataset_name, key)
+        """The cache entry of this data and these settings (the key is computed once)."""
+        if self._cache_file is None:
+            key = cache_key(self.input_files(), self.preprocess, self.dataset_name, self.input_fingerprint())
+            self._cache_file = cache_path(self.cache_dir, self.dataset_name, key)
+        return self._cache_file
+
+    def data_identity(self) -> dict[str, Any]:
+        """What a model trained or evaluated on: dataset, root, preprocessing and split settings,
+        cache entry. Stored in every checkpoint (`state_dict`) and in metrics.json."""
+        settings = self.preprocess.to_dict()
+        split = {key: settings.pop(key) for key in SPLIT_SETTINGS}
+        return {
+            "dataset": self.dataset_name,
+            "root": str(self.data_root),
+            "preprocess": settings,
+            "split": {key: list(v) if isinstance(v, tuple) else v for key, v in split.items()},
+            "cache_key": self.cache_file().stem,
+        }
+
+    def state_dict(self) -> dict[str, Any]:
+        """Checkpoint state: the data identity (plain types, loadable with weights_only=True)."""
+        return {DATA_IDENTITY_KEY: self.data_identity()}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        """Nothing to restore on resume: the data come from the config."""
 
     def build_cache(self, progress: Progress | None = None) -> dict[str, Any]:
         """Build the cache unless present; return the summary (with `cache_hit`, `seconds`)."""
@@ -131,11 +182,12 @@ class TrajectoryDataModule(pl.LightningDataModule):
                 summary = summarize(load_arrays(path))
             summary.update(cache_hit=True, seconds=time.perf_counter() - started, cache_file=str(path))
             return summary
-        recordings = self.read_recordings(self.data_root)
+        recordings = self.read_recordings(self.input_files())
         arrays = build_arrays(recordings, self.preprocess, progress)
         save_arrays(path, arrays)
         summary = {"dataset": self.dataset_name, "root": str(self.data_root), **summarize(arrays)}
         summary["raw_rows"] = int(sum(len(r.tracks) for r in recordings))
+        summary["plausibility"] = total_checks(r.checks for r in recordings)
         summary.update(cache_file=str(path), seconds=time.perf_counter() - started)
         save_summary(summary_path, summary)
         summary["cache_hit"] = False
@@ -221,10 +273,10 @@ class NGSIMDataModule(TrajectoryDataModule):
 
         return ngsim_raw_files(root)
 
-    def read_recordings(self, root: Path) -> list[Recording]:
-        from epn_lightning.data.ngsim import read_ngsim
+    def read_recordings(self, files: list[Path]) -> list[Recording]:
+        from epn_lightning.data.ngsim import read_ngsim_files
 
-        return read_ngsim(root)
+        return read_ngsim_files(files)
 
 
 class HighDDataModule(TrajectoryDataModule):
@@ -237,10 +289,10 @@ class HighDDataModule(TrajectoryDataModule):
 
         return highd_raw_files(root)
 
-    def read_recordings(self, root: Path) -> list[Recording]:
-        from epn_lightning.data.highd import read_highd
+    def read_recordings(self, files: list[Path]) -> list[Recording]:
+        from epn_lightning.data.highd import read_highd_files
 
-        return read_highd(root)
+        return read_highd_files(files, self.preprocess.sample_rate_hz)
 
 
 class InMemoryDataModule(TrajectoryDataModule):
@@ -268,5 +320,5 @@ class InMemoryDataModule(TrajectoryDataModule):
         ]
         return ";".join(parts)
 
-    def read_recordings(self, root: Path) -> list[Recording]:
+    def read_recordings(self, files: list[Path]) -> list[Recording]:
         return self.recordings

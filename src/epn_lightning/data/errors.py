@@ -2,8 +2,10 @@
 
 from pathlib import Path
 
+from epn_lightning.errors import UserError
 
-class DataFormatError(ValueError):
+
+class DataFormatError(UserError, ValueError):
     """A raw file that cannot be read: names the file, row/line, column and what was expected.
 
     `line` is the 1-based line number in the file as a text editor shows it (the header is
@@ -17,22 +19,27 @@ class DataFormatError(ValueError):
         line: int | None = None,
         column: str | int | None = None,
         found: str | None = None,
+        hint: str | None = None,
     ) -> None:
         self.path = Path(path)
         self.line = line
         self.column = column
-        self.expected = expected
-        self.found = found
         where = str(self.path)
         if line is not None:
             where += f", line {line}"
         if column is not None:
             where += f", column {column!s}"
-        message = f"{where}: expected {expected}"
-        if found is not None:
-            message += f", found {found!r}"
-        super().__init__(message)
+        super().__init__(where, expected, found=None if found is None else repr(found), hint=hint)
+        self.found = found
 
 
 class UnitsWarning(UserWarning):
     """Raw values whose magnitude suggests other units than the format prescribes."""
+
+
+class SkippedFileWarning(UserWarning):
+    """A file in the data directory that is not a trajectory file of the chosen format."""
+
+
+class PlausibilityWarning(UserWarning):
+    """Raw values that are readable but suspicious (counted in prepare_summary.json)."""

@@ -19,7 +19,16 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from epn_lightning.data.errors import DataFormatError, UnitsWarning
+from epn_lightning.data.errors import DataFormatError, PlausibilityWarning, SkippedFileWarning, UnitsWarning
+from epn_lightning.data.kinematics import frame_rate_expectation, is_frame_rate_multiple
+from epn_lightning.data.plausibility import (
+    MAX_ACCEL_M_S2,
+    MAX_LATERAL_M,
+    MAX_LONGITUDINAL_M,
+    MAX_SPEED_M_S,
+    count_and_warn,
+    require_within,
+)
 from epn_lightning.data.rawio import (
     TextSource,
     check_frame_order,
@@ -32,6 +41,7 @@ from epn_lightning.data.rawio import (
     require_columns,
 )
 from epn_lightning.data.schema import VEHICLE_CLASSES, Recording, canonical_tracks
+from epn_lightning.errors import InputFileError
 
 TRACKS_COLUMNS: tuple[str, ...] = (
     "frame",
@@ -49,6 +59,19 @@ TRACKS_COLUMNS: tuple[str, ...] = (
 """The tracks columns the reader uses (the others are allowed and ignored)."""
 TRACKS_META_COLUMNS: tuple[str, ...] = ("id", "class", "drivingDirection")
 RECORDING_META_COLUMNS: tuple[str, ...] = ("id", "frameRate", "upperLaneMarkings", "lowerLaneMarkings")
+META_FRAME_COLUMNS: tuple[str, ...] = ("initialFrame", "finalFrame", "numFrames")
+"""Optional tracksMeta columns compared with the tracks (a disagreement warns and is counted)."""
+WRONG_WAY_M_S = 1.0
+"""A row moving faster than this against its drivingDirection counts as wrong-way."""
+BOUNDS: dict[str, float] = {
+    "x": MAX_LONGITUDINAL_M,
+    "y": MAX_LATERAL_M,
+    "xVelocity": MAX_SPEED_M_S,
+    "yVelocity": MAX_SPEED_M_S,
+    "xAcceleration": MAX_ACCEL_M_S2,
+    "yAcceleration": MAX_ACCEL_M_S2,
+}
+"""Physical bounds of the tracks columns (data/plausibility.py): image x runs along the road."""
 CLASS_CODES: dict[str, int] = {**VEHICLE_CLASSES, "bus": VEHICLE_CLASSES["truck"]}
 FEET_LIKE_LENGTH_M = 10.0
 """A median vehicle length above this many metres suggests the file is not in metres."""
@@ -57,11 +80,23 @@ _KINDS = ("tracks", "tracksMeta", "recordingMeta")
 _FILE_RE = re.compile(r"^(\d+)_(tracks|tracksMeta|recordingMeta)\.csv(\.gz)?$")
 
 
-def highd_raw_files(root: Path) -> list[Path]:
-    """All XX_tracks / XX_tracksMeta / XX_recordingMeta CSV(.gz) files under `root`, sorted.
+_TRIPLE = "highD recordings (XX_tracks.csv, XX_tracksMeta.csv, XX_recordingMeta.csv, or .csv.gz)"
 
-    For a single file, its recording's companion files beside it.
-    """
+
+def _groups(files: list[Path]) -> dict[tuple[Path, str], dict[str, Path]]:
+    """(folder, recording prefix) -> {kind: path} of the files named like highD files."""
+    groups: dict[tuple[Path, str], dict[str, Path]] = {}
+    for path in files:
+        if match := _FILE_RE.match(path.name):
+            groups.setdefault((path.parent, match[1]), {})[match[2]] = path
+    return groups
+
+
+def highd_raw_files(root: Path) -> list[Path]:
+    """The files of the complete highD triples under `root`, sorted; for a single file, its
+    recording's companion files beside it. In a directory, any other file (a README, a recording
+    lacking a companion) is skipped with a warning naming it; none usable raises
+    DataFormatError naming what was found."""
     root = Path(root)
     if root.is_file():
         match = _FILE_RE.match(root.name)
@@ -69,21 +104,38 @@ def highd_raw_files(root: Path) -> list[Path]:
             return [root]
         return sorted(p for p in root.parent.iterdir() if (m := _FILE_RE.match(p.name)) and m[1] == match[1])
     if not root.is_dir():
-        raise FileNotFoundError(f"{root}: no such highD file or directory")
-    return sorted(p for p in root.rglob("*") if p.is_file() and _FILE_RE.match(p.name))
-
-
-def read_highd(root: Path) -> list[Recording]:
-    """Both direction-recordings of every highD recording under `root`."""
-    groups: dict[tuple[Path, str], dict[str, Path]] = {}
-    for path in highd_raw_files(root):
+        raise InputFileError(root, "a highD file or directory (data.root)", found="no such file or directory")
+    files = sorted(p for p in root.rglob("*") if p.is_file())
+    groups = _groups(files)
+    complete = {p for g in groups.values() if len(g) == len(_KINDS) for p in g.values()}
+    skipped = []
+    for path in files:
+        if path in complete:
+            continue
         match = _FILE_RE.match(path.name)
-        if match is not None:
-            groups.setdefault((path.parent, match[1]), {})[match[2]] = path
+        if match is None:
+            reason = "not named XX_tracks.csv, XX_tracksMeta.csv or XX_recordingMeta.csv"
+        else:
+            missing = [k for k in _KINDS if k not in groups[(path.parent, match[1])]]
+            reason = f"recording {match[1]} lacks its companion {match[1]}_{missing[0]}.csv (or .csv.gz)"
+        skipped.append(f"{path.relative_to(root)} ({reason})")
+        warnings.warn(f"{path}: skipped, {reason}", SkippedFileWarning, 2)
+    if not complete:
+        raise DataFormatError(root, _TRIPLE, found="; ".join(skipped) if skipped else "an empty directory")
+    return sorted(complete)
+
+
+def read_highd(root: Path, sample_rate_hz: float | None = None) -> list[Recording]:
+    """Both direction-recordings of every highD recording under `root`; with `sample_rate_hz`,
+    every frameRate must be an integer multiple of it."""
+    return read_highd_files(highd_raw_files(root), sample_rate_hz)
+
+
+def read_highd_files(paths: list[Path], sample_rate_hz: float | None = None) -> list[Recording]:
+    """Both direction-recordings of every highD recording among `paths` (complete triples)."""
+    groups = _groups(paths)
     if not groups:
-        raise DataFormatError(
-            root, "highD files named XX_tracks.csv, XX_tracksMeta.csv, XX_recordingMeta.csv"
-        )
+        raise DataFormatError(paths[0] if paths else ".", _TRIPLE, found="no file named so")
     recordings: list[Recording] = []
     seen: dict[str, Path] = {}
     for (folder, prefix), files in sorted(groups.items()):
@@ -99,15 +151,19 @@ def read_highd(root: Path) -> list[Recording]:
                 files["tracks"], f"one recording {prefix} under the root", found=str(seen[prefix])
             )
         seen[prefix] = files["tracks"]
-        recordings += read_highd_recording(files["tracks"], files["tracksMeta"], files["recordingMeta"])
+        recordings += read_highd_recording(
+            files["tracks"], files["tracksMeta"], files["recordingMeta"], sample_rate_hz
+        )
     return recordings
 
 
-def read_highd_recording(tracks: Path, tracks_meta: Path, recording_meta: Path) -> list[Recording]:
+def read_highd_recording(
+    tracks: Path, tracks_meta: Path, recording_meta: Path, sample_rate_hz: float | None = None
+) -> list[Recording]:
     """`<id>_upper` (drivingDirection 1) and `<id>_lower` (drivingDirection 2), in that order."""
     tracks, tracks_meta, recording_meta = Path(tracks), Path(tracks_meta), Path(recording_meta)
-    frame_rate, upper_marks, lower_marks, rec_id = _read_recording_meta(recording_meta)
-    meta = _read_tracks_meta(tracks_meta)
+    frame_rate, upper_marks, lower_marks, rec_id = _read_recording_meta(recording_meta, sample_rate_hz)
+    meta, meta_src = _read_tracks_meta(tracks_meta)
     n_upper, n_lower = upper_marks.size - 1, lower_marks.size - 1
     lanes = {1: (2, n_upper + 1), 2: (n_upper + 3, n_upper + n_lower + 2)}  # laneId ranges per direction
 
@@ -121,6 +177,8 @@ def read_highd_recording(tracks: Path, tracks_meta: Path, recording_meta: Path) 
     require(
         src, values, values["height"].to_numpy() > 0, "height", "a positive vehicle width (m; highD height)"
     )
+    for column, limit in BOUNDS.items():
+        require_within(src, values, column, limit, "m, m/s or m/s^2")
     slot = pd.Index(meta["id"]).get_indexer(values["id"])  # (R,) row of each vehicle in tracksMeta
     require(src, values, slot >= 0, "id", f"a vehicle id listed in {tracks_meta.name}")
     values = drop_identical_duplicates(src, values, "id", "frame", TRACKS_COLUMNS)
@@ -130,13 +188,44 @@ def read_highd_recording(tracks: Path, tracks_meta: Path, recording_meta: Path) 
     _check_lanes(src, values, direction, lanes, recording_meta.name)
     canonical = _tracks(values, direction, meta["vclass"].to_numpy()[slot], upper_marks, lower_marks, lanes)
     _warn_units(tracks, canonical)
+    xv = values["xVelocity"].to_numpy()
+    wrong_way = ((direction == 1) & (xv > WRONG_WAY_M_S)) | ((direction == 2) & (xv < -WRONG_WAY_M_S))
+    count_and_warn(
+        src, values, wrong_way, f"xVelocity against the vehicle's drivingDirection in {tracks_meta.name}"
+    )
+    disagree = _meta_disagreements(meta_src, meta, values)
     name = _recording_name(tracks, rec_id)
-    return [
-        Recording(
-            f"{name}_{side}", frame_rate, canonical_tracks(canonical[direction == d]), source=str(tracks)
+    recordings = []
+    for d, side in ((1, "upper"), (2, "lower")):
+        checks = {
+            "wrong_way_rows": int(np.count_nonzero(wrong_way & (direction == d))),
+            "wrong_way_vehicles": int(np.unique(values["id"].to_numpy()[wrong_way & (direction == d)]).size),
+            "meta_disagreements": int(np.count_nonzero(disagree & (meta["direction"].to_numpy() == d))),
+        }
+        part = canonical_tracks(canonical[direction == d])
+        recordings.append(Recording(f"{name}_{side}", frame_rate, part, source=str(tracks), checks=checks))
+    return recordings
+
+
+def _meta_disagreements(src: TextSource, meta: pd.DataFrame, values: pd.DataFrame) -> np.ndarray:
+    """(V,) per tracksMeta vehicle: its initialFrame / finalFrame / numFrames (those present)
+    differ from its rows in tracks; warned about once with the first such line."""
+    rows = values.groupby("id")["frame"].agg(["min", "max", "size"]).reindex(meta["id"].to_numpy())
+    bad = np.zeros(len(meta), dtype=bool)
+    for column, stat in (("initialFrame", "min"), ("finalFrame", "max"), ("numFrames", "size")):
+        if column in meta:
+            bad |= meta[column].to_numpy() != rows[stat].fillna(0).to_numpy()
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        row = rows.iloc[k]
+        warnings.warn(
+            f"{src.path}: {int(bad.sum())} vehicles whose initialFrame / finalFrame / numFrames disagree "
+            f"with the tracks file (first at {src.where(k)}: vehicle {meta['id'].iloc[k]} has frames "
+            f"{row['min']:.0f}..{row['max']:.0f}, {row['size']:.0f} rows in the tracks)",
+            PlausibilityWarning,
+            stacklevel=3,
         )
-        for d, side in ((1, "upper"), (2, "lower"))
-    ]
+    return bad
 
 
 def _recording_name(tracks: Path, rec_id: int | None) -> str:
@@ -190,13 +279,18 @@ def _tracks(
     )
 
 
-def _read_recording_meta(path: Path) -> tuple[float, np.ndarray, np.ndarray, int | None]:
+def _read_recording_meta(
+    path: Path, sample_rate_hz: float | None = None
+) -> tuple[float, np.ndarray, np.ndarray, int | None]:
     """frameRate (Hz), upper and lower lane-marking y positions (m, increasing), recording id."""
     src = TextSource(path, read_bytes(path), ",", True)
     frame = read_table(src, None, "a highD recordingMeta CSV").iloc[:1]
     require_columns(src, frame, RECORDING_META_COLUMNS, "a highD recordingMeta file")
     rate = numeric_columns(src, frame, ["frameRate"])
     require(src, rate, rate["frameRate"].to_numpy() > 0, "frameRate", "a positive frame rate (Hz)")
+    if sample_rate_hz is not None:
+        ok = is_frame_rate_multiple(float(rate["frameRate"].iloc[0]), sample_rate_hz)
+        require(src, rate, np.array([ok]), "frameRate", frame_rate_expectation(sample_rate_hz))
     rec_id = pd.to_numeric(frame["id"], errors="coerce").iloc[0]
     rec = int(rec_id) if np.isfinite(rec_id) else None
     return (
@@ -217,8 +311,9 @@ def _markings(src: TextSource, frame: pd.DataFrame, column: str) -> np.ndarray:
     return marks
 
 
-def _read_tracks_meta(path: Path) -> pd.DataFrame:
-    """id, vclass (1 moto, 2 car, 3 truck) and direction (1 upper, 2 lower) per vehicle."""
+def _read_tracks_meta(path: Path) -> tuple[pd.DataFrame, TextSource]:
+    """id, vclass (1 moto, 2 car, 3 truck), direction (1 upper, 2 lower) and those of
+    initialFrame, finalFrame, numFrames the file has, per vehicle; and the file's source."""
     src = TextSource(path, read_bytes(path), ",", True)
     frame = read_table(src, None, "a highD tracksMeta CSV")
     require_columns(src, frame, TRACKS_META_COLUMNS, "a highD tracksMeta file")
@@ -241,13 +336,17 @@ def _read_tracks_meta(path: Path) -> pd.DataFrame:
             "a class Car, Truck, Bus or Motorcycle",
             found=src.token(row, frame.columns.get_loc("class")),
         )
-    return pd.DataFrame(
+    frames = [c for c in META_FRAME_COLUMNS if c in frame.columns]
+    counts = numeric_columns(src, frame, frames, integer=set(frames))
+    out = pd.DataFrame(
         {
             "id": values["id"].to_numpy(),
             "vclass": vclass.to_numpy(dtype=np.int64),
             "direction": values["drivingDirection"].to_numpy(),
+            **{c: counts[c].to_numpy() for c in frames},
         }
     )
+    return out, src
 
 
 def _warn_units(path: Path, tracks: pd.DataFrame) -> None:

@@ -11,17 +11,28 @@ import pandas as pd
 from scipy.signal import savgol_coeffs, savgol_filter
 
 from epn_lightning.data.config import PreprocessConfig
+from epn_lightning.data.errors import DataFormatError
 
 
-def downsample_step(frame_rate: float, sample_rate_hz: float) -> int:
-    """Raw frames per sample step (NGSIM 10 Hz -> 2, highD 25 Hz -> 5)."""
+def is_frame_rate_multiple(frame_rate: float, sample_rate_hz: float) -> bool:
+    """True when `frame_rate` is a positive integer multiple of `sample_rate_hz`."""
     ratio = frame_rate / sample_rate_hz
-    step = round(ratio)
-    if step < 1 or abs(ratio - step) > 1e-6:
-        raise ValueError(
-            f"frame rate {frame_rate} Hz is not an integer multiple of the sample rate {sample_rate_hz} Hz"
-        )
-    return int(step)
+    return round(ratio) >= 1 and abs(ratio - round(ratio)) <= 1e-6
+
+
+def frame_rate_expectation(sample_rate_hz: float) -> str:
+    """What a recording's frame rate must be for the configured sample rate."""
+    return (
+        f"a frame rate (Hz) that is an integer multiple of data.preprocess.sample_rate_hz {sample_rate_hz:g}"
+    )
+
+
+def downsample_step(frame_rate: float, sample_rate_hz: float, source: str = "a recording") -> int:
+    """Raw frames per sample step (NGSIM 10 Hz -> 2, highD 25 Hz -> 5); `source` names the
+    recording's file in the error raised for a frame rate that is not a multiple."""
+    if not is_frame_rate_multiple(frame_rate, sample_rate_hz):
+        raise DataFormatError(source, frame_rate_expectation(sample_rate_hz), found=f"{frame_rate:g} Hz")
+    return int(round(frame_rate / sample_rate_hz))
 
 
 def segment_bounds(vehicle: np.ndarray, frame: np.ndarray, step: int = 1) -> tuple[np.ndarray, np.ndarray]:
@@ -106,7 +117,9 @@ def smoothed_kinematics(
     return x, y, speed, accel
 
 
-def downsampled_rows(tracks: pd.DataFrame, frame_rate: float, cfg: PreprocessConfig) -> dict[str, np.ndarray]:
+def downsampled_rows(
+    tracks: pd.DataFrame, frame_rate: float, cfg: PreprocessConfig, source: str = "a recording"
+) -> dict[str, np.ndarray]:
     """Kinematics per `cfg.kinematics`, then the rows at the sample rate, sorted (vehicle, frame).
 
     Returns arrays vehicle, frame, x, y, speed, accel, lane (all (R,)).
@@ -118,7 +131,7 @@ def downsampled_rows(tracks: pd.DataFrame, frame_rate: float, cfg: PreprocessCon
         speed, accel = tracks["speed"].to_numpy(), tracks["accel"].to_numpy()
     else:
         raise ValueError(f"kinematics must be 'raw' or 'smoothed', got {cfg.kinematics!r}")
-    step = downsample_step(frame_rate, cfg.sample_rate_hz)
+    step = downsample_step(frame_rate, cfg.sample_rate_hz, source)
     frame = tracks["frame"].to_numpy()
     keep = frame % step == 0
     return {

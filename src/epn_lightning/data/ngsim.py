@@ -14,13 +14,22 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from epn_lightning.data.errors import DataFormatError, UnitsWarning
+from epn_lightning.data.errors import DataFormatError, PlausibilityWarning, SkippedFileWarning, UnitsWarning
+from epn_lightning.data.plausibility import (
+    MAX_ACCEL_M_S2,
+    MAX_LATERAL_M,
+    MAX_LONGITUDINAL_M,
+    MAX_SPEED_M_S,
+    count_and_warn,
+    require_within,
+)
 from epn_lightning.data.rawio import (
     TextSource,
     check_frame_order,
     drop_identical_duplicates,
     file_stem,
     first_line,
+    head_bytes,
     numeric_columns,
     read_bytes,
     read_table,
@@ -28,6 +37,7 @@ from epn_lightning.data.rawio import (
     require_columns,
 )
 from epn_lightning.data.schema import Recording, canonical_tracks
+from epn_lightning.errors import InputFileError
 from epn_lightning.units import FT_TO_M, NGSIM_FRAME_RATE_HZ
 
 NGSIM_COLUMNS: tuple[str, ...] = (
@@ -59,6 +69,9 @@ PERIOD_GAP_MS = 60_000
 """Portal CSV: a jump in the time of frame 0 longer than this (ms) starts a new recording."""
 METRIC_LENGTH_FT = 6.0
 """A median v_Length below this many feet means the file is probably in metres."""
+JUMP_SLACK_FT = 20.0
+"""A Vehicle_ID whose position moves more than MAX_SPEED_M_S allows in the elapsed frames plus
+this many feet (measurement noise) between two rows is another vehicle reusing the id."""
 
 _RAW_WHAT = "18 whitespace-separated NGSIM columns (" + ", ".join(NGSIM_COLUMNS) + ")"
 _HIGHD_HEADERS = {
@@ -68,14 +81,59 @@ _HIGHD_HEADERS = {
 }
 
 
+def ngsim_shape(path: Path) -> str | None:
+    """None when the file's first line is NGSIM-shaped (18 numbers, the raw header or a portal
+    CSV header naming Vehicle_ID); else what was found instead, for the skip warning."""
+    if not path.name.lower().endswith(RAW_SUFFIXES):
+        return "not a .txt or .csv file (optionally .gz)"
+    raw = head_bytes(path)
+    if raw is None:
+        return None  # a damaged gzip stream: reading it names the problem
+    head = first_line(raw)
+    if "," in head:
+        names = {name.strip().strip('"').lower() for name in head.split(",")}
+        return None if "vehicle_id" in names else f"first line {head[:60]!r}"
+    tokens = head.split()
+    if tokens and tokens[0].lower() == "vehicle_id":
+        return None
+    numeric = len(tokens) == len(NGSIM_COLUMNS) and all(_is_number(t) for t in tokens)
+    return None if numeric else f"first line {head[:60]!r}"
+
+
+def _is_number(token: str) -> bool:
+    try:
+        float(token)
+    except ValueError:
+        return False
+    return True
+
+
 def ngsim_raw_files(root: Path) -> list[Path]:
-    """NGSIM files (*.txt, *.txt.gz, *.csv, *.csv.gz) under `root`, sorted; a file is itself."""
+    """The NGSIM files under `root`, sorted; a file is itself. In a directory, a file that is
+    not one (see `ngsim_shape`: a README, a data dictionary) is skipped with a warning naming
+    it; a directory with none raises DataFormatError naming what it holds."""
     root = Path(root)
     if root.is_file():
         return [root]
     if not root.is_dir():
-        raise FileNotFoundError(f"{root}: no such NGSIM file or directory")
-    return sorted(p for p in root.rglob("*") if p.is_file() and p.name.lower().endswith(RAW_SUFFIXES))
+        raise InputFileError(
+            root, "an NGSIM file or directory (data.root)", found="no such file or directory"
+        )
+    usable, skipped = [], []
+    for path in sorted(p for p in root.rglob("*") if p.is_file()):
+        reason = ngsim_shape(path)
+        if reason is None:
+            usable.append(path)
+        else:
+            skipped.append(f"{path.relative_to(root)} ({reason})")
+            warnings.warn(f"{path}: skipped, not an NGSIM trajectory file: {reason}", SkippedFileWarning, 2)
+    if not usable:
+        raise DataFormatError(
+            root,
+            "NGSIM trajectory files (" + ", ".join(f"*{s}" for s in RAW_SUFFIXES) + ")",
+            found="; ".join(skipped) if skipped else "an empty directory",
+        )
+    return usable
 
 
 def read_ngsim_file(path: Path) -> list[Recording]:
@@ -110,11 +168,11 @@ def read_ngsim_file(path: Path) -> list[Recording]:
 
 def read_ngsim(root: Path) -> list[Recording]:
     """Every recording of every NGSIM file under `root` (or of the one file `root`)."""
-    files = ngsim_raw_files(root)
-    if not files:
-        raise DataFormatError(
-            root, "NGSIM files (" + ", ".join(f"*{s}" for s in RAW_SUFFIXES) + ")", found="none"
-        )
+    return read_ngsim_files(ngsim_raw_files(root))
+
+
+def read_ngsim_files(files: list[Path]) -> list[Recording]:
+    """Every recording of the given NGSIM files (recording names must not clash)."""
     recordings = [rec for path in files for rec in read_ngsim_file(path)]
     names = pd.Series([rec.name for rec in recordings])
     clash = names.duplicated().to_numpy()
@@ -141,7 +199,11 @@ def _read_raw_text(src: TextSource) -> Recording:
     values = drop_identical_duplicates(src, values, "Vehicle_ID", "Frame_ID", NGSIM_COLUMNS)
     check_frame_order(src, values, "Vehicle_ID", "Frame_ID")
     _warn_units(src.path, values)
-    return Recording(file_stem(src.path), NGSIM_FRAME_RATE_HZ, _tracks(values), source=str(src.path))
+    values, reused = _split_reused_ids(src, values)
+    checks = {**_suspicious(src, values), "reused_vehicle_ids": reused}
+    return Recording(
+        file_stem(src.path), NGSIM_FRAME_RATE_HZ, _tracks(values), source=str(src.path), checks=checks
+    )
 
 
 def _read_portal_csv(src: TextSource) -> list[Recording]:
@@ -160,7 +222,11 @@ def _read_portal_csv(src: TextSource) -> list[Recording]:
     for pid, part in values.groupby(period, sort=True):
         name = f"{location.iloc[int(part.index[0])]}_{start[pid]}"
         part = drop_identical_duplicates(src, part, "Vehicle_ID", "Frame_ID", NGSIM_COLUMNS)
-        recordings.append(Recording(name, NGSIM_FRAME_RATE_HZ, _tracks(part), source=str(src.path)))
+        part, reused = _split_reused_ids(src, part)
+        checks = {**_suspicious(src, part), "reused_vehicle_ids": reused}
+        recordings.append(
+            Recording(name, NGSIM_FRAME_RATE_HZ, _tracks(part), source=str(src.path), checks=checks)
+        )
     return recordings
 
 
@@ -195,7 +261,56 @@ def _checked_values(src: TextSource, frame: pd.DataFrame) -> pd.DataFrame:
         "v_Class",
         "1 (motorcycle), 2 (car) or 3 (truck)",
     )
+    require_within(src, values, "Local_X", MAX_LATERAL_M / FT_TO_M, "ft")
+    require_within(src, values, "Local_Y", MAX_LONGITUDINAL_M / FT_TO_M, "ft")
+    require_within(src, values, "v_Vel", MAX_SPEED_M_S / FT_TO_M, "ft/s")
+    require_within(src, values, "v_Acc", MAX_ACCEL_M_S2 / FT_TO_M, "ft/s^2")
     return values
+
+
+def _suspicious(src: TextSource, values: pd.DataFrame) -> dict[str, int]:
+    """Counts (each warned about) of rows that read but look wrong."""
+    lane = values["Lane_ID"].to_numpy() <= 0
+    speed = values["v_Vel"].to_numpy() < 0
+    return {
+        "lane_id_not_positive": count_and_warn(src, values, lane, "Lane_ID <= 0 (lanes count from 1)"),
+        "negative_speed": count_and_warn(src, values, speed, "a negative v_Vel"),
+    }
+
+
+def _split_reused_ids(src: TextSource, values: pd.DataFrame) -> tuple[pd.DataFrame, int]:
+    """Give a Vehicle_ID's rows after a frame gap or an impossible position jump a new id (above
+    every id of the file): a reused id is another vehicle, never merged into one track. Returns
+    the rows (same index) and how many tracks got a new id (warned about)."""
+    order = np.lexsort((values["Frame_ID"].to_numpy(), values["Vehicle_ID"].to_numpy()))  # (R,)
+    vid = values["Vehicle_ID"].to_numpy()[order]
+    frame = values["Frame_ID"].to_numpy()[order]
+    x, y = values["Local_X"].to_numpy()[order], values["Local_Y"].to_numpy()[order]
+    same = vid[1:] == vid[:-1]  # (R-1,)
+    gap = np.diff(frame)
+    limit = MAX_SPEED_M_S / FT_TO_M * gap / NGSIM_FRAME_RATE_HZ + JUMP_SLACK_FT
+    new = np.zeros(vid.shape[0], dtype=bool)
+    new[1:] = same & ((gap > 1) | (np.hypot(np.diff(x), np.diff(y)) > limit))
+    reused = int(np.count_nonzero(new))
+    if reused == 0:
+        return values, 0
+    counter = np.cumsum(new)  # (R,) reuse tracks started so far
+    vehicle_start = np.ones(vid.shape[0], dtype=bool)
+    vehicle_start[1:] = ~same
+    base = np.maximum.accumulate(np.where(vehicle_start, counter, 0))
+    top = int(values["Vehicle_ID"].max())
+    new_id = np.where(counter > base, top + counter, vid)
+    first = src.where(int(values.index[order[int(np.flatnonzero(new)[0])]]))
+    warnings.warn(
+        f"{src.path}: {reused} Vehicle_IDs reused for another vehicle (a frame gap, or a position "
+        f"jump faster than {MAX_SPEED_M_S:g} m/s; first at {first}): split into separate tracks "
+        f"with the new ids {top + 1}..{top + reused}",
+        PlausibilityWarning,
+        stacklevel=3,
+    )
+    out = values.copy()
+    out.iloc[order, out.columns.get_loc("Vehicle_ID")] = new_id
+    return out, reused
 
 
 def _warn_units(path: Path, values: pd.DataFrame) -> None:

@@ -21,6 +21,8 @@ import pandas as pd
 from epn_lightning.data.errors import DataFormatError
 
 GZIP_MAGIC = b"\x1f\x8b"
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+"""Values beyond this become inf in the float32 sample cache, so the readers refuse them."""
 _NL, _CR, _SPACE, _TAB, _COMMA, _QUOTE = 10, 13, 32, 9, 44, 34
 
 
@@ -35,6 +37,20 @@ def read_bytes(path: Path) -> bytes:
         raise DataFormatError(
             path, "a complete gzip stream", found=f"a damaged or truncated file ({err})"
         ) from err
+
+
+def head_bytes(path: Path, size: int = 65536) -> bytes | None:
+    """The first `size` bytes of the file's content, gunzipped; None for a gzip file that
+    cannot be decompressed that far (the full read then reports it precisely)."""
+    with open(path, "rb") as handle:
+        raw = handle.read(size)
+    if not raw.startswith(GZIP_MAGIC):
+        return raw
+    try:
+        with gzip.open(path, "rb") as handle:
+            return handle.read(size)
+    except (EOFError, OSError, zlib.error):
+        return None
 
 
 def file_stem(path: Path) -> str:
@@ -205,7 +221,8 @@ def _header_names(src: TextSource) -> list[str]:
 def numeric_columns(
     src: TextSource, frame: pd.DataFrame, columns: Sequence[str], integer: Collection[str] = ()
 ) -> pd.DataFrame:
-    """`columns` of `frame` as finite float64 (int64 for `integer`); raise at the first bad cell."""
+    """`columns` of `frame` as float64 finite in float32 (int64 for `integer`); raise at the
+    first bad cell."""
     out: dict[str, np.ndarray] = {}
     for name in columns:
         col = frame[name]
@@ -216,6 +233,7 @@ def numeric_columns(
         checks = [
             (np.isnan(values) & col.notna().to_numpy(), "a number"),
             (~np.isfinite(values), "a finite number"),
+            (np.abs(values) > FLOAT32_MAX, f"a number finite in float32 (|x| <= {FLOAT32_MAX:.3g})"),
         ]
         if name in integer:
             checks.append((values != np.round(values), "an integer"))

@@ -150,8 +150,9 @@ def neighbour_csr(
 
 def recording_arrays(recording: Recording, index: int, cfg: PreprocessConfig) -> dict[str, np.ndarray]:
     """All arrays of one recording (row indices local to it)."""
-    raw = downsampled_rows(recording.tracks, recording.frame_rate, cfg)
-    step = downsample_step(recording.frame_rate, cfg.sample_rate_hz)
+    source = recording.source or recording.name
+    raw = downsampled_rows(recording.tracks, recording.frame_rate, cfg, source)
+    step = downsample_step(recording.frame_rate, cfg.sample_rate_hz, source)
     starts, ends = segment_bounds(raw["vehicle"], raw["frame"], step)
     lengths = ends - starts
     rows = {

@@ -5,7 +5,7 @@ the direction of travel), `y` is longitudinal (metres, increasing in the directi
 Positions are box centres. Units: metres, seconds, m/s, m/s².
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
@@ -35,6 +35,7 @@ class Recording:
     frame_rate: float  # Hz of `tracks.frame`
     tracks: pd.DataFrame  # TRACK_COLUMNS, sorted by (vehicle_id, frame)
     source: str = ""  # path(s) it was read from, for messages
+    checks: dict[str, int] = field(default_factory=dict)  # plausibility counts (data/plausibility.py)
 
     @property
     def num_vehicles(self) -> int:

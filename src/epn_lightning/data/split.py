@@ -4,6 +4,8 @@ import zlib
 
 import numpy as np
 
+from epn_lightning.errors import ConfigValueError
+
 TRAIN, VAL, TEST = 0, 1, 2
 SPLIT_NAMES: tuple[str, str, str] = ("train", "val", "test")
 
@@ -19,7 +21,7 @@ def vehicle_split(
     """
     frac = np.asarray(fractions, dtype=np.float64)
     if frac.shape != (3,) or np.any(frac < 0) or frac.sum() <= 0:
-        raise ValueError(f"split must be three non-negative fractions, got {fractions}")
+        raise ConfigValueError("data.preprocess.split", "three non-negative fractions", list(fractions))
     unique, inverse = np.unique(vehicle, return_inverse=True)
     rng = np.random.default_rng([seed, zlib.crc32(recording_name.encode())])
     position = np.empty(unique.shape[0], dtype=np.int64)

@@ -13,6 +13,7 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
+from epn_lightning.errors import UserError, reports_user_errors
 from epn_lightning.report.figures import plot_rmse_over_horizon
 from epn_lightning.report.metrics_json import MetricsFileError, atomic_write_text, read_metrics_json
 from epn_lightning.report.tables import (
@@ -241,7 +242,7 @@ def write_report(sweep_dir: Path, rows: Sequence[SweepRow]) -> str:
     return "\n".join([md4, *(summary[0] for summary in (seeds, paired) if summary is not None)])
 
 
-class NoJobsError(FileNotFoundError):
+class NoJobsError(UserError, FileNotFoundError):
     """A sweep directory without any job directory."""
 
 
@@ -250,12 +251,13 @@ def aggregate_sweep(sweep_dir: str | Path) -> tuple[list[SweepRow], str]:
     Markdown: table4, then seeds and paired summaries)."""
     sweep_dir = Path(sweep_dir)
     if not sweep_dir.is_dir():
-        raise NoJobsError(f"{sweep_dir} is not a directory")
+        raise NoJobsError(sweep_dir, "a sweep directory", found="it is not a directory")
     jobs = find_jobs(sweep_dir)
     if not jobs:
         raise NoJobsError(
-            f"no job directories in {sweep_dir} (expected Hydra multirun jobs 0/, 1_epn/, ... "
-            "each with .hydra/config.yaml and metrics.json)"
+            sweep_dir,
+            "Hydra multirun job directories (0/, 1_epn/, ... each with .hydra/config.yaml and metrics.json)",
+            found="no job directories",
         )
     overrides = [job_overrides(job) for job in jobs]
     settings = sweep_settings(overrides)
@@ -264,6 +266,7 @@ def aggregate_sweep(sweep_dir: str | Path) -> tuple[list[SweepRow], str]:
     return rows, write_report(sweep_dir, rows)
 
 
+@reports_user_errors("epn-report")
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit status (0 ok, 1 failed jobs with --strict, 2 no jobs)."""
     parser = argparse.ArgumentParser(
@@ -274,11 +277,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("sweep_dir", metavar="SWEEP_DIR", type=Path, help="the Hydra multirun directory")
     parser.add_argument("--strict", action="store_true", help="exit with status 1 when any job failed")
     args = parser.parse_args(argv)
-    try:
-        rows, md = aggregate_sweep(args.sweep_dir)
-    except NoJobsError as err:
-        print(f"epn-report: {err}", file=sys.stderr)
-        return 2
+    rows, md = aggregate_sweep(args.sweep_dir)
     print(md, end="")
     failed = [row for row in rows if row.status == "failed"]
     running = [row for row in rows if row.status == "running"]
