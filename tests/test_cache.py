@@ -1,13 +1,16 @@
 import os
+import threading
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from epn_lightning.benchmarks.synthetic import scene_recording
+from epn_lightning.benchmarks.synthetic import scene_recording, synthetic_recording
 from epn_lightning.data import datamodule as datamodule_module
 from epn_lightning.data.cache import (
     CACHE_VERSION,
+    CacheWarning,
+    CorruptCacheError,
     atomic_write_bytes,
     cache_key,
     cache_path,
@@ -17,6 +20,7 @@ from epn_lightning.data.cache import (
 from epn_lightning.data.config import GridConfig, PreprocessConfig
 from epn_lightning.data.datamodule import InMemoryDataModule, NGSIMDataModule
 from epn_lightning.data.errors import DataFormatError
+from epn_lightning.data.samples import verify_arrays
 from tests.test_bad_input import ngsim_line
 
 
@@ -35,8 +39,11 @@ def test_key_depends_on_files_settings_and_dataset(tmp_path: Path) -> None:
     assert key != cache_key([path], PreprocessConfig(), "highd")
     stat = path.stat()
     os.utime(path, ns=(stat.st_atime_ns, stat.st_mtime_ns + 1_000_000))
+    assert key == cache_key([path], PreprocessConfig(), "ngsim")  # touching a file changes nothing
+    path.write_text("1 2 4\n")  # same size, and the old mtime restored: the content decides
+    os.utime(path, ns=(stat.st_atime_ns, stat.st_mtime_ns))
     assert key != cache_key([path], PreprocessConfig(), "ngsim")
-    assert CACHE_VERSION >= 1
+    assert CACHE_VERSION >= 2
 
 
 def test_cache_path_name(tmp_path: Path) -> None:
@@ -120,3 +127,67 @@ def test_bad_raw_input_raises_before_writing(tmp_path: Path) -> None:
     with pytest.raises(DataFormatError, match="trajectories.txt, line 2"):
         dm.prepare_data()
     assert not (tmp_path / "cache").exists() or list((tmp_path / "cache").iterdir()) == []
+
+
+def test_identical_files_under_two_names_are_refused(tmp_path: Path) -> None:
+    first = raw_file(tmp_path, "a.txt", ngsim_line(1, 1) + "\n")
+    copy = raw_file(tmp_path, "b.txt", ngsim_line(1, 1) + "\n")
+    with pytest.raises(DataFormatError) as err:
+        cache_key([copy, first], PreprocessConfig(), "ngsim")
+    assert (
+        str(err.value)
+        == f"{copy}: expected raw files with distinct content, found 'the same content as {first}'"
+    )
+
+
+def test_corrupt_entry_is_rebuilt_with_a_warning(tmp_path: Path) -> None:
+    first = scene_module(tmp_path).build_cache()
+    entry = Path(first["cache_file"])
+    entry.write_bytes(entry.read_bytes()[: entry.stat().st_size // 2])  # a truncated npz
+    with pytest.warns(CacheWarning, match=f"{entry}: corrupt cache entry .*unreadable.*rebuilding it"):
+        again = scene_module(tmp_path).build_cache()
+    assert again["cache_hit"] is False and again["samples"] == first["samples"]
+    verify_arrays(load_arrays(entry))
+    arrays = load_arrays(entry)
+    arrays["smp_ego"] = arrays["smp_ego"][:-1]  # a readable entry with inconsistent arrays
+    save_arrays(entry, arrays)
+    dm = scene_module(tmp_path)
+    with pytest.warns(CacheWarning, match="smp_ego has .* entries, expected"):
+        dm.setup("fit")
+    assert sum(len(d) for d in dm.datasets.values()) == first["samples"]
+
+
+def test_verify_arrays_catches_bad_indices_and_non_finite_values(tmp_path: Path) -> None:
+    scene_module(tmp_path).build_cache()
+    (entry,) = tmp_path.glob("*.npz")
+    good = load_arrays(entry)
+    verify_arrays(good)
+    outside = {**good, "smp_ego": good["smp_ego"] + good["row_frame"].shape[0]}
+    with pytest.raises(CorruptCacheError, match="smp_ego indexes outside"):
+        verify_arrays(outside)
+    speed = good["row_speed"].copy()
+    speed[3] = np.inf
+    with pytest.raises(CorruptCacheError, match="row_speed holds non-finite values"):
+        verify_arrays({**good, "row_speed": speed})
+
+
+def test_concurrent_prepares_build_once(tmp_path: Path) -> None:
+    """Two datamodules prepare the same cache at once: one builds, the other waits on the lock
+    and then hits (without the lock both would see no entry and both build)."""
+    rec = synthetic_recording(num_vehicles=120, duration_s=60.0, seed=3)
+    barrier = threading.Barrier(2)
+    results: list[dict] = []
+
+    def run() -> None:
+        dm = InMemoryDataModule([rec], cache_dir=str(tmp_path))
+        dm.cache_file()
+        barrier.wait()
+        results.append(dm.build_cache())
+
+    threads = [threading.Thread(target=run) for _ in range(2)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(timeout=120)
+    assert sorted(r["cache_hit"] for r in results) == [False, True]
+    assert results[0]["samples"] == results[1]["samples"] > 0

@@ -3,6 +3,7 @@
 import importlib.resources
 import json
 import time
+import warnings
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any, ClassVar
@@ -13,12 +14,21 @@ import pandas as pd
 from omegaconf import DictConfig, OmegaConf
 from torch.utils.data import DataLoader, Sampler
 
-from epn_lightning.data.cache import cache_key, cache_path, load_arrays, save_arrays, save_summary
+from epn_lightning.data.cache import (
+    CacheWarning,
+    CorruptCacheError,
+    cache_key,
+    cache_lock,
+    cache_path,
+    load_arrays,
+    save_arrays,
+    save_summary,
+)
 from epn_lightning.data.config import PreprocessConfig
 from epn_lightning.data.dataset import TrajectoryDataset, collate_batch
 from epn_lightning.data.plausibility import total_checks
 from epn_lightning.data.sampler import EpochShuffleSampler, ShardSampler
-from epn_lightning.data.samples import build_arrays, summarize
+from epn_lightning.data.samples import build_arrays, summarize, verify_arrays
 from epn_lightning.data.schema import Recording
 from epn_lightning.data.split import SPLIT_NAMES
 from epn_lightning.errors import ConfigValueError
@@ -117,6 +127,7 @@ class TrajectoryDataModule(pl.LightningDataModule):
         self.summary: dict[str, Any] = {}
         self._cache_file: Path | None = None
         self._input_files: list[Path] | None = None
+        self._loaded: dict[str, np.ndarray] | None = None  # arrays build_cache verified or built
 
     def raw_files(self, root: Path) -> list[Path]:
         """The raw files under `root` that go into the cache key (listed once, see `input_files`)."""
@@ -171,20 +182,49 @@ class TrajectoryDataModule(pl.LightningDataModule):
         """Nothing to restore on resume: the data come from the config."""
 
     def build_cache(self, progress: Progress | None = None) -> dict[str, Any]:
-        """Build the cache unless present; return the summary (with `cache_hit`, `seconds`)."""
+        """Build the cache unless a verified entry is there; return the summary (with
+        `cache_hit`, `seconds`). Holds the cache directory's lock throughout, so a concurrent
+        prepare waits and then hits. A corrupt entry is rebuilt with a CacheWarning."""
         started = time.perf_counter()
         path = self.cache_file()
+        with cache_lock(self.cache_dir):
+            if path.exists():
+                arrays = self._verified_entry(path)
+                if arrays is not None:
+                    self._loaded = arrays
+                    summary = self._entry_summary(path, arrays)
+                    summary.update(
+                        cache_hit=True, seconds=time.perf_counter() - started, cache_file=str(path)
+                    )
+                    return summary
+            return self._build_entry(path, started, progress)
+
+    def _verified_entry(self, path: Path) -> dict[str, np.ndarray] | None:
+        """The entry's arrays, verified; None (entry removed, warned) when it is corrupt."""
+        try:
+            arrays = load_arrays(path)
+            verify_arrays(arrays)
+        except CorruptCacheError as error:
+            warnings.warn(f"{path}: corrupt cache entry ({error}); rebuilding it", CacheWarning, stacklevel=3)
+            path.unlink(missing_ok=True)
+            path.with_suffix(".json").unlink(missing_ok=True)
+            return None
+        return arrays
+
+    @staticmethod
+    def _entry_summary(path: Path, arrays: dict[str, np.ndarray]) -> dict[str, Any]:
         summary_path = path.with_suffix(".json")
-        if path.exists():
-            if summary_path.exists():
-                summary = json.loads(summary_path.read_text())
-            else:
-                summary = summarize(load_arrays(path))
-            summary.update(cache_hit=True, seconds=time.perf_counter() - started, cache_file=str(path))
-            return summary
+        try:
+            return json.loads(summary_path.read_text())
+        except (OSError, ValueError):
+            return summarize(arrays)
+
+    def _build_entry(self, path: Path, started: float, progress: Progress | None) -> dict[str, Any]:
+        summary_path = path.with_suffix(".json")
         recordings = self.read_recordings(self.input_files())
         arrays = build_arrays(recordings, self.preprocess, progress)
         save_arrays(path, arrays)
+        self._loaded = arrays
         summary = {"dataset": self.dataset_name, "root": str(self.data_root), **summarize(arrays)}
         summary["raw_rows"] = int(sum(len(r.tracks) for r in recordings))
         summary["plausibility"] = total_checks(r.checks for r in recordings)
@@ -199,15 +239,13 @@ class TrajectoryDataModule(pl.LightningDataModule):
     def setup(self, stage: str | None = None) -> None:
         if self.arrays is not None:
             return
-        path = self.cache_file()
-        if not path.exists():
+        if self._loaded is None:
             self.build_cache()
-        self.arrays = load_arrays(path)
+        assert self._loaded is not None
+        path = self.cache_file()
+        self.arrays, self._loaded = self._loaded, None
         self.recording_names = [str(n) for n in self.arrays["recording_names"]]
-        summary_path = path.with_suffix(".json")
-        self.summary = (
-            json.loads(summary_path.read_text()) if summary_path.exists() else summarize(self.arrays)
-        )
+        self.summary = self._entry_summary(path, self.arrays)
         self.summary["cache_file"] = str(path)
         self.datasets = {split: self._dataset(split) for split in SPLIT_NAMES}
 

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from epn_lightning.data.cache import CorruptCacheError
 from epn_lightning.data.config import PreprocessConfig
 from epn_lightning.data.grid import grid_cells, grid_half_extent_m
 from epn_lightning.data.kinematics import downsample_step, downsampled_rows, segment_bounds
@@ -243,6 +244,43 @@ def build_arrays(
     out["recording_names"] = np.array(names, dtype=str)
     out["preprocess_json"] = np.array(json.dumps(cfg.to_dict(), sort_keys=True))
     return out
+
+
+def verify_arrays(arrays: dict[str, np.ndarray]) -> None:
+    """Raise CorruptCacheError at the first array missing, of the wrong length, indexing outside
+    the rows, or (positions, speeds, accelerations) not finite."""
+
+    def fail(problem: str) -> None:
+        raise CorruptCacheError(f"inconsistent cache arrays: {problem}")
+
+    required = (
+        *ROW_KEYS,
+        "nbr_ptr",
+        "nbr_row",
+        "nbr_cell",
+        *SAMPLE_KEYS,
+        "recording_names",
+        "preprocess_json",
+    )
+    missing = [key for key in required if key not in arrays]
+    if missing:
+        fail(f"missing {', '.join(missing)}")
+    rows, neighbours = arrays["row_frame"].shape[0], arrays["nbr_row"].shape[0]
+    samples = arrays["smp_target"].shape[0]
+    lengths = {**dict.fromkeys(ROW_KEYS, rows), **dict.fromkeys(SAMPLE_KEYS, samples)}
+    lengths.update(nbr_ptr=rows + 1, nbr_cell=neighbours)
+    for key, length in lengths.items():
+        if arrays[key].shape[0] != length:
+            fail(f"{key} has {arrays[key].shape[0]} entries, expected {length}")
+    if int(arrays["nbr_ptr"][-1]) != neighbours:
+        fail(f"nbr_ptr ends at {int(arrays['nbr_ptr'][-1])}, expected {neighbours}")
+    for key in ("row_track_start", "row_track_end", "nbr_row", "smp_target", "smp_ego"):
+        values = arrays[key]
+        if values.size and (int(values.min()) < 0 or int(values.max()) >= rows):
+            fail(f"{key} indexes outside the {rows} rows")
+    for key in ("row_pos", "row_speed", "row_accel"):
+        if not np.isfinite(arrays[key]).all():
+            fail(f"{key} holds non-finite values")
 
 
 def summarize(arrays: dict[str, np.ndarray]) -> dict[str, Any]:
