@@ -180,3 +180,38 @@ def test_os_errors_naming_a_file_are_user_errors() -> None:
     assert str(error) == "/data/ngsim/traj.txt: expected a readable file, found permission denied"
     assert as_user_error(OSError("no file named")) is None
     assert as_user_error(ValueError("a bug")) is None
+
+
+def tiny_ngsim(tmp_path: Path) -> Path:
+    """Four vehicles for 4 s each: no 8-s window, so no sample at all."""
+    folder = tmp_path / "tiny"
+    folder.mkdir()
+    lines = [ngsim_line(v, f, Local_Y=str(100.0 + 60 * v + 3 * f)) for v in range(1, 5) for f in range(1, 41)]
+    write_ngsim(folder, lines)
+    return folder
+
+
+def test_prepare_refuses_a_recording_without_samples(tmp_path: Path) -> None:
+    root = tiny_ngsim(tmp_path)
+    result = prepare(tmp_path, "data=ngsim", f"data.root={root}")
+    assert_refused(
+        result, "epn-prepare", str(root), "expected samples in the train, val, test splits", "train 0"
+    )
+    assert "epn-prepare: hint: more recordings or vehicles are needed" in result.stderr
+    assert (tmp_path / "cache" / "prepare_summary.json").is_file()  # written first: it shows what was found
+
+
+def test_train_checks_the_splits_before_the_first_step(tmp_path: Path) -> None:
+    root = tiny_ngsim(tmp_path)
+    run_dir = tmp_path / "run"
+    result = run_script(
+        "epn-train",
+        f"hydra.run.dir={run_dir}",
+        f"paths.cache_dir={tmp_path / 'cache'}",
+        "data=ngsim",
+        f"data.root={root}",
+        "logger=csv",
+        "model=epn_r",
+    )
+    assert_refused(result, "epn-train", str(root), "expected samples in the train, val, test splits")
+    assert not (run_dir / "checkpoints").exists() and not (run_dir / "csv" / "metrics.csv").exists()

@@ -19,11 +19,12 @@ from epn_lightning.data.datamodule import (
     HighDDataModule,
     InMemoryDataModule,
     NGSIMDataModule,
+    SmallSplitWarning,
     TrajectoryDataModule,
     bundled_root,
 )
 from epn_lightning.data.maneuvers import MANEUVER_NAMES
-from epn_lightning.errors import ConfigValueError
+from epn_lightning.errors import ConfigValueError, EmptySplitError
 from epn_lightning.prepare import CONFIG_DIR, prepare
 
 TH, TF = 15, 25
@@ -203,5 +204,23 @@ def test_training_on_a_split_without_train_share_fails_clearly(tmp_path: Path) -
     dm.setup()
     assert len(dm.datasets["test"]) > 0
     assert len(next(iter(dm.test_dataloader())).fut) > 0
-    with pytest.raises(ValueError, match=r"no training samples in .*split = \[0\.0, 0\.0, 1\.0\].*epn-eval"):
+    with pytest.raises(
+        EmptySplitError,
+        match=r"expected training samples, found none: preprocess.split = \[0\.0, 0\.0, 1\.0\]",
+    ) as err:
         dm.train_dataloader()
+    assert err.value.hint is not None and "epn-eval" in err.value.hint
+    assert dm.check_splits()["test"] > 0  # a split without a share is not required
+
+
+def test_a_split_without_samples_is_refused_and_a_small_one_warned(tmp_path: Path) -> None:
+    rec = synthetic_recording(num_vehicles=4, duration_s=40.0, seed=5, lanes=2, road_length_m=300.0)
+    dm = InMemoryDataModule([rec], cache_dir=str(tmp_path))
+    with pytest.raises(EmptySplitError) as err:
+        dm.check_splits()
+    counts = dm.build_cache()["samples_per_split"]
+    assert counts["val"] == 0 and counts["train"] > 0
+    assert "expected samples in the train, val, test splits, found none in val" in str(err.value)
+    assert err.value.hint is not None and "leaves val without a target" in err.value.hint
+    with pytest.warns(SmallSplitWarning, match=r"the test split has only \d+ samples"):
+        assert dm.check_splits(["train", "test"]) == counts

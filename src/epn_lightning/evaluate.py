@@ -74,6 +74,7 @@ def main(cfg: DictConfig) -> float | None:
                 hint="set these data.preprocess values as in training (its .hydra/config.yaml)",
             )
         announce(notes)
+    datamodule.check_splits(["test"])
     model = TrajectoryModule.load_from_checkpoint(path, map_location="cpu", weights_only=True)
     try:
         model.set_sampling(**cfg.get("sampling", {}))

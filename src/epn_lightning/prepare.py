@@ -24,7 +24,8 @@ __all__ = ["CONFIG_DIR", "main", "prepare"]
 
 
 def prepare(datamodule: TrajectoryDataModule, show_progress: bool = True) -> dict[str, Any]:
-    """Build the datamodule's cache with a progress bar over recordings; write the summary."""
+    """Build the datamodule's cache with a progress bar over recordings; write the summary;
+    refuse (EmptySplitError) a split with a share but no sample."""
 
     def progress(recordings: Iterable[Recording]) -> Iterable[Recording]:
         return tqdm(list(recordings), desc="recordings", unit="rec", disable=not show_progress)
@@ -33,6 +34,7 @@ def prepare(datamodule: TrajectoryDataModule, show_progress: bool = True) -> dic
     summary_path = Path(datamodule.cache_dir) / "prepare_summary.json"
     save_summary(summary_path, summary)
     summary["summary_file"] = str(summary_path)
+    datamodule.check_splits()  # after the summary is written: it shows what was found
     return summary
 
 

@@ -56,6 +56,8 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     for logger in loggers:
         logger.log_hyperparams(resolved_config(cfg))
 
+    needed = ["train", "val"] if has_trainable_parameters(model) else []
+    datamodule.check_splits(needed + (["test"] if cfg.test_after_fit else []))  # before any step
     test_ckpt: str | None = None
     if has_trainable_parameters(model):
         resume = resume_path(cfg.ckpt_path, output_dir)

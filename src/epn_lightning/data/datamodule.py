@@ -31,14 +31,20 @@ from epn_lightning.data.sampler import EpochShuffleSampler, ShardSampler
 from epn_lightning.data.samples import build_arrays, summarize, verify_arrays
 from epn_lightning.data.schema import Recording
 from epn_lightning.data.split import SPLIT_NAMES
-from epn_lightning.errors import ConfigValueError
+from epn_lightning.errors import ConfigValueError, EmptySplitError
 
 Progress = Callable[[Iterable[Recording]], Iterable[Recording]]
 
 DATA_IDENTITY_KEY = "epn_data_identity"
 """Key of `TrajectoryDataModule.data_identity()` in the datamodule's checkpoint state."""
+SMALL_SPLIT_SAMPLES = 100
+"""A split with fewer samples than this gets a SmallSplitWarning: its metrics are noise."""
 SPLIT_SETTINGS: tuple[str, ...] = ("split", "split_seed")
 """Preprocessing settings that choose the split, not the samples' content."""
+
+
+class SmallSplitWarning(UserWarning):
+    """A split so small that its metrics say little."""
 
 
 def as_preprocess_config(value: dict[str, Any] | DictConfig | PreprocessConfig | None) -> PreprocessConfig:
@@ -128,6 +134,7 @@ class TrajectoryDataModule(pl.LightningDataModule):
         self._cache_file: Path | None = None
         self._input_files: list[Path] | None = None
         self._loaded: dict[str, np.ndarray] | None = None  # arrays build_cache verified or built
+        self._summary: dict[str, Any] | None = None  # what build_cache last returned
 
     def raw_files(self, root: Path) -> list[Path]:
         """The raw files under `root` that go into the cache key (listed once, see `input_files`)."""
@@ -196,8 +203,10 @@ class TrajectoryDataModule(pl.LightningDataModule):
                     summary.update(
                         cache_hit=True, seconds=time.perf_counter() - started, cache_file=str(path)
                     )
+                    self._summary = summary
                     return summary
-            return self._build_entry(path, started, progress)
+            self._summary = self._build_entry(path, started, progress)
+            return self._summary
 
     def _verified_entry(self, path: Path) -> dict[str, np.ndarray] | None:
         """The entry's arrays, verified; None (entry removed, warned) when it is corrupt."""
@@ -232,6 +241,36 @@ class TrajectoryDataModule(pl.LightningDataModule):
         save_summary(summary_path, summary)
         summary["cache_hit"] = False
         return summary
+
+    def check_splits(self, needed: Iterable[str] | None = None) -> dict[str, int]:
+        """Build (or find) the cache and return its samples per split. EmptySplitError when one
+        of `needed` (default: every split with a non-zero fraction) has no sample; a
+        SmallSplitWarning for each with fewer than SMALL_SPLIT_SAMPLES."""
+        summary = self._summary if self._summary is not None else self.build_cache()
+        counts = dict(summary["samples_per_split"])
+        if needed is None:
+            needed = [s for s, f in zip(SPLIT_NAMES, self.preprocess.split, strict=True) if f > 0]
+        needed = list(needed)
+        found = ", ".join(f"{split} {counts[split]}" for split in SPLIT_NAMES)
+        empty = [split for split in needed if counts[split] == 0]
+        if empty:
+            raise EmptySplitError(
+                self.data_root,
+                f"samples in the {', '.join(needed)} split{'s' if len(needed) > 1 else ''}",
+                found=f"none in {', '.join(empty)} (samples per split: {found})",
+                hint=f"more recordings or vehicles are needed: data.preprocess.split = "
+                f"{list(self.preprocess.split)} (train : val : test, by target vehicle) leaves "
+                f"{' and '.join(empty)} without a target",
+            )
+        for split in needed:
+            if counts[split] < SMALL_SPLIT_SAMPLES:
+                warnings.warn(
+                    f"{self.data_root}: the {split} split has only {counts[split]} samples "
+                    f"(samples per split: {found}); its metrics will be noise",
+                    SmallSplitWarning,
+                    stacklevel=2,
+                )
+        return counts
 
     def prepare_data(self) -> None:
         self.build_cache()
@@ -284,10 +323,12 @@ class TrajectoryDataModule(pl.LightningDataModule):
         loader = self._loader("train", shuffle=True)
         if len(loader.dataset) == 0:
             root = self.root if self.root is not None else self.default_root()
-            raise ValueError(
-                f"no training samples in {root}: preprocess.split = {list(self.preprocess.split)} "
-                "(train : val : test) gives the train split nothing; a split without a train share, "
-                "as data=highd_sim_eval's, is for epn-eval"
+            raise EmptySplitError(
+                root,
+                "training samples",
+                found=f"none: preprocess.split = {list(self.preprocess.split)} (train : val : test) "
+                "gives the train split nothing",
+                hint="a split without a train share, as data=highd_sim_eval's, is for epn-eval",
             )
         return loader
 
