@@ -300,8 +300,10 @@ class TrajectoryModule(LightningModule):
     def _log_loss(self, stage: str, batch: TrajectoryBatch) -> Tensor:
         loss, parts = self.compute_loss(batch)
         b = batch.batch_size
-        self.log(f"{stage}/loss", loss, batch_size=b, prog_bar=True)
-        self.log_dict({f"{stage}/{name}": value for name, value in parts.items()}, batch_size=b)
+        sync = stage != "train"  # val/test losses are averaged over all DDP ranks
+        self.log(f"{stage}/loss", loss, batch_size=b, prog_bar=True, sync_dist=sync)
+        parts = {f"{stage}/{name}": value for name, value in parts.items()}
+        self.log_dict(parts, batch_size=b, sync_dist=sync)
         return loss
 
     def training_step(self, batch: TrajectoryBatch, batch_idx: int) -> Tensor | None:
