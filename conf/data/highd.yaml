@@ -31,3 +31,5 @@ preprocess:
   brake_future_s: 5.0            # future window of the braking label
   split: [0.7, 0.1, 0.2]         # train : val : test by target vehicle id per recording (paper §V-A)
   split_seed: 0                  # seed of the per-recording vehicle permutation
+  split_by: vehicle               # vehicle: split by target vehicle id (paper); time: contiguous 7:1:2 time
+                                 #   blocks per recording, >= T_h + T_f apart, so no window spans two splits

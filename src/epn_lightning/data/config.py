@@ -55,8 +55,9 @@ class PreprocessConfig:
     brake_ratio: float = 0.8  # braking: mean future speed < ratio x mean past speed
     brake_past_s: float = 3.0
     brake_future_s: float = 5.0
-    split: tuple[float, float, float] = (0.7, 0.1, 0.2)  # train : val : test by target id
+    split: tuple[float, float, float] = (0.7, 0.1, 0.2)  # train : val : test
     split_seed: int = 0
+    split_by: Literal["vehicle", "time"] = "vehicle"  # vehicle: by target id (paper); time: blocks
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> "PreprocessConfig":

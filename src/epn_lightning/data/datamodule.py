@@ -39,7 +39,7 @@ DATA_IDENTITY_KEY = "epn_data_identity"
 """Key of `TrajectoryDataModule.data_identity()` in the datamodule's checkpoint state."""
 SMALL_SPLIT_SAMPLES = 100
 """A split with fewer samples than this gets a SmallSplitWarning: its metrics are noise."""
-SPLIT_SETTINGS: tuple[str, ...] = ("split", "split_seed")
+SPLIT_SETTINGS: tuple[str, ...] = ("split", "split_seed", "split_by")
 """Preprocessing settings that choose the split, not the samples' content."""
 
 
@@ -78,6 +78,8 @@ def validate_preprocess(cfg: PreprocessConfig) -> PreprocessConfig:
             problems.append((f"grid.{key}", "an integer >= 1", getattr(cfg.grid, key)))
     if cfg.sample_rate_hz <= 0:
         problems.append(("sample_rate_hz", "a positive rate (Hz)", cfg.sample_rate_hz))
+    if cfg.split_by not in ("vehicle", "time"):
+        problems.append(("split_by", "'vehicle' or 'time'", cfg.split_by))
     if len(cfg.split) != 3 or min(cfg.split) < 0 or sum(cfg.split) <= 0:
         problems.append(("split", "three non-negative fractions (train, val, test)", list(cfg.split)))
     if problems:

@@ -26,11 +26,12 @@ import numpy as np
 
 from epn_lightning.data.cache import CorruptCacheError
 from epn_lightning.data.config import PreprocessConfig
+from epn_lightning.data.dataset import expand_csr
 from epn_lightning.data.grid import grid_cells, grid_half_extent_m
 from epn_lightning.data.kinematics import downsample_step, downsampled_rows, segment_bounds
 from epn_lightning.data.maneuvers import MANEUVER_NAMES, lateral_labels, longitudinal_labels, maneuver_class
 from epn_lightning.data.schema import Recording
-from epn_lightning.data.split import SPLIT_NAMES, vehicle_split
+from epn_lightning.data.split import SPLIT_NAMES, time_split, vehicle_split
 
 ROW_KEYS: tuple[str, ...] = (
     "row_pos",
@@ -172,6 +173,20 @@ def recording_arrays(recording: Recording, index: int, cfg: PreprocessConfig) ->
     ego_cell, _ = grid_cells(epos[:, 0] - tpos[:, 0], epos[:, 1] - tpos[:, 1], dlane, cfg.grid, clip=True)
     keep = ego_cell != cfg.grid.centre_cell
     ego, target, ego_cell = ego[keep], target[keep], ego_cell[keep]
+    if cfg.split_by == "time":
+        frame = raw["frame"]
+        split = time_split(
+            frame[target],
+            int(frame.min()) if frame.size else 0,
+            int(frame.max()) if frame.size else 0,
+            cfg.split,
+            (cfg.history_steps - 1) * step,
+            cfg.future_steps * step,
+        )
+        inside = split >= 0  # samples whose window crosses a block boundary are dropped
+        ego, target, ego_cell, smp_split = ego[inside], target[inside], ego_cell[inside], split[inside]
+    else:
+        smp_split = vehicle_split(raw["vehicle"], cfg.split, cfg.split_seed, recording.name)[target]
     used = np.zeros(raw["frame"].shape[0], dtype=bool)
     used[target] = True
     ptr, nbr_row, nbr_cell = neighbour_csr(first, second, used, rows, cfg)
@@ -187,7 +202,6 @@ def recording_arrays(recording: Recording, index: int, cfg: PreprocessConfig) ->
         round(cfg.brake_future_s * rate),
         cfg.brake_ratio,
     )
-    split = vehicle_split(raw["vehicle"], cfg.split, cfg.split_seed, recording.name)
     n = raw["frame"].shape[0]
     return {
         "row_pos": rows["pos"].astype(np.float32),
@@ -207,7 +221,7 @@ def recording_arrays(recording: Recording, index: int, cfg: PreprocessConfig) ->
         "smp_ego_cell": ego_cell.astype(np.int16),
         "smp_lat": lat.astype(np.int8),
         "smp_lon": lon.astype(np.int8),
-        "smp_split": split[target],
+        "smp_split": smp_split.astype(np.int8),
     }
 
 
@@ -283,6 +297,25 @@ def verify_arrays(arrays: dict[str, np.ndarray]) -> None:
             fail(f"{key} holds non-finite values")
 
 
+def split_leakage(arrays: dict[str, np.ndarray]) -> dict[str, int]:
+    """How much of the test split the training split sees: distinct test target rows that are
+    the ego row of a training sample (their exact future is that sample's plan), and the
+    neighbour entries of the training samples that are test target vehicles."""
+    split, target, ego = arrays["smp_split"], arrays["smp_target"], arrays["smp_ego"]
+    vehicle = (arrays["row_recording"].astype(np.int64) << 40) + arrays["row_vehicle"]  # (R,)
+    train, test = split == SPLIT_NAMES.index("train"), split == SPLIT_NAMES.index("test")
+    test_rows = np.unique(target[test])
+    _, entry = expand_csr(arrays["nbr_ptr"], target[train].astype(np.int64))  # per training sample
+    neighbours = arrays["nbr_row"][entry]
+    test_vehicles = np.unique(vehicle[test_rows])
+    return {
+        "test_target_rows": int(test_rows.shape[0]),
+        "test_target_rows_as_train_ego": int(np.isin(test_rows, ego[train]).sum()),
+        "train_neighbour_entries": int(neighbours.shape[0]),
+        "train_neighbour_entries_of_test_vehicles": int(np.isin(vehicle[neighbours], test_vehicles).sum()),
+    }
+
+
 def summarize(arrays: dict[str, np.ndarray]) -> dict[str, Any]:
     """Counts a user checks after preprocessing: vehicles, samples per split and class."""
     rec, veh = arrays["row_recording"].astype(np.int64), arrays["row_vehicle"]
@@ -303,4 +336,6 @@ def summarize(arrays: dict[str, np.ndarray]) -> dict[str, Any]:
         "lane_changes": lane_changes,
         "samples_per_maneuver": {name: int(c) for name, c in zip(MANEUVER_NAMES, per_class, strict=True)},
         "neighbours": int(arrays["nbr_row"].shape[0]),
+        "split_by": str(json.loads(str(arrays["preprocess_json"])).get("split_by", "vehicle")),
+        "leakage": split_leakage(arrays),
     }
