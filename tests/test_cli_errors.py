@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from epn_lightning.checkpoints import CheckpointMismatchError
 from epn_lightning.errors import (
     USAGE_EXIT_STATUS,
     ConfigValueError,
@@ -17,6 +18,7 @@ from epn_lightning.errors import (
     format_error,
     reports_user_errors,
 )
+from epn_lightning.train import resume_path
 from tests.test_bad_input import ngsim_line, write_highd, write_ngsim
 
 BIN = Path(sys.executable).parent
@@ -215,3 +217,25 @@ def test_train_checks_the_splits_before_the_first_step(tmp_path: Path) -> None:
     )
     assert_refused(result, "epn-train", str(root), "expected samples in the train, val, test splits")
     assert not (run_dir / "checkpoints").exists() and not (run_dir / "csv" / "metrics.csv").exists()
+
+
+class _Payload:
+    """Pickles to a call that creates `marker`: what a malicious checkpoint would run."""
+
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self) -> tuple:
+        return (Path.touch, (self.marker,))
+
+
+def test_resume_never_unpickles_code(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD", "1")
+    marker = tmp_path / "ran"
+    evil = tmp_path / "evil.ckpt"
+    torch.save({"hyper_parameters": {"variant": "epn"}, "state_dict": {}, "x": _Payload(marker)}, evil)
+    with pytest.raises(
+        CheckpointMismatchError, match="evil.ckpt: expected a loadable epn-lightning checkpoint"
+    ):
+        resume_path(str(evil), tmp_path)
+    assert not marker.exists()
