@@ -239,3 +239,16 @@ def test_resume_never_unpickles_code(tmp_path: Path, monkeypatch: pytest.MonkeyP
     ):
         resume_path(str(evil), tmp_path)
     assert not marker.exists()
+
+
+def test_train_bad_model_setting_is_a_config_error(tmp_path: Path) -> None:
+    result = run_script(
+        "epn-train",
+        f"hydra.run.dir={tmp_path / 'run'}",
+        f"paths.cache_dir={tmp_path / 'cache'}",
+        "logger=csv",
+        "+model.net.decoder=7",
+    )
+    assert_refused(
+        result, "epn-train", "config model: expected settings", "unknown model.net settings ['decoder']"
+    )

@@ -1,5 +1,7 @@
 """End-to-end `epn-train` runs on the bundled data: outputs, resume, DDP, constant velocity."""
 
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -95,6 +97,47 @@ def test_ddp_sim_matches_one_process(tmp_path: Path, shared_cache_dir: Path) -> 
     two = tmp_path / "two"
     run_train(two, shared_cache_dir, *common, "trainer=ddp_sim")
     assert_same_metrics(read_metrics(two), read_metrics(one))
+
+
+@pytest.mark.slow
+def test_ddp_sim_fit_of_a_learned_variant(tmp_path: Path, shared_cache_dir: Path) -> None:
+    """2 ddp_spawn processes fit PCS-LSTM: every rank ends with the same weights, and the
+    run's test metrics (sharded over the ranks, losses synced) equal one process evaluating
+    the same checkpoint on the same data."""
+    run_dir = tmp_path / "ddp"
+    probe = tmp_path / "probe"
+    common = ["data.limit_samples=1500", "trainer.limit_test_batches=null", "seed=3"]
+    run_train(
+        run_dir,
+        shared_cache_dir,
+        *FAST,
+        *common,
+        "logger=csv",
+        "model=pcs_lstm",
+        "trainer=ddp_sim",
+        "+callbacks.digest._target_=tests.ddp_probe.ParameterDigest",
+        f"+callbacks.digest.out_dir={probe}",
+    )
+    digests = {p.name: p.read_text() for p in probe.glob("params-rank*.txt")}
+    assert sorted(digests) == ["params-rank0.txt", "params-rank1.txt"]
+    assert len(set(digests.values())) == 1
+    (best,) = (run_dir / "checkpoints").glob("best-*.ckpt")
+    out = tmp_path / "eval"
+    command = [sys.executable, "-m", "epn_lightning.evaluate", f"hydra.run.dir={out}"]
+    command += [f"paths.cache_dir={shared_cache_dir}", f"ckpt_path={best}", *common]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-4000:]
+    ddp, single = read_metrics(run_dir), read_metrics(out)
+    assert_same_metrics(ddp, single)
+    assert test_loss(run_dir) == pytest.approx(test_loss(out), rel=1e-5)  # synced: both halves
+
+
+def test_loss(run_dir: Path) -> float:
+    """The test/loss a run's CSV logger recorded."""
+    (path,) = run_dir.glob("**/metrics.csv")
+    _, rows = read_csv(path)
+    (value,) = [float(row["test/loss"]) for row in rows if row.get("test/loss")]
+    return value
 
 
 def test_last_checkpoint_is_the_last_epoch_not_the_best(tmp_path: Path, shared_cache_dir: Path) -> None:
