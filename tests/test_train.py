@@ -1,7 +1,9 @@
 """End-to-end `epn-train` runs on the bundled data: outputs, resume, DDP, constant velocity."""
 
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -138,6 +140,69 @@ def test_loss(run_dir: Path) -> float:
     _, rows = read_csv(path)
     (value,) = [float(row["test/loss"]) for row in rows if row.get("test/loss")]
     return value
+
+
+def train_command(run_dir: Path, cache: Path, *overrides: str) -> list[str]:
+    return [
+        sys.executable,
+        "-m",
+        "epn_lightning.train",
+        f"hydra.run.dir={run_dir}",
+        f"paths.cache_dir={cache}",
+        f"paths.log_dir={run_dir.parent}",
+        *overrides,
+    ]
+
+
+@pytest.mark.slow
+def test_run_killed_mid_epoch_resumes_exactly(tmp_path: Path, shared_cache_dir: Path) -> None:
+    """SIGKILL after a mid-epoch last.ckpt (trainer.checkpoint_every_n_steps), then resume: the
+    final metrics and every epoch's validation equal an uninterrupted run with the same seed."""
+    batches = 24
+    common = [
+        "debug=fast",
+        "data.limit_samples=3000",
+        f"trainer.limit_train_batches={batches}",
+        "trainer.limit_val_batches=2",
+        "logger=csv",
+        "model=epn_r",
+        "seed=5",
+        "trainer.max_epochs=2",
+        "trainer.checkpoint_every_n_steps=4",
+    ]
+    full = tmp_path / "full"
+    run_train(full, shared_cache_dir, *common)
+    part = tmp_path / "part"
+    last = part / "checkpoints" / "last.ckpt"
+    process = subprocess.Popen(
+        train_command(part, shared_cache_dir, *common), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+    )
+    try:
+        deadline = time.monotonic() + 300
+        while not last.exists() and process.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        time.sleep(0.3)  # let the writer finish the file it just created
+    finally:
+        process.send_signal(signal.SIGKILL)
+        process.wait()
+    checkpoint = torch.load(last, map_location="cpu", weights_only=True)
+    assert 0 < checkpoint["global_step"] % batches, "the kill must come mid-epoch"
+    assert not (part / "metrics.json").exists()
+    run_train(part, shared_cache_dir, *common, "ckpt_path=last")
+    assert_same_metrics(read_metrics(part), read_metrics(full))
+    resumed, uninterrupted = val_ade_by_epoch(part), val_ade_by_epoch(full)
+    assert resumed.keys() == uninterrupted.keys() == {0, 1}
+    for epoch, value in uninterrupted.items():
+        assert resumed[epoch] == pytest.approx(value, rel=1e-5), epoch
+
+
+def test_step_checkpoint_setting_is_checked(tmp_path: Path, shared_cache_dir: Path) -> None:
+    with pytest.raises(
+        AssertionError, match="config trainer.checkpoint_every_n_steps: expected a positive integer"
+    ):
+        run_train(
+            tmp_path / "bad", shared_cache_dir, *FAST, "logger=csv", "trainer.checkpoint_every_n_steps=0"
+        )
 
 
 def test_last_checkpoint_is_the_last_epoch_not_the_best(tmp_path: Path, shared_cache_dir: Path) -> None:

@@ -12,3 +12,4 @@ limit_train_batches: null
 limit_val_batches: null
 limit_test_batches: null
 default_root_dir: ${paths.output_dir}
+checkpoint_every_n_steps: null   # N: also rewrite checkpoints/last.ckpt every N training steps (exact mid-epoch resume)

@@ -27,7 +27,7 @@ from epn_lightning.checkpoints import (
 )
 from epn_lightning.errors import ConfigValueError, reports_user_errors
 from epn_lightning.evaluation import evaluate_on_test
-from epn_lightning.hydra_app import CONFIG_DIR, build_loggers, finish_wandb, instantiate_config
+from epn_lightning.hydra_app import CONFIG_DIR, build_loggers, build_trainer, finish_wandb, instantiate_config
 from epn_lightning.models.module import TrajectoryModule
 
 log = logging.getLogger(__name__)
@@ -83,9 +83,7 @@ def main(cfg: DictConfig) -> float | None:
             "sampling", f"sampling settings {model.variant!r} accepts", str(error)
         ) from error
     callbacks = [BatchSeed(int(cfg.seed))]  # the same k latent samples on every evaluation
-    trainer: pl.Trainer = instantiate_config(
-        cfg.trainer, "trainer", logger=build_loggers(cfg), callbacks=callbacks
-    )
+    trainer = build_trainer(cfg, build_loggers(cfg), callbacks)
     provenance = {"trained_on": trained_on, "evaluated_on": evaluated_on}
     try:
         payload = evaluate_on_test(

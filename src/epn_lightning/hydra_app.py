@@ -8,6 +8,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.errors import InstantiationException
 from hydra.types import RunMode
 from hydra.utils import instantiate
+from lightning.pytorch.callbacks import ModelCheckpoint
 from omegaconf import DictConfig, OmegaConf
 
 from epn_lightning.errors import ConfigValueError, UserError
@@ -63,6 +64,33 @@ def instantiate_config(node: DictConfig, key: str, **kwargs: Any) -> Any:
             target = node.get("_target_", "?")
             raise ConfigValueError(key, f"settings {target} accepts", str(cause)) from error
         raise
+
+
+STEP_CHECKPOINT_KEY = "checkpoint_every_n_steps"
+"""`trainer.checkpoint_every_n_steps=N`: also rewrite checkpoints/last.ckpt every N training steps."""
+
+
+def build_trainer(
+    cfg: DictConfig, loggers: list[pl.loggers.Logger], callbacks: list[pl.Callback]
+) -> pl.Trainer:
+    """The Lightning Trainer of `cfg.trainer`, with a mid-epoch last.ckpt writer when
+    `trainer.checkpoint_every_n_steps` is set (a positive integer; null = epoch ends only)."""
+    trainer_cfg = OmegaConf.to_container(cfg.trainer, resolve=True)
+    assert isinstance(trainer_cfg, dict)
+    every = trainer_cfg.pop(STEP_CHECKPOINT_KEY, None)
+    if every is not None:
+        if isinstance(every, bool) or not isinstance(every, int) or every < 1:
+            raise ConfigValueError(f"trainer.{STEP_CHECKPOINT_KEY}", "a positive integer or null", every)
+        step_checkpoint = ModelCheckpoint(
+            dirpath=Path(str(cfg.paths.output_dir)) / "checkpoints",
+            filename="last",
+            monitor=None,
+            save_top_k=1,
+            every_n_train_steps=every,
+            enable_version_counter=False,
+        )
+        callbacks = [*callbacks, step_checkpoint]
+    return instantiate_config(OmegaConf.create(trainer_cfg), "trainer", logger=loggers, callbacks=callbacks)
 
 
 def build_callbacks(cfg: DictConfig) -> list[pl.Callback]:

@@ -20,6 +20,7 @@ from epn_lightning.hydra_app import (
     CONFIG_DIR,
     build_callbacks,
     build_loggers,
+    build_trainer,
     finish_wandb,
     instantiate_config,
     resolved_config,
@@ -50,9 +51,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     datamodule = instantiate_config(cfg.data, "data")
     model = instantiate_config(cfg.model, "model")
     loggers = build_loggers(cfg, resuming=cfg.ckpt_path is not None)
-    trainer: pl.Trainer = instantiate_config(
-        cfg.trainer, "trainer", logger=loggers, callbacks=build_callbacks(cfg)
-    )
+    trainer = build_trainer(cfg, loggers, build_callbacks(cfg))
     for logger in loggers:
         logger.log_hyperparams(resolved_config(cfg))
 

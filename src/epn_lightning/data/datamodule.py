@@ -27,6 +27,7 @@ from epn_lightning.data.cache import (
 from epn_lightning.data.config import PreprocessConfig
 from epn_lightning.data.dataset import TrajectoryDataset, collate_batch
 from epn_lightning.data.plausibility import total_checks
+from epn_lightning.data.resume import ResumeSampler, consumed_batches
 from epn_lightning.data.sampler import EpochShuffleSampler, ShardSampler
 from epn_lightning.data.samples import build_arrays, summarize, verify_arrays
 from epn_lightning.data.schema import Recording
@@ -299,9 +300,19 @@ class TrajectoryDataModule(pl.LightningDataModule):
         return TrajectoryDataset(self.arrays, split, ids)
 
     def _sampler(self, dataset: TrajectoryDataset, shuffle: bool) -> Sampler[int] | None:
-        """Train: (seed, epoch)-determined shuffle. Eval under DDP: unpadded shards."""
+        """Train: (seed, epoch)-determined shuffle (resuming mid-epoch: without the batches the
+        interrupted run trained on, one process only). Eval under DDP: unpadded shards."""
         if shuffle:
-            return EpochShuffleSampler(len(dataset), self.shuffle_seed)
+            sampler = EpochShuffleSampler(len(dataset), self.shuffle_seed)
+            epoch, batches = consumed_batches(self.trainer)
+            if batches and self.trainer is not None and self.trainer.world_size > 1:
+                warnings.warn(
+                    "resuming mid-epoch under DDP: the interrupted epoch restarts from its first batch "
+                    "(exact mid-epoch resume needs one process)",
+                    stacklevel=2,
+                )
+                return sampler
+            return ResumeSampler(sampler, epoch, batches * self.batch_size) if batches else sampler
         trainer = self.trainer
         if trainer is not None and trainer.world_size > 1:
             return ShardSampler(dataset, trainer.global_rank, trainer.world_size)
