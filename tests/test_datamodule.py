@@ -19,10 +19,12 @@ from epn_lightning.data.datamodule import (
     HighDDataModule,
     InMemoryDataModule,
     NGSIMDataModule,
+    SmallSplitWarning,
     TrajectoryDataModule,
     bundled_root,
 )
 from epn_lightning.data.maneuvers import MANEUVER_NAMES
+from epn_lightning.errors import ConfigValueError, EmptySplitError
 from epn_lightning.prepare import CONFIG_DIR, prepare
 
 TH, TF = 15, 25
@@ -154,12 +156,19 @@ def test_data_configs_compose_with_every_setting(dataset: str, tmp_path: Path) -
 
 
 def test_bad_settings_fail_at_construction(tmp_path: Path) -> None:
-    with pytest.raises(ValueError, match="unknown preprocessing settings"):
+    with pytest.raises(ConfigValueError, match="data.preprocess.histroy_steps: expected a known"):
         InMemoryDataModule([], cache_dir=str(tmp_path), preprocess={"histroy_steps": 3})
-    with pytest.raises(ValueError, match="kinematics must be 'raw' or 'smoothed'"):
+    with pytest.raises(
+        ConfigValueError,
+        match="config data.preprocess.kinematics: expected 'raw' or 'smoothed', found 'fancy'",
+    ):
         InMemoryDataModule([], cache_dir=str(tmp_path), preprocess={"kinematics": "fancy"})
-    with pytest.raises(ValueError, match="reads 'highd', config names 'ngsim'"):
+    with pytest.raises(ConfigValueError, match="data.name: expected 'highd'.*found 'ngsim'"):
         HighDDataModule(cache_dir=str(tmp_path), name="ngsim")
+    with pytest.raises(ConfigValueError) as err:
+        InMemoryDataModule([], cache_dir=str(tmp_path), preprocess={"history_steps": 0, "grid": {"rows": 0}})
+    assert err.value.key == "data.preprocess.history_steps"
+    assert err.value.hint is not None and "data.preprocess.grid.rows" in err.value.hint
 
 
 def has_bundled(dataset: str) -> bool:
@@ -208,8 +217,26 @@ def test_training_on_a_split_without_train_share_fails_clearly(tmp_path: Path) -
     dm.setup()
     assert len(dm.datasets["test"]) > 0
     assert len(next(iter(dm.test_dataloader())).fut) > 0
-    with pytest.raises(ValueError, match=r"no training samples in .*split = \[0\.0, 0\.0, 1\.0\].*epn-eval"):
+    with pytest.raises(
+        EmptySplitError,
+        match=r"expected training samples, found none: preprocess.split = \[0\.0, 0\.0, 1\.0\]",
+    ) as err:
         dm.train_dataloader()
+    assert err.value.hint is not None and "epn-eval" in err.value.hint
+    assert dm.check_splits()["test"] > 0  # a split without a share is not required
+
+
+def test_a_split_without_samples_is_refused_and_a_small_one_warned(tmp_path: Path) -> None:
+    rec = synthetic_recording(num_vehicles=4, duration_s=40.0, seed=5, lanes=2, road_length_m=300.0)
+    dm = InMemoryDataModule([rec], cache_dir=str(tmp_path))
+    with pytest.raises(EmptySplitError) as err:
+        dm.check_splits()
+    counts = dm.build_cache()["samples_per_split"]
+    assert counts["val"] == 0 and counts["train"] > 0
+    assert "expected samples in the train, val, test splits, found none in val" in str(err.value)
+    assert err.value.hint is not None and "leaves val without a target" in err.value.hint
+    with pytest.warns(SmallSplitWarning, match=r"the test split has only \d+ samples"):
+        assert dm.check_splits(["train", "test"]) == counts
 
 
 def test_group_target_sampler_puts_a_target_rows_samples_in_one_batch(shared_cache_dir: Path) -> None:

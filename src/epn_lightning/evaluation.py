@@ -115,9 +115,11 @@ def evaluate_on_test(
     dataset: str,
     ckpt_path: str | None = None,
     plan: str = "recorded",
+    provenance: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Run the test split under the ego plan `plan` (plans.py), write every output file, log
-    figures to wandb; returns metrics.json."""
+    figures to wandb; returns metrics.json (with `provenance`'s entries, e.g. `trained_on` /
+    `evaluated_on`, added)."""
     model.set_eval_plan(plan)
     # verbose=False: the breakdown adds hundreds of values; the tables written below hold them all.
     results = trainer.test(model, datamodule=datamodule, ckpt_path=ckpt_path, verbose=False)
@@ -131,6 +133,7 @@ def evaluate_on_test(
         dataset=dataset,
         plan=plan,
     )
+    payload.update(provenance or {})
     if not trainer.is_global_zero:
         return payload
     write_report_files(payload, out_dir, model.label)

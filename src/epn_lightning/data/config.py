@@ -7,6 +7,7 @@ all of them, so a changed setting never reuses a stale cache.
 from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
+from epn_lightning.errors import ConfigValueError
 from epn_lightning.units import FT_TO_M
 
 
@@ -54,8 +55,9 @@ class PreprocessConfig:
     brake_ratio: float = 0.8  # braking: mean future speed < ratio x mean past speed
     brake_past_s: float = 3.0
     brake_future_s: float = 5.0
-    split: tuple[float, float, float] = (0.7, 0.1, 0.2)  # train : val : test by target id
+    split: tuple[float, float, float] = (0.7, 0.1, 0.2)  # train : val : test
     split_seed: int = 0
+    split_by: Literal["vehicle", "time"] = "vehicle"  # vehicle: by target id (paper); time: blocks
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> "PreprocessConfig":
@@ -67,7 +69,12 @@ class PreprocessConfig:
         known = set(cls.__dataclass_fields__)
         unknown = sorted(set(values) - known)
         if unknown:
-            raise ValueError(f"unknown preprocessing settings {unknown}; known: {sorted(known)}")
+            raise ConfigValueError(
+                f"data.preprocess.{unknown[0]}",
+                "a known preprocessing setting",
+                unknown[0],
+                hint=f"known settings: {', '.join(sorted(known))}",
+            )
         return cls(grid=grid, **values)
 
     def to_dict(self) -> dict[str, Any]:
