@@ -1,24 +1,44 @@
-"""Ego plans at evaluation: what the model is told the ego will do (`epn-eval plan=...`).
+"""Ego plans: what the model is told the ego will do (`epn-eval plan=...`, `epn-predict plans=[...]`).
 
-recorded: the ego's ground-truth future (the paper's plan). constant_velocity: the ego's last
-history displacement extrapolated (extrapolation.py, as the constant-velocity baseline, on
-batch.ego_hist).
-brake: from the ego's current speed, BRAKE_DECEL_MPS2 to standstill, along its recorded path
-(the polyline from its position at t through the recorded plan; where the path is shorter than
-the braking distance, the plan stops at its end). Positions in metres, as the batch.
+Each rule starts from the ego's state at t: its position history (x_t the last point), its speed
+v at t; tau = 1/rate .. T_f/rate seconds. Positions in metres in any frame whose +y is the
+direction of travel and +x the right (the canonical frame, target-relative or not).
+
+- recorded: the ego's ground-truth future (the paper's plan; needs the recorded future).
+- constant_velocity: the ego's last history displacement extrapolated (extrapolation.py, as the
+  constant-velocity baseline).
+- brake: BRAKE_DECEL_MPS2 from v to standstill, along the recorded path (the polyline from x_t
+  through the recorded future; where the path is shorter than the braking distance, the plan
+  stops at its end); without a recorded future, straight along +y.
+- accelerate: ACCEL_MPS2 from v, straight along +y: y_t + v tau + a tau^2 / 2, x = x_t.
+- left / right: a lane change of `lane_width` (LANE_WIDTH_M) at constant speed: y_t + v tau,
+  x_t -/+ lane_width * q(tau / LANE_CHANGE_S), q(u) = 10u^3 - 15u^4 + 6u^5 on [0, 1] (the
+  minimum-jerk profile: zero lateral speed and acceleration at both ends), 1 after.
+
+A user's own plans come from a CSV with columns PLAN_CSV_COLUMNS (`plan, step, x_m, y_m`,
+steps 1..T_f): `read_plans_csv` / `write_plans_csv`.
 """
 
+from collections.abc import Mapping
 from dataclasses import replace
+from pathlib import Path
 from typing import Final
 
+import numpy as np
+import pandas as pd
 import torch
 from torch import Tensor
 
 from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.extrapolation import constant_velocity
 
-PLANS: Final[tuple[str, ...]] = ("recorded", "constant_velocity", "brake")
+PLANS: Final[tuple[str, ...]] = ("recorded", "constant_velocity", "brake", "accelerate", "left", "right")
 BRAKE_DECEL_MPS2: Final[float] = 3.0
+ACCEL_MPS2: Final[float] = 1.5
+LANE_CHANGE_S: Final[float] = 4.0
+LANE_WIDTH_M: Final[float] = 3.6576
+"""12 ft, the US Interstate lane (NGSIM); highD's lanes are about 3.75 m."""
+PLAN_CSV_COLUMNS: Final[tuple[str, ...]] = ("plan", "step", "x_m", "y_m")
 
 
 def check_plan(plan: str) -> str:
@@ -65,11 +85,136 @@ def braking_plan(
     return along_path(path, braking_distance(ego_speed, plan.shape[1], rate_hz, decel))
 
 
+def future_times(future_steps: int, rate_hz: float, like: Tensor) -> Tensor:
+    """tau (Tf,) in seconds: 1/rate .. Tf/rate, on like's device and dtype."""
+    return torch.arange(1, future_steps + 1, device=like.device, dtype=like.dtype) / rate_hz
+
+
+def lane_change_profile(u: Tensor) -> Tensor:
+    """q(u) = 10u^3 - 15u^4 + 6u^5 for u clamped to [0, 1]: 0 -> 0, 1/2 -> 1/2, 1 -> 1."""
+    u = u.clamp(0.0, 1.0)
+    return u.pow(3) * (10.0 - 15.0 * u + 6.0 * u.square())
+
+
+def along_road(position: Tensor, lateral: Tensor, longitudinal: Tensor) -> Tensor:
+    """position (B, 2) + (lateral, longitudinal) offsets (B, Tf) each -> (B, Tf, 2)."""
+    return position.unsqueeze(1) + torch.stack([lateral, longitudinal], dim=-1)
+
+
+def accelerating_plan(
+    position: Tensor, speed: Tensor, future_steps: int, rate_hz: float, accel: float = ACCEL_MPS2
+) -> Tensor:
+    """(B, Tf, 2): from position (B, 2) at speed (B,), accelerating at `accel` along +y."""
+    tau = future_times(future_steps, rate_hz, position)  # (Tf,)
+    distance = speed.unsqueeze(1) * tau + 0.5 * accel * tau.square()  # (B, Tf)
+    return along_road(position, torch.zeros_like(distance), distance)
+
+
+def lane_change_plan(
+    position: Tensor,
+    speed: Tensor,
+    future_steps: int,
+    rate_hz: float,
+    direction: int,
+    lane_width: float = LANE_WIDTH_M,
+    duration: float = LANE_CHANGE_S,
+) -> Tensor:
+    """(B, Tf, 2): constant speed along +y, x moving by direction * lane_width (-1 left,
+    +1 right) with the profile q(tau / duration)."""
+    if direction not in (-1, 1):
+        raise ValueError(f"direction must be -1 (left) or +1 (right), got {direction}")
+    tau = future_times(future_steps, rate_hz, position)  # (Tf,)
+    lateral = direction * lane_width * lane_change_profile(tau / duration)  # (Tf,)
+    distance = speed.unsqueeze(1) * tau  # (B, Tf)
+    return along_road(position, lateral.expand_as(distance), distance)
+
+
+def make_plan(
+    name: str,
+    ego_hist: Tensor,
+    ego_speed: Tensor,
+    future_steps: int,
+    rate_hz: float,
+    recorded: Tensor | None = None,
+    lane_width: float = LANE_WIDTH_M,
+) -> Tensor:
+    """The named rule (module docstring) from ego_hist (B, Th, 2), ego_speed (B,) and, where
+    known, the recorded future (B, Tf, 2) -> (B, Tf, 2)."""
+    check_plan(name)
+    position = ego_hist[:, -1]  # (B, 2)
+    if name == "recorded":
+        if recorded is None:
+            raise ValueError("plan 'recorded' needs the ego's recorded future, which this scene does not have")
+        return recorded
+    if name == "constant_velocity":
+        return constant_velocity_plan(ego_hist, future_steps)
+    if name == "brake":
+        if recorded is not None:
+            return braking_plan(ego_hist, recorded, ego_speed, rate_hz)
+        distance = braking_distance(ego_speed, future_steps, rate_hz, BRAKE_DECEL_MPS2)  # (B, Tf)
+        return along_road(position, torch.zeros_like(distance), distance)
+    if name == "accelerate":
+        return accelerating_plan(position, ego_speed, future_steps, rate_hz)
+    return lane_change_plan(position, ego_speed, future_steps, rate_hz, -1 if name == "left" else 1, lane_width)
+
+
 def apply_plan(batch: TrajectoryBatch, plan: str, rate_hz: float) -> TrajectoryBatch:
     """The batch with its plan replaced by the named one (`recorded` returns the batch itself)."""
     check_plan(plan)
     if plan == "recorded":
         return batch
-    if plan == "constant_velocity":
-        return replace(batch, plan=constant_velocity_plan(batch.ego_hist, batch.plan.shape[1]))
-    return replace(batch, plan=braking_plan(batch.ego_hist, batch.plan, batch.ego_speed, rate_hz))
+    return replace(
+        batch,
+        plan=make_plan(plan, batch.ego_hist, batch.ego_speed, batch.plan.shape[1], rate_hz, batch.plan),
+    )
+
+
+def write_plans_csv(path: Path, plans: Mapping[str, np.ndarray | Tensor]) -> Path:
+    """Write named plans (Tf, 2) each as PLAN_CSV_COLUMNS rows, steps 1..Tf; returns path."""
+    frames = []
+    for name, plan in plans.items():
+        points = np.asarray(plan.detach().cpu() if isinstance(plan, Tensor) else plan, dtype=np.float64)
+        steps = np.arange(1, points.shape[0] + 1)
+        frames.append(pd.DataFrame({"plan": name, "step": steps, "x_m": points[:, 0], "y_m": points[:, 1]}))
+    table = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=list(PLAN_CSV_COLUMNS))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    table.to_csv(path, index=False, float_format="%.6f")
+    return path
+
+
+def read_plans_csv(path: Path, future_steps: int) -> dict[str, np.ndarray]:
+    """Named plans (Tf, 2) float64 from a CSV with PLAN_CSV_COLUMNS, in the order they appear.
+
+    Every plan needs each step 1..future_steps exactly once, with finite x_m, y_m; anything
+    else is a ValueError naming the file, the plan and the row."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"plans file {path} does not exist")
+    table = pd.read_csv(path, dtype={"plan": str})
+    missing = [c for c in PLAN_CSV_COLUMNS if c not in table.columns]
+    if missing:
+        raise ValueError(f"{path}: missing columns {missing}; expected {list(PLAN_CSV_COLUMNS)}")
+    for column in ("step", "x_m", "y_m"):
+        values = pd.to_numeric(table[column], errors="coerce")
+        bad = np.flatnonzero(~np.isfinite(values.to_numpy(dtype=np.float64)))
+        if bad.size:
+            row = int(bad[0])
+            raise ValueError(
+                f"{path}, row {row + 2}: column {column!r} must be a finite number, got {table[column][row]!r}"
+            )
+        table[column] = values
+    plans: dict[str, np.ndarray] = {}
+    for name, group in table.groupby("plan", sort=False):
+        steps = group["step"].to_numpy()
+        expected = np.arange(1, future_steps + 1)
+        if steps.shape[0] != future_steps or not np.array_equal(np.sort(steps), expected):
+            have = sorted(set(int(s) for s in steps))
+            raise ValueError(
+                f"{path}: plan {name!r} must have each step 1..{future_steps} exactly once; "
+                f"it has {steps.shape[0]} rows, steps {have[:3]}..{have[-3:]}"
+            )
+        ordered = group.sort_values("step")
+        plans[str(name)] = ordered[["x_m", "y_m"]].to_numpy(dtype=np.float64)  # (Tf, 2)
+    if not plans:
+        raise ValueError(f"{path}: no plans (no rows)")
+    return plans

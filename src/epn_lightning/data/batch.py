@@ -63,3 +63,15 @@ class TrajectoryBatch:
             values[f.name] = tensor[nbr_keep] if f.name.startswith("nbr_") else tensor[index]
         values["nbr_sample"] = remap[self.nbr_sample[nbr_keep]]
         return TrajectoryBatch(**values)
+
+    def repeat(self, times: int) -> "TrajectoryBatch":
+        """`times` copies of the batch one after another: sample b of copy c is sample c * B + b,
+        its neighbours re-indexed accordingly."""
+        values = {}
+        for f in fields(self):
+            tensor = getattr(self, f.name)
+            values[f.name] = tensor.repeat(times, *([1] * (tensor.dim() - 1)))
+        copies = torch.arange(times, device=self.nbr_sample.device)  # (times,)
+        offset = copies.repeat_interleave(self.nbr_sample.shape[0]) * self.batch_size  # (times * N,)
+        values["nbr_sample"] = values["nbr_sample"] + offset
+        return TrajectoryBatch(**values)

@@ -79,6 +79,10 @@ class EndpointCVAE(nn.Module):
         """z = mu + sigma * eps: (B, L) -> (B, L)."""
         return mu + torch.exp(0.5 * logvar) * torch.randn_like(mu)
 
-    def sample_prior(self, batch_size: int, k: int, sigma_t: float, like: Tensor) -> Tensor:
-        """z ~ N(0, sigma_T^2 I), the truncation trick of PECNet: -> (B, K, L)."""
-        return sigma_t * torch.randn(batch_size, k, self.latent_dim, device=like.device, dtype=like.dtype)
+    def sample_prior(
+        self, batch_size: int, k: int, sigma_t: float, like: Tensor, generator: torch.Generator | None = None
+    ) -> Tensor:
+        """z ~ N(0, sigma_T^2 I), the truncation trick of PECNet: -> (B, K, L), on like's device
+        and dtype; from `generator` when given (it must be on that device), else the global RNG."""
+        shape = (batch_size, k, self.latent_dim)
+        return sigma_t * torch.randn(shape, device=like.device, dtype=like.dtype, generator=generator)

@@ -213,12 +213,18 @@ class TrajectoryModule(LightningModule):
     # ---- network passes -------------------------------------------------------------------
 
     def endpoint_outputs(
-        self, enc: Tensor, goal: Tensor | None = None, k: int | None = None, prior: Tensor | None = None
+        self,
+        enc: Tensor,
+        goal: Tensor | None = None,
+        k: int | None = None,
+        prior: Tensor | None = None,
+        z: Tensor | None = None,
     ) -> dict[str, Tensor]:
         """CVAE endpoints, correction and decoding.
 
         goal (B, 2) given: one posterior sample (K = 1) plus mu, logvar (B, L); goal None: K = k
-        prior samples with std sigma_T. Returns z (B, K, L), g_bar and g_hat (B, K, 2), pred (B, K, T, 2).
+        prior samples with std sigma_T, or, when `z` (B, K, L) is given, those latent samples
+        (drawn by the caller, e.g. from a seed and shared between several plans). Returns z (B, K, L), g_bar and g_hat (B, K, 2), pred (B, K, T, 2).
         `prior` (B, 1, T, 2), if given, is the trajectory the decoder's output is added to
         (net.cv_residual). The CVAE, the correction and E_end then all work on endpoints measured
         from the prior's last point, so they see the deviation from constant velocity (O(1 m))
@@ -230,7 +236,7 @@ class TrajectoryModule(LightningModule):
         if goal is not None:
             out["mu"], out["logvar"] = self.cvae.posterior(enc, goal - origin)  # (B, L) each
             z = self.cvae.reparameterize(out["mu"], out["logvar"]).unsqueeze(1)  # (B, 1, L)
-        else:
+        elif z is None:
             z = self.cvae.sample_prior(b, k or self.k, self.sigma_t, enc)  # (B, K, L)
         g_bar = self.cvae.decode(enc, z)  # (B, K, 2), from origin
         g_hat = g_bar
