@@ -144,7 +144,9 @@ def make_plan(
     position = ego_hist[:, -1]  # (B, 2)
     if name == "recorded":
         if recorded is None:
-            raise ValueError("plan 'recorded' needs the ego's recorded future, which this scene does not have")
+            raise ValueError(
+                "plan 'recorded' needs the ego's recorded future, which this scene does not have"
+            )
         return recorded
     if name == "constant_velocity":
         return constant_velocity_plan(ego_hist, future_steps)
@@ -155,7 +157,9 @@ def make_plan(
         return along_road(position, torch.zeros_like(distance), distance)
     if name == "accelerate":
         return accelerating_plan(position, ego_speed, future_steps, rate_hz)
-    return lane_change_plan(position, ego_speed, future_steps, rate_hz, -1 if name == "left" else 1, lane_width)
+    return lane_change_plan(
+        position, ego_speed, future_steps, rate_hz, -1 if name == "left" else 1, lane_width
+    )
 
 
 def apply_plan(batch: TrajectoryBatch, plan: str, rate_hz: float) -> TrajectoryBatch:

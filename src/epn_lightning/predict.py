@@ -119,7 +119,9 @@ class Scene:
         ego_row = int(at[0])
         ids = np.flatnonzero(arrays["smp_ego"] == ego_row)
         if ids.size == 0:
-            with_samples = np.unique(arrays["row_frame"][arrays["smp_ego"][np.isin(arrays["smp_ego"], ego_rows)]])
+            with_samples = np.unique(
+                arrays["row_frame"][arrays["smp_ego"][np.isin(arrays["smp_ego"], ego_rows)]]
+            )
             hint = (
                 f"frames where it has targets: {int(with_samples.min())}..{int(with_samples.max())}, "
                 f"nearby {_nearby(with_samples, frame)}"
@@ -350,11 +352,9 @@ def warn_plans_leaving(scene: Scene, plans: Tensor, names: Sequence[str]) -> lis
             )
         outside = torch.nonzero(~inside[index].any(dim=0)).flatten()
         if outside.numel():
-            messages.append(
-                f"plan {name!r} is outside every target's grid from step {int(outside[0]) + 1}"
-            )
+            messages.append(f"plan {name!r} is outside every target's grid from step {int(outside[0]) + 1}")
     for message in messages:
-        warnings.warn(message, stacklevel=3)
+        warnings.warn(message, stacklevel=4)  # the caller of Predictor.predict (under no_grad)
     return messages
 
 
@@ -384,7 +384,9 @@ class Predictor:
             grid_cols=cfg.grid.cols,
         )
 
-    def latent_samples(self, num_targets: int, k: int | None = None, seed: int | None = None) -> Tensor | None:
+    def latent_samples(
+        self, num_targets: int, k: int | None = None, seed: int | None = None
+    ) -> Tensor | None:
         """z (U, K, L) on the CPU, from `seed` (None: the global RNG), or None without a CVAE.
         With a seed the draws equal the ordinary forward's after torch.manual_seed(seed) on CPU."""
         module = self.module
