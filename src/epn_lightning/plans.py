@@ -204,7 +204,8 @@ def read_plans_csv(path: Path, future_steps: int) -> dict[str, np.ndarray]:
         if bad.size:
             row = int(bad[0])
             raise ValueError(
-                f"{path}, row {row + 2}: column {column!r} must be a finite number, got {table[column][row]!r}"
+                f"{path}, row {row + 2}: column {column!r} must be a finite number, "
+                f"got {table[column][row]!r}"
             )
         table[column] = values
     plans: dict[str, np.ndarray] = {}

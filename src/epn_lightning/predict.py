@@ -348,7 +348,8 @@ def warn_plans_leaving(scene: Scene, plans: Tensor, names: Sequence[str]) -> lis
         off_road = torch.nonzero((lateral < low) | (lateral > high)).flatten()
         if off_road.numel():
             messages.append(
-                f"plan {name!r} leaves the road (x outside {low:.1f}..{high:.1f} m) from step {int(off_road[0]) + 1}"
+                f"plan {name!r} leaves the road (x outside {low:.1f}..{high:.1f} m) "
+                f"from step {int(off_road[0]) + 1}"
             )
         outside = torch.nonzero(~inside[index].any(dim=0)).flatten()
         if outside.numel():

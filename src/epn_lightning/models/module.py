@@ -224,7 +224,8 @@ class TrajectoryModule(LightningModule):
 
         goal (B, 2) given: one posterior sample (K = 1) plus mu, logvar (B, L); goal None: K = k
         prior samples with std sigma_T, or, when `z` (B, K, L) is given, those latent samples
-        (drawn by the caller, e.g. from a seed and shared between several plans). Returns z (B, K, L), g_bar and g_hat (B, K, 2), pred (B, K, T, 2).
+        (drawn by the caller, e.g. from a seed and shared between several plans).
+        Returns z (B, K, L), g_bar and g_hat (B, K, 2), pred (B, K, T, 2).
         `prior` (B, 1, T, 2), if given, is the trajectory the decoder's output is added to
         (net.cv_residual). The CVAE, the correction and E_end then all work on endpoints measured
         from the prior's last point, so they see the deviation from constant velocity (O(1 m))
