@@ -12,7 +12,7 @@ defaults:
 task_name: eval
 seed: 42
 ckpt_path: ???             # required: path to a .ckpt written by epn-train
-plan: recorded             # ego plan shown to the model: recorded | constant_velocity | brake (plans.py);
+plan: recorded             # ego plan shown to the model: recorded | constant_velocity | brake | accelerate | left | right (plans.py);
                            # another than recorded also writes plan_shift into metrics.json
 model:
   variant: from_checkpoint # informative only (run dir name); the checkpoint decides the model

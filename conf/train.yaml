@@ -16,5 +16,5 @@ task_name: train
 seed: 42                   # seeds python, numpy, torch (and the dataloader workers)
 ckpt_path: null            # resume: a checkpoint path, or "last" for this run dir's last.ckpt
 test_after_fit: true       # run the test split after training and write metrics.json
-plan: recorded             # ego plan of the test pass: recorded | constant_velocity | brake (src/epn_lightning/plans.py)
+plan: recorded             # ego plan of the test pass: recorded | constant_velocity | brake | accelerate | left | right (src/epn_lightning/plans.py)
 tags: []                   # extra wandb tags (dataset and variant are always added)

@@ -3,6 +3,8 @@
 import math
 
 import lightning as L
+import numpy as np
+import pandas as pd
 import pytest
 import torch
 from torch.utils.data import DataLoader
@@ -10,7 +12,20 @@ from torch.utils.data import DataLoader
 from epn_lightning.benchmarks.model import synthetic_batch
 from epn_lightning.data.relations import FOLLOWER, SIDE
 from epn_lightning.models import TrajectoryModule
-from epn_lightning.plans import along_path, apply_plan, braking_distance, braking_plan, constant_velocity_plan
+from epn_lightning.plans import (
+    LANE_WIDTH_M,
+    accelerating_plan,
+    along_path,
+    apply_plan,
+    braking_distance,
+    braking_plan,
+    constant_velocity_plan,
+    lane_change_plan,
+    lane_change_profile,
+    make_plan,
+    read_plans_csv,
+    write_plans_csv,
+)
 from epn_lightning.report.metrics_json import build_metrics_json
 
 
@@ -136,3 +151,84 @@ def test_the_follower_example_is_drawn_under_both_plans() -> None:
     assert follower.alt_preds.shape == follower.preds.shape == (1, 25, 2)
     assert follower.alt_preds[0, -1, 1] < follower.preds[0, -1, 1] - 10.0
     assert follower.alt_plan[-1, 1] < follower.plan[-1, 1]
+
+
+def test_accelerating_plan_by_hand() -> None:
+    """From (1, 2) at 10 m/s, +1.5 m/s^2 along +y: 12.75 m after 1 s, 70.75 m after 5 s."""
+    plan = accelerating_plan(torch.tensor([[1.0, 2.0]]), torch.tensor([10.0]), 25, 5.0)
+    assert plan.shape == (1, 25, 2) and torch.all(plan[0, :, 0] == 1.0)
+    assert float(plan[0, 4, 1]) == pytest.approx(2.0 + 10.0 + 0.75)
+    assert float(plan[0, 24, 1]) == pytest.approx(2.0 + 50.0 + 18.75)
+
+
+def test_lane_change_profile_and_plans_by_hand() -> None:
+    """q(1/4) = 10/64 - 15/256 + 6/1024; half the lane at 2 s, all of it from 4 s; constant speed."""
+    q = lane_change_profile(torch.tensor([-1.0, 0.0, 0.25, 0.5, 1.0, 2.0]))
+    torch.testing.assert_close(q, torch.tensor([0.0, 0.0, 10 / 64 - 15 / 256 + 6 / 1024, 0.5, 1.0, 1.0]))
+    position, speed = torch.tensor([[0.0, 0.0]]), torch.tensor([20.0])
+    left = lane_change_plan(position, speed, 25, 5.0, -1)
+    right = lane_change_plan(position, speed, 25, 5.0, +1, lane_width=3.75)
+    assert float(left[0, 9, 0]) == pytest.approx(-LANE_WIDTH_M / 2) and float(left[0, 9, 1]) == pytest.approx(
+        40.0
+    )
+    assert float(left[0, 4, 0]) == pytest.approx(-LANE_WIDTH_M * float(q[2]))
+    assert float(left[0, 19, 0]) == pytest.approx(-LANE_WIDTH_M) and float(left[0, 24, 0]) == pytest.approx(
+        -LANE_WIDTH_M
+    )
+    assert float(right[0, 24, 0]) == pytest.approx(3.75) and float(right[0, 24, 1]) == pytest.approx(100.0)
+    with pytest.raises(ValueError, match="direction must be"):
+        lane_change_plan(position, speed, 25, 5.0, 0)
+
+
+def test_make_plan_rules_and_errors() -> None:
+    ego_hist = torch.stack([torch.full((15,), 3.0), 20.0 + 4.0 * torch.arange(-14, 1.0)], -1).unsqueeze(0)
+    speed = torch.tensor([20.0])
+    brake = make_plan("brake", ego_hist, speed, 25, 5.0)  # no recorded future: straight along +y
+    assert brake[0, 4].tolist() == pytest.approx([3.0, 20.0 + 20.0 - 1.5])
+    assert float(brake[0, 24, 1]) == pytest.approx(20.0 + 20.0 * 5.0 - 1.5 * 25.0)  # still moving at 5 s
+    accelerate = make_plan("accelerate", ego_hist, speed, 25, 5.0)
+    torch.testing.assert_close(accelerate, accelerating_plan(ego_hist[:, -1], speed, 25, 5.0))
+    with pytest.raises(ValueError, match="recorded future"):
+        make_plan("recorded", ego_hist, speed, 25, 5.0)
+    with pytest.raises(ValueError, match="unknown plan 'zigzag'"):
+        make_plan("zigzag", ego_hist, speed, 25, 5.0)
+
+
+def test_apply_plan_new_rules_use_the_batch_ego() -> None:
+    batch = straight_ego(synthetic_batch(3, 4, seed=0))
+    left = apply_plan(batch, "left", 5.0)
+    torch.testing.assert_close(
+        left.plan, lane_change_plan(batch.ego_hist[:, -1], batch.ego_speed, 25, 5.0, -1)
+    )
+    assert left.hist is batch.hist
+
+
+def test_plans_csv_round_trip_and_errors(tmp_path) -> None:
+    plans = {"slow": np.arange(50.0).reshape(25, 2) * 0.5, "my plan": np.ones((25, 2)) * [1.25, -3.5]}
+    path = write_plans_csv(tmp_path / "plans.csv", plans)
+    back = read_plans_csv(path, 25)
+    assert list(back) == ["slow", "my plan"]
+    for name, plan in plans.items():
+        np.testing.assert_allclose(back[name], plan, atol=1e-6)
+    table = pd.read_csv(path)
+    assert list(table.columns) == ["plan", "step", "x_m", "y_m"] and table["step"].tolist()[:3] == [1, 2, 3]
+    shuffled = table.sample(frac=1.0, random_state=0)  # rows in any order
+    shuffled.to_csv(tmp_path / "shuffled.csv", index=False)
+    np.testing.assert_allclose(
+        read_plans_csv(tmp_path / "shuffled.csv", 25)["slow"], plans["slow"], atol=1e-6
+    )
+    table.drop(columns="y_m").to_csv(tmp_path / "a.csv", index=False)
+    with pytest.raises(ValueError, match=r"missing columns \['y_m'\]"):
+        read_plans_csv(tmp_path / "a.csv", 25)
+    bad = table.astype({"x_m": object})
+    bad.loc[3, "x_m"] = "abc"
+    bad.to_csv(tmp_path / "b.csv", index=False)
+    with pytest.raises(ValueError, match=r"b.csv, row 5: column 'x_m' must be a finite number, got 'abc'"):
+        read_plans_csv(tmp_path / "b.csv", 25)
+    table.drop(index=7).to_csv(tmp_path / "c.csv", index=False)
+    with pytest.raises(
+        ValueError, match="plan 'slow' must have each step 1..25 exactly once; it has 24 rows"
+    ):
+        read_plans_csv(tmp_path / "c.csv", 25)
+    with pytest.raises(FileNotFoundError):
+        read_plans_csv(tmp_path / "none.csv", 25)
