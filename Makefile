@@ -9,7 +9,7 @@ ARGS ?=
 CKPT ?=
 
 .DEFAULT_GOAL := help
-.PHONY: help install test test-fast lint format prepare train ablation eval bench simulate simulate-eval clean
+.PHONY: help install test test-fast lint format prepare train ablation eval predict export bench simulate simulate-eval clean
 
 help: ## Show this help
 	@grep -hE '^[a-zA-Z_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  \033[36m%-14s\033[0m %s\n", $$1, $$2}'
@@ -51,6 +51,10 @@ ablation: install ## Hydra multirun over the Table 4 variants and baselines, the
 eval: install ## Evaluate a checkpoint: make eval CKPT=path/to/last.ckpt
 	@test -n "$(CKPT)" || (echo "usage: make eval CKPT=path/to/checkpoint.ckpt [ARGS=...]"; exit 2)
 	$(BIN)/epn-eval ckpt_path=$(CKPT) $(ARGS)
+
+predict: install ## Predict one scene under several ego plans: make predict CKPT=path/to/last.ckpt ARGS="plans=[recorded,brake,left]"
+	@test -n "$(CKPT)" || (echo "usage: make predict CKPT=path/to/checkpoint.ckpt [ARGS=...]"; exit 2)
+	$(BIN)/epn-predict ckpt_path=$(CKPT) data=$(DATASET) $(ARGS)
 
 bench: install ## Benchmarks: make bench ARGS="prepare|train|infer"
 	$(BIN)/epn-bench $(or $(ARGS),all)

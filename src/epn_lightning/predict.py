@@ -446,16 +446,25 @@ class Predictor:
         )
 
 
-def pick_scene(arrays: dict[str, np.ndarray], split: str = "test") -> tuple[str, int, int]:
+def pick_scene(
+    arrays: dict[str, np.ndarray], split: str = "test", recording: str | None = None
+) -> tuple[str, int, int]:
     """(recording, frame, ego) of the scene with the most targets, all of them in `split`
-    (if no scene has only such targets: the most targets in `split`); ties go to the first
-    ego row, so the choice is deterministic."""
+    (if no scene has only such targets: the most targets in `split`), in `recording` if given;
+    ties go to the first ego row, so the choice is deterministic."""
     if split not in SPLIT_NAMES:
         raise ValueError(f"split must be one of {SPLIT_NAMES}, got {split!r}")
     ego = arrays["smp_ego"].astype(np.int64)  # (S,)
     in_split = arrays["smp_split"] == SPLIT_NAMES.index(split)  # (S,)
+    if recording is not None:
+        names = [str(n) for n in arrays["recording_names"]]
+        if recording not in names:
+            raise SceneError(f"unknown recording {recording!r}; the data has {names}")
+        in_split &= arrays["row_recording"][ego] == names.index(recording)
     if not in_split.any():
-        raise SceneError(f"the data has no {split}-split samples")
+        raise SceneError(
+            f"the data has no {split}-split samples" + (f" in {recording!r}" if recording else "")
+        )
     rows, inverse, total = np.unique(ego, return_inverse=True, return_counts=True)
     wanted = np.bincount(inverse, weights=in_split, minlength=rows.size)  # (E,) split samples per ego row
     score = np.where(wanted == total, wanted, 0.0)

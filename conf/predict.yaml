@@ -1,0 +1,24 @@
+# Primary config of `epn-predict ckpt_path=PATH` (python -m epn_lightning.predict_cli).
+# Predicts every target of one scene under several ego plans and writes predictions.csv,
+# plans.csv, summary.json and scene.png into the run directory.
+defaults:
+  - _self_
+  - data: highd            # where the scene comes from (the checkpoint's data shape: T_h, T_f, rate, grid)
+  - paths: default
+  - hydra: default
+
+task_name: predict
+ckpt_path: ???             # required: path to a .ckpt written by epn-train
+device: null               # cpu (default) | cuda
+seed: 42                   # latent draws of the CVAE variants (shared by all plans)
+k: null                    # CVAE variants: latent samples per target (null: as trained)
+scene:
+  recording: null          # recording name (e.g. 01_upper); null with frame/ego null: auto-pick
+  frame: null              # raw frame number of t; null (with ego null): the scene with the most targets
+  ego: null                # ego vehicle id
+  split: test              # the auto-pick looks for a scene whose targets are all in this split
+plans: [recorded, brake, left]   # plan rules (plans.py): recorded constant_velocity brake accelerate left right
+plans_csv: null            # optional CSV of own plans (plan, step, x_m, y_m; steps 1..T_f, scene frame), added after `plans`
+lane_width_m: 3.6576       # lane width of the left / right plans (12 ft)
+model:
+  variant: from_checkpoint # informative only (run dir name); the checkpoint decides the model

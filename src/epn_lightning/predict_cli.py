@@ -1,0 +1,154 @@
+"""`epn-predict ckpt_path=CKPT [data=...] [scene.recording=R scene.frame=F scene.ego=ID] [plans=[...]]`.
+
+Predicts every target of one scene under each plan (epn_lightning.predict) and writes, into
+the run directory: predictions.csv (PREDICTION_COLUMNS), plans.csv (plans.py's CSV format, the
+scene's frame), summary.json (the scene, its targets, the plans, and per target and plan the
+shift of the predicted 5 s endpoints against the first plan) and scene.png.
+"""
+
+import json
+import logging
+from pathlib import Path
+from typing import Any
+
+import hydra
+import numpy as np
+from hydra.utils import instantiate
+from omegaconf import DictConfig
+
+from epn_lightning.data.relations import RELATION_NAMES
+from epn_lightning.hydra_app import CONFIG_DIR
+from epn_lightning.plans import read_plans_csv, write_plans_csv
+from epn_lightning.predict import Prediction, Predictor, Scene, SceneError, pick_scene, scene_plans
+from epn_lightning.report.metrics_json import atomic_write_text
+
+log = logging.getLogger(__name__)
+
+
+def endpoint_shifts(prediction: Prediction) -> dict[str, dict[str, dict[str, float]]]:
+    """target id -> plan -> mean over modes of (lateral, longitudinal) 5 s endpoint shift (m)
+    against the first plan (the same latent draws, so the plan alone moves them)."""
+    ends = prediction.trajectories[:, :, :, -1].mean(dim=2)  # (P, U, 2)
+    shift = (ends - ends[:1]).numpy()  # (P, U, 2)
+    return {
+        str(target): {
+            name: {"lateral_m": float(shift[p, u, 0]), "longitudinal_m": float(shift[p, u, 1])}
+            for p, name in enumerate(prediction.plan_names)
+        }
+        for u, target in enumerate(prediction.target_ids)
+    }
+
+
+def build_summary(
+    scene: Scene, prediction: Prediction, picked: bool, ckpt: str, variant: str, sources: dict[str, str]
+) -> dict[str, Any]:
+    """summary.json: the scene, the targets, the plans and the endpoint shifts."""
+    targets = [
+        {
+            "target_id": target,
+            "x_m": float(scene.origin[u, 0]),
+            "y_m": float(scene.origin[u, 1]),
+            "speed_mps": float(scene.batch.hist_speed[u, -1]),
+            "relation": RELATION_NAMES[int(scene.batch.relation[u])],
+        }
+        for u, target in enumerate(scene.target_ids)
+    ]
+    ego = scene.ego_hist[-1]
+    return {
+        "scene": {
+            "recording": scene.recording,
+            "frame": scene.frame,
+            "ego": scene.ego_id,
+            "ego_x_m": float(ego[0]),
+            "ego_y_m": float(ego[1]),
+            "ego_speed_mps": scene.ego_speed,
+            "split": scene.split,
+            "auto_picked": picked,
+            "rate_hz": scene.rate_hz,
+        },
+        "model": {"ckpt_path": ckpt, "variant": variant, "protocol": prediction.protocol},
+        "modes": int(prediction.trajectories.shape[2]),
+        "targets": targets,
+        "plans": [{"name": name, "source": sources[name]} for name in prediction.plan_names],
+        "endpoint_shift_5s": {"reference_plan": prediction.plan_names[0], **endpoint_shifts(prediction)},
+    }
+
+
+def choose_scene(cfg: DictConfig, arrays: dict[str, np.ndarray]) -> tuple[Scene, bool]:
+    """The configured scene, or the auto-picked one when scene.frame and scene.ego are both null."""
+    s = cfg.scene
+    if (s.frame is None) != (s.ego is None):
+        raise SceneError("give both scene.frame and scene.ego, or neither (auto-pick)")
+    if s.frame is None:
+        recording, frame, ego = pick_scene(arrays, str(s.split), s.recording)
+        log.info(
+            "auto-picked the %s-split scene with the most targets: "
+            "scene.recording=%s scene.frame=%d scene.ego=%d",
+            s.split,
+            recording,
+            frame,
+            ego,
+        )
+        return Scene.from_arrays(arrays, recording, frame, ego), True
+    if s.recording is None:
+        names = [str(n) for n in arrays["recording_names"]]
+        if len(names) != 1:
+            raise SceneError(f"scene.recording is needed: the data has {names}")
+        recording = names[0]
+    else:
+        recording = str(s.recording)
+    return Scene.from_arrays(arrays, recording, int(s.frame), int(s.ego)), False
+
+
+def run(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
+    """Everything `epn-predict` does; returns summary.json's content."""
+    predictor = Predictor.from_checkpoint(Path(cfg.ckpt_path), cfg.device)
+    datamodule = instantiate(cfg.data)
+    datamodule.setup()
+    scene, picked = choose_scene(cfg, datamodule.arrays)
+    names = [str(n) for n in cfg.plans]
+    plans = scene_plans(scene, names, float(cfg.lane_width_m))
+    sources = {name: "rule" for name in names}
+    if cfg.plans_csv is not None:
+        own = read_plans_csv(Path(cfg.plans_csv), scene.future_steps)
+        clash = sorted(set(own) & set(plans))
+        if clash:
+            raise ValueError(f"{cfg.plans_csv}: plan names {clash} are also in `plans`; rename them")
+        plans.update(own)
+        sources.update({name: str(cfg.plans_csv) for name in own})
+    if not plans:
+        raise ValueError("no plans: give plans=[...] and/or plans_csv=FILE")
+    prediction = predictor.predict(scene, plans, k=cfg.k, seed=cfg.seed)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    table = prediction.to_frame()
+    atomic_write_text(out_dir / "predictions.csv", table.to_csv(index=False, float_format="%.4f", na_rep=""))
+    write_plans_csv(out_dir / "plans.csv", plans)
+    summary = build_summary(scene, prediction, picked, str(cfg.ckpt_path), predictor.module.variant, sources)
+    atomic_write_text(out_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
+    from epn_lightning.report.scene_figure import plot_scene
+
+    plot_scene(out_dir / "scene.png", scene, prediction)
+    log.info(
+        "%d targets x %d plans x %d modes written to %s",
+        scene.num_targets,
+        len(plans),
+        prediction.trajectories.shape[2],
+        out_dir,
+    )
+    return summary
+
+
+@hydra.main(config_path=CONFIG_DIR, config_name="predict", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    from hydra.core.hydra_config import HydraConfig
+
+    out_dir = Path(HydraConfig.get().runtime.output_dir)
+    try:
+        summary = run(cfg, out_dir)
+    except (SceneError, FileNotFoundError) as error:
+        raise SystemExit(f"epn-predict: {error}") from None
+    print(json.dumps(summary["scene"], indent=2))
+
+
+if __name__ == "__main__":
+    main()
