@@ -1,0 +1,134 @@
+"""`epn-predict` end to end on the bundled highD-format sample."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import lightning as L
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from torch.utils.data import DataLoader
+
+from epn_lightning.data.dataset import collate_batch
+from epn_lightning.hydra_app import CONFIG_DIR
+from epn_lightning.models import TrajectoryModule
+from epn_lightning.plans import read_plans_csv, write_plans_csv
+from epn_lightning.predict import PREDICTION_COLUMNS, SceneError
+from epn_lightning.predict_cli import run
+from tests.runs import PNG_SIGNATURE
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """An EPN checkpoint after one training step on a synthetic batch."""
+    from epn_lightning.benchmarks.model import synthetic_batch
+
+    torch.manual_seed(0)
+    module = TrajectoryModule("epn")
+    trainer = L.Trainer(
+        max_steps=1,
+        limit_val_batches=0,
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        accelerator="cpu",
+    )
+    trainer.fit(
+        module, DataLoader([synthetic_batch(8, 4, seed=0)], batch_size=None, collate_fn=collate_batch)
+    )
+    path = tmp_path_factory.mktemp("ckpt") / "epn.ckpt"
+    trainer.save_checkpoint(path)
+    return path
+
+
+def config(checkpoint: Path, cache: Path, *overrides: str):
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        return compose("predict", [f"ckpt_path={checkpoint}", f"paths.cache_dir={cache}", *overrides])
+
+
+def test_epn_predict_writes_every_file(tmp_path: Path, checkpoint: Path, shared_cache_dir: Path) -> None:
+    own = tmp_path / "own.csv"
+    write_plans_csv(own, {"mine": np.stack([np.full(25, 6.9), 250.0 + 4.0 * np.arange(1, 26)], -1)})
+    out = tmp_path / "run"
+    command = [
+        sys.executable,
+        "-m",
+        "epn_lightning.predict_cli",
+        f"ckpt_path={checkpoint}",
+        f"paths.cache_dir={shared_cache_dir}",
+        f"hydra.run.dir={out}",
+        "plans=[recorded,brake,left]",
+        f"plans_csv={own}",
+    ]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-3000:]
+    said = result.stdout + result.stderr  # Hydra's console log
+    assert "auto-picked the test-split scene with the most targets" in said
+    summary = json.loads((out / "summary.json").read_text())
+    scene = summary["scene"]
+    assert scene["auto_picked"] and scene["split"] == "test"
+    assert (
+        f"scene.recording={scene['recording']} scene.frame={scene['frame']} scene.ego={scene['ego']}" in said
+    )
+    names = [p["name"] for p in summary["plans"]]
+    assert names == ["recorded", "brake", "left", "mine"] and summary["plans"][3]["source"] == str(own)
+    u = len(summary["targets"])
+    table = pd.read_csv(out / "predictions.csv")
+    assert list(table.columns) == list(PREDICTION_COLUMNS) and len(table) == 4 * u * 6 * 25
+    assert table["prob"].isna().all() and set(table["plan"]) == set(names)
+    shifts = summary["endpoint_shift_5s"]
+    assert shifts["reference_plan"] == "recorded"
+    for target in summary["targets"]:
+        per_plan = shifts[str(target["target_id"])]
+        assert per_plan["recorded"] == {"lateral_m": 0.0, "longitudinal_m": 0.0}
+        ends = table[(table["target_id"] == target["target_id"]) & (table["step"] == 25)]
+        mean = ends.groupby("plan")[["x_m", "y_m"]].mean()
+        assert per_plan["brake"]["longitudinal_m"] == pytest.approx(
+            mean.loc["brake", "y_m"] - mean.loc["recorded", "y_m"], abs=1e-3
+        )
+    plans = read_plans_csv(out / "plans.csv", 25)
+    assert list(plans) == names
+    np.testing.assert_allclose(plans["mine"], read_plans_csv(own, 25)["mine"], atol=1e-6)
+    assert plans["recorded"][0, 1] > scene["ego_y_m"]  # the recorded future starts ahead of the ego
+    assert (out / "scene.png").read_bytes()[:8] == PNG_SIGNATURE
+
+
+def test_an_unknown_scene_is_a_clear_error(tmp_path: Path, checkpoint: Path, shared_cache_dir: Path) -> None:
+    with pytest.raises(SceneError, match="unknown recording 'x'; the data has"):
+        run(
+            config(checkpoint, shared_cache_dir, "scene.recording=x", "scene.frame=5", "scene.ego=1"),
+            tmp_path,
+        )
+    with pytest.raises(SceneError, match="nearby frames"):
+        run(
+            config(checkpoint, shared_cache_dir, "scene.recording=01_upper", "scene.frame=3", "scene.ego=18"),
+            tmp_path,
+        )
+    with pytest.raises(SceneError, match=r"no vehicle 1 in recording '01_upper' .* nearby ids: \[18, 19"):
+        run(
+            config(checkpoint, shared_cache_dir, "scene.recording=01_upper", "scene.frame=5", "scene.ego=1"),
+            tmp_path,
+        )
+    with pytest.raises(SceneError, match="give both scene.frame and scene.ego"):
+        run(config(checkpoint, shared_cache_dir, "scene.frame=5"), tmp_path)
+    with pytest.raises(ValueError, match="unknown plan 'zigzag'"):
+        run(config(checkpoint, shared_cache_dir, "plans=[zigzag]"), tmp_path)
+    command = [
+        sys.executable,
+        "-m",
+        "epn_lightning.predict_cli",
+        f"ckpt_path={checkpoint}",
+        f"paths.cache_dir={shared_cache_dir}",
+        f"hydra.run.dir={tmp_path / 'bad'}",
+        "scene.recording=01_upper",
+        "scene.frame=3",
+        "scene.ego=1",
+    ]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert result.returncode != 0 and "epn-predict: no vehicle 1 in recording '01_upper'" in result.stderr
+    assert "Traceback" not in result.stderr
