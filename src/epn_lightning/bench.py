@@ -1,8 +1,9 @@
-"""`epn-bench prepare|train|infer|fit|profile|all`: speed and memory figures, printed (never asserted).
+"""`epn-bench prepare|train|infer|fit|profile|whatif|all`: speed and memory figures, printed (never asserted).
 
 train / infer: float32 and bfloat16 autocast, on a synthetic 15-neighbour batch and on a real
 batch of the bundled NGSIM-format sample. fit: a real `trainer.fit` on the bundled highD-format
-sample. profile: the top operators of one training step and one inference call.
+sample. profile: the top operators of one training step and one inference call. whatif: one
+scene under P = 1, 16, 64 candidate plans, the shared Predictor path against the naive forward.
 """
 
 import argparse
@@ -15,7 +16,10 @@ from epn_lightning.benchmarks.model import PRECISIONS
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="epn-bench", description=__doc__)
     parser.add_argument(
-        "what", choices=["prepare", "train", "infer", "fit", "profile", "all"], nargs="?", default="all"
+        "what",
+        choices=["prepare", "train", "infer", "fit", "profile", "whatif", "all"],
+        nargs="?",
+        default="all",
     )
     parser.add_argument(
         "--raw-root",
@@ -81,6 +85,10 @@ def main(argv: list[str] | None = None) -> None:
             )
             for p in precisions
         }
+    if args.what in ("whatif", "all"):
+        from epn_lightning.benchmarks.whatif import run_whatif_benchmark
+
+        figures["whatif"] = run_whatif_benchmark(args.variant, device=args.device)
     if args.what == "profile":
         from epn_lightning.benchmarks.profile import run_profile
 

@@ -1,0 +1,92 @@
+"""`epn-bench whatif`: P candidate plans for one scene, the shared Predictor path against the
+naive one (the same P x U samples through the module's ordinary batched forward).
+
+Workload (issue 16): one synthetic scene of 8 targets with 15 neighbours each, k = 6, P = 1,
+16, 64 plans (the ego's plan shifted sideways by up to 2 m). `naive_unshared` gives each
+tiled sample its own target id, so the forward cannot share the target encoding between plans
+either (what every sample pair costs without the encoder split).
+"""
+
+import warnings
+from dataclasses import replace
+from typing import Any
+
+import pandas as pd
+import torch
+
+from epn_lightning.benchmarks.model import _device, _module, _timed, synthetic_batch
+from epn_lightning.data.config import GridConfig, PreprocessConfig
+from epn_lightning.predict import Predictor, Scene, tile_plans
+
+PLAN_COUNTS: tuple[int, ...] = (1, 16, 64)
+
+
+def synthetic_scene(targets: int = 8, neighbours: int = 15, seed: int = 0) -> Scene:
+    """A Scene around a synthetic batch: every target's origin at (0, 0), so the scene's frame
+    is the batch's target-relative one."""
+    batch = synthetic_batch(targets, neighbours, grid=GridConfig(), seed=seed)
+    return Scene(
+        batch=batch,
+        origin=torch.zeros(targets, 2, dtype=torch.float64),
+        recording="synthetic",
+        frame=int(batch.frame[0]),
+        ego_id=int(batch.ego_id[0]),
+        rate_hz=5.0,
+        ego_hist=batch.ego_hist[0].double(),
+        ego_speed=float(batch.ego_speed[0]),
+        ego_future=batch.plan[0].double(),
+        vehicles=pd.DataFrame({"vehicle_id": batch.target_id, "x": 0.0, "y": 0.0, "lane": 1}),
+        preprocess=PreprocessConfig(),
+    )
+
+
+def candidate_plans(scene: Scene, count: int) -> torch.Tensor:
+    """(P, Tf, 2): the ego's plan moved sideways by -2 .. +2 m."""
+    shift = torch.linspace(-2.0, 2.0, count, dtype=torch.float64) if count > 1 else torch.zeros(1)
+    plans = scene.ego_future.unsqueeze(0).repeat(count, 1, 1)  # (P, Tf, 2)
+    plans[..., 0] += shift.double().view(-1, 1)
+    return plans
+
+
+def run_whatif_benchmark(
+    variant: str = "epn",
+    device: str | None = None,
+    iterations: int = 30,
+    warmup: int = 3,
+    k: int = 6,
+    plan_counts: tuple[int, ...] = PLAN_COUNTS,
+) -> dict[str, Any]:
+    """p50 / p95 (ms) of the shared and the naive path per plan count, and their ratio."""
+    dev = _device(device)
+    torch.manual_seed(0)
+    predictor = Predictor(_module(variant, k, dev, GridConfig()), dev)
+    scene = synthetic_scene()
+    figures: dict[str, Any] = {"variant": variant, "device": str(dev), "targets": scene.num_targets, "k": k}
+    for count in plan_counts:
+        plans = candidate_plans(scene, count)
+        rel = (plans.unsqueeze(1) - scene.origin.view(1, -1, 1, 2)).float()  # (P, U, Tf, 2)
+        tiled = tile_plans(scene.batch, rel).to(dev)
+        unshared = replace(tiled, target_id=torch.arange(tiled.batch_size, device=dev))
+
+        def shared(plans: torch.Tensor = plans) -> None:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                predictor.predict(scene, plans, seed=0)
+
+        def naive(batch: Any = tiled) -> None:
+            with torch.no_grad():
+                predictor.module(batch)
+
+        row: dict[str, float] = {}
+
+        def naive_unshared(batch: Any = unshared) -> None:
+            naive(batch)
+
+        for name, work in (("shared", shared), ("naive", naive), ("naive_unshared", naive_unshared)):
+            times = torch.tensor([s * 1e3 for s in _timed(work, dev, warmup, iterations)])
+            p50, p95 = times.quantile(torch.tensor([0.5, 0.95])).tolist()
+            row[f"{name}_p50_ms"], row[f"{name}_p95_ms"] = p50, p95
+        row["naive_over_shared"] = row["naive_p50_ms"] / row["shared_p50_ms"]
+        row["naive_unshared_over_shared"] = row["naive_unshared_p50_ms"] / row["shared_p50_ms"]
+        figures[f"plans_{count}"] = row
+    return figures
