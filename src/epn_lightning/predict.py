@@ -266,7 +266,7 @@ def predict_tensors(
         return pred.view(p, u, *pred.shape[1:]), None
     scale = module.net_config.position_scale_m
     scaled = module.scaled_batch(batch)
-    context = module.encoder.encode_targets(scaled)  # rows (U,)
+    context = module.encoder.encode_targets(scaled, distinct=True)  # rows (U,): one sample per target
     per_plan = TargetContext(context.social_nei, context.enc_dyn, context.row.repeat(p))  # row (P*U,)
     plan = plans_rel.reshape(p * u, *plans_rel.shape[2:]) / scale  # (P*U, Tf, 2)
     enc = module.encoder.encode_plan(per_plan, plan, scaled.ego_cell.repeat(p))  # (P*U, E)

@@ -95,14 +95,20 @@ class FeatureFusionEncoder(nn.Module):
     def uses_plan(self) -> bool:
         return self.plan is not None
 
-    def encode_targets(self, batch: TrajectoryBatch) -> TargetContext:
-        """The plan-independent part, once per distinct target row of the batch."""
-        first, row = distinct_target_rows(batch)
+    def encode_targets(self, batch: TrajectoryBatch, distinct: bool = False) -> TargetContext:
+        """The plan-independent part, once per distinct target row of the batch. `distinct`: the
+        caller knows every sample is its own row (a scene's targets), so none is searched for
+        (no data-dependent shapes, which torch.export needs)."""
+        if distinct:
+            order = torch.arange(batch.batch_size, device=batch.hist.device)  # (B,)
+            first, row = order, order
+        else:
+            first, row = distinct_target_rows(batch)
         u = first.shape[0]
         nbr_row = row[batch.nbr_sample]  # (N,) distinct row of each neighbour's sample
         targets = batch.hist, batch.hist_speed, batch.hist_accel
         nbrs = batch.nbr_hist, batch.nbr_speed, batch.nbr_accel, batch.nbr_valid, batch.nbr_cell
-        if u < batch.batch_size:  # keep one copy of each row's target and neighbours
+        if not distinct and u < batch.batch_size:  # keep one copy of each row's target and neighbours
             keep = first[nbr_row] == batch.nbr_sample  # (N,)
             nbr_row = nbr_row[keep]
             targets = tuple(tensor[first] for tensor in targets)

@@ -1,0 +1,117 @@
+"""`epn-export ckpt_path=CKPT out=FILE.pt2`: a torch.export program of the tensor-level prediction.
+
+Inputs (U targets, N neighbours, P plans; target-relative metres as TrajectoryBatch, see
+data/batch.py): hist (U, Th, 2), hist_speed, hist_accel (U, Th), nbr_hist (N, Th, 2), nbr_speed,
+nbr_accel (N, Th), nbr_valid (N, Th) bool, nbr_sample, nbr_cell (N,) int64, ego_cell (U,) int64,
+origin (U, 2) float32 (each target's position at t in the scene's frame), plans (P, Tf, 2)
+float32 in the scene's frame, z (U, K, L) latent samples (CVAE variants; others ignore it).
+Output: trajectories (P, U, K, Tf, 2) float32 in the scene's frame (`Predictor.predict` returns
+the same in float64). `torch.export.load(FILE)` runs it without epn_lightning.
+"""
+
+import argparse
+from pathlib import Path
+
+import torch
+from torch import Tensor, nn
+
+from epn_lightning.checkpoints import load_module
+from epn_lightning.data.batch import TrajectoryBatch
+from epn_lightning.models.module import TrajectoryModule
+from epn_lightning.predict import Scene, predict_tensors
+
+INPUT_NAMES: tuple[str, ...] = (
+    "hist", "hist_speed", "hist_accel", "nbr_hist", "nbr_speed", "nbr_accel", "nbr_valid",
+    "nbr_sample", "nbr_cell", "ego_cell", "origin", "plans", "z",
+)  # fmt: skip
+
+
+class ScenePrediction(nn.Module):
+    """predict_tensors on flat tensors (INPUT_NAMES) -> trajectories (P, U, K, Tf, 2) scene frame."""
+
+    def __init__(self, module: TrajectoryModule) -> None:
+        super().__init__()
+        self.module = module.eval()
+
+    def forward(
+        self,
+        hist: Tensor,
+        hist_speed: Tensor,
+        hist_accel: Tensor,
+        nbr_hist: Tensor,
+        nbr_speed: Tensor,
+        nbr_accel: Tensor,
+        nbr_valid: Tensor,
+        nbr_sample: Tensor,
+        nbr_cell: Tensor,
+        ego_cell: Tensor,
+        origin: Tensor,
+        plans: Tensor,
+        z: Tensor,
+    ) -> Tensor:
+        u, tf = hist.shape[0], plans.shape[1]
+        ids = torch.arange(u, device=hist.device)  # (U,) distinct target rows
+        unused = torch.zeros_like(ids)
+        future = hist.new_zeros(u, tf, 2)  # (U, Tf, 2) only its shape is read
+        batch = TrajectoryBatch(
+            hist=hist, hist_speed=hist_speed, hist_accel=hist_accel, fut=future, nbr_hist=nbr_hist,
+            nbr_speed=nbr_speed, nbr_accel=nbr_accel, nbr_valid=nbr_valid, nbr_sample=nbr_sample,
+            nbr_cell=nbr_cell, plan=future, ego_cell=ego_cell, lat_label=unused, lon_label=unused,
+            recording=unused, target_id=ids, ego_id=unused, frame=unused, relation=unused,
+            ego_hist=hist, ego_speed=hist_speed[:, -1],
+        )  # fmt: skip
+        rel = plans.unsqueeze(1) - origin.view(1, -1, 1, 2)  # (P, U, Tf, 2)
+        pred, _ = predict_tensors(self.module, batch, rel, z if self.module.cvae is not None else None)
+        return pred + origin.view(1, -1, 1, 1, 2)  # (P, U, K, Tf, 2)
+
+
+def export_program(module: TrajectoryModule, example: tuple[Tensor, ...]) -> torch.export.ExportedProgram:
+    """torch.export of ScenePrediction; the leading dims are Dim.AUTO: dynamic where the code
+    allows it, fixed to the example's size where it specialises (the input shapes are checked)."""
+    u = n = p = torch.export.Dim.AUTO
+    shapes = {
+        "hist": {0: u}, "hist_speed": {0: u}, "hist_accel": {0: u}, "nbr_hist": {0: n},
+        "nbr_speed": {0: n}, "nbr_accel": {0: n}, "nbr_valid": {0: n}, "nbr_sample": {0: n},
+        "nbr_cell": {0: n}, "ego_cell": {0: u}, "origin": {0: u}, "plans": {0: p}, "z": {0: u},
+    }  # fmt: skip
+    with torch.no_grad():
+        return torch.export.export(ScenePrediction(module), example, dynamic_shapes=shapes, strict=False)
+
+
+def example_inputs(
+    scene: Scene, plans: Tensor, z: Tensor | None, module: TrajectoryModule
+) -> tuple[Tensor, ...]:
+    """INPUT_NAMES tensors of a scene, plans (P, Tf, 2) and z (U, K, L) (zeros where unused)."""
+    b = scene.batch
+    if z is None:
+        latent = module.cvae.latent_dim if module.cvae is not None else 1
+        z = torch.zeros(scene.num_targets, 1, latent)
+    origin = scene.origin.float()
+    return (
+        b.hist, b.hist_speed, b.hist_accel, b.nbr_hist, b.nbr_speed, b.nbr_accel, b.nbr_valid,
+        b.nbr_sample, b.nbr_cell, b.ego_cell, origin, plans.float(), z,
+    )  # fmt: skip
+
+
+def main(argv: list[str] | None = None) -> None:
+    """epn-export ckpt_path=CKPT out=FILE.pt2 [plans=16]: export on a synthetic 8-target scene."""
+    from epn_lightning.benchmarks.whatif import candidate_plans, synthetic_scene
+    from epn_lightning.predict import Predictor
+
+    parser = argparse.ArgumentParser(prog="epn-export", description=__doc__)
+    parser.add_argument("overrides", nargs="+", help="ckpt_path=CKPT out=FILE.pt2 [plans=P]")
+    pairs = [item.split("=", 1) for item in parser.parse_args(argv).overrides]
+    args = {key: value for key, value in pairs}
+    unknown = sorted(set(args) - {"ckpt_path", "out", "plans"})
+    if unknown or "ckpt_path" not in args or "out" not in args:
+        parser.error(f"need ckpt_path=... and out=...; unknown keys {unknown}")
+    module = load_module(Path(args["ckpt_path"]), {})
+    predictor = Predictor(module)
+    scene = synthetic_scene()
+    plans = candidate_plans(scene, int(args.get("plans", 16)))
+    z = predictor.latent_samples(scene.num_targets, seed=0)
+    program = export_program(module, example_inputs(scene, plans, z, module))
+    out = Path(args["out"])
+    out.parent.mkdir(parents=True, exist_ok=True)
+    torch.export.save(program, out)
+    print(f"wrote {out}")

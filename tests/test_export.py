@@ -1,0 +1,39 @@
+"""The exported prediction program (epn-export) against the eager Predictor."""
+
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import pytest
+import torch
+
+from epn_lightning.benchmarks.whatif import candidate_plans, synthetic_scene
+from epn_lightning.export import example_inputs, export_program
+from epn_lightning.models import TrajectoryModule
+from epn_lightning.predict import Predictor
+
+
+@pytest.mark.parametrize("variant", ["epn", "pcs_lstm_vam"])
+def test_exported_program_gives_the_eager_outputs(tmp_path: Path, variant: str) -> None:
+    module = TrajectoryModule(variant).eval()
+    predictor = Predictor(module)
+    scene = synthetic_scene()
+    plans = candidate_plans(scene, 3)
+    z = predictor.latent_samples(scene.num_targets, seed=4)
+    path = tmp_path / "scene.pt2"
+    torch.export.save(export_program(module, example_inputs(scene, plans, z, module)), path)
+    program = torch.export.load(path).module()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        eager = predictor.predict(scene, plans, seed=4).trajectories
+    exported = program(*example_inputs(scene, plans, z, module))
+    assert exported.shape == eager.shape
+    torch.testing.assert_close(exported.double(), eager, atol=1e-5, rtol=0)
+    # torch.export.load needs no epn_lightning: a fresh interpreter without it on the path
+    code = (
+        "import sys, torch; sys.modules['epn_lightning'] = None; "
+        f"p = torch.export.load({str(path)!r}); print(len(p.graph_signature.user_inputs))"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0 and result.stdout.strip() == "13", result.stderr[-2000:]
