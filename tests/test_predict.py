@@ -14,6 +14,7 @@ from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.data.datamodule import HighDDataModule, bundled_root
 from epn_lightning.data.dataset import collate_batch
 from epn_lightning.data.highd import read_highd
+from epn_lightning.errors import InputFileError
 from epn_lightning.models import TrajectoryModule
 from epn_lightning.predict import (
     PREDICTION_COLUMNS,
@@ -256,5 +257,7 @@ def test_from_checkpoint(tmp_path: Path, scene: Scene) -> None:
     torch.testing.assert_close(
         loaded.trajectories, Predictor(module).predict(scene, plan, seed=2).trajectories
     )
-    with pytest.raises(FileNotFoundError):
+    with pytest.raises(
+        InputFileError, match=r"missing\.ckpt: expected a checkpoint file, found no such file"
+    ):
         Predictor.from_checkpoint(tmp_path / "missing.ckpt")

@@ -8,7 +8,7 @@ import torch
 
 from epn_lightning.data.datamodule import DATA_IDENTITY_KEY
 from epn_lightning.errors import InputFileError, UserError
-from epn_lightning.models.module import SHAPE_HPARAMS
+from epn_lightning.models.module import SHAPE_HPARAMS, TrajectoryModule
 
 SAMPLE_SETTINGS: tuple[str, ...] = (
     "history_steps",
@@ -133,3 +133,13 @@ def check_compatible(
         raise CheckpointMismatchError(
             path, "a checkpoint of the requested configuration", found="; ".join(problems)
         )
+
+
+def load_module(
+    path: Path, data_shape: dict[str, Any] | None = None, variant: str | None = None
+) -> TrajectoryModule:
+    """The TrajectoryModule of `path` (loaded with `weights_only=True`), after checking that it
+    is an epn-lightning checkpoint that fits `data_shape` (and `variant`, if given)."""
+    checkpoint = read_checkpoint(path)
+    check_compatible(path, hyperparameters(path, checkpoint), data_shape or {}, variant)
+    return TrajectoryModule.load_from_checkpoint(path, map_location="cpu", weights_only=True)

@@ -22,13 +22,13 @@ from epn_lightning.checkpoints import (
     compare_data,
     data_identity,
     hyperparameters,
+    load_module,
     read_checkpoint,
     resolve_checkpoint,
 )
 from epn_lightning.errors import ConfigValueError, reports_user_errors
 from epn_lightning.evaluation import evaluate_on_test
 from epn_lightning.hydra_app import CONFIG_DIR, build_loggers, build_trainer, finish_wandb, instantiate_config
-from epn_lightning.models.module import TrajectoryModule
 
 log = logging.getLogger(__name__)
 
@@ -75,7 +75,7 @@ def main(cfg: DictConfig) -> float | None:
             )
         announce(notes)
     datamodule.check_splits(["test"])
-    model = TrajectoryModule.load_from_checkpoint(path, map_location="cpu", weights_only=True)
+    model = load_module(path)
     try:
         model.set_sampling(**cfg.get("sampling", {}))
     except ValueError as error:
