@@ -155,7 +155,7 @@ def test_checkpoint_records_its_data(trained_checkpoint: Path) -> None:
     assert identity is not None
     assert identity["dataset"] == "highd" and identity["root"].endswith("sample_data/highd")
     assert identity["preprocess"]["history_steps"] == 15 and identity["preprocess"]["grid"]["rows"] == 25
-    assert identity["split"] == {"split": [0.7, 0.1, 0.2], "split_seed": 0}
+    assert identity["split"] == {"split": [0.7, 0.1, 0.2], "split_seed": 0, "split_by": "vehicle"}
     assert identity["cache_key"].startswith("highd-")
 
 

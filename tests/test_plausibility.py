@@ -11,6 +11,7 @@ from epn_lightning.data.datamodule import HighDDataModule, NGSIMDataModule
 from epn_lightning.data.errors import DataFormatError, PlausibilityWarning
 from epn_lightning.data.highd import read_highd_recording
 from epn_lightning.data.ngsim import read_ngsim_file
+from epn_lightning.errors import EmptySplitError
 from epn_lightning.prepare import prepare
 from tests.test_bad_input import (
     GOOD_TRACKS,
@@ -101,9 +102,9 @@ def test_prepare_summary_counts_the_warnings(tmp_path: Path) -> None:
     (tmp_path / "raw").mkdir()
     raw = write_ngsim(tmp_path / "raw", lines)
     dm = NGSIMDataModule(root=str(raw.parent), cache_dir=str(tmp_path / "cache"))
-    with pytest.warns(PlausibilityWarning):
-        summary = prepare(dm, show_progress=False)
-    saved = json.loads(Path(summary["summary_file"]).read_text())
+    with pytest.warns(PlausibilityWarning), pytest.raises(EmptySplitError):
+        prepare(dm, show_progress=False)  # one 4-s vehicle gives no sample; the summary is written first
+    saved = json.loads((tmp_path / "cache" / "prepare_summary.json").read_text())
     assert saved["plausibility"] == {"lane_id_not_positive": 1, "negative_speed": 0, "reused_vehicle_ids": 0}
 
 

@@ -131,10 +131,10 @@ def test_ddp_sim_fit_of_a_learned_variant(tmp_path: Path, shared_cache_dir: Path
     assert result.returncode == 0, result.stderr[-4000:]
     ddp, single = read_metrics(run_dir), read_metrics(out)
     assert_same_metrics(ddp, single)
-    assert test_loss(run_dir) == pytest.approx(test_loss(out), rel=1e-5)  # synced: both halves
+    assert logged_test_loss(run_dir) == pytest.approx(logged_test_loss(out), rel=1e-5)  # synced: both halves
 
 
-def test_loss(run_dir: Path) -> float:
+def logged_test_loss(run_dir: Path) -> float:
     """The test/loss a run's CSV logger recorded."""
     (path,) = run_dir.glob("**/metrics.csv")
     _, rows = read_csv(path)
