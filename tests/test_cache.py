@@ -1,4 +1,5 @@
 import os
+import pickle
 import threading
 from pathlib import Path
 
@@ -191,3 +192,17 @@ def test_concurrent_prepares_build_once(tmp_path: Path) -> None:
         thread.join(timeout=120)
     assert sorted(r["cache_hit"] for r in results) == [False, True]
     assert results[0]["samples"] == results[1]["samples"] > 0
+
+
+def test_a_prepared_datamodule_pickles_without_its_arrays(tmp_path: Path) -> None:
+    """epn-train checks the splits before fit; ddp_spawn then pickles the datamodule into every
+    worker, which must not carry the sample arrays along."""
+    dm = InMemoryDataModule(
+        [synthetic_recording(num_vehicles=60, duration_s=60.0, seed=1)], cache_dir=str(tmp_path)
+    )
+    unbuilt = len(pickle.dumps(dm))
+    dm.check_splits([])
+    entry = Path(dm.build_cache()["cache_file"])
+    assert len(pickle.dumps(dm)) - unbuilt < 10_000 < entry.stat().st_size
+    dm.setup()
+    assert dm.arrays is not None and len(dm.datasets["train"]) > 0

@@ -136,7 +136,7 @@ class TrajectoryDataModule(pl.LightningDataModule):
         self.summary: dict[str, Any] = {}
         self._cache_file: Path | None = None
         self._input_files: list[Path] | None = None
-        self._loaded: dict[str, np.ndarray] | None = None  # arrays build_cache verified or built
+        self._loaded: dict[str, np.ndarray] | None = None  # arrays build_cache(keep=True) verified or built
         self._summary: dict[str, Any] | None = None  # what build_cache last returned
 
     def raw_files(self, root: Path) -> list[Path]:
@@ -191,24 +191,26 @@ class TrajectoryDataModule(pl.LightningDataModule):
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         """Nothing to restore on resume: the data come from the config."""
 
-    def build_cache(self, progress: Progress | None = None) -> dict[str, Any]:
+    def build_cache(self, progress: Progress | None = None, keep: bool = False) -> dict[str, Any]:
         """Build the cache unless a verified entry is there; return the summary (with
         `cache_hit`, `seconds`). Holds the cache directory's lock throughout, so a concurrent
-        prepare waits and then hits. A corrupt entry is rebuilt with a CacheWarning."""
+        prepare waits and then hits. A corrupt entry is rebuilt with a CacheWarning. `keep`
+        holds the arrays for `setup` (otherwise they are dropped: a datamodule that ddp_spawn
+        pickles into its workers must not carry them)."""
         started = time.perf_counter()
         path = self.cache_file()
         with cache_lock(self.cache_dir):
             if path.exists():
                 arrays = self._verified_entry(path)
                 if arrays is not None:
-                    self._loaded = arrays
+                    self._loaded = arrays if keep else None
                     summary = self._entry_summary(path, arrays)
                     summary.update(
                         cache_hit=True, seconds=time.perf_counter() - started, cache_file=str(path)
                     )
                     self._summary = summary
                     return summary
-            self._summary = self._build_entry(path, started, progress)
+            self._summary = self._build_entry(path, started, progress, keep)
             return self._summary
 
     def _verified_entry(self, path: Path) -> dict[str, np.ndarray] | None:
@@ -231,12 +233,14 @@ class TrajectoryDataModule(pl.LightningDataModule):
         except (OSError, ValueError):
             return summarize(arrays)
 
-    def _build_entry(self, path: Path, started: float, progress: Progress | None) -> dict[str, Any]:
+    def _build_entry(
+        self, path: Path, started: float, progress: Progress | None, keep: bool
+    ) -> dict[str, Any]:
         summary_path = path.with_suffix(".json")
         recordings = self.read_recordings(self.input_files())
         arrays = build_arrays(recordings, self.preprocess, progress)
         save_arrays(path, arrays)
-        self._loaded = arrays
+        self._loaded = arrays if keep else None
         summary = {"dataset": self.dataset_name, "root": str(self.data_root), **summarize(arrays)}
         summary["raw_rows"] = int(sum(len(r.tracks) for r in recordings))
         summary["plausibility"] = total_checks(r.checks for r in recordings)
@@ -282,7 +286,7 @@ class TrajectoryDataModule(pl.LightningDataModule):
         if self.arrays is not None:
             return
         if self._loaded is None:
-            self.build_cache()
+            self.build_cache(keep=True)
         assert self._loaded is not None
         path = self.cache_file()
         self.arrays, self._loaded = self._loaded, None
