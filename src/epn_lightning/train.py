@@ -55,11 +55,12 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     for logger in loggers:
         logger.log_hyperparams(resolved_config(cfg))
 
-    needed = ["train", "val"] if has_trainable_parameters(model) else []
+    fits = has_trainable_parameters(model)
+    resume = resume_path(cfg.ckpt_path, output_dir) if fits else None  # an unreadable one fails first
+    needed = ["train", "val"] if fits else []
     datamodule.check_splits(needed + (["test"] if cfg.test_after_fit else []))  # before any step
     test_ckpt: str | None = None
-    if has_trainable_parameters(model):
-        resume = resume_path(cfg.ckpt_path, output_dir)
+    if fits:
         trainer.fit(model, datamodule=datamodule, ckpt_path=resume, weights_only=True)
         best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
         test_ckpt = best or None
