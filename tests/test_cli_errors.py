@@ -74,8 +74,6 @@ def test_prepare_malformed_ngsim_line_is_one_block(tmp_path: Path) -> None:
     assert line.endswith("found '17 fields'")
     debug = prepare(tmp_path, "data=ngsim", f"data.root={path}", env={"HYDRA_FULL_ERROR": "1"})
     assert debug.returncode != 0 and "Traceback" in debug.stderr and "DataFormatError" in debug.stderr
-    debug = prepare(tmp_path, "data=ngsim", f"data.root={path}", env={"EPN_DEBUG": "1"})
-    assert debug.returncode != 0 and "Traceback" in debug.stderr
 
 
 def test_prepare_highd_frame_rate_not_a_multiple_names_the_meta_file(tmp_path: Path) -> None:
@@ -174,6 +172,23 @@ def test_decorator_keeps_programming_errors_and_formats_hints(capsys: pytest.Cap
         refuses()
     assert exit_info.value.code == USAGE_EXIT_STATUS
     assert capsys.readouterr().err == format_error("epn-x", error) + "\n"
+
+
+@pytest.mark.parametrize(
+    ("variable", "value", "raised"), [("EPN_DEBUG", "1", True), ("EPN_DEBUG", "0", False)]
+)
+def test_debug_variable_brings_the_traceback_back(
+    monkeypatch: pytest.MonkeyPatch, variable: str, value: str, raised: bool
+) -> None:
+    monkeypatch.delenv("HYDRA_FULL_ERROR", raising=False)
+    monkeypatch.setenv(variable, value)
+
+    @reports_user_errors("epn-x")
+    def refuses() -> None:
+        raise ConfigValueError("seed", "an integer", "x")
+
+    with pytest.raises(ConfigValueError if raised else SystemExit):
+        refuses()
 
 
 def test_os_errors_naming_a_file_are_user_errors() -> None:
