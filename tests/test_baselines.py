@@ -5,10 +5,10 @@ import math
 import pytest
 import torch
 
-from epn_lightning.benchmarks.model import synthetic_batch
 from epn_lightning.data.relations import FOLLOWER, SIDE
 from epn_lightning.models import TrajectoryModule
 from epn_lightning.models.baselines import IDMConfig, idm_rollout, least_squares_step
+from epn_lightning.testing import synthetic_batch
 
 DT = 0.2
 

@@ -4,7 +4,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from epn_lightning.benchmarks.synthetic import scene_recording
 from epn_lightning.data import datamodule as datamodule_module
 from epn_lightning.data.cache import (
     CACHE_VERSION,
@@ -17,6 +16,7 @@ from epn_lightning.data.cache import (
 from epn_lightning.data.config import GridConfig, PreprocessConfig
 from epn_lightning.data.datamodule import InMemoryDataModule, NGSIMDataModule
 from epn_lightning.data.errors import DataFormatError
+from epn_lightning.testing import scene_recording
 
 
 def raw_file(tmp_path: Path, name: str = "a.txt", text: str = "1 2 3\n") -> Path:

@@ -12,7 +12,6 @@ from lightning.pytorch.utilities.data import _update_dataloader
 from omegaconf import OmegaConf
 from torch.utils.data import DistributedSampler
 
-from epn_lightning.benchmarks.synthetic import synthetic_recording
 from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.data.config import PreprocessConfig
 from epn_lightning.data.datamodule import (
@@ -24,6 +23,7 @@ from epn_lightning.data.datamodule import (
 )
 from epn_lightning.data.maneuvers import MANEUVER_NAMES
 from epn_lightning.prepare import CONFIG_DIR, prepare
+from epn_lightning.testing import synthetic_recording
 
 TH, TF = 15, 25
 FLOAT_FIELDS = {

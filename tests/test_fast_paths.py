@@ -5,11 +5,11 @@ and parameter gradients, float32 tolerance."""
 import pytest
 import torch
 
-from epn_lightning.benchmarks.model import synthetic_batch
 from epn_lightning.models.decoders import ManeuverDecoder, TrajectoryDecoder
 from epn_lightning.models.encoder import FeatureFusionEncoder, distinct_target_rows
 from epn_lightning.models.module import TrajectoryModule
 from epn_lightning.models.social import SocialConv, scatter_to_grid
+from epn_lightning.testing import synthetic_batch
 from tests.reference_models import (
     decoder_reference,
     encoder_reference,

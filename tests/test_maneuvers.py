@@ -1,6 +1,5 @@
 import numpy as np
 
-from epn_lightning.benchmarks.synthetic import scene_recording
 from epn_lightning.data.config import PreprocessConfig
 from epn_lightning.data.maneuvers import (
     MANEUVER_NAMES,
@@ -9,6 +8,7 @@ from epn_lightning.data.maneuvers import (
     maneuver_class,
 )
 from epn_lightning.data.samples import build_arrays
+from epn_lightning.testing import scene_recording
 
 ROWS = np.arange(60)
 START, END = np.zeros(60, np.int64), np.full(60, 59)

@@ -5,7 +5,6 @@ import math
 import pytest
 import torch
 
-from epn_lightning.benchmarks.model import synthetic_batch
 from epn_lightning.data.config import GridConfig
 from epn_lightning.models import (
     ABLATION_VARIANTS,
@@ -26,6 +25,7 @@ from epn_lightning.models import (
     kl_to_standard_normal,
     scatter_to_grid,
 )
+from epn_lightning.testing import synthetic_batch
 
 LANE_GRID = GridConfig(kind="lane", rows=13, cols=3)
 

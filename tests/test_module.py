@@ -10,10 +10,10 @@ from hydra.utils import instantiate
 from omegaconf import open_dict
 from torch.utils.data import DataLoader
 
-from epn_lightning.benchmarks.model import synthetic_batch
 from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.data.config import GridConfig
 from epn_lightning.models import VARIANTS, TrajectoryModule
+from epn_lightning.testing import synthetic_batch
 
 CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
 

@@ -7,11 +7,11 @@ import pytest
 import torch
 from torch.utils.data import DataLoader
 
-from epn_lightning.benchmarks.model import synthetic_batch
 from epn_lightning.data.relations import FOLLOWER, SIDE
 from epn_lightning.models import TrajectoryModule
 from epn_lightning.plans import along_path, apply_plan, braking_distance, braking_plan, constant_velocity_plan
 from epn_lightning.report.metrics_json import build_metrics_json
+from epn_lightning.testing import synthetic_batch
 
 
 def test_braking_distance_by_hand() -> None:

@@ -2,11 +2,11 @@
 
 import numpy as np
 
-from epn_lightning.benchmarks.synthetic import scene_recording
 from epn_lightning.data.config import PreprocessConfig
 from epn_lightning.data.dataset import TrajectoryDataset
 from epn_lightning.data.relations import FOLLOWER, LEADER, OTHER, SIDE, ego_relations
 from epn_lightning.data.samples import build_arrays
+from epn_lightning.testing import scene_recording
 
 
 def test_relations_of_hand_made_rows() -> None:

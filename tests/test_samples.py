@@ -2,12 +2,12 @@ import numpy as np
 import pytest
 from scipy.signal import savgol_filter
 
-from epn_lightning.benchmarks.synthetic import scene_recording, synthetic_recording
 from epn_lightning.data.config import PreprocessConfig
 from epn_lightning.data.dataset import TrajectoryDataset
 from epn_lightning.data.kinematics import downsample_step, savgol_segments, smoothed_kinematics
 from epn_lightning.data.samples import build_arrays, pairs_within
 from epn_lightning.data.split import SPLIT_NAMES, vehicle_split
+from epn_lightning.testing import scene_recording, synthetic_recording
 from epn_lightning.units import FT_TO_M
 
 CFG = PreprocessConfig()

@@ -1,8 +1,6 @@
 """Model throughput benchmarks on synthetic batches: training samples/s and inference latency/memory.
 
-`synthetic_batch` builds a TrajectoryBatch of realistic size and plausible highway motion
-(targets and neighbours moving along +y at 5-30 m/s, neighbours in distinct grid cells, the
-ego one of them); tests use it too.
+The synthetic batches come from `epn_lightning.testing.synthetic_batch` (shared with the tests).
 """
 
 import contextlib
@@ -14,103 +12,10 @@ from typing import Any
 
 import torch
 
-from epn_lightning import units
 from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.data.config import GridConfig
 from epn_lightning.models.module import TrajectoryModule
-
-
-def _steps(first: int, last: int, dt: float) -> torch.Tensor:
-    return torch.arange(first, last + 1, dtype=torch.float32) * dt  # (T,)
-
-
-def synthetic_batch(
-    batch_size: int = 64,
-    neighbours_per_sample: int = 15,
-    history_steps: int = 15,
-    future_steps: int = 25,
-    grid: GridConfig | None = None,
-    sample_rate_hz: float = units.SAMPLE_RATE_HZ,
-    seed: int = 0,
-) -> TrajectoryBatch:
-    """A random but physically plausible batch; neighbour 0 of every sample is its ego."""
-    grid = grid or GridConfig()
-    cells = grid.num_cells
-    n_nbr = min(neighbours_per_sample, cells - 1)
-    if n_nbr < 1:
-        raise ValueError("need at least one neighbour (the ego) per sample")
-    gen = torch.Generator().manual_seed(seed)
-    b, dt = batch_size, 1.0 / sample_rate_hz
-    t_hist = _steps(1 - history_steps, 0, dt)  # (Th,)
-    t_fut = _steps(1, future_steps, dt)  # (Tf,)
-
-    def motion(count: int) -> tuple[torch.Tensor, torch.Tensor]:
-        vel = torch.stack(
-            [0.3 * torch.randn(count, generator=gen), 5.0 + 25.0 * torch.rand(count, generator=gen)], dim=-1
-        )  # (M, 2)
-        acc = torch.stack([0.05 * torch.randn(count, generator=gen), torch.randn(count, generator=gen)], -1)
-        return vel, acc
-
-    def path(vel: torch.Tensor, acc: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-        return (
-            vel.unsqueeze(1) * t.view(1, -1, 1) + 0.5 * acc.unsqueeze(1) * t.view(1, -1, 1) ** 2
-        )  # (M, T, 2)
-
-    def speed_accel(
-        vel: torch.Tensor, acc: torch.Tensor, t: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        v = vel.unsqueeze(1) + acc.unsqueeze(1) * t.view(1, -1, 1)  # (M, T, 2)
-        return v.norm(dim=-1), acc[:, 1:2].expand(-1, t.numel()).contiguous()  # (M, T) each
-
-    vel, acc = motion(b)
-    hist_speed, hist_accel = speed_accel(vel, acc, t_hist)
-
-    score = torch.rand(b, cells, generator=gen)  # (B, H*W)
-    score[:, grid.centre_cell] = -1.0  # the target's own cell stays empty
-    nbr_cell = score.argsort(dim=1, descending=True)[:, :n_nbr].reshape(-1)  # (N,)
-    nbr_sample = torch.arange(b).repeat_interleave(n_nbr)  # (N,)
-    rows, cols = nbr_cell // grid.cols, nbr_cell % grid.cols
-    offset = torch.stack(
-        [(cols - grid.cols // 2) * grid.cell_width_m, (rows - grid.rows // 2) * grid.cell_length_m], dim=-1
-    ).float()  # (N, 2) position at t relative to the target
-    n_vel, n_acc = motion(nbr_cell.numel())
-    nbr_hist = offset.unsqueeze(1) + path(n_vel, n_acc, t_hist) - path(vel, acc, t_hist)[nbr_sample]
-    nbr_speed, nbr_accel = speed_accel(n_vel, n_acc, t_hist)
-    first_seen = torch.randint(0, history_steps, (nbr_cell.numel(),), generator=gen)
-    first_seen = torch.where(torch.rand(nbr_cell.numel(), generator=gen) < 0.8, 0, first_seen)  # (N,)
-    nbr_valid = torch.arange(history_steps).unsqueeze(0) >= first_seen.unsqueeze(1)  # (N, Th)
-    invalid = (~nbr_valid).unsqueeze(-1)
-    nbr_hist = nbr_hist.masked_fill(invalid, 0.0)
-    nbr_speed = nbr_speed.masked_fill(~nbr_valid, 0.0)
-    nbr_accel = nbr_accel.masked_fill(~nbr_valid, 0.0)
-
-    ego = torch.arange(b) * n_nbr  # (B,) neighbour 0 of every sample
-    plan = (
-        offset[ego].unsqueeze(1) + path(n_vel[ego], n_acc[ego], t_fut) - path(vel, acc, t_fut)
-    )  # (B, Tf, 2)
-    return TrajectoryBatch(
-        hist=path(vel, acc, t_hist),
-        hist_speed=hist_speed,
-        hist_accel=hist_accel,
-        fut=path(vel, acc, t_fut),
-        nbr_hist=nbr_hist,
-        nbr_speed=nbr_speed,
-        nbr_accel=nbr_accel,
-        nbr_valid=nbr_valid,
-        nbr_sample=nbr_sample,
-        nbr_cell=nbr_cell,
-        plan=plan,
-        ego_cell=nbr_cell[ego].clone(),
-        lat_label=torch.randint(0, 3, (b,), generator=gen),
-        lon_label=torch.randint(0, 2, (b,), generator=gen),
-        recording=torch.zeros(b, dtype=torch.int64),
-        target_id=torch.arange(b, dtype=torch.int64),
-        ego_id=torch.arange(b, dtype=torch.int64) + 1000,
-        frame=torch.full((b,), 100, dtype=torch.int64),
-        relation=torch.randint(0, 4, (b,), generator=gen),
-        ego_hist=nbr_hist[ego].clone(),
-        ego_speed=nbr_speed[ego, -1].clone(),
-    )
+from epn_lightning.testing import synthetic_batch
 
 
 def _device(device: str | None) -> torch.device:

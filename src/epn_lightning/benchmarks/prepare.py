@@ -68,7 +68,7 @@ def run_prepare_benchmark(
             return InMemoryDataModule(recordings, cache_dir=str(tmp_path / "cache"), batch_size=batch_size)
 
         if raw_root is None:
-            from epn_lightning.benchmarks.synthetic import synthetic_recording
+            from epn_lightning.testing import synthetic_recording
 
             recordings = [synthetic_recording()]
             source = "synthetic canonical table"
