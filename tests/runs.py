@@ -58,12 +58,6 @@ def assert_same_metrics(a: dict, b: dict, rel: float = 1e-5) -> None:
             assert a[quantity][horizon] == pytest.approx(value, rel=rel), (quantity, horizon)
 
 
-def test_resume_without_checkpoint_is_a_clear_error(tmp_path: Path, shared_cache_dir: Path) -> None:
-    with pytest.raises(AssertionError, match="ckpt_path=last: no .*last.ckpt"):
-        run_train(tmp_path / "none", shared_cache_dir, *FAST, "logger=csv", "ckpt_path=last")
-    assert "ckpt_path=last" in (tmp_path / "none" / "error.txt").read_text()
-
-
 def png_size(path: Path) -> tuple[int, int]:
     header = path.read_bytes()[:24]
     assert header[:8] == PNG_SIGNATURE, f"{path} is not a PNG"

@@ -64,12 +64,14 @@ def test_resume_equals_uninterrupted(tmp_path: Path, shared_cache_dir: Path) -> 
 def test_a_fresh_run_in_a_reused_directory_replaces_the_earlier_records(
     tmp_path: Path, shared_cache_dir: Path
 ) -> None:
-    """A failed attempt, then two fresh runs in one hydra.run.dir: the first success clears the
-    failure (epn-report sees a finished job), and metrics.csv holds the last run's test pass only."""
+    """A failed attempt (ckpt_path=last without a checkpoint: a clear error, kept in error.txt),
+    then two fresh runs in one hydra.run.dir: the first success clears the failure (epn-report
+    sees a finished job), and metrics.csv holds the last run's test pass only."""
     run_dir = tmp_path / "reused"
-    with pytest.raises(AssertionError, match="ckpt_path=last: no "):
+    with pytest.raises(AssertionError, match="ckpt_path=last: no .*last.ckpt"):
         run_train(run_dir, shared_cache_dir, *FAST, "logger=csv", "model=epn_r", "ckpt_path=last")
     assert failure_reason(run_dir) is not None
+    assert "ckpt_path=last" in (run_dir / "error.txt").read_text()
     fresh = [*FAST, "logger=csv", "model=constant_velocity"]
     run_train(run_dir, shared_cache_dir, *fresh, "seed=1")
     assert failure_reason(run_dir) is None and (run_dir / "metrics.json").is_file()
