@@ -5,6 +5,7 @@ from pathlib import Path
 import pytest
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
+from hydra.core.hydra_config import HydraConfig
 from omegaconf import OmegaConf
 
 from epn_lightning.hydra_app import CONFIG_DIR
@@ -97,3 +98,29 @@ def test_plan_is_a_setting_of_train_and_eval() -> None:
     assert compose_train([]).plan == "recorded"
     assert compose_train(["experiment=ablation", "plan=brake"]).plan == "brake"
     assert compose_train(["plan=constant_velocity"], config_name="eval").plan == "constant_velocity"
+
+
+@pytest.mark.parametrize("cache_env", [False, True])
+def test_prepare_train_and_eval_share_the_cache_dir(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, cache_env: bool
+) -> None:
+    """With EPN_ROOT (and optionally EPN_CACHE_DIR) set, epn-prepare writes the cache that epn-train
+    and epn-eval read, and its run log goes under the same outputs directory."""
+    monkeypatch.setenv("EPN_ROOT", str(tmp_path / "root"))
+    expected = tmp_path / "root" / ".cache" / "epn"
+    if cache_env:
+        expected = tmp_path / "elsewhere"
+        monkeypatch.setenv("EPN_CACHE_DIR", str(expected))
+    else:
+        monkeypatch.delenv("EPN_CACHE_DIR", raising=False)
+    configs = {
+        "prepare": compose_train([], config_name="prepare"),
+        "train": compose_train([]),
+        "eval": compose_train(["ckpt_path=x"], config_name="eval"),
+    }
+    for name, cfg in configs.items():
+        HydraConfig.instance().set_config(cfg)
+        assert (cfg.paths.cache_dir, cfg.data.cache_dir) == (str(expected), str(expected)), name
+    HydraConfig.instance().set_config(configs["prepare"])
+    log_dir = tmp_path / "root" / "outputs" / "prepare" / "highd"
+    assert configs["prepare"].hydra.run.dir.startswith(str(log_dir))
