@@ -12,7 +12,7 @@ from epn_lightning.hydra_app import CONFIG_DIR
 
 CONF = Path(CONFIG_DIR)
 MODELS = sorted(p.stem for p in (CONF / "model").glob("*.yaml") if not p.stem.startswith("_"))
-DATASETS = sorted(p.stem for p in (CONF / "data").glob("*.yaml"))
+DATASETS = sorted(p.stem for p in (CONF / "data").glob("*.yaml") if not p.stem.startswith("_"))
 TRAINERS = sorted(p.stem for p in (CONF / "trainer").glob("*.yaml"))
 LOGGERS = sorted(p.stem for p in (CONF / "logger").glob("*.yaml"))
 
@@ -124,3 +124,67 @@ def test_prepare_train_and_eval_share_the_cache_dir(
     HydraConfig.instance().set_config(configs["prepare"])
     log_dir = tmp_path / "root" / "outputs" / "prepare" / "highd"
     assert configs["prepare"].hydra.run.dir.startswith(str(log_dir))
+
+
+PAPER_PREPROCESS = {
+    "history_steps": 15,
+    "future_steps": 25,
+    "sample_rate_hz": 5.0,
+    "target_area_length_ft": 200.0,
+    "target_area_width_ft": 35.0,
+    "max_targets": 8,
+    "max_targets_adjacent_lane": 3,
+    "grid": {"kind": "metric", "rows": 25, "cols": 5, "cell_length_ft": 8.0, "cell_width_ft": 7.0},
+    "kinematics": "raw",
+    "savgol_window": 15,
+    "savgol_order": 3,
+    "lane_change_window_s": 4.0,
+    "brake_ratio": 0.8,
+    "brake_past_s": 3.0,
+    "brake_future_s": 5.0,
+    "split": [0.7, 0.1, 0.2],
+    "split_seed": 0,
+}
+"""The preprocessing every data config resolved to before the configs shared conf/data/_base.yaml."""
+
+DATAMODULE = "epn_lightning.data.datamodule."
+EXPECTED_DATA = {
+    "highd": {"_target_": DATAMODULE + "HighDDataModule", "name": "highd", "root": None},
+    "ngsim": {"_target_": DATAMODULE + "NGSIMDataModule", "name": "ngsim", "root": None},
+    "highd_interaction": {
+        "_target_": DATAMODULE + "HighDDataModule",
+        "name": "highd",
+        "root": {"_target_": DATAMODULE + "bundled_root", "dataset": "highd-interaction"},
+    },
+    "ngsim_interaction": {
+        "_target_": DATAMODULE + "NGSIMDataModule",
+        "name": "ngsim",
+        "root": {"_target_": DATAMODULE + "bundled_root", "dataset": "ngsim-interaction"},
+    },
+    "highd_sim_eval": {
+        "_target_": DATAMODULE + "HighDDataModule",
+        "name": "highd",
+        "root": "/srv/epn/data/sim/highd-eval",
+        "preprocess": {"split": [0.0, 0.0, 1.0]},
+    },
+}
+
+
+@pytest.mark.parametrize("data", DATASETS)
+def test_every_data_config_resolves_to_its_settings(data: str) -> None:
+    """Every data config, resolved: the datamodule and root of its own, the shared loader settings
+    and the paper's preprocessing (the sim-eval preset puts every vehicle in the test split)."""
+    cfg = compose_train([f"data={data}", "paths.root_dir=/srv/epn", "paths.cache_dir=/srv/cache", "seed=7"])
+    own = dict(EXPECTED_DATA[data])
+    expected = {
+        **own,
+        "cache_dir": "/srv/cache",
+        "batch_size": 64,
+        "num_workers": 0,
+        "pin_memory": False,
+        "shuffle_seed": 7,
+        "sampler": "shuffle",
+        "limit_samples": None,
+        "preprocess": {**PAPER_PREPROCESS, **own.get("preprocess", {})},
+    }
+    assert OmegaConf.to_container(cfg.data, resolve=True) == expected
