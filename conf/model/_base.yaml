@@ -35,12 +35,12 @@ net:
   longitudinal_classes: 2 # manoeuvre head: normal, braking
 k: 6                  # endpoint samples per target at validation / test (paper: k = 6)
 sigma_t: 1.3          # std of the test-time latent prior N(0, sigma_T^2 I) (PECNet truncation trick)
-kl_weight: 0.01      # lambda_KL in MSE(Y, Y_hat) + MSE(G, G_hat) + lambda_KL * KL; losses are in (10 m)^2 units, so 0.01 = the paper's weight 1 on losses in metres (1.0 collapses the posterior)
+kl_weight: 0.01      # lambda_KL in MSE(Y, Y_hat) + MSE(G, G_hat) + lambda_KL * KL; losses are in (10 m)^2 units, so 0.01 = the paper's weight 1 on losses in metres
 recon_weight: 1.0     # weight of MSE(G, G_bar), the CVAE's reconstruction of its first-stage endpoint, when the
                       # correction stage follows (PECNet's endpoint loss; without correction G_bar = G_hat and
                       # MSE(G, G_hat) already is this term); 0 = the paper's eqs. 29-30 as printed
 correction_detach: true   # the correction reads E_end(stop_gradient(G_bar)): its input sends no gradient into
-                          # the CVAE (ours; EPN's test RMSE@5s -0.15 to -0.42 m over 3 seeds); false = one graph
+                          # the CVAE (ours; measured effect in docs/results.md); false = one graph
 lr: 1.0e-3            # Adam (paper)
 selection: ade        # best-of-k rule: ade | fde
 switches: null        # optional overrides of the variant's switches (use_speed, use_accel, use_plan, correction, protocol)
