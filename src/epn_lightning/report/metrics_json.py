@@ -1,4 +1,4 @@
-"""metrics.json of an evaluation (schema in DESIGN.md "Outputs"): build, atomic write, checked read."""
+"""metrics.json of an evaluation (schema in docs/design.md): build, atomic write, checked read."""
 
 import json
 import math
