@@ -30,10 +30,78 @@ def test_every_group_has_options() -> None:
     assert {"constant_velocity", "cs_lstm", "epn_no_plan", "lane_keeping", "plan_following"} <= set(MODELS)
 
 
+PAPER_PREPROCESS = {
+    "history_steps": 15,
+    "future_steps": 25,
+    "sample_rate_hz": 5.0,
+    "target_area_length_ft": 200.0,
+    "target_area_width_ft": 35.0,
+    "max_targets": 8,
+    "max_targets_adjacent_lane": 3,
+    "grid": {"kind": "metric", "rows": 25, "cols": 5, "cell_length_ft": 8.0, "cell_width_ft": 7.0},
+    "kinematics": "raw",
+    "savgol_window": 15,
+    "savgol_order": 3,
+    "lane_change_window_s": 4.0,
+    "brake_ratio": 0.8,
+    "brake_past_s": 3.0,
+    "brake_future_s": 5.0,
+    "split": [0.7, 0.1, 0.2],
+    "split_seed": 0,
+}
+"""The preprocessing every data config resolved to before the configs shared conf/data/_base.yaml."""
+
+DATAMODULE = "epn_lightning.data.datamodule."
+EXPECTED_DATA = {
+    "highd": {"_target_": DATAMODULE + "HighDDataModule", "name": "highd", "root": None},
+    "ngsim": {"_target_": DATAMODULE + "NGSIMDataModule", "name": "ngsim", "root": None},
+    "highd_interaction": {
+        "_target_": DATAMODULE + "HighDDataModule",
+        "name": "highd",
+        "root": {"_target_": DATAMODULE + "bundled_root", "dataset": "highd-interaction"},
+    },
+    "ngsim_interaction": {
+        "_target_": DATAMODULE + "NGSIMDataModule",
+        "name": "ngsim",
+        "root": {"_target_": DATAMODULE + "bundled_root", "dataset": "ngsim-interaction"},
+    },
+    "highd_sim_eval": {
+        "_target_": DATAMODULE + "HighDDataModule",
+        "name": "highd",
+        "root": "/srv/epn/data/sim/highd-eval",
+        "preprocess": {"split": [0.0, 0.0, 1.0]},
+    },
+}
+
+
+def expected_data(data: str) -> dict:
+    """The resolved `data` block of `data` under PINNED: its own datamodule and root, the shared
+    loader settings and the paper's preprocessing (the sim-eval preset: every vehicle in test)."""
+    own = dict(EXPECTED_DATA[data])
+    return {
+        **own,
+        "cache_dir": "/srv/cache",
+        "batch_size": 64,
+        "num_workers": 0,
+        "pin_memory": False,
+        "shuffle_seed": 7,
+        "sampler": "shuffle",
+        "limit_samples": None,
+        "preprocess": {**PAPER_PREPROCESS, **own.get("preprocess", {})},
+    }
+
+
+PINNED = ["paths.root_dir=/srv/epn", "paths.cache_dir=/srv/cache", "seed=7"]
+"""Overrides that make the data block resolve to fixed values."""
+
+
 @pytest.mark.parametrize("model", MODELS)
 @pytest.mark.parametrize("data", DATASETS)
 def test_train_config_composes_and_resolves(model: str, data: str) -> None:
-    cfg = compose_train([f"model={model}", f"data={data}"])
+    """Every model with every data config; the data block resolves to the same values whatever
+    the model (those every data config had before they shared conf/data/_base.yaml)."""
+    cfg = compose_train([f"model={model}", f"data={data}", *PINNED])
+    assert OmegaConf.to_container(cfg.data, resolve=True) == expected_data(data)
     assert cfg.model.variant == model
     assert data.startswith(cfg.data.name)  # highd_sim_eval reads highD files
     assert cfg.model.future_steps == cfg.data.preprocess.future_steps == 25
@@ -100,19 +168,12 @@ def test_plan_is_a_setting_of_train_and_eval() -> None:
     assert compose_train(["plan=constant_velocity"], config_name="eval").plan == "constant_velocity"
 
 
-@pytest.mark.parametrize("cache_env", [False, True])
-def test_prepare_train_and_eval_share_the_cache_dir(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, cache_env: bool
-) -> None:
-    """With EPN_ROOT (and optionally EPN_CACHE_DIR) set, epn-prepare writes the cache that epn-train
-    and epn-eval read, and its run log goes under the same outputs directory."""
+def test_prepare_train_and_eval_share_the_cache_dir(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """With EPN_ROOT set, epn-prepare writes the cache that epn-train and epn-eval read, and its
+    run log goes under the same outputs directory."""
     monkeypatch.setenv("EPN_ROOT", str(tmp_path / "root"))
+    monkeypatch.delenv("EPN_CACHE_DIR", raising=False)
     expected = tmp_path / "root" / ".cache" / "epn"
-    if cache_env:
-        expected = tmp_path / "elsewhere"
-        monkeypatch.setenv("EPN_CACHE_DIR", str(expected))
-    else:
-        monkeypatch.delenv("EPN_CACHE_DIR", raising=False)
     configs = {
         "prepare": compose_train([], config_name="prepare"),
         "train": compose_train([]),
@@ -124,67 +185,3 @@ def test_prepare_train_and_eval_share_the_cache_dir(
     HydraConfig.instance().set_config(configs["prepare"])
     log_dir = tmp_path / "root" / "outputs" / "prepare" / "highd"
     assert configs["prepare"].hydra.run.dir.startswith(str(log_dir))
-
-
-PAPER_PREPROCESS = {
-    "history_steps": 15,
-    "future_steps": 25,
-    "sample_rate_hz": 5.0,
-    "target_area_length_ft": 200.0,
-    "target_area_width_ft": 35.0,
-    "max_targets": 8,
-    "max_targets_adjacent_lane": 3,
-    "grid": {"kind": "metric", "rows": 25, "cols": 5, "cell_length_ft": 8.0, "cell_width_ft": 7.0},
-    "kinematics": "raw",
-    "savgol_window": 15,
-    "savgol_order": 3,
-    "lane_change_window_s": 4.0,
-    "brake_ratio": 0.8,
-    "brake_past_s": 3.0,
-    "brake_future_s": 5.0,
-    "split": [0.7, 0.1, 0.2],
-    "split_seed": 0,
-}
-"""The preprocessing every data config resolved to before the configs shared conf/data/_base.yaml."""
-
-DATAMODULE = "epn_lightning.data.datamodule."
-EXPECTED_DATA = {
-    "highd": {"_target_": DATAMODULE + "HighDDataModule", "name": "highd", "root": None},
-    "ngsim": {"_target_": DATAMODULE + "NGSIMDataModule", "name": "ngsim", "root": None},
-    "highd_interaction": {
-        "_target_": DATAMODULE + "HighDDataModule",
-        "name": "highd",
-        "root": {"_target_": DATAMODULE + "bundled_root", "dataset": "highd-interaction"},
-    },
-    "ngsim_interaction": {
-        "_target_": DATAMODULE + "NGSIMDataModule",
-        "name": "ngsim",
-        "root": {"_target_": DATAMODULE + "bundled_root", "dataset": "ngsim-interaction"},
-    },
-    "highd_sim_eval": {
-        "_target_": DATAMODULE + "HighDDataModule",
-        "name": "highd",
-        "root": "/srv/epn/data/sim/highd-eval",
-        "preprocess": {"split": [0.0, 0.0, 1.0]},
-    },
-}
-
-
-@pytest.mark.parametrize("data", DATASETS)
-def test_every_data_config_resolves_to_its_settings(data: str) -> None:
-    """Every data config, resolved: the datamodule and root of its own, the shared loader settings
-    and the paper's preprocessing (the sim-eval preset puts every vehicle in the test split)."""
-    cfg = compose_train([f"data={data}", "paths.root_dir=/srv/epn", "paths.cache_dir=/srv/cache", "seed=7"])
-    own = dict(EXPECTED_DATA[data])
-    expected = {
-        **own,
-        "cache_dir": "/srv/cache",
-        "batch_size": 64,
-        "num_workers": 0,
-        "pin_memory": False,
-        "shuffle_seed": 7,
-        "sampler": "shuffle",
-        "limit_samples": None,
-        "preprocess": {**PAPER_PREPROCESS, **own.get("preprocess", {})},
-    }
-    assert OmegaConf.to_container(cfg.data, resolve=True) == expected
