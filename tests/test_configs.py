@@ -48,6 +48,7 @@ PAPER_PREPROCESS = {
     "brake_future_s": 5.0,
     "split": [0.7, 0.1, 0.2],
     "split_seed": 0,
+    "split_by": "vehicle",
 }
 """The preprocessing every data config resolved to before the configs shared conf/data/_base.yaml."""
 

@@ -1,5 +1,9 @@
 """End-to-end `epn-train` runs on the bundled data: outputs, resume, DDP, constant velocity."""
 
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -68,7 +72,10 @@ def test_a_fresh_run_in_a_reused_directory_replaces_the_earlier_records(
     then two fresh runs in one hydra.run.dir: the first success clears the failure (epn-report
     sees a finished job), and metrics.csv holds the last run's test pass only."""
     run_dir = tmp_path / "reused"
-    with pytest.raises(AssertionError, match="ckpt_path=last: no .*last.ckpt"):
+    with pytest.raises(
+        AssertionError,
+        match=r"last.ckpt: expected the last.ckpt of a run \(ckpt_path=last\), found no such file",
+    ):
         run_train(run_dir, shared_cache_dir, *FAST, "logger=csv", "model=epn_r", "ckpt_path=last")
     assert failure_reason(run_dir) is not None
     assert "ckpt_path=last" in (run_dir / "error.txt").read_text()
@@ -97,6 +104,110 @@ def test_ddp_sim_matches_one_process(tmp_path: Path, shared_cache_dir: Path) -> 
     two = tmp_path / "two"
     run_train(two, shared_cache_dir, *common, "trainer=ddp_sim")
     assert_same_metrics(read_metrics(two), read_metrics(one))
+
+
+@pytest.mark.slow
+def test_ddp_sim_fit_of_a_learned_variant(tmp_path: Path, shared_cache_dir: Path) -> None:
+    """2 ddp_spawn processes fit PCS-LSTM: every rank ends with the same weights, and the
+    run's test metrics (sharded over the ranks, losses synced) equal one process evaluating
+    the same checkpoint on the same data."""
+    run_dir = tmp_path / "ddp"
+    probe = tmp_path / "probe"
+    common = ["data.limit_samples=1500", "trainer.limit_test_batches=null", "seed=3"]
+    run_train(
+        run_dir,
+        shared_cache_dir,
+        *FAST,
+        *common,
+        "logger=csv",
+        "model=pcs_lstm",
+        "trainer=ddp_sim",
+        "+callbacks.digest._target_=tests.ddp_probe.ParameterDigest",
+        f"+callbacks.digest.out_dir={probe}",
+    )
+    digests = {p.name: p.read_text() for p in probe.glob("params-rank*.txt")}
+    assert sorted(digests) == ["params-rank0.txt", "params-rank1.txt"]
+    assert len(set(digests.values())) == 1
+    (best,) = (run_dir / "checkpoints").glob("best-*.ckpt")
+    out = tmp_path / "eval"
+    command = [sys.executable, "-m", "epn_lightning.evaluate", f"hydra.run.dir={out}"]
+    command += [f"paths.cache_dir={shared_cache_dir}", f"ckpt_path={best}", *common]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-4000:]
+    ddp, single = read_metrics(run_dir), read_metrics(out)
+    assert_same_metrics(ddp, single)
+    assert test_loss(run_dir) == pytest.approx(test_loss(out), rel=1e-5)  # synced: both halves
+
+
+def test_loss(run_dir: Path) -> float:
+    """The test/loss a run's CSV logger recorded."""
+    (path,) = run_dir.glob("**/metrics.csv")
+    _, rows = read_csv(path)
+    (value,) = [float(row["test/loss"]) for row in rows if row.get("test/loss")]
+    return value
+
+
+def train_command(run_dir: Path, cache: Path, *overrides: str) -> list[str]:
+    return [
+        sys.executable,
+        "-m",
+        "epn_lightning.train",
+        f"hydra.run.dir={run_dir}",
+        f"paths.cache_dir={cache}",
+        f"paths.log_dir={run_dir.parent}",
+        *overrides,
+    ]
+
+
+@pytest.mark.slow
+def test_run_killed_mid_epoch_resumes_exactly(tmp_path: Path, shared_cache_dir: Path) -> None:
+    """SIGKILL after a mid-epoch last.ckpt (trainer.checkpoint_every_n_steps), then resume: the
+    final metrics and every epoch's validation equal an uninterrupted run with the same seed."""
+    batches = 24
+    common = [
+        "debug=fast",
+        "data.limit_samples=3000",
+        f"trainer.limit_train_batches={batches}",
+        "trainer.limit_val_batches=2",
+        "logger=csv",
+        "model=epn_r",
+        "seed=5",
+        "trainer.max_epochs=2",
+        "trainer.checkpoint_every_n_steps=4",
+    ]
+    full = tmp_path / "full"
+    run_train(full, shared_cache_dir, *common)
+    part = tmp_path / "part"
+    last = part / "checkpoints" / "last.ckpt"
+    process = subprocess.Popen(
+        train_command(part, shared_cache_dir, *common), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+    )
+    try:
+        deadline = time.monotonic() + 300
+        while not last.exists() and process.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        time.sleep(0.3)  # let the writer finish the file it just created
+    finally:
+        process.send_signal(signal.SIGKILL)
+        process.wait()
+    checkpoint = torch.load(last, map_location="cpu", weights_only=True)
+    assert 0 < checkpoint["global_step"] % batches, "the kill must come mid-epoch"
+    assert not (part / "metrics.json").exists()
+    run_train(part, shared_cache_dir, *common, "ckpt_path=last")
+    assert_same_metrics(read_metrics(part), read_metrics(full))
+    resumed, uninterrupted = val_ade_by_epoch(part), val_ade_by_epoch(full)
+    assert resumed.keys() == uninterrupted.keys() == {0, 1}
+    for epoch, value in uninterrupted.items():
+        assert resumed[epoch] == pytest.approx(value, rel=1e-5), epoch
+
+
+def test_step_checkpoint_setting_is_checked(tmp_path: Path, shared_cache_dir: Path) -> None:
+    with pytest.raises(
+        AssertionError, match="config trainer.checkpoint_every_n_steps: expected a positive integer"
+    ):
+        run_train(
+            tmp_path / "bad", shared_cache_dir, *FAST, "logger=csv", "trainer.checkpoint_every_n_steps=0"
+        )
 
 
 def test_last_checkpoint_is_the_last_epoch_not_the_best(tmp_path: Path, shared_cache_dir: Path) -> None:

@@ -5,9 +5,13 @@ from typing import Any
 
 import lightning.pytorch as pl
 from hydra.core.hydra_config import HydraConfig
+from hydra.errors import InstantiationException
 from hydra.types import RunMode
 from hydra.utils import instantiate
+from lightning.pytorch.callbacks import ModelCheckpoint
 from omegaconf import DictConfig, OmegaConf
+
+from epn_lightning.errors import ConfigValueError, UserError
 
 CONFIG_DIR = str(Path(__file__).resolve().parents[2] / "conf")
 """Absolute path of the repository's conf/ (the package is installed editable)."""
@@ -44,6 +48,49 @@ def build_loggers(cfg: DictConfig, resuming: bool = False) -> list[pl.loggers.Lo
             Path(str(logger_cfg.save_dir)).mkdir(parents=True, exist_ok=True)
         loggers.append(instantiate(logger_cfg, **overrides))
     return loggers
+
+
+def instantiate_config(node: DictConfig, key: str, **kwargs: Any) -> Any:
+    """`instantiate(node)`, with errors of the config values unwrapped from Hydra's
+    InstantiationException: a UserError as itself, a ValueError / TypeError of the constructor
+    as a ConfigValueError naming `key` (e.g. `model`, `data`)."""
+    try:
+        return instantiate(node, **kwargs)
+    except InstantiationException as error:
+        cause = error.__cause__
+        if isinstance(cause, UserError):
+            raise cause from None
+        if isinstance(cause, (ValueError, TypeError)):
+            target = node.get("_target_", "?")
+            raise ConfigValueError(key, f"settings {target} accepts", str(cause)) from error
+        raise
+
+
+STEP_CHECKPOINT_KEY = "checkpoint_every_n_steps"
+"""`trainer.checkpoint_every_n_steps=N`: also rewrite checkpoints/last.ckpt every N training steps."""
+
+
+def build_trainer(
+    cfg: DictConfig, loggers: list[pl.loggers.Logger], callbacks: list[pl.Callback]
+) -> pl.Trainer:
+    """The Lightning Trainer of `cfg.trainer`, with a mid-epoch last.ckpt writer when
+    `trainer.checkpoint_every_n_steps` is set (a positive integer; null = epoch ends only)."""
+    trainer_cfg = OmegaConf.to_container(cfg.trainer, resolve=True)
+    assert isinstance(trainer_cfg, dict)
+    every = trainer_cfg.pop(STEP_CHECKPOINT_KEY, None)
+    if every is not None:
+        if isinstance(every, bool) or not isinstance(every, int) or every < 1:
+            raise ConfigValueError(f"trainer.{STEP_CHECKPOINT_KEY}", "a positive integer or null", every)
+        step_checkpoint = ModelCheckpoint(
+            dirpath=Path(str(cfg.paths.output_dir)) / "checkpoints",
+            filename="last",
+            monitor=None,
+            save_top_k=1,
+            every_n_train_steps=every,
+            enable_version_counter=False,
+        )
+        callbacks = [*callbacks, step_checkpoint]
+    return instantiate_config(OmegaConf.create(trainer_cfg), "trainer", logger=loggers, callbacks=callbacks)
 
 
 def build_callbacks(cfg: DictConfig) -> list[pl.Callback]:

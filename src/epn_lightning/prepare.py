@@ -11,20 +11,21 @@ from pathlib import Path
 from typing import Any
 
 import hydra
-from hydra.utils import instantiate
 from omegaconf import DictConfig
 from tqdm import tqdm
 
 from epn_lightning.data.cache import save_summary
 from epn_lightning.data.datamodule import TrajectoryDataModule
 from epn_lightning.data.schema import Recording
-from epn_lightning.hydra_app import CONFIG_DIR
+from epn_lightning.errors import reports_user_errors
+from epn_lightning.hydra_app import CONFIG_DIR, instantiate_config
 
 __all__ = ["CONFIG_DIR", "main", "prepare"]
 
 
 def prepare(datamodule: TrajectoryDataModule, show_progress: bool = True) -> dict[str, Any]:
-    """Build the datamodule's cache with a progress bar over recordings; write the summary."""
+    """Build the datamodule's cache with a progress bar over recordings; write the summary;
+    refuse (EmptySplitError) a split with a share but no sample."""
 
     def progress(recordings: Iterable[Recording]) -> Iterable[Recording]:
         return tqdm(list(recordings), desc="recordings", unit="rec", disable=not show_progress)
@@ -33,12 +34,14 @@ def prepare(datamodule: TrajectoryDataModule, show_progress: bool = True) -> dic
     summary_path = Path(datamodule.cache_dir) / "prepare_summary.json"
     save_summary(summary_path, summary)
     summary["summary_file"] = str(summary_path)
+    datamodule.check_splits()  # after the summary is written: it shows what was found
     return summary
 
 
 @hydra.main(config_path=CONFIG_DIR, config_name="prepare", version_base="1.3")
+@reports_user_errors("epn-prepare")
 def main(cfg: DictConfig) -> None:
-    datamodule = instantiate(cfg.data)
+    datamodule = instantiate_config(cfg.data, "data")
     summary = prepare(datamodule)
     print(json.dumps(summary, indent=2))
 

@@ -3,6 +3,7 @@
 import importlib.resources
 import json
 import time
+import warnings
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any, ClassVar
@@ -13,18 +14,41 @@ import pandas as pd
 from omegaconf import DictConfig, OmegaConf
 from torch.utils.data import DataLoader, Sampler
 
-from epn_lightning.data.cache import cache_key, cache_path, load_arrays, save_arrays, save_summary
+from epn_lightning.data.cache import (
+    CacheWarning,
+    CorruptCacheError,
+    cache_key,
+    cache_lock,
+    cache_path,
+    load_arrays,
+    save_arrays,
+    save_summary,
+)
 from epn_lightning.data.config import PreprocessConfig
 from epn_lightning.data.dataset import TrajectoryDataset, collate_batch
+from epn_lightning.data.plausibility import total_checks
+from epn_lightning.data.resume import ResumeSampler, consumed_batches
 from epn_lightning.data.sampler import EpochShuffleSampler, GroupedShuffleSampler, ShardSampler
-from epn_lightning.data.samples import SAMPLE_FORMAT, build_arrays, summarize
+from epn_lightning.data.samples import SAMPLE_FORMAT, build_arrays, summarize, verify_arrays
 from epn_lightning.data.schema import Recording
 from epn_lightning.data.split import SPLIT_NAMES
+from epn_lightning.errors import ConfigValueError, EmptySplitError
 
 TRAIN_SAMPLERS: tuple[str, ...] = ("shuffle", "group_target")
 """Training orders: a plain shuffle, or a shuffle that keeps the samples of one target row together."""
 
 Progress = Callable[[Iterable[Recording]], Iterable[Recording]]
+
+DATA_IDENTITY_KEY = "epn_data_identity"
+"""Key of `TrajectoryDataModule.data_identity()` in the datamodule's checkpoint state."""
+SMALL_SPLIT_SAMPLES = 100
+"""A split with fewer samples than this gets a SmallSplitWarning: its metrics are noise."""
+SPLIT_SETTINGS: tuple[str, ...] = ("split", "split_seed", "split_by")
+"""Preprocessing settings that choose the split, not the samples' content."""
+
+
+class SmallSplitWarning(UserWarning):
+    """A split so small that its metrics say little."""
 
 
 def as_preprocess_config(value: dict[str, Any] | DictConfig | PreprocessConfig | None) -> PreprocessConfig:
@@ -39,20 +63,34 @@ def as_preprocess_config(value: dict[str, Any] | DictConfig | PreprocessConfig |
 
 
 def validate_preprocess(cfg: PreprocessConfig) -> PreprocessConfig:
-    """Reject settings that cannot produce samples, before any work starts."""
-    problems = []
+    """Reject settings that cannot produce samples, before any work starts (ConfigValueError
+    naming the first bad key; the others, if any, in its hint)."""
+    problems: list[tuple[str, str, object]] = []  # (key under data.preprocess, expected, found)
     if cfg.kinematics not in ("raw", "smoothed"):
-        problems.append(f"kinematics must be 'raw' or 'smoothed', got {cfg.kinematics!r}")
+        problems.append(("kinematics", "'raw' or 'smoothed'", cfg.kinematics))
     if cfg.grid.kind not in ("metric", "lane"):
-        problems.append(f"grid.kind must be 'metric' or 'lane', got {cfg.grid.kind!r}")
+        problems.append(("grid.kind", "'metric' or 'lane'", cfg.grid.kind))
     if cfg.savgol_window % 2 == 0 or cfg.savgol_window <= cfg.savgol_order:
-        problems.append(f"savgol_window must be odd and > savgol_order, got {cfg.savgol_window}")
-    if cfg.history_steps < 1 or cfg.future_steps < 1:
-        problems.append("history_steps and future_steps must be >= 1")
-    if cfg.grid.rows < 1 or cfg.grid.cols < 1:
-        problems.append("grid.rows and grid.cols must be >= 1")
+        problems.append(
+            ("savgol_window", f"an odd number > savgol_order ({cfg.savgol_order})", cfg.savgol_window)
+        )
+    for key in ("history_steps", "future_steps"):
+        if getattr(cfg, key) < 1:
+            problems.append((key, "an integer >= 1", getattr(cfg, key)))
+    for key in ("rows", "cols"):
+        if getattr(cfg.grid, key) < 1:
+            problems.append((f"grid.{key}", "an integer >= 1", getattr(cfg.grid, key)))
+    if cfg.sample_rate_hz <= 0:
+        problems.append(("sample_rate_hz", "a positive rate (Hz)", cfg.sample_rate_hz))
+    if cfg.split_by not in ("vehicle", "time"):
+        problems.append(("split_by", "'vehicle' or 'time'", cfg.split_by))
+    if len(cfg.split) != 3 or min(cfg.split) < 0 or sum(cfg.split) <= 0:
+        problems.append(("split", "three non-negative fractions (train, val, test)", list(cfg.split)))
     if problems:
-        raise ValueError("invalid preprocessing settings: " + "; ".join(problems))
+        key, expected, found = problems[0]
+        others = [f"data.preprocess.{k} (expected {e}, found {f!r})" for k, e, f in problems[1:]]
+        hint = "also wrong: " + "; ".join(others) if others else None
+        raise ConfigValueError(f"data.preprocess.{key}", expected, found, hint=hint)
     return cfg
 
 
@@ -85,7 +123,9 @@ class TrajectoryDataModule(pl.LightningDataModule):
     ) -> None:
         super().__init__()
         if name is not None and name != self.dataset_name:
-            raise ValueError(f"{type(self).__name__} reads {self.dataset_name!r}, config names {name!r}")
+            raise ConfigValueError(
+                "data.name", f"{self.dataset_name!r} (the dataset {type(self).__name__} reads)", name
+            )
         self.root = Path(root) if root is not None else None
         self.cache_dir = Path(cache_dir)
         self.batch_size = int(batch_size)
@@ -101,14 +141,24 @@ class TrajectoryDataModule(pl.LightningDataModule):
         self.datasets: dict[str, TrajectoryDataset] = {}
         self.recording_names: list[str] = []
         self.summary: dict[str, Any] = {}
+        self._cache_file: Path | None = None
+        self._input_files: list[Path] | None = None
+        self._loaded: dict[str, np.ndarray] | None = None  # arrays build_cache verified or built
+        self._summary: dict[str, Any] | None = None  # what build_cache last returned
 
     def raw_files(self, root: Path) -> list[Path]:
-        """The raw files under `root` that go into the cache key."""
+        """The raw files under `root` that go into the cache key (listed once, see `input_files`)."""
         raise NotImplementedError
 
-    def read_recordings(self, root: Path) -> list[Recording]:
-        """Read and validate every recording under `root` (raises DataFormatError)."""
+    def read_recordings(self, files: list[Path]) -> list[Recording]:
+        """Read and validate every recording of `files` (raises DataFormatError)."""
         raise NotImplementedError
+
+    def input_files(self) -> list[Path]:
+        """`raw_files(data_root)`, listed (and unusable files warned about) once."""
+        if self._input_files is None:
+            self._input_files = self.raw_files(self.data_root)
+        return self._input_files
 
     def default_root(self) -> Path:
         return bundled_root(self.dataset_name)
@@ -122,32 +172,116 @@ class TrajectoryDataModule(pl.LightningDataModule):
         return self.root if self.root is not None else self.default_root()
 
     def cache_file(self) -> Path:
-        files = self.raw_files(self.data_root)
-        extra = f"{SAMPLE_FORMAT};{self.input_fingerprint()}"
-        key = cache_key(files, self.preprocess, self.dataset_name, extra)
-        return cache_path(self.cache_dir, self.dataset_name, key)
+        """The cache entry of this data and these settings (the key is computed once)."""
+        if self._cache_file is None:
+            extra = f"{SAMPLE_FORMAT};{self.input_fingerprint()}"
+            key = cache_key(self.input_files(), self.preprocess, self.dataset_name, extra)
+            self._cache_file = cache_path(self.cache_dir, self.dataset_name, key)
+        return self._cache_file
+
+    def data_identity(self) -> dict[str, Any]:
+        """What a model trained or evaluated on: dataset, root, preprocessing and split settings,
+        cache entry. Stored in every checkpoint (`state_dict`) and in metrics.json."""
+        settings = self.preprocess.to_dict()
+        split = {key: settings.pop(key) for key in SPLIT_SETTINGS}
+        return {
+            "dataset": self.dataset_name,
+            "root": str(self.data_root),
+            "preprocess": settings,
+            "split": {key: list(v) if isinstance(v, tuple) else v for key, v in split.items()},
+            "cache_key": self.cache_file().stem,
+        }
+
+    def state_dict(self) -> dict[str, Any]:
+        """Checkpoint state: the data identity (plain types, loadable with weights_only=True)."""
+        return {DATA_IDENTITY_KEY: self.data_identity()}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        """Nothing to restore on resume: the data come from the config."""
 
     def build_cache(self, progress: Progress | None = None) -> dict[str, Any]:
-        """Build the cache unless present; return the summary (with `cache_hit`, `seconds`)."""
+        """Build the cache unless a verified entry is there; return the summary (with
+        `cache_hit`, `seconds`). Holds the cache directory's lock throughout, so a concurrent
+        prepare waits and then hits. A corrupt entry is rebuilt with a CacheWarning."""
         started = time.perf_counter()
         path = self.cache_file()
+        with cache_lock(self.cache_dir):
+            if path.exists():
+                arrays = self._verified_entry(path)
+                if arrays is not None:
+                    self._loaded = arrays
+                    summary = self._entry_summary(path, arrays)
+                    summary.update(
+                        cache_hit=True, seconds=time.perf_counter() - started, cache_file=str(path)
+                    )
+                    self._summary = summary
+                    return summary
+            self._summary = self._build_entry(path, started, progress)
+            return self._summary
+
+    def _verified_entry(self, path: Path) -> dict[str, np.ndarray] | None:
+        """The entry's arrays, verified; None (entry removed, warned) when it is corrupt."""
+        try:
+            arrays = load_arrays(path)
+            verify_arrays(arrays)
+        except CorruptCacheError as error:
+            warnings.warn(f"{path}: corrupt cache entry ({error}); rebuilding it", CacheWarning, stacklevel=3)
+            path.unlink(missing_ok=True)
+            path.with_suffix(".json").unlink(missing_ok=True)
+            return None
+        return arrays
+
+    @staticmethod
+    def _entry_summary(path: Path, arrays: dict[str, np.ndarray]) -> dict[str, Any]:
         summary_path = path.with_suffix(".json")
-        if path.exists():
-            if summary_path.exists():
-                summary = json.loads(summary_path.read_text())
-            else:
-                summary = summarize(load_arrays(path))
-            summary.update(cache_hit=True, seconds=time.perf_counter() - started, cache_file=str(path))
-            return summary
-        recordings = self.read_recordings(self.data_root)
+        try:
+            return json.loads(summary_path.read_text())
+        except (OSError, ValueError):
+            return summarize(arrays)
+
+    def _build_entry(self, path: Path, started: float, progress: Progress | None) -> dict[str, Any]:
+        summary_path = path.with_suffix(".json")
+        recordings = self.read_recordings(self.input_files())
         arrays = build_arrays(recordings, self.preprocess, progress)
         save_arrays(path, arrays)
+        self._loaded = arrays
         summary = {"dataset": self.dataset_name, "root": str(self.data_root), **summarize(arrays)}
         summary["raw_rows"] = int(sum(len(r.tracks) for r in recordings))
+        summary["plausibility"] = total_checks(r.checks for r in recordings)
         summary.update(cache_file=str(path), seconds=time.perf_counter() - started)
         save_summary(summary_path, summary)
         summary["cache_hit"] = False
         return summary
+
+    def check_splits(self, needed: Iterable[str] | None = None) -> dict[str, int]:
+        """Build (or find) the cache and return its samples per split. EmptySplitError when one
+        of `needed` (default: every split with a non-zero fraction) has no sample; a
+        SmallSplitWarning for each with fewer than SMALL_SPLIT_SAMPLES."""
+        summary = self._summary if self._summary is not None else self.build_cache()
+        counts = dict(summary["samples_per_split"])
+        if needed is None:
+            needed = [s for s, f in zip(SPLIT_NAMES, self.preprocess.split, strict=True) if f > 0]
+        needed = list(needed)
+        found = ", ".join(f"{split} {counts[split]}" for split in SPLIT_NAMES)
+        empty = [split for split in needed if counts[split] == 0]
+        if empty:
+            raise EmptySplitError(
+                self.data_root,
+                f"samples in the {', '.join(needed)} split{'s' if len(needed) > 1 else ''}",
+                found=f"none in {', '.join(empty)} (samples per split: {found})",
+                hint=f"more recordings or vehicles are needed: data.preprocess.split = "
+                f"{list(self.preprocess.split)} (train : val : test, by target vehicle) leaves "
+                f"{' and '.join(empty)} without a target",
+            )
+        for split in needed:
+            if counts[split] < SMALL_SPLIT_SAMPLES:
+                warnings.warn(
+                    f"{self.data_root}: the {split} split has only {counts[split]} samples "
+                    f"(samples per split: {found}); its metrics will be noise",
+                    SmallSplitWarning,
+                    stacklevel=2,
+                )
+        return counts
 
     def prepare_data(self) -> None:
         self.build_cache()
@@ -155,15 +289,13 @@ class TrajectoryDataModule(pl.LightningDataModule):
     def setup(self, stage: str | None = None) -> None:
         if self.arrays is not None:
             return
-        path = self.cache_file()
-        if not path.exists():
+        if self._loaded is None:
             self.build_cache()
-        self.arrays = load_arrays(path)
+        assert self._loaded is not None
+        path = self.cache_file()
+        self.arrays, self._loaded = self._loaded, None
         self.recording_names = [str(n) for n in self.arrays["recording_names"]]
-        summary_path = path.with_suffix(".json")
-        self.summary = (
-            json.loads(summary_path.read_text()) if summary_path.exists() else summarize(self.arrays)
-        )
+        self.summary = self._entry_summary(path, self.arrays)
         self.summary["cache_file"] = str(path)
         self.datasets = {split: self._dataset(split) for split in SPLIT_NAMES}
 
@@ -176,11 +308,23 @@ class TrajectoryDataModule(pl.LightningDataModule):
         return TrajectoryDataset(self.arrays, split, ids)
 
     def _sampler(self, dataset: TrajectoryDataset, shuffle: bool) -> Sampler[int] | None:
-        """Train: (seed, epoch)-determined shuffle. Eval under DDP: unpadded shards."""
-        if shuffle and self.sampler == "group_target":
-            return GroupedShuffleSampler(dataset.arrays["smp_target"][dataset.sample_ids], self.shuffle_seed)
+        """Train: (seed, epoch)-determined shuffle (resuming mid-epoch: without the batches the
+        interrupted run trained on, one process only). Eval under DDP: unpadded shards."""
         if shuffle:
-            return EpochShuffleSampler(len(dataset), self.shuffle_seed)
+            if self.sampler == "group_target":
+                groups = dataset.arrays["smp_target"][dataset.sample_ids]
+                sampler: EpochShuffleSampler = GroupedShuffleSampler(groups, self.shuffle_seed)
+            else:
+                sampler = EpochShuffleSampler(len(dataset), self.shuffle_seed)
+            epoch, batches = consumed_batches(self.trainer)
+            if batches and self.trainer is not None and self.trainer.world_size > 1:
+                warnings.warn(
+                    "resuming mid-epoch under DDP: the interrupted epoch restarts from its first batch "
+                    "(exact mid-epoch resume needs one process)",
+                    stacklevel=2,
+                )
+                return sampler
+            return ResumeSampler(sampler, epoch, batches * self.batch_size) if batches else sampler
         trainer = self.trainer
         if trainer is not None and trainer.world_size > 1:
             return ShardSampler(dataset, trainer.global_rank, trainer.world_size)
@@ -204,10 +348,12 @@ class TrajectoryDataModule(pl.LightningDataModule):
         loader = self._loader("train", shuffle=True)
         if len(loader.dataset) == 0:
             root = self.root if self.root is not None else self.default_root()
-            raise ValueError(
-                f"no training samples in {root}: preprocess.split = {list(self.preprocess.split)} "
-                "(train : val : test) gives the train split nothing; a split without a train share, "
-                "as data=highd_sim_eval's, is for epn-eval"
+            raise EmptySplitError(
+                root,
+                "training samples",
+                found=f"none: preprocess.split = {list(self.preprocess.split)} (train : val : test) "
+                "gives the train split nothing",
+                hint="a split without a train share, as data=highd_sim_eval's, is for epn-eval",
             )
         return loader
 
@@ -231,10 +377,10 @@ class NGSIMDataModule(TrajectoryDataModule):
 
         return ngsim_raw_files(root)
 
-    def read_recordings(self, root: Path) -> list[Recording]:
-        from epn_lightning.data.ngsim import read_ngsim
+    def read_recordings(self, files: list[Path]) -> list[Recording]:
+        from epn_lightning.data.ngsim import read_ngsim_files
 
-        return read_ngsim(root)
+        return read_ngsim_files(files)
 
 
 class HighDDataModule(TrajectoryDataModule):
@@ -247,10 +393,10 @@ class HighDDataModule(TrajectoryDataModule):
 
         return highd_raw_files(root)
 
-    def read_recordings(self, root: Path) -> list[Recording]:
-        from epn_lightning.data.highd import read_highd
+    def read_recordings(self, files: list[Path]) -> list[Recording]:
+        from epn_lightning.data.highd import read_highd_files
 
-        return read_highd(root)
+        return read_highd_files(files, self.preprocess.sample_rate_hz)
 
 
 class InMemoryDataModule(TrajectoryDataModule):
@@ -278,5 +424,5 @@ class InMemoryDataModule(TrajectoryDataModule):
         ]
         return ";".join(parts)
 
-    def read_recordings(self, root: Path) -> list[Recording]:
+    def read_recordings(self, files: list[Path]) -> list[Recording]:
         return self.recordings
