@@ -6,7 +6,7 @@ import pytest
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import OmegaConf
+from omegaconf import DictConfig, OmegaConf
 
 from epn_lightning.hydra_app import CONFIG_DIR
 
@@ -96,19 +96,30 @@ PINNED = ["paths.root_dir=/srv/epn", "paths.cache_dir=/srv/cache", "seed=7"]
 """Overrides that make the data block resolve to fixed values."""
 
 
-@pytest.mark.parametrize("model", MODELS)
-@pytest.mark.parametrize("data", DATASETS)
-def test_train_config_composes_and_resolves(model: str, data: str) -> None:
-    """Every model with every data config; the data block resolves to the same values whatever
-    the model (those every data config had before they shared conf/data/_base.yaml)."""
-    cfg = compose_train([f"model={model}", f"data={data}", *PINNED])
-    assert OmegaConf.to_container(cfg.data, resolve=True) == expected_data(data)
-    assert cfg.model.variant == model
-    assert data.startswith(cfg.data.name)  # highd_sim_eval reads highD files
+def assert_model_reads_the_data_shape(cfg: DictConfig) -> None:
     assert cfg.model.future_steps == cfg.data.preprocess.future_steps == 25
     assert cfg.model.history_steps == 15
     resolved = OmegaConf.to_container(cfg.model, resolve=True)
     assert resolved["grid_rows"] == 25 and resolved["grid_cols"] == 5
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_every_model_config_composes_and_resolves(model: str) -> None:
+    """Every model; it sets no data key (so every model x data pair composes as the two do alone)."""
+    cfg = compose_train([f"model={model}", *PINNED])
+    assert cfg.model.variant == model
+    assert OmegaConf.to_container(cfg.data, resolve=True) == expected_data("highd")
+    assert_model_reads_the_data_shape(cfg)
+
+
+@pytest.mark.parametrize("data", DATASETS)
+def test_every_data_config_composes_and_resolves(data: str) -> None:
+    """Every data config resolves to the values it had before the configs shared
+    conf/data/_base.yaml, and the model reads its sample shape."""
+    cfg = compose_train([f"data={data}", *PINNED])
+    assert OmegaConf.to_container(cfg.data, resolve=True) == expected_data(data)
+    assert data.startswith(cfg.data.name)  # highd_sim_eval reads highD files
+    assert_model_reads_the_data_shape(cfg)
 
 
 @pytest.mark.parametrize("trainer", TRAINERS)
