@@ -6,7 +6,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from epn_lightning.benchmarks.synthetic import scene_recording, synthetic_recording
 from epn_lightning.data import datamodule as datamodule_module
 from epn_lightning.data.cache import (
     CACHE_VERSION,
@@ -22,6 +21,7 @@ from epn_lightning.data.config import GridConfig, PreprocessConfig
 from epn_lightning.data.datamodule import InMemoryDataModule, NGSIMDataModule
 from epn_lightning.data.errors import DataFormatError
 from epn_lightning.data.samples import verify_arrays
+from epn_lightning.testing import scene_recording, synthetic_recording
 from tests.test_bad_input import ngsim_line
 
 

@@ -5,11 +5,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from epn_lightning.benchmarks.synthetic import synthetic_recording
 from epn_lightning.data.datamodule import InMemoryDataModule
 from epn_lightning.data.dataset import expand_csr
 from epn_lightning.data.split import TEST, TRAIN, VAL, time_split
 from epn_lightning.errors import ConfigValueError
+from epn_lightning.testing import synthetic_recording
 
 
 def test_time_split_blocks_are_contiguous_and_windows_of_two_splits_far_apart() -> None:
