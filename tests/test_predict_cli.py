@@ -25,7 +25,7 @@ from tests.runs import PNG_SIGNATURE
 @pytest.fixture(scope="module")
 def checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """An EPN checkpoint after one training step on a synthetic batch."""
-    from epn_lightning.benchmarks.model import synthetic_batch
+    from epn_lightning.testing import synthetic_batch
 
     torch.manual_seed(0)
     module = TrajectoryModule("epn")

@@ -14,9 +14,10 @@ from typing import Any
 import pandas as pd
 import torch
 
-from epn_lightning.benchmarks.model import _device, _module, _timed, synthetic_batch
+from epn_lightning.benchmarks.model import _device, _module, _timed
 from epn_lightning.data.config import GridConfig, PreprocessConfig
 from epn_lightning.predict import Predictor, Scene, tile_plans
+from epn_lightning.testing import synthetic_batch
 
 PLAN_COUNTS: tuple[int, ...] = (1, 16, 64)
 
