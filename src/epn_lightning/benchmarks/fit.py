@@ -18,7 +18,7 @@ import lightning.pytorch as pl
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
-from epn_lightning.hydra_app import CONFIG_DIR, build_callbacks, build_loggers
+from epn_lightning.hydra_app import CONFIG_DIR, build_callbacks, build_loggers, build_trainer
 
 
 class BatchClock(pl.Callback):
@@ -78,9 +78,7 @@ def run_fit_benchmark(
         datamodule.setup()
         model = instantiate(cfg.model)
         clock = BatchClock()
-        trainer: pl.Trainer = instantiate(
-            cfg.trainer, logger=build_loggers(cfg), callbacks=[*build_callbacks(cfg), clock]
-        )
+        trainer = build_trainer(cfg, build_loggers(cfg), [*build_callbacks(cfg), clock])
         trainer.fit(model, datamodule=datamodule)
     counted = range(warmup, len(clock.ends))
     seconds = clock.ends[-1] - clock.starts[warmup]
