@@ -21,6 +21,12 @@ from tests.reference_models import (
 ATOL = 1e-5
 
 
+@pytest.fixture(autouse=True)
+def _decoder_loop_always(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The constant-input loop for every size (small test batches would take nn.LSTM)."""
+    monkeypatch.setattr(TrajectoryDecoder, "few_sequences", 0)
+
+
 def shuffled_ids(batch):
     """The batch with its target ids permuted, so that sorted ids are not the batch order (as
     in real batches); a row-ordering slip in the shared-row encoding then shows."""
@@ -52,6 +58,22 @@ def test_constant_input_decoder_equals_nn_lstm_outputs_and_gradients() -> None:
     ref.square().sum().backward()
     torch.testing.assert_close(fast, ref, atol=ATOL, rtol=1e-5)
     _assert_same_grads(fast_grads, _grads(dec))
+
+
+@pytest.mark.parametrize("few_sequences", [0, 1000])
+def test_decoder_paths_for_few_and_many_sequences_agree(
+    few_sequences: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The loop (many sequences) and nn.LSTM over the repeated input (few) are the same numbers."""
+    torch.manual_seed(7)
+    dec = TrajectoryDecoder(input_size=12, hidden=8, future_steps=6)
+    shared, per_mode = torch.randn(3, 9), torch.randn(3, 2, 3)
+    monkeypatch.setattr(TrajectoryDecoder, "few_sequences", few_sequences)
+    got = dec.forward_modes(shared, per_mode)
+    concatenated = torch.cat([shared.unsqueeze(1).expand(-1, 2, -1), per_mode], dim=-1).reshape(6, 12)
+    torch.testing.assert_close(
+        got, decoder_reference(dec, concatenated).view(3, 2, 6, 2), atol=ATOL, rtol=1e-5
+    )
 
 
 def test_forward_modes_equals_concatenated_inputs() -> None:

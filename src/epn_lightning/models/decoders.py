@@ -51,17 +51,34 @@ class TrajectoryDecoder(nn.Module):
     def _input_bias(self) -> Tensor:
         return self.lstm.bias_ih_l0 + self.lstm.bias_hh_l0  # (4H,)
 
+    few_sequences: int = 48
+    """Below this many sequences the per-step Python loop costs more in call overhead than the
+    repeated input projection saves, and `nn.LSTM` over the repeated input (the same numbers)
+    runs instead."""
+
     def _decode_gates(self, input_gates: Tensor) -> Tensor:
         states = lstm_constant_input(self.lstm, input_gates, self.future_steps)  # (M, T_f, H)
+        return self._trajectory(states)
+
+    def _trajectory(self, states: Tensor) -> Tensor:
         return self.output(states).float().cumsum(dim=1)  # (M, T_f, 2), summed in float32
+
+    def _decode_repeated(self, x: Tensor) -> Tensor:
+        states, _ = self.lstm(x.unsqueeze(1).expand(-1, self.future_steps, -1))  # (M, T_f, H)
+        return self._trajectory(states)
 
     def forward(self, x: Tensor) -> Tensor:
         """x (M, I) -> trajectory (M, T_f, 2)."""
+        if x.shape[0] < self.few_sequences:
+            return self._decode_repeated(x)
         return self._decode_gates(torch.addmm(self._input_bias(), x, self.lstm.weight_ih_l0.t()))
 
     def forward_modes(self, shared: Tensor, per_mode: Tensor) -> Tensor:
         """forward(concat(shared, per_mode)) for K modes: (B, S), (B, K, F) -> (B, K, T_f, 2)."""
         b, k = per_mode.shape[:2]
+        if b * k < self.few_sequences:
+            x = torch.cat([shared.unsqueeze(1).expand(-1, k, -1), per_mode], dim=-1)  # (B, K, S + F)
+            return self._decode_repeated(x.reshape(b * k, -1)).view(b, k, self.future_steps, 2)
         w_ih = self.lstm.weight_ih_l0  # (4H, S + F)
         s = shared.shape[-1]
         gates_shared = torch.addmm(self._input_bias(), shared, w_ih[:, :s].t())  # (B, 4H)
