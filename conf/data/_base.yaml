@@ -7,7 +7,7 @@ batch_size: 64                   # paper §V-B
 num_workers: 0                   # DataLoader worker processes
 pin_memory: false
 shuffle_seed: ${oc.select:seed,0}   # training shuffle order = f(seed, epoch): resumed runs match
-sampler: shuffle                 # shuffle | group_target: a target row's samples (one per ego) in one batch
+sampler: group_target            # group_target: a target row's samples (one per ego) in one batch; shuffle: plain shuffle
 limit_samples: null              # cap every split at this many samples (deterministic subset), null = all
 preprocess:
   history_steps: 15              # T_h: 3 s of history up to and including t at 5 Hz (paper §V-A)

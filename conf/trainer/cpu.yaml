@@ -2,7 +2,7 @@
 _target_: lightning.pytorch.trainer.Trainer
 accelerator: cpu
 devices: 1
-precision: 32-true          # 32-true | bf16-mixed (bfloat16 autocast; see docs/results.md for its accuracy check)
+precision: ${epn_cpu_precision:}   # bf16-mixed on CPUs with AMX-BF16, else 32-true; trainer.precision=32-true forces float32
 max_epochs: 15
 gradient_clip_val: null      # e.g. 5.0 to clip gradient norms
 deterministic: false

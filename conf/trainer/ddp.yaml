@@ -7,4 +7,5 @@ accelerator: auto
 devices: auto
 num_nodes: 1
 strategy: ddp
+precision: 32-true          # float32 on GPU nodes (bf16-mixed is measured on CPU only)
 sync_batchnorm: false

@@ -14,6 +14,18 @@ from omegaconf import DictConfig, OmegaConf
 from epn_lightning.errors import ConfigValueError, UserError
 
 CONFIG_DIR = str(Path(__file__).resolve().parents[2] / "conf")
+
+
+def cpu_default_precision() -> str:
+    """`bf16-mixed` on CPUs with native bfloat16 matrix units (AMX tiles and AVX-512 BF16),
+    `32-true` elsewhere: the CPU trainer's default `precision` (docs/results.md, "Speed")."""
+    import torch
+
+    native = torch.cpu._is_amx_tile_supported() and torch.cpu._is_avx512_bf16_supported()
+    return "bf16-mixed" if native else "32-true"
+
+
+OmegaConf.register_new_resolver("epn_cpu_precision", cpu_default_precision, replace=True)
 """Absolute path of the repository's conf/ (the package is installed editable)."""
 
 

@@ -119,7 +119,7 @@ class TrajectoryDataModule(pl.LightningDataModule):
         limit_samples: int | None = None,
         name: str | None = None,
         shuffle_seed: int = 0,
-        sampler: str = "shuffle",
+        sampler: str = "group_target",
     ) -> None:
         super().__init__()
         if name is not None and name != self.dataset_name:
