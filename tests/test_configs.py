@@ -86,7 +86,7 @@ def expected_data(data: str) -> dict:
         "num_workers": 0,
         "pin_memory": False,
         "shuffle_seed": 7,
-        "sampler": "shuffle",
+        "sampler": "group_target",
         "limit_samples": None,
         "preprocess": {**PAPER_PREPROCESS, **own.get("preprocess", {})},
     }
