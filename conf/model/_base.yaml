@@ -28,6 +28,14 @@ net:
   leaky_slope: 0.1        # LeakyReLU negative slope
   cv_residual: true       # decoded displacements are added to a constant-velocity extrapolation of the
                           # last observed step (ours); false = plain displacements (paper eqs. 27-28)
+  residual_prior: constant_velocity  # what cv_residual adds the decoded output to: constant_velocity (x_t plus
+                          # the last step, repeated) | smoothed (the least-squares velocity of the last
+                          # residual_fit_steps points) | lane_keeping (smoothed longitudinally, the
+                          # lateral position held at x_t's)
+  residual_fit_steps: 5   # points of that least-squares fit (5 = the last 0.8 s at 5 Hz)
+  plan_frame: target      # origin of the plan positions the plan LSTM sees: target (the target at t, paper)
+                          # | ego (the ego at t: the plan becomes the ego's own displacement; its offset
+                          # from the target stays in the ego's grid cell and its history in t_nei)
   position_scale_m: 10.0  # networks see positions / 10 m, predictions are scaled back to metres
   speed_scale_mps: 10.0   # networks see speeds / 10 m/s
   accel_scale_mps2: 1.0   # networks see accelerations / 1 m/s^2
@@ -41,6 +49,12 @@ recon_weight: 1.0     # weight of MSE(G, G_bar), the CVAE's reconstruction of it
                       # MSE(G, G_hat) already is this term); 0 = the paper's eqs. 29-30 as printed
 correction_detach: true   # the correction reads E_end(stop_gradient(G_bar)): its input sends no gradient into
                           # the CVAE (ours; EPN's test RMSE@5s -0.15 to -0.42 m over 3 seeds); false = one graph
+kl_free_bits: 0.0     # free-bits floor in nats per latent dim: the KL term is sum_d max(KL_d, floor) (KL_d
+                      # the batch mean); 0 = the plain KL. With a large kl_weight it caps what the
+                      # posterior z can carry about the true endpoint at about latent_dim * floor nats
+loss_axis_weights: [1.0, 1.0]   # weights of the (lateral, longitudinal) squared errors in every MSE term,
+                      # normalised to mean 1; [1, 1] = plain MSE (paper). E.g. [9, 1]: a lateral metre
+                      # counts like 3 longitudinal ones (about the ratio of the two axes' errors)
 lr: 1.0e-3            # Adam (paper)
 selection: ade        # best-of-k rule: ade | fde
 switches: null        # optional overrides of the variant's switches (use_speed, use_accel, use_plan, correction, protocol)

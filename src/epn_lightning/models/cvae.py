@@ -32,9 +32,22 @@ def mlp_modes(net: nn.Sequential, shared: Tensor, per_mode: Tensor) -> Tensor:
     return net[1:](hidden)  # (B, K, out)
 
 
+def kl_per_dim(mu: Tensor, logvar: Tensor) -> Tensor:
+    """KL(N(mu, sigma^2) || N(0, 1)) per latent dim, mean over the batch: (B, L) -> (L,)."""
+    return (-0.5 * (1.0 + logvar - mu.square() - logvar.exp())).mean(dim=0)
+
+
 def kl_to_standard_normal(mu: Tensor, logvar: Tensor) -> Tensor:
     """KL(N(mu, sigma^2) || N(0, I)) summed over the latent dims, mean over the batch: (B, L) -> ()."""
-    return (-0.5 * (1.0 + logvar - mu.square() - logvar.exp()).sum(dim=-1)).mean()
+    return kl_per_dim(mu, logvar).sum()
+
+
+def kl_free_bits(mu: Tensor, logvar: Tensor, floor: float) -> Tensor:
+    """The KL term with a free-bits floor (Kingma et al. 2016): sum_d max(KL_d, floor), KL_d the
+    batch-mean KL of latent dim d, in nats: (B, L) -> (). floor 0 = kl_to_standard_normal. Below
+    the floor a dim is not penalised, so a strong weight bounds what z carries at about L * floor
+    nats without collapsing it to zero."""
+    return kl_per_dim(mu, logvar).clamp_min(floor).sum()
 
 
 class EndpointCVAE(nn.Module):

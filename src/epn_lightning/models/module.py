@@ -38,11 +38,11 @@ from torch import Tensor
 from epn_lightning import units
 from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.metrics.displacement import trajectory_metrics
-from epn_lightning.models.baselines import ConstantVelocity
+from epn_lightning.models.baselines import ConstantVelocity, residual_prior
 from epn_lightning.models.correction import EndpointCorrection
-from epn_lightning.models.cvae import EndpointCVAE, kl_to_standard_normal
+from epn_lightning.models.cvae import EndpointCVAE, kl_free_bits, kl_to_standard_normal
 from epn_lightning.models.decoders import ManeuverDecoder, TrajectoryDecoder
-from epn_lightning.models.encoder import FeatureFusionEncoder
+from epn_lightning.models.encoder import FeatureFusionEncoder, TargetContext
 from epn_lightning.models.scaling import scale_batch
 from epn_lightning.models.variants import NetConfig, get_variant
 
@@ -74,6 +74,8 @@ class TrajectoryModule(LightningModule):
         kl_weight: float = 0.01,
         recon_weight: float = 1.0,
         correction_detach: bool = True,
+        kl_free_bits: float = 0.0,
+        loss_axis_weights: tuple[float, float] | list[float] = (1.0, 1.0),
         lr: float = 1e-3,
         selection: str = "ade",
         switches: Mapping[str, Any] | None = None,
@@ -99,6 +101,13 @@ class TrajectoryModule(LightningModule):
         self.kl_weight = kl_weight
         self.recon_weight = recon_weight
         self.correction_detach = correction_detach
+        if kl_free_bits < 0:
+            raise ValueError(f"kl_free_bits must be >= 0, got {kl_free_bits}")
+        self.kl_free_bits = float(kl_free_bits)
+        weights = [float(w) for w in _plain(loss_axis_weights)]
+        if len(weights) != 2 or min(weights) <= 0:
+            raise ValueError(f"loss_axis_weights must be two positive numbers (lateral, longitudinal), got {weights}")
+        self.register_buffer("axis_weights", torch.tensor(weights) / (sum(weights) / 2.0), persistent=False)
         self.lr = lr
         self._build(spec, net_config)
         metric_protocol = "most_likely" if spec.protocol == "most_likely" else "best_of_k"
@@ -118,7 +127,7 @@ class TrajectoryModule(LightningModule):
             self.num_modes = 1
             return
         if net.cv_residual:
-            self.cv_prior = ConstantVelocity(hp.future_steps)
+            self.cv_prior = residual_prior(net.residual_prior, hp.future_steps, net.residual_fit_steps)
         self.encoder = FeatureFusionEncoder(
             hp.grid_rows, hp.grid_cols, net, spec.use_speed, spec.use_accel, spec.use_plan
         )
@@ -248,16 +257,41 @@ class TrajectoryModule(LightningModule):
     def _forward_scaled(self, batch: TrajectoryBatch) -> tuple[Tensor, Tensor | None]:
         if self.baseline is not None:
             return self.baseline(batch.hist), None
-        enc = self.encoder(batch)  # (B, E)
+        enc = self.encode(batch)  # (B, E)
         prior = self.trajectory_prior(batch)  # (B, 1, T, 2)
         if self.maneuver is not None:
             lat_logits, lon_logits = self.maneuver.classify(enc)
             return self.maneuver.decode_all(enc) + prior, self.maneuver.mode_probs(lat_logits, lon_logits)
         return self.endpoint_outputs(enc, prior=prior)["pred"], None
 
+    def axis_mse(self, pred: Tensor, target: Tensor) -> Tensor:
+        """MSE with the (lateral, longitudinal) errors weighted by `loss_axis_weights`, normalised to
+        mean 1, so (1, 1) is F.mse_loss: (..., 2), (..., 2) -> ()."""
+        return ((pred - target).square() * self.axis_weights).mean()
+
+    def plan_input(self, plan: Tensor) -> Tensor:
+        """The plan as the plan LSTM sees it (B, Tf, 2): relative to the target at t (net.plan_frame
+        = target, the paper's form) or to the ego at t (ego). The ego's position at t is not in the
+        batch; it is taken as plan[0] - (plan[1] - plan[0]), exact at constant velocity and within
+        a * dt^2 (0.12 m at 3 m/s^2, 5 Hz) otherwise. Its offset from the target stays in t_plan's
+        cell and in the ego's history in t_nei."""
+        if self.net_config.plan_frame == "target":
+            return plan
+        start = 2.0 * plan[:, :1] - plan[:, 1:2]  # (B, 1, 2)
+        return plan - start
+
+    def encode_plan(self, context: TargetContext, plan: Tensor, ego_cell: Tensor) -> Tensor:
+        """enc (B, E) of encoded targets under a plan (B, Tf, 2) in scaled units (net.plan_frame applied)."""
+        return self.encoder.encode_plan(context, self.plan_input(plan), ego_cell)
+
+    def encode(self, batch: TrajectoryBatch) -> Tensor:
+        """enc (B, E) of a scaled batch: the encoder's two parts, the plan in net.plan_frame."""
+        return self.encode_plan(self.encoder.encode_targets(batch), batch.plan, batch.ego_cell)
+
     def trajectory_prior(self, batch: TrajectoryBatch) -> Tensor:
-        """What decoded trajectories are added to (B, 1, T, 2): the constant-velocity extrapolation
-        when `net.cv_residual` (decoders then learn the deviation from it), else zeros (paper form)."""
+        """What decoded trajectories are added to (B, 1, T, 2): with `net.cv_residual` the rule
+        `net.residual_prior` names (constant velocity, smoothed velocity or lane keeping; decoders
+        then learn the deviation from it), else zeros (paper form)."""
         if self.cv_prior is not None:
             return self.cv_prior(batch.hist)
         return batch.fut.new_zeros(batch.batch_size, 1, *batch.fut.shape[1:])
@@ -269,7 +303,7 @@ class TrajectoryModule(LightningModule):
         if self.baseline is not None:
             traj = F.mse_loss(self.baseline(batch.hist)[:, 0], batch.fut)
             return traj, {"traj_mse": traj}
-        enc = self.encoder(batch)  # (B, E)
+        enc = self.encode(batch)  # (B, E)
         prior = self.trajectory_prior(batch)  # (B, 1, T, 2)
         if self.maneuver is not None:
             lat_logits, lon_logits = self.maneuver.classify(enc)
@@ -283,13 +317,16 @@ class TrajectoryModule(LightningModule):
         goal = batch.fut[:, -1]  # (B, 2) true endpoint G
         out = self.endpoint_outputs(enc, goal, prior=prior)
         parts = {
-            "traj_mse": F.mse_loss(out["pred"][:, 0], batch.fut),
-            "end_mse": F.mse_loss(out["g_hat"][:, 0], goal),
+            "traj_mse": self.axis_mse(out["pred"][:, 0], batch.fut),
+            "end_mse": self.axis_mse(out["g_hat"][:, 0], goal),
             "kl": kl_to_standard_normal(out["mu"], out["logvar"]),
         }
-        total = parts["traj_mse"] + parts["end_mse"] + self.kl_weight * parts["kl"]
+        kl_term = parts["kl"]
+        if self.kl_free_bits:
+            parts["kl_floored"] = kl_term = kl_free_bits(out["mu"], out["logvar"], self.kl_free_bits)
+        total = parts["traj_mse"] + parts["end_mse"] + self.kl_weight * kl_term
         if self.applies_correction and self.recon_weight:
-            parts["recon_mse"] = F.mse_loss(out["g_bar"][:, 0], goal)
+            parts["recon_mse"] = self.axis_mse(out["g_bar"][:, 0], goal)
             total = total + self.recon_weight * parts["recon_mse"]
         return total, parts
 

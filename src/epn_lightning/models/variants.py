@@ -58,6 +58,12 @@ def get_variant(name: str, overrides: dict[str, Any] | None = None) -> VariantSp
     return replace(VARIANTS[name], **overrides)
 
 
+RESIDUAL_PRIORS: tuple[str, ...] = ("constant_velocity", "smoothed", "lane_keeping")
+"""What decoded trajectories are added to with `cv_residual` (models/baselines.py `residual_prior`)."""
+PLAN_FRAMES: tuple[str, ...] = ("target", "ego")
+"""Origin of the plan positions the plan LSTM sees: the target at t (paper) or the ego at t."""
+
+
 @dataclass(frozen=True)
 class NetConfig:
     """Layer sizes: encoder 64 / decoder 128 from the paper (§V-B), the rest ours, CS-LSTM's or PECNet's."""
@@ -82,11 +88,22 @@ class NetConfig:
     dend_hidden: tuple[int, ...] = (256, 128)  # D_end hidden layers
     leaky_slope: float = 0.1  # LeakyReLU slope (CS-LSTM)
     cv_residual: bool = True  # decoders predict the deviation from constant velocity (False: paper form)
+    residual_prior: str = "constant_velocity"  # with cv_residual: constant_velocity | smoothed | lane_keeping
+    residual_fit_steps: int = 5  # smoothed / lane_keeping: least-squares velocity over the last this many steps
+    plan_frame: str = "target"  # plan LSTM input: target (paper: relative to the target at t) | ego (to the ego at t)
     position_scale_m: float = 10.0  # networks see positions / this (see models/scaling.py)
     speed_scale_mps: float = 10.0  # ... speeds / this
     accel_scale_mps2: float = 1.0  # ... accelerations / this
     lateral_classes: int = 3  # keep, left, right
     longitudinal_classes: int = 2  # normal, braking
+
+    def __post_init__(self) -> None:
+        if self.residual_prior not in RESIDUAL_PRIORS:
+            raise ValueError(f"model.net.residual_prior must be one of {RESIDUAL_PRIORS}, got {self.residual_prior!r}")
+        if self.plan_frame not in PLAN_FRAMES:
+            raise ValueError(f"model.net.plan_frame must be one of {PLAN_FRAMES}, got {self.plan_frame!r}")
+        if self.residual_fit_steps < 2:
+            raise ValueError(f"model.net.residual_fit_steps must be >= 2, got {self.residual_fit_steps}")
 
     @classmethod
     def from_dict(cls, values: dict[str, Any] | None) -> "NetConfig":
@@ -109,6 +126,8 @@ class NetConfig:
 
 __all__ = [
     "ABLATION_VARIANTS",
+    "PLAN_FRAMES",
+    "RESIDUAL_PRIORS",
     "BASELINE_VARIANTS",
     "VARIANTS",
     "NetConfig",

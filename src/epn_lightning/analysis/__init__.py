@@ -1,0 +1,1 @@
+"""Diagnostics of trained models beyond the standard metrics (python -m epn_lightning.analysis.<name>)."""

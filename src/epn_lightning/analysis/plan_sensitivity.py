@@ -1,0 +1,276 @@
+"""Does a trained EPN use the ego's plan, and does it learn lateral motion? (issue 15, item 5)
+
+For one checkpoint and one split of a data preset it reports, per sample group (all, lane
+changes, followers, leaders, side targets):
+
+- RMSE at the last horizon (5 s) of the best-of-k trajectory (selected by full 2-D ADE, as the
+  project's metrics do), in 2-D and per axis (the components of that selected trajectory);
+- the same for two rules: constant velocity (`models/baselines.py`) and hold-lateral (lateral
+  position held at its value at t, longitudinal constant velocity);
+- the plan sensitivity: the mean over samples of the mean over modes of the longitudinal shift
+  of the predicted last-step endpoint when the recorded plan is replaced by a braking plan
+  (constant deceleration from the ego's speed at t to standstill, along its recorded path).
+  The same latent samples are drawn under both plans, so the shift is the plan's effect only.
+
+Relation of a target to its ego at t (lane ids as in data/samples.py): follower = same lane,
+ego ahead and no vehicle of the target's neighbour list between them in that lane; leader =
+same lane, ego behind, none between; other = same lane with a vehicle between; side = another
+lane.
+
+    python -m epn_lightning.analysis.plan_sensitivity --run /path/to/run --split val
+    python -m epn_lightning.analysis.plan_sensitivity --ckpt X.ckpt --data highd_interaction
+"""
+
+import argparse
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from epn_lightning.data.batch import TrajectoryBatch
+from epn_lightning.data.dataset import TrajectoryDataset, expand_csr
+from epn_lightning.metrics.selection import select_trajectory
+from epn_lightning.models.baselines import ConstantVelocity
+
+RELATIONS: tuple[str, ...] = ("follower", "leader", "side", "other")
+FOLLOWER, LEADER, SIDE, OTHER = range(4)
+GROUPS: tuple[str, ...] = ("all", "lane_change", *RELATIONS)
+BRAKE_DECEL_MPS2 = 3.0
+
+
+def sample_relations(arrays: dict[str, np.ndarray], sample_ids: np.ndarray) -> np.ndarray:
+    """(S,) int8 relation of each sample's target to its ego at t (FOLLOWER .. OTHER)."""
+    target = arrays["smp_target"][sample_ids].astype(np.int64)  # (S,)
+    ego = arrays["smp_ego"][sample_ids].astype(np.int64)  # (S,)
+    lane, pos = arrays["row_lane"], arrays["row_pos"]
+    same = lane[target] == lane[ego]  # (S,)
+    dy = pos[ego, 1] - pos[target, 1]  # (S,) > 0: ego ahead
+    relation = np.where(same, np.where(dy > 0, FOLLOWER, LEADER), SIDE).astype(np.int8)
+    owner, entry = expand_csr(arrays["nbr_ptr"], target)  # (N,), (N,)
+    nbr = arrays["nbr_row"][entry].astype(np.int64)  # (N,)
+    ny = pos[nbr, 1] - pos[target[owner], 1]  # (N,)
+    between = (
+        (lane[nbr] == lane[target[owner]])
+        & (nbr != ego[owner])
+        & (ny * dy[owner] > 0)
+        & (np.abs(ny) < np.abs(dy[owner]))
+    )
+    blocked = np.bincount(owner[between], minlength=target.shape[0]) > 0  # (S,)
+    relation[same & blocked] = OTHER
+    return relation
+
+
+def ego_state(arrays: dict[str, np.ndarray], sample_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(position (S, 2) of the ego at t relative to the target at t, speed (S,) of the ego at t)."""
+    target = arrays["smp_target"][sample_ids].astype(np.int64)
+    ego = arrays["smp_ego"][sample_ids].astype(np.int64)
+    pos = arrays["row_pos"]
+    return (pos[ego] - pos[target]).astype(np.float32), arrays["row_speed"][ego].astype(np.float32)
+
+
+def braking_plan(start: Tensor, path: Tensor, speed: Tensor, decel: float, dt: float) -> Tensor:
+    """The ego braking at `decel` from `speed` to standstill along its recorded path.
+
+    start (B, 2) ego at t, path (B, T, 2) its recorded plan t+dt .. t+T*dt, speed (B,) m/s ->
+    (B, T, 2): the points at arc length s(tau) = v tau - decel tau^2 / 2 (tau <= v / decel, then
+    constant) along the polyline start, path[0], ..., capped at the path's end.
+    """
+    points = torch.cat([start.unsqueeze(1), path], dim=1)  # (B, T+1, 2)
+    seg = torch.linalg.vector_norm(points[:, 1:] - points[:, :-1], dim=-1)  # (B, T)
+    cum = torch.cat([seg.new_zeros(seg.shape[0], 1), seg.cumsum(dim=1)], dim=1)  # (B, T+1)
+    steps = path.shape[1]
+    tau = dt * torch.arange(1, steps + 1, dtype=path.dtype, device=path.device)  # (T,)
+    t_move = torch.minimum(tau.unsqueeze(0), (speed / decel).unsqueeze(1))  # (B, T)
+    s = speed.unsqueeze(1) * t_move - 0.5 * decel * t_move.square()  # (B, T)
+    s = torch.minimum(s, cum[:, -1:])
+    index = (torch.searchsorted(cum.contiguous(), s.contiguous(), right=True) - 1).clamp(0, steps - 1)
+    seg_len = seg.gather(1, index)  # (B, T)
+    frac = torch.where(seg_len > 0, (s - cum.gather(1, index)) / seg_len.clamp_min(1e-9), 0.0)  # (B, T)
+    lo = points.gather(1, index.unsqueeze(-1).expand(-1, -1, 2))  # (B, T, 2)
+    hi = points.gather(1, (index + 1).unsqueeze(-1).expand(-1, -1, 2))  # (B, T, 2)
+    return lo + frac.unsqueeze(-1) * (hi - lo)
+
+
+def hold_lateral(hist: Tensor, future_steps: int) -> Tensor:
+    """Lateral position held at t, longitudinal constant velocity: hist (B, Th, 2) -> (B, T, 2)."""
+    pred = ConstantVelocity(future_steps)(hist)[:, 0].clone()  # (B, T, 2)
+    pred[..., 0] = hist[:, -1:, 0]
+    return pred
+
+
+def endpoint_errors(pred: Tensor, fut: Tensor) -> Tensor:
+    """Signed last-step error per axis of one trajectory per sample: (B, T, 2), (B, T, 2) -> (B, 2)."""
+    return pred[:, -1] - fut[:, -1]
+
+
+def rmse(errors: np.ndarray) -> float:
+    """Root mean square of (N,) errors (of distances or of one axis); nan for N = 0."""
+    return float(np.sqrt(np.mean(np.square(errors)))) if errors.size else math.nan
+
+
+@dataclass
+class Collected:
+    """Per-sample arrays over a whole split (S samples)."""
+
+    model_err: np.ndarray  # (S, 2) last-step error (lateral, longitudinal) of the selected mode
+    cv_err: np.ndarray  # (S, 2) constant velocity
+    hold_err: np.ndarray  # (S, 2) hold lateral + constant-velocity longitudinal
+    shift: np.ndarray  # (S,) mean over modes of the longitudinal endpoint shift, braking - recorded
+    lat_label: np.ndarray  # (S,)
+    relation: np.ndarray  # (S,)
+
+
+@torch.no_grad()
+def predict_under_plans(model: Any, batch: TrajectoryBatch, plans: Sequence[Tensor], seed: int) -> list[Tensor]:
+    """The model's k trajectories (B, K, T, 2) in metres under each plan (B, T, 2) in metres,
+    with the same latent samples (the torch seed is reset to `seed` before each plan)."""
+    scale = model.net_config.position_scale_m
+    scaled = model.scaled_batch(batch)
+    context = model.encoder.encode_targets(scaled)
+    prior = model.trajectory_prior(scaled)  # (B, 1, T, 2)
+    out = []
+    for plan in plans:
+        enc = model.encode_plan(context, plan / scale, scaled.ego_cell)  # (B, E)
+        torch.manual_seed(seed)
+        out.append(model.endpoint_outputs(enc, prior=prior)["pred"] * scale)  # (B, K, T, 2)
+    return out
+
+
+def collect(model: Any, dataset: TrajectoryDataset, batch_size: int = 512, seed: int = 0,
+            limit: int | None = None, decel: float = BRAKE_DECEL_MPS2, dt: float = 0.2) -> Collected:
+    """Run the model on `dataset` (first `limit` samples) under the recorded and the braking plan."""
+    arrays = dataset.arrays
+    n = len(dataset) if limit is None else min(limit, len(dataset))
+    parts: dict[str, list[np.ndarray]] = {name: [] for name in Collected.__dataclass_fields__}
+    model.eval()
+    for start in range(0, n, batch_size):
+        indices = list(range(start, min(start + batch_size, n)))
+        ids = dataset.sample_ids[indices]
+        batch = dataset.__getitems__(indices)
+        ego_pos, ego_speed = ego_state(arrays, ids)
+        brake = braking_plan(torch.from_numpy(ego_pos), batch.plan, torch.from_numpy(ego_speed), decel, dt)
+        recorded, braked = predict_under_plans(model, batch, [batch.plan, brake], seed + start)
+        chosen = select_trajectory(recorded, batch.fut, protocol="best_of_k", rule="ade")  # (B, T, 2)
+        cv = ConstantVelocity(batch.fut.shape[1])(batch.hist)[:, 0]
+        parts["model_err"].append(endpoint_errors(chosen, batch.fut).numpy())
+        parts["cv_err"].append(endpoint_errors(cv, batch.fut).numpy())
+        parts["hold_err"].append(endpoint_errors(hold_lateral(batch.hist, batch.fut.shape[1]), batch.fut).numpy())
+        parts["shift"].append((braked[:, :, -1, 1] - recorded[:, :, -1, 1]).mean(dim=1).numpy())
+        parts["lat_label"].append(batch.lat_label.numpy())
+        parts["relation"].append(sample_relations(arrays, ids))
+    return Collected(**{name: np.concatenate(values) for name, values in parts.items()})
+
+
+def group_masks(c: Collected) -> dict[str, np.ndarray]:
+    masks = {"all": np.ones_like(c.lat_label, dtype=bool), "lane_change": c.lat_label != 0}
+    masks.update({name: c.relation == i for i, name in enumerate(RELATIONS)})
+    return masks
+
+
+def summarise(c: Collected) -> dict[str, dict[str, float]]:
+    """Per group: samples; RMSE (2-D, lateral, longitudinal) of the model, constant velocity and
+    hold-lateral at the last step; the mean braking-plan shift (m, negative = back)."""
+    out: dict[str, dict[str, float]] = {}
+    for name, mask in group_masks(c).items():
+        row: dict[str, float] = {"samples": int(mask.sum())}
+        for method, err in (("model", c.model_err), ("cv", c.cv_err), ("hold", c.hold_err)):
+            e = err[mask]
+            row[f"{method}_rmse"] = rmse(np.linalg.norm(e, axis=1))
+            row[f"{method}_lat"] = rmse(e[:, 0])
+            row[f"{method}_lon"] = rmse(e[:, 1])
+        row["brake_shift"] = float(c.shift[mask].mean()) if mask.any() else math.nan
+        out[name] = row
+    return out
+
+
+COLUMNS: tuple[tuple[str, str], ...] = (
+    ("samples", "samples"),
+    ("model_rmse", "model 2-D"),
+    ("model_lat", "model lat"),
+    ("model_lon", "model lon"),
+    ("cv_rmse", "CV 2-D"),
+    ("cv_lat", "CV lat"),
+    ("cv_lon", "CV lon"),
+    ("hold_lat", "hold-lat lat"),
+    ("brake_shift", "brake shift"),
+)
+
+
+def to_markdown(summary: dict[str, dict[str, float]], title: str) -> str:
+    header = "| group | " + " | ".join(label for _, label in COLUMNS) + " |"
+    lines = [title, "", header, "| --- " * (len(COLUMNS) + 1) + "|"]
+    for name, row in summary.items():
+        cells = [f"{int(row[k])}" if k == "samples" else f"{row[k]:+.2f}" if k == "brake_shift" else f"{row[k]:.2f}"
+                 for k, _ in COLUMNS]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _find_checkpoint(run: Path) -> Path:
+    best = sorted((run / "checkpoints").glob("best-*.ckpt"))
+    if not best:
+        raise FileNotFoundError(f"no checkpoints/best-*.ckpt under {run}")
+    return best[-1]
+
+
+def load_dataset(data: str, split: str, overrides: Sequence[str] = ()) -> TrajectoryDataset:
+    """The `split` of data preset `data` (conf/data/<data>.yaml with `overrides`)."""
+    import os
+
+    from hydra import compose, initialize_config_dir
+    from hydra.utils import instantiate
+
+    from epn_lightning.hydra_app import CONFIG_DIR
+
+    cache = os.environ.get("EPN_CACHE_DIR", str(Path.cwd() / ".cache" / "epn"))
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose(config_name="train", overrides=[f"data={data}", f"data.cache_dir={cache}", *overrides])
+    datamodule = instantiate(cfg.data)
+    datamodule.setup()
+    return datamodule.datasets[split]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--run", type=Path, help="run directory (its best checkpoint and data preset)")
+    parser.add_argument("--ckpt", type=Path, help="checkpoint (instead of --run)")
+    parser.add_argument("--data", help="data preset (default: the run's)")
+    parser.add_argument("--split", default="test", choices=("train", "val", "test"))
+    parser.add_argument("--limit", type=int, default=None, help="first N samples of the split")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the latent samples")
+    parser.add_argument("--out", type=Path, help="write <out>.json and <out>.md")
+    args = parser.parse_args(argv)
+    from epn_lightning.models.module import TrajectoryModule
+
+    ckpt = args.ckpt or _find_checkpoint(args.run)
+    data = args.data
+    if data is None:
+        if args.run is None:
+            parser.error("--data is needed with --ckpt")
+        import yaml
+
+        overrides = yaml.safe_load((args.run / ".hydra" / "overrides.yaml").read_text())
+        data = next((o.split("=", 1)[1] for o in overrides if o.startswith("data=")), "highd")
+    model = TrajectoryModule.load_from_checkpoint(ckpt, map_location="cpu", weights_only=True)
+    dataset = load_dataset(data, args.split)
+    dt = 1.0 / float(model.hparams.sample_rate_hz)
+    summary = summarise(collect(model, dataset, seed=args.seed, limit=args.limit, dt=dt))
+    title = f"{ckpt} on {data}/{args.split} (RMSE at {model.hparams.future_steps * dt:g} s, m)"
+    text = to_markdown(summary, title)
+    print(text)
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        payload = {"checkpoint": str(ckpt), "data": data, "split": args.split, "groups": summary}
+        args.out.with_suffix(".json").write_text(json.dumps(payload, indent=2))
+        args.out.with_suffix(".md").write_text(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

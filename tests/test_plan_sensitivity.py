@@ -1,0 +1,167 @@
+"""Issue 15 item 5: the analysis script's formulas (hand-computed values) and the new model switches."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from epn_lightning.analysis.plan_sensitivity import (
+    FOLLOWER,
+    LEADER,
+    OTHER,
+    SIDE,
+    Collected,
+    braking_plan,
+    hold_lateral,
+    predict_under_plans,
+    rmse,
+    sample_relations,
+    summarise,
+)
+from epn_lightning.benchmarks.model import synthetic_batch
+from epn_lightning.models import TrajectoryModule
+from epn_lightning.models.baselines import SmoothedVelocity, least_squares_step, residual_prior
+from epn_lightning.models.cvae import kl_free_bits, kl_to_standard_normal
+from epn_lightning.models.variants import NetConfig
+
+
+def test_braking_plan_on_a_straight_path() -> None:
+    """10 m/s, -3 m/s^2, dt 0.2: s(tau) = 10 tau - 1.5 tau^2 up to tau = 10/3 s (s = 16.67 m)."""
+    path = (torch.arange(1, 26, dtype=torch.float32) * 5.0).view(1, 25, 1) * torch.tensor([0.0, 1.0])
+    plan = braking_plan(torch.zeros(1, 2), path, torch.tensor([10.0]), 3.0, 0.2)  # (1, 25, 2)
+    assert plan[0, 0, 1].item() == pytest.approx(1.94, abs=1e-5)  # tau 0.2: 2 - 0.06
+    assert plan[0, 4, 1].item() == pytest.approx(8.5, abs=1e-5)  # tau 1: 10 - 1.5
+    assert plan[0, -1, 1].item() == pytest.approx(100.0 / 6.0, abs=1e-4)  # stopped at 16.67 m
+    assert torch.all(plan[..., 0] == 0)
+
+
+def test_braking_plan_follows_a_bent_path_and_stops_at_its_end() -> None:
+    """Start (0, 0), path (3, 0), (3, 4), (3, 8); dt 1, v 4, a 2: s = 3, 4, 4 m -> (3, 0), (3, 1), (3, 1)."""
+    start = torch.zeros(1, 2)
+    path = torch.tensor([[[3.0, 0.0], [3.0, 4.0], [3.0, 8.0]]])
+    plan = braking_plan(start, path, torch.tensor([4.0]), 2.0, 1.0)
+    assert torch.allclose(plan[0], torch.tensor([[3.0, 0.0], [3.0, 1.0], [3.0, 1.0]]), atol=1e-5)
+    # 30 m/s, barely braking: s exceeds the path's 11 m, so the ego stays at its end
+    far = braking_plan(start, path, torch.tensor([30.0]), 0.1, 1.0)
+    assert torch.allclose(far[0, -1], torch.tensor([3.0, 8.0]), atol=1e-5)
+
+
+def _arrays() -> dict[str, np.ndarray]:
+    """Rows 0-5 at one time; lane 1: y = 0 (row 0), 10 (row 1), 20 (row 2); lane 2: row 3 at y 5."""
+    pos = np.array([[0, 0], [0, 10], [0, 20], [3.5, 5], [0, 30], [0, 40]], np.float32)
+    lane = np.array([1, 1, 1, 2, 1, 1], np.int16)
+    # neighbours of row 0 (in its grid): rows 1, 2, 3; of row 4: row 5; of row 2: row 1
+    nbr_ptr = np.array([0, 3, 3, 4, 4, 5, 5], np.int64)
+    nbr_row = np.array([1, 2, 3, 1, 5], np.int32)
+    # samples: (target, ego) = (0, 1) follower, (2, 1) leader, (3, 1) side, (0, 2) other (row 1 between)
+    return {
+        "row_pos": pos,
+        "row_lane": lane,
+        "row_speed": np.array([20, 15, 25, 22, 0, 0], np.float32),
+        "nbr_ptr": nbr_ptr,
+        "nbr_row": nbr_row,
+        "smp_target": np.array([0, 2, 3, 0], np.int32),
+        "smp_ego": np.array([1, 1, 1, 2], np.int32),
+    }
+
+
+def test_relations_from_lane_ids() -> None:
+    relation = sample_relations(_arrays(), np.arange(4))
+    assert relation.tolist() == [FOLLOWER, LEADER, SIDE, OTHER]
+
+
+def test_hold_lateral_keeps_x_and_extrapolates_y() -> None:
+    hist = torch.stack([torch.linspace(-1.4, 0.0, 15), torch.linspace(-28.0, 0.0, 15)], dim=-1).unsqueeze(0)
+    pred = hold_lateral(hist, 25)  # lateral 0.1 m per step, longitudinal 2 m per step
+    assert torch.all(pred[..., 0] == 0)
+    assert pred[0, -1, 1].item() == pytest.approx(50.0, abs=1e-4)
+
+
+def test_summary_formulas_by_hand() -> None:
+    """Two samples: errors (3, 4) and (0, 0); RMSE 2-D sqrt(25 / 2), lateral sqrt(9 / 2), lon sqrt(8)."""
+    err = np.array([[3.0, 4.0], [0.0, 0.0]])
+    c = Collected(err, err * 2, err, np.array([-12.0, -2.0]), np.array([1, 0]), np.array([FOLLOWER, LEADER]))
+    s = summarise(c)
+    assert s["all"]["model_rmse"] == pytest.approx(math.sqrt(12.5))
+    assert s["all"]["model_lat"] == pytest.approx(math.sqrt(4.5))
+    assert s["all"]["model_lon"] == pytest.approx(math.sqrt(8.0))
+    assert s["all"]["cv_rmse"] == pytest.approx(2 * math.sqrt(12.5))
+    assert s["all"]["brake_shift"] == pytest.approx(-7.0)
+    assert s["lane_change"]["samples"] == 1 and s["lane_change"]["model_rmse"] == pytest.approx(5.0)
+    assert s["follower"]["brake_shift"] == -12.0 and s["leader"]["brake_shift"] == -2.0
+    assert s["side"]["samples"] == 0 and math.isnan(s["side"]["model_rmse"])
+    assert math.isnan(rmse(np.zeros(0)))
+
+
+def test_predict_under_plans_matches_forward_and_no_plan_is_inert() -> None:
+    batch = synthetic_batch(8, 3, seed=1)
+    model = TrajectoryModule("epn").eval()
+    torch.manual_seed(5)
+    expected, _ = model(batch)
+    recorded, stopped = predict_under_plans(model, batch, [batch.plan, batch.plan[:, :1].expand_as(batch.plan)], 5)
+    assert torch.allclose(recorded, expected, atol=1e-5)
+    assert not torch.allclose(recorded, stopped)
+    blind = TrajectoryModule("epn_no_plan").eval()
+    a, b = predict_under_plans(blind, batch, [batch.plan, batch.plan * 0], 5)
+    assert torch.equal(a, b)
+
+
+# ---- the model switches -------------------------------------------------------------------
+
+
+def test_least_squares_step_by_hand() -> None:
+    """x 0, 1, 0, 1, 0 -> slope 0; y 0, 1, 2, 3, 4 -> 1; two points -> the last step."""
+    hist = torch.tensor([[[0.0, 0.0], [1.0, 1.0], [0.0, 2.0], [1.0, 3.0], [0.0, 4.0]]])
+    assert torch.allclose(least_squares_step(hist, 5), torch.tensor([[0.0, 1.0]]))
+    assert torch.allclose(least_squares_step(hist, 2), torch.tensor([[-1.0, 1.0]]))
+
+
+def test_lane_keeping_prior_holds_lateral() -> None:
+    hist = torch.tensor([[[0.0, 0.0], [1.0, 1.0], [0.0, 2.0], [1.0, 3.0], [0.5, 4.0]]])
+    pred = residual_prior("lane_keeping", 3, 5)(hist)  # (1, 1, 3, 2)
+    assert torch.allclose(pred[0, 0, :, 0], torch.full((3,), 0.5))
+    smoothed = SmoothedVelocity(3, 5)(hist)
+    assert not torch.allclose(smoothed[0, 0, :, 0], torch.full((3,), 0.5))
+    with pytest.raises(ValueError, match="residual_prior"):
+        NetConfig.from_dict({"residual_prior": "hold"})
+
+
+def test_kl_free_bits_by_hand() -> None:
+    """mu (1, 0), logvar 0: KL per dim (0.5, 0); floor 0.25 -> 0.75; floor 0 -> the plain KL."""
+    mu, logvar = torch.tensor([[1.0, 0.0]]), torch.zeros(1, 2)
+    assert kl_free_bits(mu, logvar, 0.25).item() == pytest.approx(0.75)
+    assert kl_free_bits(mu, logvar, 0.0).item() == pytest.approx(kl_to_standard_normal(mu, logvar).item())
+
+
+def test_axis_weighted_mse_by_hand() -> None:
+    """Weights (3, 1) -> (1.5, 0.5); errors (1, 2): (1.5 * 1 + 0.5 * 4) / 2 = 1.75; (1, 1) = MSE."""
+    pred, target = torch.tensor([[1.0, 2.0]]), torch.zeros(1, 2)
+    assert TrajectoryModule("epn", loss_axis_weights=[3.0, 1.0]).axis_mse(pred, target).item() == pytest.approx(1.75)
+    assert TrajectoryModule("epn").axis_mse(pred, target).item() == pytest.approx(2.5)
+    with pytest.raises(ValueError, match="loss_axis_weights"):
+        TrajectoryModule("epn", loss_axis_weights=[1.0])
+
+
+def test_plan_frame_ego_is_the_egos_own_displacement() -> None:
+    """Ego at (1, 10) at t, 5 m per step: target frame (1, 15), (1, 20), ...; ego frame (0, 5), (0, 10), ..."""
+    steps = torch.arange(1, 26, dtype=torch.float32).view(1, 25, 1)
+    plan = torch.tensor([1.0, 10.0]) + steps * torch.tensor([0.0, 5.0])  # (1, 25, 2)
+    ego = TrajectoryModule("epn", net={"plan_frame": "ego"})
+    assert torch.allclose(ego.plan_input(plan), steps * torch.tensor([0.0, 5.0]))
+    assert torch.equal(TrajectoryModule("epn").plan_input(plan), plan)
+
+
+def test_switches_keep_the_state_dict_keys_and_train() -> None:
+    plain = TrajectoryModule("epn")
+    switched = TrajectoryModule(
+        "epn",
+        net={"plan_frame": "ego", "residual_prior": "lane_keeping"},
+        kl_weight=1.0,
+        kl_free_bits=0.5,
+        loss_axis_weights=[9.0, 1.0],
+    )
+    assert plain.state_dict().keys() == switched.state_dict().keys()
+    loss, parts = switched.compute_loss(synthetic_batch(8, 3, seed=2))
+    assert torch.isfinite(loss) and parts["kl_floored"] >= 0.5 * 16 - 1e-5
+    loss.backward()
