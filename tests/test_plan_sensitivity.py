@@ -165,3 +165,18 @@ def test_switches_keep_the_state_dict_keys_and_train() -> None:
     loss, parts = switched.compute_loss(synthetic_batch(8, 3, seed=2))
     assert torch.isfinite(loss) and parts["kl_floored"] >= 0.5 * 16 - 1e-5
     loss.backward()
+
+
+def test_paired_rows_by_hand() -> None:
+    """Follower RMSE 4, 6 -> 3, 3: differences -1, -3, mean -2, relative (-25 % - 50 %) / 2."""
+    from epn_lightning.analysis.plan_compare import paired_rows
+
+    def result(rmse_value: float) -> dict:
+        return {"groups": {"follower": {"model_rmse": rmse_value, "model_lat": 1.0, "model_lon": 1.0, "brake_shift": 0.0}}}
+
+    rows = paired_rows([result(4.0), result(6.0)], [result(3.0), result(3.0)], ["follower"])
+    first = rows[0]
+    assert first[:4] == ["follower", "model_rmse", "5.00", "3.00"]
+    assert first[4].startswith("-2.00 [") and first[5] == "-37.5 %" and first[6] == "2 of 2"
+    with pytest.raises(ValueError):
+        paired_rows([result(1.0)], [result(1.0)], ["follower"])
