@@ -180,3 +180,14 @@ def test_paired_rows_by_hand() -> None:
     assert first[4].startswith("-2.00 [") and first[5] == "-37.5 %" and first[6] == "2 of 2"
     with pytest.raises(ValueError):
         paired_rows([result(1.0)], [result(1.0)], ["follower"])
+
+
+def test_list_config_weights_are_stored_as_a_plain_list(tmp_path) -> None:
+    """Hydra passes loss_axis_weights as a ListConfig; checkpoints must still load with weights_only."""
+    from omegaconf import OmegaConf
+
+    model = TrajectoryModule("epn", loss_axis_weights=OmegaConf.create([2.0, 1.0]))
+    assert type(model.hparams.loss_axis_weights) is list
+    path = tmp_path / "m.ckpt"
+    torch.save({"hyper_parameters": dict(model.hparams), "state_dict": model.state_dict()}, path)
+    torch.load(path, weights_only=True)

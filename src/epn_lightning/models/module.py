@@ -83,6 +83,7 @@ class TrajectoryModule(LightningModule):
         """`switches` optionally overrides the variant's use_speed/use_accel/use_plan/correction/protocol."""
         super().__init__()
         switches = _plain(switches) or {}
+        loss_axis_weights = [float(w) for w in _plain(loss_axis_weights)]  # plain list in hparams (weights_only loads)
         spec = get_variant(variant, switches)
         net_config = NetConfig.from_dict(_plain(net))
         net = net_config.to_dict()
@@ -104,7 +105,7 @@ class TrajectoryModule(LightningModule):
         if kl_free_bits < 0:
             raise ValueError(f"kl_free_bits must be >= 0, got {kl_free_bits}")
         self.kl_free_bits = float(kl_free_bits)
-        weights = [float(w) for w in _plain(loss_axis_weights)]
+        weights = loss_axis_weights
         if len(weights) != 2 or min(weights) <= 0:
             raise ValueError(f"loss_axis_weights must be two positive numbers (lateral, longitudinal), got {weights}")
         self.register_buffer("axis_weights", torch.tensor(weights) / (sum(weights) / 2.0), persistent=False)
