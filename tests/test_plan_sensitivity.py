@@ -147,9 +147,13 @@ def test_plan_frame_ego_is_the_egos_own_displacement() -> None:
     """Ego at (1, 10) at t, 5 m per step: target frame (1, 15), (1, 20), ...; ego frame (0, 5), (0, 10), ..."""
     steps = torch.arange(1, 26, dtype=torch.float32).view(1, 25, 1)
     plan = torch.tensor([1.0, 10.0]) + steps * torch.tensor([0.0, 5.0])  # (1, 25, 2)
+    prior = (steps * torch.tensor([0.0, 4.0])).unsqueeze(1)  # (1, 1, 25, 2) the target's extrapolation
     ego = TrajectoryModule("epn", net={"plan_frame": "ego"})
-    assert torch.allclose(ego.plan_input(plan), steps * torch.tensor([0.0, 5.0]))
-    assert torch.equal(TrajectoryModule("epn").plan_input(plan), plan)
+    assert torch.allclose(ego.plan_input(plan, prior), steps * torch.tensor([0.0, 5.0]))
+    assert torch.equal(TrajectoryModule("epn").plan_input(plan, prior), plan)
+    # residual: the gap to the target at 4 m per step grows from 11 m by 1 m per step
+    gap = TrajectoryModule("epn", net={"plan_frame": "residual"}).plan_input(plan, prior)
+    assert torch.allclose(gap, torch.tensor([1.0, 10.0]) + steps * torch.tensor([0.0, 1.0]))
 
 
 def test_switches_keep_the_state_dict_keys_and_train() -> None:

@@ -36,6 +36,8 @@ net:
   plan_frame: target      # origin of the plan positions the plan LSTM sees: target (the target at t, paper)
                           # | ego (the ego at t: the plan becomes the ego's own displacement; its offset
                           # from the target stays in the ego's grid cell and its history in t_nei)
+                          # | residual (relative to the target's own trajectory prior, the rule above:
+                          # for the ego ahead, the gap the target would keep at its own velocity)
   position_scale_m: 10.0  # networks see positions / 10 m, predictions are scaled back to metres
   speed_scale_mps: 10.0   # networks see speeds / 10 m/s
   accel_scale_mps2: 1.0   # networks see accelerations / 1 m/s^2

@@ -136,7 +136,7 @@ def predict_under_plans(model: Any, batch: TrajectoryBatch, plans: Sequence[Tens
     prior = model.trajectory_prior(scaled)  # (B, 1, T, 2)
     out = []
     for plan in plans:
-        enc = model.encode_plan(context, plan / scale, scaled.ego_cell)  # (B, E)
+        enc = model.encode_plan(context, plan / scale, scaled.ego_cell, prior)  # (B, E)
         torch.manual_seed(seed)
         out.append(model.endpoint_outputs(enc, prior=prior)["pred"] * scale)  # (B, K, T, 2)
     return out

@@ -258,8 +258,8 @@ class TrajectoryModule(LightningModule):
     def _forward_scaled(self, batch: TrajectoryBatch) -> tuple[Tensor, Tensor | None]:
         if self.baseline is not None:
             return self.baseline(batch.hist), None
-        enc = self.encode(batch)  # (B, E)
         prior = self.trajectory_prior(batch)  # (B, 1, T, 2)
+        enc = self.encode(batch, prior)  # (B, E)
         if self.maneuver is not None:
             lat_logits, lon_logits = self.maneuver.classify(enc)
             return self.maneuver.decode_all(enc) + prior, self.maneuver.mode_probs(lat_logits, lon_logits)
@@ -270,24 +270,33 @@ class TrajectoryModule(LightningModule):
         mean 1, so (1, 1) is F.mse_loss: (..., 2), (..., 2) -> ()."""
         return ((pred - target).square() * self.axis_weights).mean()
 
-    def plan_input(self, plan: Tensor) -> Tensor:
-        """The plan as the plan LSTM sees it (B, Tf, 2): relative to the target at t (net.plan_frame
-        = target, the paper's form) or to the ego at t (ego). The ego's position at t is not in the
-        batch; it is taken as plan[0] - (plan[1] - plan[0]), exact at constant velocity and within
-        a * dt^2 (0.12 m at 3 m/s^2, 5 Hz) otherwise. Its offset from the target stays in t_plan's
-        cell and in the ego's history in t_nei."""
-        if self.net_config.plan_frame == "target":
+    def plan_input(self, plan: Tensor, prior: Tensor) -> Tensor:
+        """The plan as the plan LSTM sees it (B, Tf, 2), by `net.plan_frame`:
+
+        - target (paper): relative to the target at t;
+        - ego: relative to the ego at t, i.e. the ego's own displacement. The ego's position at t
+          is not in the batch; it is taken as plan[0] - (plan[1] - plan[0]), exact at constant
+          velocity and within a * dt^2 (0.12 m at 3 m/s^2, 5 Hz) otherwise. Its offset from the
+          target stays in t_plan's cell and in the ego's history in t_nei;
+        - residual: relative to the trajectory prior (B, 1, Tf, 2) the decoders add to (the
+          target's own extrapolation with cv_residual): for the ego ahead, the gap the target
+          would have to it if it kept its velocity, step by step.
+        """
+        frame = self.net_config.plan_frame
+        if frame == "target":
             return plan
-        start = 2.0 * plan[:, :1] - plan[:, 1:2]  # (B, 1, 2)
-        return plan - start
+        if frame == "ego":
+            return plan - (2.0 * plan[:, :1] - plan[:, 1:2])
+        return plan - prior[:, 0]
 
-    def encode_plan(self, context: TargetContext, plan: Tensor, ego_cell: Tensor) -> Tensor:
-        """enc (B, E) of encoded targets under a plan (B, Tf, 2) in scaled units (net.plan_frame applied)."""
-        return self.encoder.encode_plan(context, self.plan_input(plan), ego_cell)
+    def encode_plan(self, context: TargetContext, plan: Tensor, ego_cell: Tensor, prior: Tensor) -> Tensor:
+        """enc (B, E) of encoded targets under a plan (B, Tf, 2), scaled units, net.plan_frame applied
+        (prior (B, 1, Tf, 2): `trajectory_prior` of the batch)."""
+        return self.encoder.encode_plan(context, self.plan_input(plan, prior), ego_cell)
 
-    def encode(self, batch: TrajectoryBatch) -> Tensor:
+    def encode(self, batch: TrajectoryBatch, prior: Tensor) -> Tensor:
         """enc (B, E) of a scaled batch: the encoder's two parts, the plan in net.plan_frame."""
-        return self.encode_plan(self.encoder.encode_targets(batch), batch.plan, batch.ego_cell)
+        return self.encode_plan(self.encoder.encode_targets(batch), batch.plan, batch.ego_cell, prior)
 
     def trajectory_prior(self, batch: TrajectoryBatch) -> Tensor:
         """What decoded trajectories are added to (B, 1, T, 2): with `net.cv_residual` the rule
@@ -304,8 +313,8 @@ class TrajectoryModule(LightningModule):
         if self.baseline is not None:
             traj = F.mse_loss(self.baseline(batch.hist)[:, 0], batch.fut)
             return traj, {"traj_mse": traj}
-        enc = self.encode(batch)  # (B, E)
         prior = self.trajectory_prior(batch)  # (B, 1, T, 2)
+        enc = self.encode(batch, prior)  # (B, E)
         if self.maneuver is not None:
             lat_logits, lon_logits = self.maneuver.classify(enc)
             pred = self.maneuver.decode(enc, batch.lat_label, batch.lon_label) + prior[:, 0]  # (B, T, 2)

@@ -60,8 +60,9 @@ def get_variant(name: str, overrides: dict[str, Any] | None = None) -> VariantSp
 
 RESIDUAL_PRIORS: tuple[str, ...] = ("constant_velocity", "smoothed", "lane_keeping")
 """What decoded trajectories are added to with `cv_residual` (models/baselines.py `residual_prior`)."""
-PLAN_FRAMES: tuple[str, ...] = ("target", "ego")
-"""Origin of the plan positions the plan LSTM sees: the target at t (paper) or the ego at t."""
+PLAN_FRAMES: tuple[str, ...] = ("target", "ego", "residual")
+"""Origin of the plan positions the plan LSTM sees: the target at t (paper), the ego at t, or the
+target's trajectory prior (TrajectoryModule.plan_input)."""
 
 
 @dataclass(frozen=True)
@@ -90,7 +91,7 @@ class NetConfig:
     cv_residual: bool = True  # decoders predict the deviation from constant velocity (False: paper form)
     residual_prior: str = "constant_velocity"  # with cv_residual: constant_velocity | smoothed | lane_keeping
     residual_fit_steps: int = 5  # smoothed / lane_keeping: least-squares velocity over the last this many steps
-    plan_frame: str = "target"  # plan LSTM input: target (paper: relative to the target at t) | ego (to the ego at t)
+    plan_frame: str = "target"  # plan LSTM input: target (paper: relative to the target at t) | ego | residual
     position_scale_m: float = 10.0  # networks see positions / this (see models/scaling.py)
     speed_scale_mps: float = 10.0  # ... speeds / this
     accel_scale_mps2: float = 1.0  # ... accelerations / this
