@@ -14,6 +14,7 @@ from epn_lightning.analysis.plan_sensitivity import (
     Collected,
     braking_plan,
     hold_lateral,
+    input_reliance,
     predict_under_plans,
     rmse,
     sample_relations,
@@ -195,3 +196,14 @@ def test_list_config_weights_are_stored_as_a_plain_list(tmp_path) -> None:
     path = tmp_path / "m.ckpt"
     torch.save({"hyper_parameters": dict(model.hparams), "state_dict": model.state_dict()}, path)
     torch.load(path, weights_only=True)
+
+
+def test_input_reliance_is_zero_for_the_identity_and_blind_to_a_missing_plan() -> None:
+    batch = synthetic_batch(8, 3, seed=3)
+    model = TrajectoryModule("epn").eval()
+    same = input_reliance(model, batch, perm=torch.arange(8))
+    assert same["nei"] == same["plan"] == same["dyn"] == 0.0 and same["spread"] > 0
+    moved = input_reliance(model, batch, perm=torch.arange(8).flip(0))
+    assert moved["nei"] > 0 and moved["plan"] > 0 and moved["dyn"] > 0
+    blind = input_reliance(TrajectoryModule("epn_no_plan").eval(), batch, perm=torch.arange(8).flip(0))
+    assert blind["plan"] == 0.0

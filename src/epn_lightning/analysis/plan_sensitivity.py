@@ -142,6 +142,36 @@ def predict_under_plans(model: Any, batch: TrajectoryBatch, plans: Sequence[Tens
     return out
 
 
+@torch.no_grad()
+def input_reliance(model: Any, batch: TrajectoryBatch, seed: int = 0, perm: Tensor | None = None) -> dict[str, float]:
+    """How much the k predicted endpoints move (mean distance, m) when one part of enc
+    (nei: t_nei branch, plan: t_plan branch, dyn: enc_dyn) is swapped between samples (a random
+    permutation, or `perm`) with the same latent samples; `spread` is the mean distance of the k
+    endpoints from their mean. A conditional model moves by about its error when the part that
+    informs it is swapped; one whose latent carries the future by itself hardly moves."""
+    scale = model.net_config.position_scale_m
+    scaled = model.scaled_batch(batch)
+    prior = model.trajectory_prior(scaled)
+    context = model.encoder.encode_targets(scaled)
+    enc = model.encode_plan(context, scaled.plan, scaled.ego_cell, prior)  # (B, E)
+    nei, dyn = context.social_nei.shape[1], context.enc_dyn.shape[1]
+    parts = {"nei": slice(0, nei), "plan": slice(nei, enc.shape[1] - dyn), "dyn": slice(enc.shape[1] - dyn, None)}
+    if perm is None:
+        perm = torch.randperm(batch.batch_size, generator=torch.Generator().manual_seed(seed))
+
+    def endpoints(e: Tensor) -> Tensor:
+        torch.manual_seed(seed)
+        return model.endpoint_outputs(e, prior=prior)["pred"][:, :, -1] * scale  # (B, K, 2)
+
+    ref = endpoints(enc)
+    out = {"spread": float((ref - ref.mean(dim=1, keepdim=True)).norm(dim=-1).mean())}
+    for name, part in parts.items():
+        swapped = enc.clone()
+        swapped[:, part] = enc[perm][:, part]
+        out[name] = float((endpoints(swapped) - ref).norm(dim=-1).mean())
+    return out
+
+
 def collect(model: Any, dataset: TrajectoryDataset, batch_size: int = 512, seed: int = 0,
             limit: int | None = None, decel: float = BRAKE_DECEL_MPS2, dt: float = 0.2) -> Collected:
     """Run the model on `dataset` (first `limit` samples) under the recorded and the braking plan."""
@@ -262,11 +292,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     dt = 1.0 / float(model.hparams.sample_rate_hz)
     summary = summarise(collect(model, dataset, seed=args.seed, limit=args.limit, dt=dt))
     title = f"{ckpt} on {data}/{args.split} (RMSE at {model.hparams.future_steps * dt:g} s, m)"
-    text = to_markdown(summary, title)
+    reliance = input_reliance(model, dataset.__getitems__(list(range(min(2048, len(dataset))))), args.seed)
+    text = to_markdown(summary, title) + (
+        "\nendpoint movement (m) when a part of enc is swapped between samples (first 2,048): "
+        + ", ".join(f"{k} {v:.2f}" for k, v in reliance.items()) + "\n"
+    )
     print(text)
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        payload = {"checkpoint": str(ckpt), "data": data, "split": args.split, "groups": summary}
+        payload = {"checkpoint": str(ckpt), "data": data, "split": args.split, "groups": summary, "reliance": reliance}
         args.out.with_suffix(".json").write_text(json.dumps(payload, indent=2))
         args.out.with_suffix(".md").write_text(text)
     return 0
