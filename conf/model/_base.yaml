@@ -54,9 +54,9 @@ correction_detach: true   # the correction reads E_end(stop_gradient(G_bar)): it
 kl_free_bits: 0.0     # free-bits floor in nats per latent dim: the KL term is sum_d max(KL_d, floor) (KL_d
                       # the batch mean); 0 = the plain KL. With a large kl_weight it caps what the
                       # posterior z can carry about the true endpoint at about latent_dim * floor nats
-loss_axis_weights: [1.0, 1.0]   # weights of the (lateral, longitudinal) squared errors in every MSE term,
-                      # normalised to mean 1; [1, 1] = plain MSE (paper). E.g. [9, 1]: a lateral metre
-                      # counts like 3 longitudinal ones (about the ratio of the two axes' errors)
+loss_axis_weights: [1.0, 1.0]   # factors on the (lateral, longitudinal) squared errors in every MSE term;
+                      # [1, 1] = plain MSE (paper). E.g. [9, 1]: a lateral metre counts like 3
+                      # longitudinal ones (the lateral errors are metres, the longitudinal ones tens)
 lr: 1.0e-3            # Adam (paper)
 selection: ade        # best-of-k rule: ade | fde
 switches: null        # optional overrides of the variant's switches (use_speed, use_accel, use_plan, correction, protocol)

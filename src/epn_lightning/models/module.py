@@ -108,7 +108,7 @@ class TrajectoryModule(LightningModule):
         weights = loss_axis_weights
         if len(weights) != 2 or min(weights) <= 0:
             raise ValueError(f"loss_axis_weights must be two positive numbers (lateral, longitudinal), got {weights}")
-        self.register_buffer("axis_weights", torch.tensor(weights) / (sum(weights) / 2.0), persistent=False)
+        self.register_buffer("axis_weights", torch.tensor(weights), persistent=False)
         self.lr = lr
         self._build(spec, net_config)
         metric_protocol = "most_likely" if spec.protocol == "most_likely" else "best_of_k"
@@ -266,8 +266,9 @@ class TrajectoryModule(LightningModule):
         return self.endpoint_outputs(enc, prior=prior)["pred"], None
 
     def axis_mse(self, pred: Tensor, target: Tensor) -> Tensor:
-        """MSE with the (lateral, longitudinal) errors weighted by `loss_axis_weights`, normalised to
-        mean 1, so (1, 1) is F.mse_loss: (..., 2), (..., 2) -> ()."""
+        """MSE with the (lateral, longitudinal) squared errors multiplied by `loss_axis_weights`
+        ((1, 1) is F.mse_loss; (w, 1) leaves the longitudinal-to-KL balance as it is):
+        (..., 2), (..., 2) -> ()."""
         return ((pred - target).square() * self.axis_weights).mean()
 
     def plan_input(self, plan: Tensor, prior: Tensor) -> Tensor:
