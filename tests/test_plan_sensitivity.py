@@ -207,3 +207,20 @@ def test_input_reliance_is_zero_for_the_identity_and_blind_to_a_missing_plan() -
     assert moved["nei"] > 0 and moved["plan"] > 0 and moved["dyn"] > 0
     blind = input_reliance(TrajectoryModule("epn_no_plan").eval(), batch, perm=torch.arange(8).flip(0))
     assert blind["plan"] == 0.0
+
+
+def test_grid_direct_adds_the_plan_state_to_enc_and_no_parameters() -> None:
+    batch = synthetic_batch(8, 3, seed=4)
+    plain = TrajectoryModule("epn")
+    direct = TrajectoryModule("epn", net={"plan_fusion": "grid_direct"})
+    assert plain.state_dict().keys() == direct.state_dict().keys()
+    scaled = direct.scaled_batch(batch)
+    prior = direct.trajectory_prior(scaled)
+    enc = direct.encode(scaled, prior)
+    assert enc.shape[1] == plain.encode(plain.scaled_batch(batch), prior).shape[1] + 64
+    state = direct.encoder.plan(scaled.plan)
+    dyn = direct.encoder.encode_targets(scaled).enc_dyn
+    assert torch.allclose(enc[:, -32 - 64 : -32], state) and torch.allclose(enc[:, -32:], dyn)
+    assert input_reliance(direct.eval(), batch, perm=torch.arange(8).flip(0))["plan"] > 0
+    no_plan = TrajectoryModule("epn_no_plan", net={"plan_fusion": "grid_direct"})
+    assert no_plan.encode(no_plan.scaled_batch(batch), prior).shape[1] == no_plan.encoder.out_features

@@ -33,6 +33,10 @@ net:
                           # residual_fit_steps points) | lane_keeping (smoothed longitudinally, the
                           # lateral position held at x_t's)
   residual_fit_steps: 5   # points of that least-squares fit (5 = the last 0.8 s at 5 Hz)
+  plan_fusion: grid       # how the encoded plan enters enc: grid (paper: the plan LSTM state at the ego's cell of
+                          # t_plan, conv, max-pool) | grid_direct (also the state itself, concatenated
+                          # before enc_dyn; the grid branch stays). No new parameters; the CVAE's,
+                          # correction's and decoder's first layers get plan_hidden more inputs
   plan_frame: target      # origin of the plan positions the plan LSTM sees: target (the target at t, paper)
                           # | ego (the ego at t: the plan becomes the ego's own displacement; its offset
                           # from the target stays in the ego's grid cell and its history in t_nei)

@@ -122,6 +122,7 @@ class TrajectoryModule(LightningModule):
         self.encoder = self.cvae = self.correction = self.decoder = self.maneuver = self.baseline = None
         self.correction_on = spec.correction  # set_sampling(correction=False) switches it off
         self.cv_prior = None
+        self.direct_plan = False  # net.plan_fusion = grid_direct (EPN family with a plan)
         if spec.head == "constant_velocity":
             self.baseline = ConstantVelocity(hp.future_steps)
             self.automatic_optimization = False
@@ -132,7 +133,8 @@ class TrajectoryModule(LightningModule):
         self.encoder = FeatureFusionEncoder(
             hp.grid_rows, hp.grid_cols, net, spec.use_speed, spec.use_accel, spec.use_plan
         )
-        enc_size = self.encoder.out_features
+        self.direct_plan = spec.use_plan and net.plan_fusion == "grid_direct"
+        enc_size = self.encoder.out_features + (net.plan_hidden if self.direct_plan else 0)
         if spec.head == "endpoint":
             self.cvae = EndpointCVAE(
                 enc_size,
@@ -293,7 +295,13 @@ class TrajectoryModule(LightningModule):
     def encode_plan(self, context: TargetContext, plan: Tensor, ego_cell: Tensor, prior: Tensor) -> Tensor:
         """enc (B, E) of encoded targets under a plan (B, Tf, 2), scaled units, net.plan_frame applied
         (prior (B, 1, Tf, 2): `trajectory_prior` of the batch)."""
-        return self.encoder.encode_plan(context, self.plan_input(plan, prior), ego_cell)
+        plan = self.plan_input(plan, prior)  # (B, Tf, 2)
+        enc = self.encoder.encode_plan(context, plan, ego_cell)  # (B, E): [t_nei, t_plan branches, enc_dyn]
+        if not self.direct_plan:
+            return enc
+        # net.plan_fusion = grid_direct: the plan LSTM state (B, plan_hidden) also enters enc, before enc_dyn
+        dyn = context.enc_dyn.shape[1]
+        return torch.cat([enc[:, :-dyn], self.encoder.plan(plan), enc[:, -dyn:]], dim=-1)
 
     def encode(self, batch: TrajectoryBatch, prior: Tensor) -> Tensor:
         """enc (B, E) of a scaled batch: the encoder's two parts, the plan in net.plan_frame."""

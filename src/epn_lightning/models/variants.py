@@ -60,6 +60,8 @@ def get_variant(name: str, overrides: dict[str, Any] | None = None) -> VariantSp
 
 RESIDUAL_PRIORS: tuple[str, ...] = ("constant_velocity", "smoothed", "lane_keeping")
 """What decoded trajectories are added to with `cv_residual` (models/baselines.py `residual_prior`)."""
+PLAN_FUSIONS: tuple[str, ...] = ("grid", "grid_direct")
+"""How the encoded plan enters enc: only through its grid cell (paper) or also as the plan LSTM's state."""
 PLAN_FRAMES: tuple[str, ...] = ("target", "ego", "residual")
 """Origin of the plan positions the plan LSTM sees: the target at t (paper), the ego at t, or the
 target's trajectory prior (TrajectoryModule.plan_input)."""
@@ -91,6 +93,7 @@ class NetConfig:
     cv_residual: bool = True  # decoders predict the deviation from constant velocity (False: paper form)
     residual_prior: str = "constant_velocity"  # with cv_residual: constant_velocity | smoothed | lane_keeping
     residual_fit_steps: int = 5  # smoothed / lane_keeping: least-squares velocity over the last this many steps
+    plan_fusion: str = "grid"  # grid (paper: t_plan at the ego's cell, conv, pool) | grid_direct (+ the plan LSTM state in enc)
     plan_frame: str = "target"  # plan LSTM input: target (paper: relative to the target at t) | ego | residual
     position_scale_m: float = 10.0  # networks see positions / this (see models/scaling.py)
     speed_scale_mps: float = 10.0  # ... speeds / this
@@ -103,6 +106,8 @@ class NetConfig:
             raise ValueError(f"model.net.residual_prior must be one of {RESIDUAL_PRIORS}, got {self.residual_prior!r}")
         if self.plan_frame not in PLAN_FRAMES:
             raise ValueError(f"model.net.plan_frame must be one of {PLAN_FRAMES}, got {self.plan_frame!r}")
+        if self.plan_fusion not in PLAN_FUSIONS:
+            raise ValueError(f"model.net.plan_fusion must be one of {PLAN_FUSIONS}, got {self.plan_fusion!r}")
         if self.residual_fit_steps < 2:
             raise ValueError(f"model.net.residual_fit_steps must be >= 2, got {self.residual_fit_steps}")
 
@@ -128,6 +133,7 @@ class NetConfig:
 __all__ = [
     "ABLATION_VARIANTS",
     "PLAN_FRAMES",
+    "PLAN_FUSIONS",
     "RESIDUAL_PRIORS",
     "BASELINE_VARIANTS",
     "VARIANTS",
