@@ -82,8 +82,11 @@ def test_hold_lateral_keeps_x_and_extrapolates_y() -> None:
 def test_summary_formulas_by_hand() -> None:
     """Two samples: errors (3, 4) and (0, 0); RMSE 2-D sqrt(25 / 2), lateral sqrt(9 / 2), lon sqrt(8)."""
     err = np.array([[3.0, 4.0], [0.0, 0.0]])
-    c = Collected(err, err * 2, err, np.array([-12.0, -2.0]), np.array([1, 0]), np.array([FOLLOWER, LEADER]))
+    c = Collected(
+        err, err * 2, err, np.array([-12.0, -2.0]), np.array([1, 0]), np.array([FOLLOWER, LEADER]), np.array([1.0, -3.0])
+    )
     s = summarise(c)
+    assert s["all"]["mode_mean_lat"] == pytest.approx(math.sqrt(5.0))
     assert s["all"]["model_rmse"] == pytest.approx(math.sqrt(12.5))
     assert s["all"]["model_lat"] == pytest.approx(math.sqrt(4.5))
     assert s["all"]["model_lon"] == pytest.approx(math.sqrt(8.0))

@@ -7,6 +7,8 @@ changes, followers, leaders, side targets):
   project's metrics do), in 2-D and per axis (the components of that selected trajectory);
 - the same for two rules: constant velocity (`models/baselines.py`) and hold-lateral (lateral
   position held at its value at t, longitudinal constant velocity);
+- the lateral error of the mean over the k modes (does the model know the lateral position
+  but lose it in the best-of-k choice, which the longitudinal error decides?);
 - the plan sensitivity: the mean over samples of the mean over modes of the longitudinal shift
   of the predicted last-step endpoint when the recorded plan is replaced by a braking plan
   (constant deceleration from the ego's speed at t to standstill, along its recorded path).
@@ -124,6 +126,7 @@ class Collected:
     shift: np.ndarray  # (S,) mean over modes of the longitudinal endpoint shift, braking - recorded
     lat_label: np.ndarray  # (S,)
     relation: np.ndarray  # (S,)
+    mode_mean_lat_err: np.ndarray | None = None  # (S,) lateral error of the mean over the k modes
 
 
 @torch.no_grad()
@@ -194,6 +197,7 @@ def collect(model: Any, dataset: TrajectoryDataset, batch_size: int = 512, seed:
         parts["shift"].append((braked[:, :, -1, 1] - recorded[:, :, -1, 1]).mean(dim=1).numpy())
         parts["lat_label"].append(batch.lat_label.numpy())
         parts["relation"].append(sample_relations(arrays, ids))
+        parts["mode_mean_lat_err"].append((recorded[:, :, -1, 0].mean(dim=1) - batch.fut[:, -1, 0]).numpy())
     return Collected(**{name: np.concatenate(values) for name, values in parts.items()})
 
 
@@ -214,6 +218,8 @@ def summarise(c: Collected) -> dict[str, dict[str, float]]:
             row[f"{method}_rmse"] = rmse(np.linalg.norm(e, axis=1))
             row[f"{method}_lat"] = rmse(e[:, 0])
             row[f"{method}_lon"] = rmse(e[:, 1])
+        if c.mode_mean_lat_err is not None:
+            row["mode_mean_lat"] = rmse(c.mode_mean_lat_err[mask])
         row["brake_shift"] = float(c.shift[mask].mean()) if mask.any() else math.nan
         out[name] = row
     return out
@@ -228,16 +234,19 @@ COLUMNS: tuple[tuple[str, str], ...] = (
     ("cv_lat", "CV lat"),
     ("cv_lon", "CV lon"),
     ("hold_lat", "hold-lat lat"),
+    ("mode_mean_lat", "mode-mean lat"),
     ("brake_shift", "brake shift"),
 )
 
 
 def to_markdown(summary: dict[str, dict[str, float]], title: str) -> str:
-    header = "| group | " + " | ".join(label for _, label in COLUMNS) + " |"
-    lines = [title, "", header, "| --- " * (len(COLUMNS) + 1) + "|"]
+    first = next(iter(summary.values()))
+    columns = [(k, label) for k, label in COLUMNS if k in first]
+    header = "| group | " + " | ".join(label for _, label in columns) + " |"
+    lines = [title, "", header, "| --- " * (len(columns) + 1) + "|"]
     for name, row in summary.items():
         cells = [f"{int(row[k])}" if k == "samples" else f"{row[k]:+.2f}" if k == "brake_shift" else f"{row[k]:.2f}"
-                 for k, _ in COLUMNS]
+                 for k, _ in COLUMNS if k in row]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
