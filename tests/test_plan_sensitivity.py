@@ -227,3 +227,18 @@ def test_grid_direct_adds_the_plan_state_to_enc_and_no_parameters() -> None:
     assert input_reliance(direct.eval(), batch, perm=torch.arange(8).flip(0))["plan"] > 0
     no_plan = TrajectoryModule("epn_no_plan", net={"plan_fusion": "grid_direct"})
     assert no_plan.encode(no_plan.scaled_batch(batch), prior).shape[1] == no_plan.encoder.out_features
+
+
+def test_linear_probe_recovers_a_planted_dependence() -> None:
+    """y = 0.5 * plan deviation exactly: residual 0 with the plan, shift 0.5 * (brake - recorded)."""
+    from epn_lightning.analysis.linear_probe import fit_and_evaluate, speed_deviation
+
+    assert speed_deviation(np.array([10.0]), np.array([130.0]), np.array([25.0]), 5.0).tolist() == [-5.0]
+    rng = np.random.default_rng(0)
+    n = 200
+    hist = np.concatenate([rng.normal(size=(n, 3)), np.ones((n, 1))], axis=1)
+    plan = rng.normal(size=(n, 2))
+    data = {"relation": np.zeros(n, np.int8), "y": 0.5 * plan[:, 0], "hist": hist, "plan": plan, "brake": plan - 10.0}
+    r = fit_and_evaluate(data, data)["follower"]
+    assert r["with_plan"] == pytest.approx(0.0, abs=1e-9)
+    assert r["histories"] > 0.3 and r["brake_shift"] == pytest.approx(-5.0)
