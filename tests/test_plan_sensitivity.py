@@ -186,6 +186,7 @@ def test_paired_rows_by_hand() -> None:
     first = rows[0]
     assert first[:4] == ["follower", "model_rmse", "5.00", "3.00"]
     assert first[4].startswith("-2.00 [") and first[5] == "-37.5 %" and first[6] == "2 of 2"
+    assert rows[3][1] == "brake_shift" and rows[3][5] == "–"
     with pytest.raises(ValueError):
         paired_rows([result(1.0)], [result(1.0)], ["follower"])
 

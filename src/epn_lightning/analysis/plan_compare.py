@@ -30,11 +30,12 @@ def paired_rows(earlier: Sequence[dict], later: Sequence[dict], groups: Sequence
             b = [r["groups"][group][q] for r in later]
             diff = [y - x for x, y in zip(a, b, strict=True)]
             mean, low, high = mean_interval(diff)
-            rel = sum(d / x for d, x in zip(diff, a, strict=True) if x) / len(diff) * 100.0
+            # relative change only for errors: a shift of about 0 m makes a ratio meaningless
+            rel = "–" if q == "brake_shift" else f"{sum(d / x for d, x in zip(diff, a, strict=True)) / len(diff) * 100.0:+.1f} %"
             lower = sum(d < 0 for d in diff)
             rows.append([
                 group, q, f"{sum(a) / len(a):.2f}", f"{sum(b) / len(b):.2f}",
-                f"{signed(mean)} [{signed(low)}, {signed(high)}]", f"{rel:+.1f} %", f"{lower} of {len(diff)}",
+                f"{signed(mean)} [{signed(low)}, {signed(high)}]", rel, f"{lower} of {len(diff)}",
             ])
     return rows
 
