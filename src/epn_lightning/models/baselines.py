@@ -1,4 +1,5 @@
-"""Baselines without learning: constant velocity, lane keeping, plan following (IDM)."""
+"""Baselines without learning: constant velocity, lane keeping, plan following (IDM); also the
+trajectories EPN's decoders add their output to (`net.cv_residual`, `net.residual_prior`)."""
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -162,3 +163,33 @@ def build_baseline(head: str, future_steps: int, rate_hz: float, config: Baselin
     if head == "plan_following":
         return PlanFollowing(future_steps, fit_points, rate_hz, config.idm)
     raise ValueError(f"unknown baseline head {head!r}; expected one of {BASELINE_HEADS}")
+
+
+class SmoothedVelocity(nn.Module):
+    """From x_t, the least-squares velocity of the last `fit_steps` points (1 s at 5 Hz for 5);
+    with `hold_lateral` the lateral position stays at x_t's (lane keeping). No parameters;
+    hist (B, T_h, 2) -> (B, 1, T_f, 2)."""
+
+    def __init__(self, future_steps: int = 25, fit_steps: int = 5, hold_lateral: bool = False):
+        super().__init__()
+        self.future_steps = future_steps
+        self.fit_steps = fit_steps
+        self.hold_lateral = hold_lateral
+
+    def forward(self, hist: Tensor) -> Tensor:
+        step = least_squares_step(hist, min(self.fit_steps, hist.shape[1]))  # (B, 2)
+        if self.hold_lateral:
+            step = torch.stack([torch.zeros_like(step[:, 0]), step[:, 1]], dim=-1)
+        tau = torch.arange(1, self.future_steps + 1, device=hist.device, dtype=hist.dtype)  # (T_f,)
+        pred = hist[:, -1:, :] + tau.view(1, -1, 1) * step.unsqueeze(1)  # (B, T_f, 2)
+        return pred.unsqueeze(1)  # (B, 1, T_f, 2)
+
+
+def residual_prior(kind: str, future_steps: int, fit_steps: int = 5) -> nn.Module:
+    """The trajectory EPN's decoders add their output to: constant_velocity (last step),
+    smoothed (least-squares velocity over fit_steps) or lane_keeping (smoothed, lateral held)."""
+    if kind == "constant_velocity":
+        return ConstantVelocity(future_steps)
+    if kind in ("smoothed", "lane_keeping"):
+        return SmoothedVelocity(future_steps, fit_steps, hold_lateral=kind == "lane_keeping")
+    raise ValueError(f"unknown residual prior {kind!r}")

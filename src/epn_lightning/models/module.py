@@ -41,11 +41,11 @@ from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.metrics.breakdown import breakdown_groups
 from epn_lightning.metrics.displacement import horizon_key, trajectory_metrics
 from epn_lightning.metrics.plan_shift import PlanShift
-from epn_lightning.models.baselines import BASELINE_HEADS, BaselineConfig, ConstantVelocity, build_baseline
+from epn_lightning.models.baselines import BASELINE_HEADS, BaselineConfig, build_baseline, residual_prior
 from epn_lightning.models.correction import EndpointCorrection
-from epn_lightning.models.cvae import EndpointCVAE, kl_to_standard_normal
+from epn_lightning.models.cvae import EndpointCVAE, kl_free_bits, kl_to_standard_normal
 from epn_lightning.models.decoders import ManeuverDecoder, TrajectoryDecoder
-from epn_lightning.models.encoder import FeatureFusionEncoder
+from epn_lightning.models.encoder import FeatureFusionEncoder, TargetContext
 from epn_lightning.models.scaling import scale_batch
 from epn_lightning.models.variants import NetConfig, get_variant
 from epn_lightning.plans import apply_plan, check_plan
@@ -78,6 +78,8 @@ class TrajectoryModule(LightningModule):
         kl_weight: float = 0.01,
         recon_weight: float = 1.0,
         correction_detach: bool = True,
+        kl_free_bits: float = 0.0,
+        loss_axis_weights: tuple[float, float] | list[float] = (1.0, 1.0),
         lr: float = 1e-3,
         selection: str = "ade",
         switches: Mapping[str, Any] | None = None,
@@ -87,6 +89,9 @@ class TrajectoryModule(LightningModule):
         `baseline` sets the no-learning baselines (models/baselines.py BaselineConfig)."""
         super().__init__()
         switches = _plain(switches) or {}
+        loss_axis_weights = [
+            float(w) for w in _plain(loss_axis_weights)
+        ]  # plain list in hparams (weights_only loads)
         spec = get_variant(variant, switches)
         net_config = NetConfig.from_dict(_plain(net))
         net = net_config.to_dict()
@@ -105,6 +110,15 @@ class TrajectoryModule(LightningModule):
         self.kl_weight = kl_weight
         self.recon_weight = recon_weight
         self.correction_detach = correction_detach
+        if kl_free_bits < 0:
+            raise ValueError(f"kl_free_bits must be >= 0, got {kl_free_bits}")
+        self.kl_free_bits = float(kl_free_bits)
+        weights = loss_axis_weights
+        if len(weights) != 2 or min(weights) <= 0:
+            raise ValueError(
+                f"loss_axis_weights must be two positive numbers (lateral, longitudinal), got {weights}"
+            )
+        self.register_buffer("axis_weights", torch.tensor(weights), persistent=False)
         self.lr = lr
         self._build(spec, net_config)
         metric_protocol = "most_likely" if spec.protocol == "most_likely" else "best_of_k"
@@ -124,6 +138,7 @@ class TrajectoryModule(LightningModule):
         self.encoder = self.cvae = self.correction = self.decoder = self.maneuver = self.baseline = None
         self.correction_on = spec.correction  # set_sampling(correction=False) switches it off
         self.cv_prior = None
+        self.direct_plan = False  # net.plan_fusion = grid_direct (EPN family with a plan)
         if spec.head in BASELINE_HEADS:
             config = BaselineConfig.from_dict(_plain(hp.baseline))
             self.baseline = build_baseline(spec.head, hp.future_steps, hp.sample_rate_hz, config)
@@ -131,11 +146,12 @@ class TrajectoryModule(LightningModule):
             self.num_modes = 1
             return
         if net.cv_residual:
-            self.cv_prior = ConstantVelocity(hp.future_steps)
+            self.cv_prior = residual_prior(net.residual_prior, hp.future_steps, net.residual_fit_steps)
         self.encoder = FeatureFusionEncoder(
             hp.grid_rows, hp.grid_cols, net, spec.use_speed, spec.use_accel, spec.use_plan
         )
-        enc_size = self.encoder.out_features
+        self.direct_plan = spec.use_plan and net.plan_fusion == "grid_direct"
+        enc_size = self.encoder.out_features + (net.plan_hidden if self.direct_plan else 0)
         if spec.head == "endpoint":
             self.cvae = EndpointCVAE(
                 enc_size,
@@ -268,16 +284,57 @@ class TrajectoryModule(LightningModule):
         return pred * self.net_config.position_scale_m, probs
 
     def _forward_scaled(self, batch: TrajectoryBatch) -> tuple[Tensor, Tensor | None]:
-        enc = self.encoder(batch)  # (B, E)
         prior = self.trajectory_prior(batch)  # (B, 1, T, 2)
+        enc = self.encode(batch, prior)  # (B, E)
         if self.maneuver is not None:
             lat_logits, lon_logits = self.maneuver.classify(enc)
             return self.maneuver.decode_all(enc) + prior, self.maneuver.mode_probs(lat_logits, lon_logits)
         return self.endpoint_outputs(enc, prior=prior)["pred"], None
 
+    def axis_mse(self, pred: Tensor, target: Tensor) -> Tensor:
+        """MSE with the (lateral, longitudinal) squared errors multiplied by `loss_axis_weights`
+        ((1, 1) is F.mse_loss; (w, 1) leaves the longitudinal-to-KL balance as it is):
+        (..., 2), (..., 2) -> ()."""
+        return ((pred - target).square() * self.axis_weights).mean()
+
+    def plan_input(self, plan: Tensor, prior: Tensor) -> Tensor:
+        """The plan as the plan LSTM sees it (B, Tf, 2), by `net.plan_frame`:
+
+        - target (paper): relative to the target at t;
+        - ego: relative to the ego at t, i.e. the ego's own displacement. The ego's position at t
+          is not in the batch; it is taken as plan[0] - (plan[1] - plan[0]), exact at constant
+          velocity and within a * dt^2 (0.12 m at 3 m/s^2, 5 Hz) otherwise. Its offset from the
+          target stays in t_plan's cell and in the ego's history in t_nei;
+        - residual: relative to the trajectory prior (B, 1, Tf, 2) the decoders add to (the
+          target's own extrapolation with cv_residual): for the ego ahead, the gap the target
+          would have to it if it kept its velocity, step by step.
+        """
+        frame = self.net_config.plan_frame
+        if frame == "target":
+            return plan
+        if frame == "ego":
+            return plan - (2.0 * plan[:, :1] - plan[:, 1:2])
+        return plan - prior[:, 0]
+
+    def encode_plan(self, context: TargetContext, plan: Tensor, ego_cell: Tensor, prior: Tensor) -> Tensor:
+        """enc (B, E) of encoded targets under a plan (B, Tf, 2), scaled units, net.plan_frame applied
+        (prior (B, 1, Tf, 2): `trajectory_prior` of the batch)."""
+        plan = self.plan_input(plan, prior)  # (B, Tf, 2)
+        enc = self.encoder.encode_plan(context, plan, ego_cell)  # (B, E): [t_nei, t_plan branches, enc_dyn]
+        if not self.direct_plan:
+            return enc
+        # net.plan_fusion = grid_direct: the plan LSTM state (B, plan_hidden) also enters enc, before enc_dyn
+        dyn = context.enc_dyn.shape[1]
+        return torch.cat([enc[:, :-dyn], self.encoder.plan(plan), enc[:, -dyn:]], dim=-1)
+
+    def encode(self, batch: TrajectoryBatch, prior: Tensor) -> Tensor:
+        """enc (B, E) of a scaled batch: the encoder's two parts, the plan in net.plan_frame."""
+        return self.encode_plan(self.encoder.encode_targets(batch), batch.plan, batch.ego_cell, prior)
+
     def trajectory_prior(self, batch: TrajectoryBatch) -> Tensor:
-        """What decoded trajectories are added to (B, 1, T, 2): the constant-velocity extrapolation
-        when `net.cv_residual` (decoders then learn the deviation from it), else zeros (paper form)."""
+        """What decoded trajectories are added to (B, 1, T, 2): with `net.cv_residual` the rule
+        `net.residual_prior` names (constant velocity, smoothed velocity or lane keeping; decoders
+        then learn the deviation from it), else zeros (paper form)."""
         if self.cv_prior is not None:
             return self.cv_prior(batch.hist)
         return batch.fut.new_zeros(batch.batch_size, 1, *batch.fut.shape[1:])
@@ -290,8 +347,8 @@ class TrajectoryModule(LightningModule):
             traj = F.mse_loss(self.baseline(batch)[:, 0] / scale, batch.fut / scale)
             return traj, {"traj_mse": traj}
         batch = self.scaled_batch(batch)
-        enc = self.encoder(batch)  # (B, E)
         prior = self.trajectory_prior(batch)  # (B, 1, T, 2)
+        enc = self.encode(batch, prior)  # (B, E)
         if self.maneuver is not None:
             lat_logits, lon_logits = self.maneuver.classify(enc)
             pred = self.maneuver.decode(enc, batch.lat_label, batch.lon_label) + prior[:, 0]  # (B, T, 2)
@@ -304,13 +361,16 @@ class TrajectoryModule(LightningModule):
         goal = batch.fut[:, -1]  # (B, 2) true endpoint G
         out = self.endpoint_outputs(enc, goal, prior=prior)
         parts = {
-            "traj_mse": F.mse_loss(out["pred"][:, 0], batch.fut),
-            "end_mse": F.mse_loss(out["g_hat"][:, 0], goal),
+            "traj_mse": self.axis_mse(out["pred"][:, 0], batch.fut),
+            "end_mse": self.axis_mse(out["g_hat"][:, 0], goal),
             "kl": kl_to_standard_normal(out["mu"], out["logvar"]),
         }
-        total = parts["traj_mse"] + parts["end_mse"] + self.kl_weight * parts["kl"]
+        kl_term = parts["kl"]
+        if self.kl_free_bits:
+            parts["kl_floored"] = kl_term = kl_free_bits(out["mu"], out["logvar"], self.kl_free_bits)
+        total = parts["traj_mse"] + parts["end_mse"] + self.kl_weight * kl_term
         if self.applies_correction and self.recon_weight:
-            parts["recon_mse"] = F.mse_loss(out["g_bar"][:, 0], goal)
+            parts["recon_mse"] = self.axis_mse(out["g_bar"][:, 0], goal)
             total = total + self.recon_weight * parts["recon_mse"]
         return total, parts
 
