@@ -1,5 +1,6 @@
 """Test-split evaluation of a trained model and the files it writes (metrics, tables, figures)."""
 
+import json
 import logging
 from pathlib import Path
 from typing import Any
@@ -122,8 +123,14 @@ def evaluate_on_test(
     `evaluated_on`, added)."""
     model.set_eval_plan(plan)
     # verbose=False: the breakdown adds hundreds of values; the tables written below hold them all.
+    extra_path = out_dir / ".test_extra_values.json"  # the breakdown, written by the test pass
+    extra_path.unlink(missing_ok=True)
+    model.extra_values_path = extra_path
     results = trainer.test(model, datamodule=datamodule, ckpt_path=ckpt_path, verbose=False)
     values = {key: float(value) for key, value in results[0].items()}
+    if trainer.is_global_zero and extra_path.exists():  # also from ddp_spawn workers
+        values.update(json.loads(extra_path.read_text()))
+        extra_path.unlink()
     payload = build_metrics_json(
         values,
         protocol=model.protocol,

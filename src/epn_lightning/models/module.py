@@ -27,7 +27,9 @@ losses, metric updates and logging, optimiser.
   evaluates it directly; `has_trainable_parameters` lets a training script skip `fit`.
 """
 
+import json
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import torch
@@ -49,6 +51,7 @@ from epn_lightning.models.encoder import FeatureFusionEncoder, TargetContext
 from epn_lightning.models.scaling import scale_batch
 from epn_lightning.models.variants import NetConfig, get_variant
 from epn_lightning.plans import apply_plan, check_plan
+from epn_lightning.report.metrics_json import atomic_write_text
 
 SHAPE_HPARAMS: tuple[str, ...] = ("history_steps", "future_steps", "sample_rate_hz", "grid_rows", "grid_cols")
 """Data-shape settings stored in every checkpoint; `check_compatible` compares them."""
@@ -129,6 +132,7 @@ class TrajectoryModule(LightningModule):
             rate_hz=sample_rate_hz, prefix="test/", breakdown=True, **metric_args
         )
         self.eval_plan = "recorded"  # set_eval_plan: the ego plan the test pass shows the model
+        self.extra_values_path: Path | None = None  # where on_test_epoch_end writes the breakdown
         self.plan_shift = PlanShift(
             units.horizon_step(horizons[-1], sample_rate_hz), horizon_key(horizons[-1])
         )
@@ -425,13 +429,20 @@ class TrajectoryModule(LightningModule):
         self.plan_shift.reset()
 
     def on_test_epoch_end(self) -> None:
-        # The breakdown's values are synchronised by compute(); logged once, they reach
-        # trainer.test's results (also from ddp_spawn workers).
-        self.log_dict(self.test_metrics.breakdown_values())
+        """The breakdown and plan-shift values (synchronised by compute()) as plain floats in
+        `extra_test_values`, and, on global rank 0, in the JSON file `extra_values_path` if set.
+
+        They are not logged: hundreds of logged values make the results a ddp_spawn worker
+        sends back larger than the pipe the main process reads only after the worker ends
+        (both then wait forever). The file carries them out of spawned workers instead.
+        """
+        values = {key: float(value) for key, value in self.test_metrics.breakdown_values().items()}
         if self.eval_plan != "recorded":
-            self.log_dict(
-                {f"test/plan_shift/{key}": value for key, value in self.plan_shift.compute().items()}
-            )
+            shifts = self.plan_shift.compute()
+            values.update({f"test/plan_shift/{key}": float(value) for key, value in shifts.items()})
+        self.extra_test_values = values
+        if self.extra_values_path is not None and self.trainer.is_global_zero:
+            atomic_write_text(self.extra_values_path, json.dumps(values))
 
     def validation_step(self, batch: TrajectoryBatch, batch_idx: int) -> None:
         self._evaluate("val", batch)
