@@ -83,7 +83,13 @@ def test_summary_formulas_by_hand() -> None:
     """Two samples: errors (3, 4) and (0, 0); RMSE 2-D sqrt(25 / 2), lateral sqrt(9 / 2), lon sqrt(8)."""
     err = np.array([[3.0, 4.0], [0.0, 0.0]])
     c = Collected(
-        err, err * 2, err, np.array([-12.0, -2.0]), np.array([1, 0]), np.array([FOLLOWER, LEADER]), np.array([1.0, -3.0])
+        err,
+        err * 2,
+        err,
+        np.array([-12.0, -2.0]),
+        np.array([1, 0]),
+        np.array([FOLLOWER, LEADER]),
+        np.array([1.0, -3.0]),
     )
     s = summarise(c)
     assert s["all"]["mode_mean_lat"] == pytest.approx(math.sqrt(5.0))
@@ -103,7 +109,9 @@ def test_predict_under_plans_matches_forward_and_no_plan_is_inert() -> None:
     model = TrajectoryModule("epn").eval()
     torch.manual_seed(5)
     expected, _ = model(batch)
-    recorded, stopped = predict_under_plans(model, batch, [batch.plan, batch.plan[:, :1].expand_as(batch.plan)], 5)
+    recorded, stopped = predict_under_plans(
+        model, batch, [batch.plan, batch.plan[:, :1].expand_as(batch.plan)], 5
+    )
     assert torch.allclose(recorded, expected, atol=1e-5)
     assert not torch.allclose(recorded, stopped)
     blind = TrajectoryModule("epn_no_plan").eval()
@@ -141,14 +149,16 @@ def test_kl_free_bits_by_hand() -> None:
 def test_axis_weighted_mse_by_hand() -> None:
     """Weights (3, 1), errors (1, 2): (3 * 1 + 1 * 4) / 2 = 3.5; (1, 1) = MSE (1 + 4) / 2."""
     pred, target = torch.tensor([[1.0, 2.0]]), torch.zeros(1, 2)
-    assert TrajectoryModule("epn", loss_axis_weights=[3.0, 1.0]).axis_mse(pred, target).item() == pytest.approx(3.5)
+    assert TrajectoryModule("epn", loss_axis_weights=[3.0, 1.0]).axis_mse(
+        pred, target
+    ).item() == pytest.approx(3.5)
     assert TrajectoryModule("epn").axis_mse(pred, target).item() == pytest.approx(2.5)
     with pytest.raises(ValueError, match="loss_axis_weights"):
         TrajectoryModule("epn", loss_axis_weights=[1.0])
 
 
 def test_plan_frame_ego_is_the_egos_own_displacement() -> None:
-    """Ego at (1, 10) at t, 5 m per step: target frame (1, 15), (1, 20), ...; ego frame (0, 5), (0, 10), ..."""
+    """Ego at (1, 10) at t, 5 m per step: target frame (1, 15), (1, 20), ...; ego frame (0, 5), (0, 10)."""
     steps = torch.arange(1, 26, dtype=torch.float32).view(1, 25, 1)
     plan = torch.tensor([1.0, 10.0]) + steps * torch.tensor([0.0, 5.0])  # (1, 25, 2)
     prior = (steps * torch.tensor([0.0, 4.0])).unsqueeze(1)  # (1, 1, 25, 2) the target's extrapolation
@@ -180,7 +190,11 @@ def test_paired_rows_by_hand() -> None:
     from epn_lightning.analysis.plan_compare import paired_rows
 
     def result(rmse_value: float) -> dict:
-        return {"groups": {"follower": {"model_rmse": rmse_value, "model_lat": 1.0, "model_lon": 1.0, "brake_shift": 0.0}}}
+        return {
+            "groups": {
+                "follower": {"model_rmse": rmse_value, "model_lat": 1.0, "model_lon": 1.0, "brake_shift": 0.0}
+            }
+        }
 
     rows = paired_rows([result(4.0), result(6.0)], [result(3.0), result(3.0)], ["follower"])
     first = rows[0]
@@ -239,7 +253,13 @@ def test_linear_probe_recovers_a_planted_dependence() -> None:
     n = 200
     hist = np.concatenate([rng.normal(size=(n, 3)), np.ones((n, 1))], axis=1)
     plan = rng.normal(size=(n, 2))
-    data = {"relation": np.zeros(n, np.int8), "y": 0.5 * plan[:, 0], "hist": hist, "plan": plan, "brake": plan - 10.0}
+    data = {
+        "relation": np.zeros(n, np.int8),
+        "y": 0.5 * plan[:, 0],
+        "hist": hist,
+        "plan": plan,
+        "brake": plan - 10.0,
+    }
     r = fit_and_evaluate(data, data)["follower"]
     assert r["with_plan"] == pytest.approx(0.0, abs=1e-9)
     assert r["histories"] > 0.3 and r["brake_shift"] == pytest.approx(-5.0)

@@ -47,19 +47,39 @@ def probe_features(dataset: TrajectoryDataset, rate_hz: float = 5.0) -> dict[str
     pos, sp, ac = a["row_pos"], a["row_speed"], a["row_accel"]
     one, two = round(rate_hz), round(2 * rate_hz)
     hist = np.stack(
-        [sp[tgt], ac[tgt], sp[tgt - one], sp[tgt - two], sp[ego], ac[ego], sp[ego - one], sp[ego - two],
-         pos[ego, 1] - pos[tgt, 1], np.ones(ids.shape[0])], axis=1,
+        [
+            sp[tgt],
+            ac[tgt],
+            sp[tgt - one],
+            sp[tgt - two],
+            sp[ego],
+            ac[ego],
+            sp[ego - one],
+            sp[ego - two],
+            pos[ego, 1] - pos[tgt, 1],
+            np.ones(ids.shape[0]),
+        ],
+        axis=1,
     )  # (S, 10)
     start = pos[ego]  # (S, 2)
     path = pos[ego[:, None] + np.arange(1, steps + 1)]  # (S, T, 2)
     brake = braking_plan(
-        torch.from_numpy(start), torch.from_numpy(path), torch.from_numpy(sp[ego]), BRAKE_DECEL_MPS2, 1.0 / rate_hz
+        torch.from_numpy(start),
+        torch.from_numpy(path),
+        torch.from_numpy(sp[ego]),
+        BRAKE_DECEL_MPS2,
+        1.0 / rate_hz,
     ).numpy()  # (S, T, 2)
+
     def plan_feats(p: np.ndarray) -> np.ndarray:
-        return np.stack([
-            speed_deviation(start[:, 1], p[:, -1, 1], sp[ego], horizon),
-            speed_deviation(start[:, 1], p[:, mid - 1, 1], sp[ego], half),
-        ], axis=1)  # (S, 2)
+        return np.stack(
+            [
+                speed_deviation(start[:, 1], p[:, -1, 1], sp[ego], horizon),
+                speed_deviation(start[:, 1], p[:, mid - 1, 1], sp[ego], half),
+            ],
+            axis=1,
+        )  # (S, 2)
+
     return {
         "relation": sample_relations(a, ids),
         "y": speed_deviation(pos[tgt, 1], pos[tgt + steps, 1], sp[tgt], horizon),
@@ -69,7 +89,9 @@ def probe_features(dataset: TrajectoryDataset, rate_hz: float = 5.0) -> dict[str
     }
 
 
-def fit_and_evaluate(train: dict[str, np.ndarray], other: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
+def fit_and_evaluate(
+    train: dict[str, np.ndarray], other: dict[str, np.ndarray]
+) -> dict[str, dict[str, float]]:
     out = {}
     for index, name in enumerate(RELATIONS[:3]):
         mt, mv = train["relation"] == index, other["relation"] == index
@@ -96,11 +118,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--data", default="highd_interaction")
     parser.add_argument("--split", default="val", choices=("val", "test"))
     args = parser.parse_args(argv)
-    result = fit_and_evaluate(probe_features(load_dataset(args.data, "train")), probe_features(load_dataset(args.data, args.split)))
-    print(f"{args.data}, fitted on train, evaluated on {args.split}: longitudinal deviation from constant speed at the horizon (m)\n")
-    print("| relation | samples | RMS | residual, histories | residual, + plan | braking-plan shift |\n| --- | --- | --- | --- | --- | --- |")
+    result = fit_and_evaluate(
+        probe_features(load_dataset(args.data, "train")), probe_features(load_dataset(args.data, args.split))
+    )
+    print(f"{args.data}, fitted on train, evaluated on {args.split}:")
+    print("longitudinal deviation from constant speed at the horizon (m)\n")
+    print("| relation | samples | RMS | residual, histories | residual, + plan | braking-plan shift |")
+    print("| --- | --- | --- | --- | --- | --- |")
     for name, r in result.items():
-        print(f"| {name} | {r['samples']} | {r['rms']:.2f} | {r['histories']:.2f} | {r['with_plan']:.2f} | {r['brake_shift']:+.2f} |")
+        cells = [
+            f"{r['rms']:.2f}",
+            f"{r['histories']:.2f}",
+            f"{r['with_plan']:.2f}",
+            f"{r['brake_shift']:+.2f}",
+        ]
+        print(f"| {name} | {r['samples']} | " + " | ".join(cells) + " |")
     return 0
 
 

@@ -31,12 +31,23 @@ def paired_rows(earlier: Sequence[dict], later: Sequence[dict], groups: Sequence
             diff = [y - x for x, y in zip(a, b, strict=True)]
             mean, low, high = mean_interval(diff)
             # relative change only for errors: a shift of about 0 m makes a ratio meaningless
-            rel = "–" if q == "brake_shift" else f"{sum(d / x for d, x in zip(diff, a, strict=True)) / len(diff) * 100.0:+.1f} %"
+            rel = (
+                "–"
+                if q == "brake_shift"
+                else f"{sum(d / x for d, x in zip(diff, a, strict=True)) / len(diff) * 100.0:+.1f} %"
+            )
             lower = sum(d < 0 for d in diff)
-            rows.append([
-                group, q, f"{sum(a) / len(a):.2f}", f"{sum(b) / len(b):.2f}",
-                f"{signed(mean)} [{signed(low)}, {signed(high)}]", rel, f"{lower} of {len(diff)}",
-            ])
+            rows.append(
+                [
+                    group,
+                    q,
+                    f"{sum(a) / len(a):.2f}",
+                    f"{sum(b) / len(b):.2f}",
+                    f"{signed(mean)} [{signed(low)}, {signed(high)}]",
+                    rel,
+                    f"{lower} of {len(diff)}",
+                ]
+            )
     return rows
 
 
@@ -49,7 +60,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     load = lambda runs: [json.loads((run / f"{args.name}.json").read_text()) for run in runs]  # noqa: E731
     rows = paired_rows(load(args.earlier), load(args.later), args.groups)
-    header = ["group", "quantity", "earlier", "later", "later - earlier [95 % CI]", "relative", "later lower in"]
+    header = [
+        "group",
+        "quantity",
+        "earlier",
+        "later",
+        "later - earlier [95 % CI]",
+        "relative",
+        "later lower in",
+    ]
     print("| " + " | ".join(header) + " |\n" + "| --- " * len(header) + "|")
     for row in rows:
         print("| " + " | ".join(row) + " |")

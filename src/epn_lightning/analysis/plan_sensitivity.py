@@ -130,7 +130,9 @@ class Collected:
 
 
 @torch.no_grad()
-def predict_under_plans(model: Any, batch: TrajectoryBatch, plans: Sequence[Tensor], seed: int) -> list[Tensor]:
+def predict_under_plans(
+    model: Any, batch: TrajectoryBatch, plans: Sequence[Tensor], seed: int
+) -> list[Tensor]:
     """The model's k trajectories (B, K, T, 2) in metres under each plan (B, T, 2) in metres,
     with the same latent samples (the torch seed is reset to `seed` before each plan)."""
     scale = model.net_config.position_scale_m
@@ -146,7 +148,9 @@ def predict_under_plans(model: Any, batch: TrajectoryBatch, plans: Sequence[Tens
 
 
 @torch.no_grad()
-def input_reliance(model: Any, batch: TrajectoryBatch, seed: int = 0, perm: Tensor | None = None) -> dict[str, float]:
+def input_reliance(
+    model: Any, batch: TrajectoryBatch, seed: int = 0, perm: Tensor | None = None
+) -> dict[str, float]:
     """How much the k predicted endpoints move (mean distance, m) when one part of enc
     (nei: t_nei branch, plan: t_plan branch, dyn: enc_dyn) is swapped between samples (a random
     permutation, or `perm`) with the same latent samples; `spread` is the mean distance of the k
@@ -158,7 +162,11 @@ def input_reliance(model: Any, batch: TrajectoryBatch, seed: int = 0, perm: Tens
     context = model.encoder.encode_targets(scaled)
     enc = model.encode_plan(context, scaled.plan, scaled.ego_cell, prior)  # (B, E)
     nei, dyn = context.social_nei.shape[1], context.enc_dyn.shape[1]
-    parts = {"nei": slice(0, nei), "plan": slice(nei, enc.shape[1] - dyn), "dyn": slice(enc.shape[1] - dyn, None)}
+    parts = {
+        "nei": slice(0, nei),
+        "plan": slice(nei, enc.shape[1] - dyn),
+        "dyn": slice(enc.shape[1] - dyn, None),
+    }
     if perm is None:
         perm = torch.randperm(batch.batch_size, generator=torch.Generator().manual_seed(seed))
 
@@ -175,8 +183,15 @@ def input_reliance(model: Any, batch: TrajectoryBatch, seed: int = 0, perm: Tens
     return out
 
 
-def collect(model: Any, dataset: TrajectoryDataset, batch_size: int = 512, seed: int = 0,
-            limit: int | None = None, decel: float = BRAKE_DECEL_MPS2, dt: float = 0.2) -> Collected:
+def collect(
+    model: Any,
+    dataset: TrajectoryDataset,
+    batch_size: int = 512,
+    seed: int = 0,
+    limit: int | None = None,
+    decel: float = BRAKE_DECEL_MPS2,
+    dt: float = 0.2,
+) -> Collected:
     """Run the model on `dataset` (first `limit` samples) under the recorded and the braking plan."""
     arrays = dataset.arrays
     n = len(dataset) if limit is None else min(limit, len(dataset))
@@ -193,7 +208,9 @@ def collect(model: Any, dataset: TrajectoryDataset, batch_size: int = 512, seed:
         cv = ConstantVelocity(batch.fut.shape[1])(batch.hist)[:, 0]
         parts["model_err"].append(endpoint_errors(chosen, batch.fut).numpy())
         parts["cv_err"].append(endpoint_errors(cv, batch.fut).numpy())
-        parts["hold_err"].append(endpoint_errors(hold_lateral(batch.hist, batch.fut.shape[1]), batch.fut).numpy())
+        parts["hold_err"].append(
+            endpoint_errors(hold_lateral(batch.hist, batch.fut.shape[1]), batch.fut).numpy()
+        )
         parts["shift"].append((braked[:, :, -1, 1] - recorded[:, :, -1, 1]).mean(dim=1).numpy())
         parts["lat_label"].append(batch.lat_label.numpy())
         parts["relation"].append(sample_relations(arrays, ids))
@@ -245,8 +262,15 @@ def to_markdown(summary: dict[str, dict[str, float]], title: str) -> str:
     header = "| group | " + " | ".join(label for _, label in columns) + " |"
     lines = [title, "", header, "| --- " * (len(columns) + 1) + "|"]
     for name, row in summary.items():
-        cells = [f"{int(row[k])}" if k == "samples" else f"{row[k]:+.2f}" if k == "brake_shift" else f"{row[k]:.2f}"
-                 for k, _ in COLUMNS if k in row]
+        cells = [
+            f"{int(row[k])}"
+            if k == "samples"
+            else f"{row[k]:+.2f}"
+            if k == "brake_shift"
+            else f"{row[k]:.2f}"
+            for k, _ in COLUMNS
+            if k in row
+        ]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -304,12 +328,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     reliance = input_reliance(model, dataset.__getitems__(list(range(min(2048, len(dataset))))), args.seed)
     text = to_markdown(summary, title) + (
         "\nendpoint movement (m) when a part of enc is swapped between samples (first 2,048): "
-        + ", ".join(f"{k} {v:.2f}" for k, v in reliance.items()) + "\n"
+        + ", ".join(f"{k} {v:.2f}" for k, v in reliance.items())
+        + "\n"
     )
     print(text)
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        payload = {"checkpoint": str(ckpt), "data": data, "split": args.split, "groups": summary, "reliance": reliance}
+        payload = {
+            "checkpoint": str(ckpt),
+            "data": data,
+            "split": args.split,
+            "groups": summary,
+            "reliance": reliance,
+        }
         args.out.with_suffix(".json").write_text(json.dumps(payload, indent=2))
         args.out.with_suffix(".md").write_text(text)
     return 0

@@ -83,7 +83,8 @@ class TrajectoryModule(LightningModule):
         """`switches` optionally overrides the variant's use_speed/use_accel/use_plan/correction/protocol."""
         super().__init__()
         switches = _plain(switches) or {}
-        loss_axis_weights = [float(w) for w in _plain(loss_axis_weights)]  # plain list in hparams (weights_only loads)
+        # a plain list in hparams, so checkpoints load with weights_only
+        loss_axis_weights = [float(w) for w in _plain(loss_axis_weights)]
         spec = get_variant(variant, switches)
         net_config = NetConfig.from_dict(_plain(net))
         net = net_config.to_dict()
@@ -107,7 +108,9 @@ class TrajectoryModule(LightningModule):
         self.kl_free_bits = float(kl_free_bits)
         weights = loss_axis_weights
         if len(weights) != 2 or min(weights) <= 0:
-            raise ValueError(f"loss_axis_weights must be two positive numbers (lateral, longitudinal), got {weights}")
+            raise ValueError(
+                f"loss_axis_weights must be two positive numbers (lateral, longitudinal), got {weights}"
+            )
         self.register_buffer("axis_weights", torch.tensor(weights), persistent=False)
         self.lr = lr
         self._build(spec, net_config)

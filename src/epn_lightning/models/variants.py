@@ -91,10 +91,10 @@ class NetConfig:
     dend_hidden: tuple[int, ...] = (256, 128)  # D_end hidden layers
     leaky_slope: float = 0.1  # LeakyReLU slope (CS-LSTM)
     cv_residual: bool = True  # decoders predict the deviation from constant velocity (False: paper form)
-    residual_prior: str = "constant_velocity"  # with cv_residual: constant_velocity | smoothed | lane_keeping
-    residual_fit_steps: int = 5  # smoothed / lane_keeping: least-squares velocity over the last this many steps
-    plan_fusion: str = "grid"  # grid (paper: t_plan at the ego's cell, conv, pool) | grid_direct (+ the plan LSTM state in enc)
-    plan_frame: str = "target"  # plan LSTM input: target (paper: relative to the target at t) | ego | residual
+    residual_prior: str = "constant_velocity"  # with cv_residual: RESIDUAL_PRIORS
+    residual_fit_steps: int = 5  # smoothed / lane_keeping: least-squares velocity of the last n points
+    plan_fusion: str = "grid"  # PLAN_FUSIONS: grid (paper) | grid_direct (+ the plan LSTM state in enc)
+    plan_frame: str = "target"  # PLAN_FRAMES: origin of the plan LSTM's input; target = paper
     position_scale_m: float = 10.0  # networks see positions / this (see models/scaling.py)
     speed_scale_mps: float = 10.0  # ... speeds / this
     accel_scale_mps2: float = 1.0  # ... accelerations / this
@@ -103,7 +103,9 @@ class NetConfig:
 
     def __post_init__(self) -> None:
         if self.residual_prior not in RESIDUAL_PRIORS:
-            raise ValueError(f"model.net.residual_prior must be one of {RESIDUAL_PRIORS}, got {self.residual_prior!r}")
+            raise ValueError(
+                f"model.net.residual_prior must be one of {RESIDUAL_PRIORS}, got {self.residual_prior!r}"
+            )
         if self.plan_frame not in PLAN_FRAMES:
             raise ValueError(f"model.net.plan_frame must be one of {PLAN_FRAMES}, got {self.plan_frame!r}")
         if self.plan_fusion not in PLAN_FUSIONS:
