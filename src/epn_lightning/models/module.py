@@ -15,6 +15,10 @@ losses, metric updates and logging, optimiser.
   stops the gradient from the correction's input E_end(G_bar) into the CVAE (the offset still
   trains D_end and E_end; G_hat = G_bar + offset still passes the decoder's gradient to G_bar):
   through that input the trajectory and endpoint losses made the trained CVAE less diverse.
+- Issue 15 switches (all off by default): `kl_free_bits` (KL term sum_d max(KL_d, floor)),
+  `loss_axis_weights` (lateral / longitudinal factors in every MSE term), and in `net`:
+  `residual_prior` (what cv_residual adds to), `plan_frame` (the plan LSTM's input origin,
+  `plan_input`) and `plan_fusion` (the plan LSTM state also straight into enc, `encode_plan`).
 - PCS-LSTM family: teacher forcing with the true manoeuvre, loss = MSE + CE(lat) + CE(lon);
   evaluation returns all 6 manoeuvre trajectories with probs p_lat * p_lon.
 - `val/loss` / `test/loss` are the training objective on that data (posterior z, true manoeuvre);
