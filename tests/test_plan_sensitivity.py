@@ -158,7 +158,7 @@ def test_axis_weighted_mse_by_hand() -> None:
 
 
 def test_plan_frame_ego_is_the_egos_own_displacement() -> None:
-    """Ego at (1, 10) at t, 5 m per step: target frame (1, 15), (1, 20), ...; ego frame (0, 5), (0, 10), ..."""
+    """Ego at (1, 10) at t, 5 m per step: target frame (1, 15), (1, 20), ...; ego frame (0, 5), (0, 10)."""
     steps = torch.arange(1, 26, dtype=torch.float32).view(1, 25, 1)
     plan = torch.tensor([1.0, 10.0]) + steps * torch.tensor([0.0, 5.0])  # (1, 25, 2)
     prior = (steps * torch.tensor([0.0, 4.0])).unsqueeze(1)  # (1, 1, 25, 2) the target's extrapolation

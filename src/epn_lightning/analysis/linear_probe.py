@@ -121,16 +121,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     result = fit_and_evaluate(
         probe_features(load_dataset(args.data, "train")), probe_features(load_dataset(args.data, args.split))
     )
-    print(
-        f"{args.data}, fitted on train, evaluated on {args.split}: longitudinal deviation from constant speed at the horizon (m)\n"
-    )
-    print(
-        "| relation | samples | RMS | residual, histories | residual, + plan | braking-plan shift |\n| --- | --- | --- | --- | --- | --- |"
-    )
+    print(f"{args.data}, fitted on train, evaluated on {args.split}:")
+    print("longitudinal deviation from constant speed at the horizon (m)\n")
+    print("| relation | samples | RMS | residual, histories | residual, + plan | braking-plan shift |")
+    print("| --- | --- | --- | --- | --- | --- |")
     for name, r in result.items():
-        print(
-            f"| {name} | {r['samples']} | {r['rms']:.2f} | {r['histories']:.2f} | {r['with_plan']:.2f} | {r['brake_shift']:+.2f} |"
-        )
+        cells = [
+            f"{r['rms']:.2f}",
+            f"{r['histories']:.2f}",
+            f"{r['with_plan']:.2f}",
+            f"{r['brake_shift']:+.2f}",
+        ]
+        print(f"| {name} | {r['samples']} | " + " | ".join(cells) + " |")
     return 0
 
 

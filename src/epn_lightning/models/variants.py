@@ -9,7 +9,7 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any, Literal
 
-Head = Literal["endpoint", "maneuver", "constant_velocity", "lane_keeping", "plan_following"]
+Head = Literal["endpoint", "maneuver", "constant_velocity"]
 EvalProtocol = Literal["best_of_k", "most_likely", "unimodal"]
 
 
@@ -37,21 +37,12 @@ VARIANTS: dict[str, VariantSpec] = {
         VariantSpec("constant_velocity", "Constant velocity", "constant_velocity", "unimodal"),
         VariantSpec("cs_lstm", "CS-LSTM", "maneuver", "most_likely"),
         VariantSpec("epn_no_plan", "EPN (no plan)", "endpoint", "best_of_k", True, True, False, True),
-        VariantSpec("lane_keeping", "Lane keeping", "lane_keeping", "unimodal"),
-        VariantSpec("plan_following", "Plan following (IDM)", "plan_following", "unimodal", use_plan=True),
     )
 }
-"""Variant name -> switches. CS-LSTM is PCS-LSTM without the plan (position only, most likely).
-Lane keeping and plan following (IDM behind the ego's plan for followers) have no parameters."""
+"""Variant name -> switches. CS-LSTM is PCS-LSTM without the plan (position only, most likely)."""
 
 ABLATION_VARIANTS: tuple[str, ...] = ("pcs_lstm", "pcs_lstm_v", "pcs_lstm_va", "pcs_lstm_vam", "epn_r", "epn")
-BASELINE_VARIANTS: tuple[str, ...] = (
-    "constant_velocity",
-    "cs_lstm",
-    "epn_no_plan",
-    "lane_keeping",
-    "plan_following",
-)
+BASELINE_VARIANTS: tuple[str, ...] = ("constant_velocity", "cs_lstm", "epn_no_plan")
 
 _SWITCHES = ("use_speed", "use_accel", "use_plan", "correction", "protocol")
 
@@ -100,14 +91,10 @@ class NetConfig:
     dend_hidden: tuple[int, ...] = (256, 128)  # D_end hidden layers
     leaky_slope: float = 0.1  # LeakyReLU slope (CS-LSTM)
     cv_residual: bool = True  # decoders predict the deviation from constant velocity (False: paper form)
-    residual_prior: str = "constant_velocity"  # with cv_residual: constant_velocity | smoothed | lane_keeping
-    residual_fit_steps: int = (
-        5  # smoothed / lane_keeping: least-squares velocity over the last this many steps
-    )
-    plan_fusion: str = "grid"  # grid (paper: t_plan at the ego's cell, conv, pool) | grid_direct (+ the plan LSTM state in enc)
-    plan_frame: str = (
-        "target"  # plan LSTM input: target (paper: relative to the target at t) | ego | residual
-    )
+    residual_prior: str = "constant_velocity"  # with cv_residual: RESIDUAL_PRIORS
+    residual_fit_steps: int = 5  # smoothed / lane_keeping: least-squares velocity of the last n points
+    plan_fusion: str = "grid"  # PLAN_FUSIONS: grid (paper) | grid_direct (+ the plan LSTM state in enc)
+    plan_frame: str = "target"  # PLAN_FRAMES: origin of the plan LSTM's input; target = paper
     position_scale_m: float = 10.0  # networks see positions / this (see models/scaling.py)
     speed_scale_mps: float = 10.0  # ... speeds / this
     accel_scale_mps2: float = 1.0  # ... accelerations / this
