@@ -9,7 +9,7 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any, Literal
 
-Head = Literal["endpoint", "maneuver", "constant_velocity"]
+Head = Literal["endpoint", "maneuver", "constant_velocity", "lane_keeping", "plan_following"]
 EvalProtocol = Literal["best_of_k", "most_likely", "unimodal"]
 
 
@@ -37,12 +37,21 @@ VARIANTS: dict[str, VariantSpec] = {
         VariantSpec("constant_velocity", "Constant velocity", "constant_velocity", "unimodal"),
         VariantSpec("cs_lstm", "CS-LSTM", "maneuver", "most_likely"),
         VariantSpec("epn_no_plan", "EPN (no plan)", "endpoint", "best_of_k", True, True, False, True),
+        VariantSpec("lane_keeping", "Lane keeping", "lane_keeping", "unimodal"),
+        VariantSpec("plan_following", "Plan following (IDM)", "plan_following", "unimodal", use_plan=True),
     )
 }
-"""Variant name -> switches. CS-LSTM is PCS-LSTM without the plan (position only, most likely)."""
+"""Variant name -> switches. CS-LSTM is PCS-LSTM without the plan (position only, most likely).
+Lane keeping and plan following (IDM behind the ego's plan for followers) have no parameters."""
 
 ABLATION_VARIANTS: tuple[str, ...] = ("pcs_lstm", "pcs_lstm_v", "pcs_lstm_va", "pcs_lstm_vam", "epn_r", "epn")
-BASELINE_VARIANTS: tuple[str, ...] = ("constant_velocity", "cs_lstm", "epn_no_plan")
+BASELINE_VARIANTS: tuple[str, ...] = (
+    "constant_velocity",
+    "cs_lstm",
+    "epn_no_plan",
+    "lane_keeping",
+    "plan_following",
+)
 
 _SWITCHES = ("use_speed", "use_accel", "use_plan", "correction", "protocol")
 
