@@ -212,6 +212,8 @@ def test_fast_dev_run_fit_and_test(variant: str) -> None:
         assert trainer.callback_metrics["train/loss"].item() > 0
         assert any(not torch.equal(before[n], p) for n, p in model.named_parameters())
     (result,) = trainer.test(model, _loader(evaluation), verbose=False)
+    assert not any(key.startswith("test/breakdown") for key in result)  # not logged (ddp_spawn)
+    result = {**result, **model.extra_test_values}
     assert result["test/samples"] == 4
     keys = {f"test/{m}_{h}s" for m in ("rmse", "ade", "fde") for h in range(1, 6)} | {
         "test/miss_rate",

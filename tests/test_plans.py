@@ -88,7 +88,7 @@ def _test(model: TrajectoryModule, batch) -> dict[str, float]:
     (result,) = trainer.test(
         model, DataLoader([batch], batch_size=1, collate_fn=lambda x: x[0]), verbose=False
     )
-    return result
+    return {**result, **model.extra_test_values}  # the breakdown and plan shift of the test pass
 
 
 def test_plan_shift_of_plan_following_under_brake() -> None:
