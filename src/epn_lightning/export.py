@@ -17,6 +17,7 @@ from torch import Tensor, nn
 
 from epn_lightning.checkpoints import load_module
 from epn_lightning.data.batch import TrajectoryBatch
+from epn_lightning.errors import reports_user_errors
 from epn_lightning.models.module import TrajectoryModule
 from epn_lightning.predict import Scene, predict_tensors
 
@@ -93,6 +94,7 @@ def example_inputs(
     )  # fmt: skip
 
 
+@reports_user_errors("epn-export")
 def main(argv: list[str] | None = None) -> None:
     """epn-export ckpt_path=CKPT out=FILE.pt2 [plans=16]: export on a synthetic 8-target scene."""
     from epn_lightning.benchmarks.whatif import candidate_plans, synthetic_scene
@@ -115,3 +117,7 @@ def main(argv: list[str] | None = None) -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     torch.export.save(program, out)
     print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()

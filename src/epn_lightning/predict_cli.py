@@ -17,6 +17,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig
 
 from epn_lightning.data.relations import RELATION_NAMES
+from epn_lightning.errors import reports_user_errors
 from epn_lightning.hydra_app import CONFIG_DIR
 from epn_lightning.plans import read_plans_csv, write_plans_csv
 from epn_lightning.predict import Prediction, Predictor, Scene, SceneError, pick_scene, scene_plans
@@ -139,6 +140,7 @@ def run(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
 
 
 @hydra.main(config_path=CONFIG_DIR, config_name="predict", version_base="1.3")
+@reports_user_errors("epn-predict")
 def main(cfg: DictConfig) -> None:
     from hydra.core.hydra_config import HydraConfig
 
