@@ -81,6 +81,6 @@ def test_plan_following_reacts_for_followers_only() -> None:
 
 def test_plan_following_settings_from_config() -> None:
     model = TrajectoryModule("plan_following", baseline={"fit_window_s": 0.4, "idm": {"min_gap_m": 3.0}})
-    assert model.baseline.fit_points == 3 and model.baseline.idm.min_gap_m == 3.0
+    assert model.head.baseline.fit_points == 3 and model.head.baseline.idm.min_gap_m == 3.0
     with pytest.raises(TypeError):
         TrajectoryModule("plan_following", baseline={"idm": {"gap": 3.0}})

@@ -88,7 +88,7 @@ def test_forward_modes_equals_concatenated_inputs() -> None:
 def test_maneuver_decode_all_equals_reference() -> None:
     torch.manual_seed(2)
     dec = ManeuverDecoder(enc_size=20, hidden=16, future_steps=25)
-    model = type("Holder", (), {"maneuver": dec})()
+    model = type("Holder", (), {"head": type("Head", (), {"maneuver": dec})()})()
     enc = torch.randn(4, 20)
     torch.testing.assert_close(dec.decode_all(enc), maneuver_all_reference(model, enc), atol=ATOL, rtol=1e-5)
 
@@ -159,11 +159,11 @@ def _reference_forward(model: TrajectoryModule, batch, seed: int) -> tuple[torch
     scaled = model.scaled_batch(batch)
     enc = encoder_reference(model.encoder, scaled)
     prior = model.trajectory_prior(scaled)
-    if model.maneuver is not None:
-        lat, lon = model.maneuver.classify(enc)
-        return maneuver_all_reference(model, enc) + prior, model.maneuver.mode_probs(lat, lon)
+    if model.spec.head == "maneuver":
+        lat, lon = model.head.maneuver.classify(enc)
+        return maneuver_all_reference(model, enc) + prior, model.head.maneuver.mode_probs(lat, lon)
     torch.manual_seed(seed)
-    z = model.cvae.sample_prior(batch.batch_size, model.k, model.sigma_t, enc)
+    z = model.head.cvae.sample_prior(batch.batch_size, model.head.k, model.head.sigma_t, enc)
     return endpoint_reference(model, enc, z, prior)["pred"], None
 
 
@@ -204,10 +204,12 @@ def test_training_loss_gradients_equal_reference(variant: str) -> None:
     enc = encoder_reference(model.encoder, scaled)
     prior = model.trajectory_prior(scaled)
     if variant == "pcs_lstm":
-        lat, lon = model.maneuver.classify(enc)
+        lat, lon = model.head.maneuver.classify(enc)
         lat_1h = torch.nn.functional.one_hot(scaled.lat_label, 3).float()
         lon_1h = torch.nn.functional.one_hot(scaled.lon_label, 2).float()
-        pred = decoder_reference(model.maneuver.decoder, torch.cat([enc, lat_1h, lon_1h], -1)) + prior[:, 0]
+        pred = (
+            decoder_reference(model.head.maneuver.decoder, torch.cat([enc, lat_1h, lon_1h], -1)) + prior[:, 0]
+        )
         ref_loss = (
             torch.nn.functional.mse_loss(pred, scaled.fut)
             + torch.nn.functional.cross_entropy(lat, scaled.lat_label)
@@ -216,36 +218,53 @@ def test_training_loss_gradients_equal_reference(variant: str) -> None:
     else:
         torch.manual_seed(12)
         goal = scaled.fut[:, -1]
-        mu, logvar = model.cvae.posterior(enc, goal - prior[:, 0, -1])
-        z = model.cvae.reparameterize(mu, logvar).unsqueeze(1)
+        mu, logvar = model.head.cvae.posterior(enc, goal - prior[:, 0, -1])
+        z = model.head.cvae.reparameterize(mu, logvar).unsqueeze(1)
         out = endpoint_reference(model, enc, z, prior)
         kl = (-0.5 * (1.0 + logvar - mu.square() - logvar.exp()).sum(-1)).mean()
         ref_loss = (
             torch.nn.functional.mse_loss(out["pred"][:, 0], scaled.fut)
             + torch.nn.functional.mse_loss(out["g_hat"][:, 0], goal)
-            + model.kl_weight * kl
-            + model.recon_weight * torch.nn.functional.mse_loss(out["g_bar"][:, 0], goal)
+            + model.head.kl_weight * kl
+            + model.head.recon_weight * torch.nn.functional.mse_loss(out["g_bar"][:, 0], goal)
         )
     ref_loss.backward()
     torch.testing.assert_close(loss, ref_loss, atol=ATOL, rtol=1e-5)
     _assert_same_grads(fast_grads, _grads(model))
 
 
-def test_state_dict_keys_are_unchanged() -> None:
-    """Checkpoints written before the restructuring load: the parameter names are the same."""
-    keys = set(TrajectoryModule("epn").state_dict())
-    for expected in (
-        "decoder.lstm.weight_ih_l0",
-        "decoder.lstm.weight_hh_l0",
-        "decoder.lstm.bias_ih_l0",
-        "decoder.output.weight",
-        "encoder.social.nei.net.0.weight",
-        "encoder.social.plan.net.3.bias",
-        "cvae.latent_decoder.0.weight",
-        "correction.decoder.0.weight",
-        "encoder.history.position.lstm.weight_ih_l0",
-    ):
-        assert expected in keys
+OLD_KEYS: tuple[str, ...] = (
+    "decoder.lstm.weight_ih_l0",
+    "decoder.lstm.weight_hh_l0",
+    "decoder.lstm.bias_ih_l0",
+    "decoder.output.weight",
+    "encoder.social.nei.net.0.weight",
+    "encoder.social.plan.net.3.bias",
+    "cvae.latent_decoder.0.weight",
+    "correction.decoder.0.weight",
+    "encoder.history.position.lstm.weight_ih_l0",
+)
+"""Parameter names of checkpoints written before the restructuring (and before the heads)."""
+
+
+def test_state_dict_keys_are_unchanged_or_mapped() -> None:
+    """Checkpoints written before the restructuring load: the encoder's parameter names are the
+    same, the head's moved under `head.`, and a state dict with the old names loads exactly."""
+    model = TrajectoryModule("epn")
+    keys = set(model.state_dict())
+    for expected in OLD_KEYS:
+        head_key = expected.startswith(("decoder.", "cvae.", "correction."))
+        assert (f"head.{expected}" if head_key else expected) in keys
+    old_style = {
+        (key[len("head.") :] if key.startswith("head.") else key): value.clone() + 1.0
+        for key, value in model.state_dict().items()
+    }
+    assert set(OLD_KEYS) <= set(old_style)
+    fresh = TrajectoryModule("epn")
+    fresh.load_state_dict(old_style)  # strict: every old key is mapped, none missing
+    for key, value in fresh.state_dict().items():
+        old = key[len("head.") :] if key.startswith("head.") else key
+        assert torch.equal(value, old_style[old]), key
 
 
 def test_inference_on_a_bundled_sample_batch_equals_reference(shared_cache_dir) -> None:

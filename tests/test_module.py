@@ -75,7 +75,7 @@ def test_eval_latent_samples_have_sigma_t_spread() -> None:
     model = TrajectoryModule("epn", sigma_t=1.3, k=6).eval()
     with torch.no_grad():
         enc = model.encoder(synthetic_batch(64, 2, seed=3))
-        out = model.endpoint_outputs(enc)
+        out = model.head.endpoint_outputs(enc)
     z = out["z"]  # (64, 6, 16): 6144 draws
     assert z.shape == (64, 6, 16) and out["pred"].shape == (64, 6, 25, 2)
     assert abs(z.std().item() - 1.3) < 0.05 * 1.3
@@ -86,14 +86,14 @@ def test_correction_changes_endpoints_and_epn_r_has_none() -> None:
     enc_batch = small_batch()
     epn = TrajectoryModule("epn").eval()
     with torch.no_grad():
-        out = epn.endpoint_outputs(epn.encoder(enc_batch))
+        out = epn.head.endpoint_outputs(epn.encoder(enc_batch))
     assert not torch.allclose(out["g_hat"], out["g_bar"])
     epn_r = TrajectoryModule("epn_r").eval()
-    assert epn_r.correction is None
+    assert epn_r.head.correction is None
     assert not any("correction" in name for name, _ in epn_r.named_parameters())
     assert any("correction" in name for name, _ in epn.named_parameters())
     with torch.no_grad():
-        out_r = epn_r.endpoint_outputs(epn_r.encoder(enc_batch))
+        out_r = epn_r.head.endpoint_outputs(epn_r.encoder(enc_batch))
     assert torch.equal(out_r["g_hat"], out_r["g_bar"])
 
 
@@ -106,17 +106,17 @@ def test_correction_detach_stops_the_input_gradient_into_the_cvae(detach: bool) 
     model = TrajectoryModule("epn", correction_detach=detach)
     scaled = model.scaled_batch(batch)
     torch.manual_seed(1)
-    out = model.endpoint_outputs(model.encoder(scaled), k=3)
+    out = model.head.endpoint_outputs(model.encoder(scaled), k=3)
     (out["g_hat"] - out["g_bar"]).pow(2).sum().backward()
-    latent_grads = [p.grad for p in model.cvae.latent_decoder.parameters()]
+    latent_grads = [p.grad for p in model.head.cvae.latent_decoder.parameters()]
     reached = any(g is not None and g.abs().sum() > 0 for g in latent_grads)
     assert reached is not detach
-    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in model.correction.parameters())
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in model.head.correction.parameters())
     torch.manual_seed(0)
     other = TrajectoryModule("epn", correction_detach=not detach)
     torch.manual_seed(1)
     with torch.no_grad():
-        out_other = other.endpoint_outputs(other.encoder(scaled), k=3)
+        out_other = other.head.endpoint_outputs(other.encoder(scaled), k=3)
     assert torch.allclose(out["g_hat"].detach(), out_other["g_hat"])
 
 
@@ -162,10 +162,10 @@ def test_maneuver_loss_uses_the_true_manoeuvre() -> None:
     loss, parts = model.compute_loss(batch)
     batch = model.scaled_batch(batch)  # the loss is computed in the networks' units
     enc = model.encoder(batch)
-    lat_logits, lon_logits = model.maneuver.classify(enc)
+    lat_logits, lon_logits = model.head.maneuver.classify(enc)
     ce_lat = -lat_logits.log_softmax(-1)[torch.arange(4), batch.lat_label].mean()
     ce_lon = -lon_logits.log_softmax(-1)[torch.arange(4), batch.lon_label].mean()
-    all_modes = model.maneuver.decode_all(enc) + model.trajectory_prior(batch)  # (4, 6, 25, 2)
+    all_modes = model.head.maneuver.decode_all(enc) + model.trajectory_prior(batch)  # (4, 6, 25, 2)
     teacher = all_modes[torch.arange(4), batch.lat_label * 2 + batch.lon_label]
     mse = (teacher - batch.fut).square().mean()
     assert torch.allclose(parts["lat_ce"], ce_lat) and torch.allclose(parts["lon_ce"], ce_lon)
@@ -294,7 +294,7 @@ def test_model_configs_compose_and_instantiate() -> None:
 def test_cv_residual_decodes_deviations_from_constant_velocity(variant: str) -> None:
     """With a zero decoder output layer, every mode is exactly the constant-velocity trajectory."""
     model = TrajectoryModule(variant).eval()
-    decoder = model.decoder if model.decoder is not None else model.maneuver
+    decoder = model.head  # its decoder (EPN) or manoeuvre decoder (PCS-LSTM)
     output_layers = [m for m in decoder.modules() if isinstance(m, torch.nn.Linear) and m.out_features == 2]
     for layer in output_layers:
         torch.nn.init.zeros_(layer.weight)
@@ -315,21 +315,21 @@ def test_cvae_sees_endpoints_from_the_constant_velocity_endpoint(cv_residual: bo
     With D_latent's output layer zeroed, g_bar is the constant-velocity endpoint, resp. (0, 0)."""
     model = TrajectoryModule("epn", net={"cv_residual": cv_residual}).eval()
     seen: list[torch.Tensor] = []
-    hook = model.cvae.end_encoder.register_forward_hook(lambda mod, args, out: seen.append(args[0]))
+    hook = model.head.cvae.end_encoder.register_forward_hook(lambda mod, args, out: seen.append(args[0]))
     batch = straight_line_batch()
     scaled = model.scaled_batch(batch)
     with torch.no_grad():
-        out = model.endpoint_outputs(
+        out = model.head.endpoint_outputs(
             model.encoder(scaled), scaled.fut[:, -1], prior=model.trajectory_prior(scaled)
         )
     hook.remove()
     expected = torch.zeros(4, 2) if cv_residual else scaled.fut[:, -1]
     assert torch.allclose(seen[0], expected, atol=1e-5)
-    last = model.cvae.latent_decoder[-1]
+    last = model.head.cvae.latent_decoder[-1]
     torch.nn.init.zeros_(last.weight)
     torch.nn.init.zeros_(last.bias)
     with torch.no_grad():
-        out = model.endpoint_outputs(model.encoder(scaled), prior=model.trajectory_prior(scaled))
+        out = model.head.endpoint_outputs(model.encoder(scaled), prior=model.trajectory_prior(scaled))
     origin = scaled.fut[:, -1] if cv_residual else torch.zeros(4, 2)
     assert torch.allclose(out["g_bar"], origin[:, None].expand(4, 6, 2), atol=1e-5)
 
@@ -346,7 +346,9 @@ def test_endpoint_loss_parts_and_the_first_stage_reconstruction() -> None:
     assert torch.allclose(total, expected)
     torch.manual_seed(0)
     scaled = epn.scaled_batch(batch)
-    out = epn.endpoint_outputs(epn.encoder(scaled), scaled.fut[:, -1], prior=epn.trajectory_prior(scaled))
+    out = epn.head.endpoint_outputs(
+        epn.encoder(scaled), scaled.fut[:, -1], prior=epn.trajectory_prior(scaled)
+    )
     assert torch.allclose(parts["recon_mse"], ((out["g_bar"][:, 0] - scaled.fut[:, -1]) ** 2).mean())
     assert not torch.allclose(parts["recon_mse"], parts["end_mse"])
     _, parts_r = TrajectoryModule("epn_r", recon_weight=0.5).compute_loss(batch)
@@ -363,17 +365,17 @@ def test_set_sampling_changes_k_sigma_and_correction() -> None:
     epn = TrajectoryModule("epn").eval()
     keys = set(epn.state_dict())
     epn.set_sampling(k=4, sigma_t=0.0, correction=False)
-    assert (epn.k, epn.num_modes, epn.sigma_t, epn.correction_on) == (4, 4, 0.0, False)
-    assert set(epn.state_dict()) == keys and any(key.startswith("correction.") for key in keys)
+    assert (epn.head.k, epn.num_modes, epn.head.sigma_t, epn.head.correction_on) == (4, 4, 0.0, False)
+    assert set(epn.state_dict()) == keys and any(key.startswith("head.correction.") for key in keys)
     with torch.no_grad():
         pred, probs = epn(batch)
-        out = epn.endpoint_outputs(epn.encoder(epn.scaled_batch(batch)))
+        out = epn.head.endpoint_outputs(epn.encoder(epn.scaled_batch(batch)))
     assert pred.shape == (batch.batch_size, 4, 25, 2) and probs is None
     assert torch.equal(pred, pred[:, :1].expand_as(pred))
     assert torch.equal(out["g_hat"], out["g_bar"])
     epn.set_sampling(correction=True)
     with torch.no_grad():
-        out = epn.endpoint_outputs(epn.encoder(epn.scaled_batch(batch)))
+        out = epn.head.endpoint_outputs(epn.encoder(epn.scaled_batch(batch)))
     assert not torch.equal(out["g_hat"], out["g_bar"])
     with pytest.raises(ValueError, match="'epn_r' has no correction stage"):
         TrajectoryModule("epn_r").set_sampling(correction=True)

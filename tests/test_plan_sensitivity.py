@@ -149,10 +149,10 @@ def test_kl_free_bits_by_hand() -> None:
 def test_axis_weighted_mse_by_hand() -> None:
     """Weights (3, 1), errors (1, 2): (3 * 1 + 1 * 4) / 2 = 3.5; (1, 1) = MSE (1 + 4) / 2."""
     pred, target = torch.tensor([[1.0, 2.0]]), torch.zeros(1, 2)
-    assert TrajectoryModule("epn", loss_axis_weights=[3.0, 1.0]).axis_mse(
+    assert TrajectoryModule("epn", loss_axis_weights=[3.0, 1.0]).head.axis_mse(
         pred, target
     ).item() == pytest.approx(3.5)
-    assert TrajectoryModule("epn").axis_mse(pred, target).item() == pytest.approx(2.5)
+    assert TrajectoryModule("epn").head.axis_mse(pred, target).item() == pytest.approx(2.5)
     with pytest.raises(ValueError, match="loss_axis_weights"):
         TrajectoryModule("epn", loss_axis_weights=[1.0])
 

@@ -1,6 +1,13 @@
 # Shared by every model variant: each conf/model/<variant>.yaml starts with `defaults: [_base, _self_]`.
 # Not a model by itself (it names no variant). Sizes: paper §V-B where it gives them, else CS-LSTM / PECNet.
 _target_: epn_lightning.models.module.TrajectoryModule
+_recursive_: false      # the module builds its head from `head` (a _target_ the head's class) itself
+variant: ???            # each conf/model/<variant>.yaml sets these six: what makes the variant
+label: ???              # its name in tables and figures
+row: ???                # its row in Table 4 and the report tables (paper order, then the baselines)
+inputs: ???             # {speed, accel, plan}: the encoded input streams; plan = the ego-plan tensor t_plan
+head: ???               # {_target_: epn_lightning.models.heads.<Head>, its own settings}
+protocol: ???           # best_of_k | most_likely | unimodal: how the modes are scored
 history_steps: ${data.preprocess.history_steps}
 future_steps: ${data.preprocess.future_steps}
 sample_rate_hz: ${data.preprocess.sample_rate_hz}
@@ -63,5 +70,5 @@ loss_axis_weights: [1.0, 1.0]   # factors on the (lateral, longitudinal) squared
                       # longitudinal ones (the lateral errors are metres, the longitudinal ones tens)
 lr: 1.0e-3            # Adam (paper)
 selection: ade        # best-of-k rule: ade | fde
-switches: null        # optional overrides of the variant's switches (use_speed, use_accel, use_plan, correction, protocol)
+switches: null        # legacy overrides (use_speed, use_accel, use_plan, correction, protocol); prefer model.inputs / head / protocol
 baseline: null        # settings of the lane_keeping / plan_following baselines (see their conf/model files)

@@ -2,5 +2,12 @@
 # from a least-squares fit over the last second; no parameters, unimodal
 defaults: [_base, _self_]
 variant: lane_keeping
+label: Lane keeping
+row: 10  # position in Table 4 and the report tables
+inputs: {speed: false, accel: false, plan: false}  # encoded streams; plan = the ego-plan tensor t_plan
+head:
+  _target_: epn_lightning.models.heads.RuleHead
+  rule: lane_keeping
+protocol: unimodal
 baseline:
   fit_window_s: 1.0       # least-squares velocity over this much history (6 positions at 5 Hz)

@@ -3,6 +3,13 @@
 # No parameters, unimodal.
 defaults: [_base, _self_]
 variant: plan_following
+label: "Plan following (IDM)"
+row: 11  # position in Table 4 and the report tables
+inputs: {speed: false, accel: false, plan: true}  # encoded streams; plan = the ego-plan tensor t_plan
+head:
+  _target_: epn_lightning.models.heads.RuleHead
+  rule: plan_following
+protocol: unimodal
 baseline:
   fit_window_s: 1.0       # current speed = least-squares slope over this much history
   idm:                    # Intelligent Driver Model (Treiber et al. 2000), textbook motorway values

@@ -62,7 +62,7 @@ class ScenePrediction(nn.Module):
             ego_hist=hist, ego_speed=hist_speed[:, -1],
         )  # fmt: skip
         rel = plans.unsqueeze(1) - origin.view(1, -1, 1, 2)  # (P, U, Tf, 2)
-        pred, _ = predict_tensors(self.module, batch, rel, z if self.module.cvae is not None else None)
+        pred, _ = predict_tensors(self.module, batch, rel, z if self.module.head.samples_endpoints else None)
         return pred + origin.view(1, -1, 1, 1, 2)  # (P, U, K, Tf, 2)
 
 
@@ -85,7 +85,7 @@ def example_inputs(
     """INPUT_NAMES tensors of a scene, plans (P, Tf, 2) and z (U, K, L) (zeros where unused)."""
     b = scene.batch
     if z is None:
-        latent = module.cvae.latent_dim if module.cvae is not None else 1
+        latent = module.head.cvae.latent_dim if module.head.samples_endpoints else 1
         z = torch.zeros(scene.num_targets, 1, latent)
     origin = scene.origin.float()
     return (

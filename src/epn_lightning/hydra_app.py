@@ -11,9 +11,8 @@ from hydra.utils import instantiate
 from lightning.pytorch.callbacks import ModelCheckpoint
 from omegaconf import DictConfig, OmegaConf
 
+from epn_lightning.conf_path import CONFIG_DIR as CONFIG_DIR
 from epn_lightning.errors import ConfigValueError, UserError
-
-CONFIG_DIR = str(Path(__file__).resolve().parents[2] / "conf")
 
 
 def cpu_default_precision() -> str:
@@ -26,7 +25,6 @@ def cpu_default_precision() -> str:
 
 
 OmegaConf.register_new_resolver("epn_cpu_precision", cpu_default_precision, replace=True)
-"""Absolute path of the repository's conf/ (the package is installed editable)."""
 
 
 CSV_LOGGER_TARGET = "epn_lightning.loggers.CSVLogger"

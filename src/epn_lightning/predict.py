@@ -37,6 +37,7 @@ from epn_lightning.data.schema import Recording, canonical_tracks
 from epn_lightning.data.split import SPLIT_NAMES
 from epn_lightning.extrapolation import constant_velocity
 from epn_lightning.models.encoder import TargetContext
+from epn_lightning.models.heads import HeadInputs
 from epn_lightning.models.module import TrajectoryModule
 from epn_lightning.plans import LANE_WIDTH_M, make_plan
 
@@ -261,24 +262,20 @@ def predict_tensors(
     each target, z (U, K, L) latent samples (CVAE variants) -> pred (P, U, K, Tf, 2) in metres
     relative to each target, probs (P, U, K) or None."""
     p, u = plans_rel.shape[:2]
-    if module.baseline is not None:  # no shared part: the baselines are cheap and take whole samples
-        pred = module.baseline(tile_plans(batch, plans_rel))  # (P*U, 1, Tf, 2)
+    if module.encoder is None:  # a rule without parameters: cheap, and it takes whole samples
+        pred, probs = module(tile_plans(batch, plans_rel))  # (P*U, 1, Tf, 2)
         return pred.view(p, u, *pred.shape[1:]), None
     scale = module.net_config.position_scale_m
     scaled = module.scaled_batch(batch)
     context = module.encoder.encode_targets(scaled, distinct=True)  # rows (U,): one sample per target
     per_plan = TargetContext(context.social_nei, context.enc_dyn, context.row.repeat(p))  # row (P*U,)
     plan = plans_rel.reshape(p * u, *plans_rel.shape[2:]) / scale  # (P*U, Tf, 2)
-    enc = module.encoder.encode_plan(per_plan, plan, scaled.ego_cell.repeat(p))  # (P*U, E)
     prior = module.trajectory_prior(scaled).repeat(p, 1, 1, 1)  # (P*U, 1, Tf, 2)
-    probs = None
-    if module.maneuver is not None:
-        lat_logits, lon_logits = module.maneuver.classify(enc)
-        pred = module.maneuver.decode_all(enc) + prior  # (P*U, 6, Tf, 2)
-        probs = module.maneuver.mode_probs(lat_logits, lon_logits).view(p, u, -1)  # (P, U, 6)
-    else:
-        pred = module.endpoint_outputs(enc, prior=prior, z=z.repeat(p, 1, 1))["pred"]  # (P*U, K, Tf, 2)
-    return (pred * scale).view(p, u, *pred.shape[1:]), probs
+    # through the module's encode_plan, so net.plan_frame and net.plan_fusion apply as in training
+    enc = module.encode_plan(per_plan, plan, scaled.ego_cell.repeat(p), prior)  # (P*U, E)
+    inputs = HeadInputs(enc=enc, prior=prior, scaled=scaled, batch=batch)  # batch: only rules read it
+    pred, probs = module.head.predict(inputs, z=None if z is None else z.repeat(p, 1, 1))  # (P*U, K, Tf, 2)
+    return pred.view(p, u, *pred.shape[1:]), None if probs is None else probs.view(p, u, -1)
 
 
 @dataclass(frozen=True)
@@ -391,15 +388,14 @@ class Predictor:
         """z (U, K, L) on the CPU, from `seed` (None: the global RNG), or None without a CVAE.
         With a seed the draws equal the ordinary forward's after torch.manual_seed(seed) on CPU."""
         module = self.module
-        if module.cvae is None:
+        if not module.head.samples_endpoints:
             if k is not None:
                 raise ValueError(f"k: only the CVAE (EPN) variants sample endpoints, not {module.variant!r}")
             return None
         if k is not None and k < 1:
             raise ValueError(f"k must be >= 1, got {k}")
         generator = torch.Generator().manual_seed(int(seed)) if seed is not None else None
-        like = torch.empty(0)
-        return module.cvae.sample_prior(num_targets, k or module.k, module.sigma_t, like, generator)
+        return module.head.latent_samples(num_targets, k, torch.empty(0), generator)
 
     @torch.no_grad()
     def predict(

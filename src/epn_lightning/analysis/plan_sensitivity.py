@@ -143,7 +143,7 @@ def predict_under_plans(
     for plan in plans:
         enc = model.encode_plan(context, plan / scale, scaled.ego_cell, prior)  # (B, E)
         torch.manual_seed(seed)
-        out.append(model.endpoint_outputs(enc, prior=prior)["pred"] * scale)  # (B, K, T, 2)
+        out.append(model.head.endpoint_outputs(enc, prior=prior)["pred"] * scale)  # (B, K, T, 2)
     return out
 
 
@@ -172,7 +172,7 @@ def input_reliance(
 
     def endpoints(e: Tensor) -> Tensor:
         torch.manual_seed(seed)
-        return model.endpoint_outputs(e, prior=prior)["pred"][:, :, -1] * scale  # (B, K, 2)
+        return model.head.endpoint_outputs(e, prior=prior)["pred"][:, :, -1] * scale  # (B, K, 2)
 
     ref = endpoints(enc)
     out = {"spread": float((ref - ref.mean(dim=1, keepdim=True)).norm(dim=-1).mean())}

@@ -1,34 +1,24 @@
 """TrajectoryModule: one LightningModule for EPN, its ablation variants and the baselines.
 
-The variant name (models/variants.py) picks the switches; this module composes the plain
-nn.Modules (encoder, CVAE, correction, decoders, baseline) and does the Lightning plumbing:
-losses, metric updates and logging, optimiser.
+It composes two parts and does the Lightning plumbing (losses, metric updates and logging,
+optimiser):
 
-- EPN family: training decodes one trajectory from the posterior endpoint (z = mu + sigma*eps
-  given the true endpoint G); the decoder's gradient flows back into G_hat (E_end(G_hat) is an
-  ordinary input, not detached). Evaluation draws k latent samples z ~ N(0, sigma_T^2 I),
-  vectorised as B*k rows. Loss = MSE(Y, Y_hat) + MSE(G, G_hat) + kl_weight * KL, MSE averaged
-  over all coordinates, KL summed over latent dims and averaged over the batch. With the
-  correction stage, + recon_weight * MSE(G, G_bar): the CVAE's own reconstruction term (PECNet's),
-  which without correction is MSE(G, G_hat) itself; unsupervised, G_bar drifts and the correction
-  pulls the k endpoints together (less diverse than EPN (R)'s). `correction_detach` (default)
-  stops the gradient from the correction's input E_end(G_bar) into the CVAE (the offset still
-  trains D_end and E_end; G_hat = G_bar + offset still passes the decoder's gradient to G_bar):
-  through that input the trajectory and endpoint losses made the trained CVAE less diverse.
-- Issue 15 switches (all off by default): `kl_free_bits` (KL term sum_d max(KL_d, floor)),
-  `loss_axis_weights` (lateral / longitudinal factors in every MSE term), and in `net`:
-  `residual_prior` (what cv_residual adds to), `plan_frame` (the plan LSTM's input origin,
-  `plan_input`) and `plan_fusion` (the plan LSTM state also straight into enc, `encode_plan`).
-- PCS-LSTM family: teacher forcing with the true manoeuvre, loss = MSE + CE(lat) + CE(lon);
-  evaluation returns all 6 manoeuvre trajectories with probs p_lat * p_lon.
+- the encoder (models/encoder.py), in its plan-independent part (`encoder.encode_targets`:
+  histories, neighbour branch) and its plan-dependent part (`encode_plan`: plan encoder, plan
+  branch, in `net.plan_frame`, fused by `net.plan_fusion`);
+- the head (models/heads.py): EndpointHead (EPN family), ManeuverHead (PCS-LSTM family) or
+  RuleHead (baselines without parameters), each with `loss` and `predict`. Which one, with
+  which settings, is the variant's `head` in conf/model/<variant>.yaml.
+
 - `val/loss` / `test/loss` are the training objective on that data (posterior z, true manoeuvre);
   the metrics use inference (prior samples, all manoeuvres).
 - Device transfer: Lightning's default `transfer_batch_to_device` calls `TrajectoryBatch.to`
   (any object with a `to` method is moved that way), so no override is needed.
-- The baselines (constant velocity, lane keeping, plan following) have no parameters and
-  predict in metres (models/baselines.py): `automatic_optimization` is off and
+- The baselines have no parameters and predict in metres: `automatic_optimization` is off and
   `configure_optimizers` returns None, so `trainer.fit` only logs its loss and `trainer.test`
   evaluates it directly; `has_trainable_parameters` lets a training script skip `fit`.
+- Checkpoints written before the heads were modules keep loading: their `cvae.`, `correction.`,
+  `decoder.` and `maneuver.` weights are moved under `head.` on load.
 """
 
 import json
@@ -37,7 +27,6 @@ from pathlib import Path
 from typing import Any
 
 import torch
-import torch.nn.functional as F
 from lightning import LightningModule
 from omegaconf import DictConfig, ListConfig, OmegaConf
 from torch import Tensor
@@ -47,13 +36,12 @@ from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.metrics.breakdown import breakdown_groups
 from epn_lightning.metrics.displacement import horizon_key, trajectory_metrics
 from epn_lightning.metrics.plan_shift import PlanShift
-from epn_lightning.models.baselines import BASELINE_HEADS, BaselineConfig, build_baseline, residual_prior
-from epn_lightning.models.correction import EndpointCorrection
-from epn_lightning.models.cvae import EndpointCVAE, kl_free_bits, kl_to_standard_normal
-from epn_lightning.models.decoders import ManeuverDecoder, TrajectoryDecoder
+from epn_lightning.models import heads as head_classes
+from epn_lightning.models.baselines import BaselineConfig, residual_prior
 from epn_lightning.models.encoder import FeatureFusionEncoder, TargetContext
+from epn_lightning.models.heads import LEGACY_STATE_PREFIXES, HeadInputs, HeadSettings, TrajectoryHead
 from epn_lightning.models.scaling import scale_batch
-from epn_lightning.models.variants import NetConfig, get_variant
+from epn_lightning.models.variants import VARIANTS, NetConfig, VariantSpec, spec_from_config, with_switches
 from epn_lightning.plans import apply_plan, check_plan
 from epn_lightning.report.metrics_json import atomic_write_text
 
@@ -70,10 +58,46 @@ def _plain(value: Any) -> Any:
     return value
 
 
+def variant_spec(variant: str, given: Mapping[str, Any], switches: Mapping[str, Any] | None) -> VariantSpec:
+    """The spec of a model: the variant's conf/model file (VARIANTS), with the spec keys the
+    config or checkpoint gives (label, row, inputs, head, protocol) on top, then the legacy
+    `switches`. A variant outside conf/model/ must give inputs, head and protocol itself."""
+    values = {key: value for key, value in given.items() if value is not None}
+    if variant in VARIANTS:
+        values = {**VARIANTS[variant].as_config(), **values}
+    elif not {"inputs", "head", "protocol"} <= set(values):
+        raise ValueError(
+            f"unknown model variant {variant!r}; expected one of {sorted(VARIANTS)}, "
+            "or a model config that sets inputs, head and protocol"
+        )
+    return with_switches(spec_from_config(variant, values), switches)
+
+
+def head_class(spec: VariantSpec) -> type[TrajectoryHead]:
+    """The models/heads.py class the spec's head._target_ names (nothing else is imported)."""
+    cls = getattr(head_classes, spec.head_class, None)
+    if not (isinstance(cls, type) and issubclass(cls, TrajectoryHead)):
+        raise ValueError(f"model.head._target_: {spec.head_class!r} is not a head of models/heads.py")
+    return cls
+
+
+def _move_legacy_head_keys(module: Any, state_dict: dict[str, Any], prefix: str, *args: Any) -> None:
+    """load_state_dict pre-hook: old checkpoints' head weights (`cvae.*`, ...) -> `head.*`."""
+    for key in list(state_dict):
+        local = key[len(prefix) :]
+        if key.startswith(prefix) and local.startswith(LEGACY_STATE_PREFIXES):
+            state_dict[f"{prefix}head.{local}"] = state_dict.pop(key)
+
+
 class TrajectoryModule(LightningModule):
     def __init__(
         self,
         variant: str,
+        label: str | None = None,
+        row: int | None = None,
+        inputs: Mapping[str, bool] | None = None,
+        head: Mapping[str, Any] | None = None,
+        protocol: str | None = None,
         history_steps: int = 15,
         future_steps: int = 25,
         sample_rate_hz: float = units.SAMPLE_RATE_HZ,
@@ -92,41 +116,82 @@ class TrajectoryModule(LightningModule):
         switches: Mapping[str, Any] | None = None,
         baseline: Mapping[str, Any] | None = None,
     ):
-        """`switches` optionally overrides the variant's use_speed/use_accel/use_plan/correction/protocol;
+        """`label` .. `protocol`: the variant's spec (default: its conf/model file); `switches`
+        optionally overrides use_speed/use_accel/use_plan/correction/protocol (legacy);
         `baseline` sets the no-learning baselines (models/baselines.py BaselineConfig)."""
         super().__init__()
+        given = {
+            "label": label,
+            "row": row,
+            "inputs": _plain(inputs),
+            "head": _plain(head),
+            "protocol": protocol,
+        }
         switches = _plain(switches) or {}
         # a plain list in hparams, so checkpoints load with weights_only
         loss_axis_weights = [float(w) for w in _plain(loss_axis_weights)]
-        spec = get_variant(variant, switches)
+        spec = variant_spec(variant, given, switches)
         net_config = NetConfig.from_dict(_plain(net))
         net = net_config.to_dict()
+        inputs, head = _plain(inputs), _plain(head)  # plain in hparams (weights_only loading)
         if selection not in ("ade", "fde"):
             raise ValueError(f"selection must be 'ade' or 'fde', got {selection!r}")
         if k < 1:
             raise ValueError(f"k must be >= 1, got {k}")
+        if sigma_t < 0:
+            raise ValueError(f"sigma_t must be >= 0, got {sigma_t}")
+        if len(loss_axis_weights) != 2 or min(loss_axis_weights) <= 0:
+            raise ValueError(
+                "loss_axis_weights must be two positive numbers (lateral, longitudinal), "
+                f"got {loss_axis_weights}"
+            )
         self.save_hyperparameters()
         self.variant = spec.name
         self.spec = spec
         self.label = spec.label
         self.protocol = spec.protocol
         self.net_config = net_config
-        self.k = k
-        self.sigma_t = sigma_t
-        self.kl_weight = kl_weight
-        self.recon_weight = recon_weight
-        self.correction_detach = correction_detach
-        if kl_free_bits < 0:
-            raise ValueError(f"kl_free_bits must be >= 0, got {kl_free_bits}")
-        self.kl_free_bits = float(kl_free_bits)
-        weights = loss_axis_weights
-        if len(weights) != 2 or min(weights) <= 0:
-            raise ValueError(
-                f"loss_axis_weights must be two positive numbers (lateral, longitudinal), got {weights}"
-            )
-        self.register_buffer("axis_weights", torch.tensor(weights), persistent=False)
         self.lr = lr
-        self._build(spec, net_config)
+        self.cv_prior = (
+            residual_prior(net_config.residual_prior, future_steps, net_config.residual_fit_steps)
+            if net_config.cv_residual
+            else None
+        )
+        cls = head_class(spec)
+        self.encoder = (
+            FeatureFusionEncoder(
+                grid_rows, grid_cols, net_config, spec.use_speed, spec.use_accel, spec.use_plan
+            )
+            if cls.needs_encoder
+            else None
+        )
+        self.direct_plan = (
+            spec.use_plan and net_config.plan_fusion == "grid_direct" and self.encoder is not None
+        )
+        enc_size = (
+            0
+            if self.encoder is None
+            else self.encoder.out_features + (net_config.plan_hidden if self.direct_plan else 0)
+        )
+        settings = HeadSettings(
+            enc_size=enc_size,
+            net=net_config,
+            future_steps=future_steps,
+            sample_rate_hz=sample_rate_hz,
+            k=k,
+            sigma_t=sigma_t,
+            kl_weight=kl_weight,
+            recon_weight=recon_weight,
+            correction_detach=correction_detach,
+            kl_free_bits=kl_free_bits,
+            loss_axis_weights=(loss_axis_weights[0], loss_axis_weights[1]),
+            baseline=BaselineConfig.from_dict(_plain(baseline)),
+        )
+        own = {key: value for key, value in spec.head_config.items() if key != "_target_"}
+        self.head: TrajectoryHead = cls(settings, **own)
+        self.trainable = self.has_trainable_parameters
+        self.automatic_optimization = self.trainable
+        self.register_load_state_dict_pre_hook(_move_legacy_head_keys)
         metric_protocol = "most_likely" if spec.protocol == "most_likely" else "best_of_k"
         horizons = [h for h in units.HORIZONS_S if units.horizon_step(h, sample_rate_hz) < future_steps]
         metric_args = {"protocol": metric_protocol, "rule": selection, "horizons_s": horizons}
@@ -140,50 +205,10 @@ class TrajectoryModule(LightningModule):
             units.horizon_step(horizons[-1], sample_rate_hz), horizon_key(horizons[-1])
         )
 
-    def _build(self, spec: Any, net: NetConfig) -> None:
-        hp = self.hparams
-        self.encoder = self.cvae = self.correction = self.decoder = self.maneuver = self.baseline = None
-        self.correction_on = spec.correction  # set_sampling(correction=False) switches it off
-        self.cv_prior = None
-        self.direct_plan = False  # net.plan_fusion = grid_direct (EPN family with a plan)
-        if spec.head in BASELINE_HEADS:
-            config = BaselineConfig.from_dict(_plain(hp.baseline))
-            self.baseline = build_baseline(spec.head, hp.future_steps, hp.sample_rate_hz, config)
-            self.automatic_optimization = False
-            self.num_modes = 1
-            return
-        if net.cv_residual:
-            self.cv_prior = residual_prior(net.residual_prior, hp.future_steps, net.residual_fit_steps)
-        self.encoder = FeatureFusionEncoder(
-            hp.grid_rows, hp.grid_cols, net, spec.use_speed, spec.use_accel, spec.use_plan
-        )
-        self.direct_plan = spec.use_plan and net.plan_fusion == "grid_direct"
-        enc_size = self.encoder.out_features + (net.plan_hidden if self.direct_plan else 0)
-        if spec.head == "endpoint":
-            self.cvae = EndpointCVAE(
-                enc_size,
-                net.end_hidden,
-                net.end_feature,
-                net.latent_dim,
-                net.latent_hidden,
-                net.dlatent_hidden,
-            )
-            if spec.correction:
-                self.correction = EndpointCorrection(enc_size, net.end_feature, net.dend_hidden)
-            self.decoder = TrajectoryDecoder(enc_size + net.end_feature, net.decoder_hidden, hp.future_steps)
-            self.num_modes = self.k
-        elif spec.head == "maneuver":
-            self.maneuver = ManeuverDecoder(
-                enc_size, net.decoder_hidden, hp.future_steps, net.lateral_classes, net.longitudinal_classes
-            )
-            self.num_modes = self.maneuver.num_modes
-        else:
-            raise ValueError(f"unknown head {spec.head!r}")
-
     @property
-    def applies_correction(self) -> bool:
-        """Whether G_hat = G_bar + offset: the variant has the stage and it is switched on."""
-        return self.correction is not None and self.correction_on
+    def num_modes(self) -> int:
+        """Trajectories per sample the head predicts (k for the CVAE, 6 manoeuvres, 1 for a rule)."""
+        return self.head.num_modes
 
     @property
     def has_trainable_parameters(self) -> bool:
@@ -217,92 +242,29 @@ class TrajectoryModule(LightningModule):
         `correction=True` applies it again). None keeps the trained setting; a setting the variant
         does not have is a ValueError."""
         wanted = {"k": k, "sigma_t": sigma_t, "correction": correction}
-        if self.cvae is None and any(value is not None for value in wanted.values()):
+        if not self.head.samples_endpoints and any(value is not None for value in wanted.values()):
             given = ", ".join(name for name, value in wanted.items() if value is not None)
             raise ValueError(f"{given}: only the CVAE (EPN) variants sample endpoints, not {self.variant!r}")
-        if k is not None:
-            if k < 1:
-                raise ValueError(f"k must be >= 1, got {k}")
-            self.k = self.num_modes = int(k)
-        if sigma_t is not None:
-            if sigma_t < 0:
-                raise ValueError(f"sigma_t must be >= 0, got {sigma_t}")
-            self.sigma_t = float(sigma_t)
-        if correction is True and self.correction is None:
-            raise ValueError(f"correction=true: {self.variant!r} has no correction stage")
-        if correction is not None:
-            self.correction_on = bool(correction)
+        self.head.set_sampling(k, sigma_t, correction, owner=repr(self.variant))
 
     # ---- network passes -------------------------------------------------------------------
-
-    def endpoint_outputs(
-        self,
-        enc: Tensor,
-        goal: Tensor | None = None,
-        k: int | None = None,
-        prior: Tensor | None = None,
-        z: Tensor | None = None,
-    ) -> dict[str, Tensor]:
-        """CVAE endpoints, correction and decoding.
-
-        goal (B, 2) given: one posterior sample (K = 1) plus mu, logvar (B, L); goal None: K = k
-        prior samples with std sigma_T, or, when `z` (B, K, L) is given, those latent samples
-        (drawn by the caller, e.g. from a seed and shared between several plans).
-        Returns z (B, K, L), g_bar and g_hat (B, K, 2), pred (B, K, T, 2).
-        `prior` (B, 1, T, 2), if given, is the trajectory the decoder's output is added to
-        (net.cv_residual). The CVAE, the correction and E_end then all work on endpoints measured
-        from the prior's last point, so they see the deviation from constant velocity (O(1 m))
-        rather than an absolute endpoint (O(100 m)) whose informative part is a small difference.
-        """
-        out: dict[str, Tensor] = {}
-        b = enc.shape[0]
-        origin = enc.new_zeros(b, 2) if prior is None else prior[:, 0, -1]  # (B, 2)
-        if goal is not None:
-            out["mu"], out["logvar"] = self.cvae.posterior(enc, goal - origin)  # (B, L) each
-            z = self.cvae.reparameterize(out["mu"], out["logvar"]).unsqueeze(1)  # (B, 1, L)
-        elif z is None:
-            z = self.cvae.sample_prior(b, k or self.k, self.sigma_t, enc)  # (B, K, L)
-        g_bar = self.cvae.decode(enc, z)  # (B, K, 2), from origin
-        g_hat = g_bar
-        if self.applies_correction:
-            g_in = g_bar.detach() if self.correction_detach else g_bar  # (B, K, 2)
-            g_hat = g_bar + self.correction(enc, self.cvae.encode_endpoint(g_in))  # (B, K, 2)
-        traj = self.decoder.forward_modes(enc, self.cvae.encode_endpoint(g_hat))  # (B, K, T, 2)
-        origin_k = origin.unsqueeze(1)  # (B, 1, 2)
-        out.update(
-            z=z,
-            g_bar=g_bar + origin_k,
-            g_hat=g_hat + origin_k,
-            pred=traj + (0.0 if prior is None else prior),
-        )
-        return out
 
     def scaled_batch(self, batch: TrajectoryBatch) -> TrajectoryBatch:
         """The batch in the networks' units (models/scaling.py)."""
         net = self.net_config
         return scale_batch(batch, net.position_scale_m, net.speed_scale_mps, net.accel_scale_mps2)
 
+    def head_inputs(self, batch: TrajectoryBatch) -> HeadInputs:
+        """What the head reads: the batch in metres and scaled, its trajectory prior and enc."""
+        scaled = self.scaled_batch(batch)
+        prior = self.trajectory_prior(scaled)  # (B, 1, T, 2)
+        enc = None if self.encoder is None else self.encode(scaled, prior)  # (B, E)
+        return HeadInputs(enc=enc, prior=prior, scaled=scaled, batch=batch)
+
     def forward(self, batch: TrajectoryBatch) -> tuple[Tensor, Tensor | None]:
-        """Inference: pred (B, K, T_f, 2) in metres and probs (B, K) or None (EPN, constant velocity)."""
+        """Inference: pred (B, K, T_f, 2) in metres and probs (B, K) or None (EPN, the rules)."""
         self._check_batch(batch)
-        if self.baseline is not None:  # baselines work in metres
-            return self.baseline(batch), None
-        pred, probs = self._forward_scaled(self.scaled_batch(batch))
-        return pred * self.net_config.position_scale_m, probs
-
-    def _forward_scaled(self, batch: TrajectoryBatch) -> tuple[Tensor, Tensor | None]:
-        prior = self.trajectory_prior(batch)  # (B, 1, T, 2)
-        enc = self.encode(batch, prior)  # (B, E)
-        if self.maneuver is not None:
-            lat_logits, lon_logits = self.maneuver.classify(enc)
-            return self.maneuver.decode_all(enc) + prior, self.maneuver.mode_probs(lat_logits, lon_logits)
-        return self.endpoint_outputs(enc, prior=prior)["pred"], None
-
-    def axis_mse(self, pred: Tensor, target: Tensor) -> Tensor:
-        """MSE with the (lateral, longitudinal) squared errors multiplied by `loss_axis_weights`
-        ((1, 1) is F.mse_loss; (w, 1) leaves the longitudinal-to-KL balance as it is):
-        (..., 2), (..., 2) -> ()."""
-        return ((pred - target).square() * self.axis_weights).mean()
+        return self.head.predict(self.head_inputs(batch))
 
     def plan_input(self, plan: Tensor, prior: Tensor) -> Tensor:
         """The plan as the plan LSTM sees it (B, Tf, 2), by `net.plan_frame`:
@@ -349,37 +311,7 @@ class TrajectoryModule(LightningModule):
     def compute_loss(self, batch: TrajectoryBatch) -> tuple[Tensor, dict[str, Tensor]]:
         """Training objective of the variant, in scaled units: (total loss, named parts)."""
         self._check_batch(batch)
-        if self.baseline is not None:
-            scale = self.net_config.position_scale_m
-            traj = F.mse_loss(self.baseline(batch)[:, 0] / scale, batch.fut / scale)
-            return traj, {"traj_mse": traj}
-        batch = self.scaled_batch(batch)
-        prior = self.trajectory_prior(batch)  # (B, 1, T, 2)
-        enc = self.encode(batch, prior)  # (B, E)
-        if self.maneuver is not None:
-            lat_logits, lon_logits = self.maneuver.classify(enc)
-            pred = self.maneuver.decode(enc, batch.lat_label, batch.lon_label) + prior[:, 0]  # (B, T, 2)
-            parts = {
-                "traj_mse": F.mse_loss(pred, batch.fut),
-                "lat_ce": F.cross_entropy(lat_logits, batch.lat_label),
-                "lon_ce": F.cross_entropy(lon_logits, batch.lon_label),
-            }
-            return parts["traj_mse"] + parts["lat_ce"] + parts["lon_ce"], parts
-        goal = batch.fut[:, -1]  # (B, 2) true endpoint G
-        out = self.endpoint_outputs(enc, goal, prior=prior)
-        parts = {
-            "traj_mse": self.axis_mse(out["pred"][:, 0], batch.fut),
-            "end_mse": self.axis_mse(out["g_hat"][:, 0], goal),
-            "kl": kl_to_standard_normal(out["mu"], out["logvar"]),
-        }
-        kl_term = parts["kl"]
-        if self.kl_free_bits:
-            parts["kl_floored"] = kl_term = kl_free_bits(out["mu"], out["logvar"], self.kl_free_bits)
-        total = parts["traj_mse"] + parts["end_mse"] + self.kl_weight * kl_term
-        if self.applies_correction and self.recon_weight:
-            parts["recon_mse"] = self.axis_mse(out["g_bar"][:, 0], goal)
-            total = total + self.recon_weight * parts["recon_mse"]
-        return total, parts
+        return self.head.loss(self.head_inputs(batch))
 
     # ---- Lightning hooks ------------------------------------------------------------------
 
@@ -393,7 +325,7 @@ class TrajectoryModule(LightningModule):
         return loss
 
     def training_step(self, batch: TrajectoryBatch, batch_idx: int) -> Tensor | None:
-        if self.baseline is not None:
+        if not self.trainable:
             with torch.no_grad():
                 self._log_loss("train", batch)
             return None

@@ -1,70 +1,156 @@
-"""The one table of model variants (paper Table 4 plus baselines) and the network sizes.
+"""The model variants (paper Table 4 plus baselines), read from conf/model/, and the network sizes.
 
-A variant fixes the switches: which input streams are encoded, whether the ego plan tensor is
-used, which output head predicts, whether endpoints are corrected, and how the result is
-evaluated. Everything else (sizes, k, sigma_T, lr) is configuration.
+A variant is its conf/model/<variant>.yaml: label, table row, which input streams are encoded
+(`inputs`, the ego plan tensor among them), the output head (`head`, a `_target_` in
+models/heads.py with its own settings, e.g. the endpoint correction) and how the modes are
+scored (`protocol`). Everything else (sizes, k, sigma_T, lr) is the shared conf/model/_base.yaml.
+`VARIANTS` is read from those files, so the sweep list (`experiment=ablation` globs the group)
+and the report's labels cannot disagree with them. Checkpoints store the variant name and its
+spec; a checkpoint written before the spec was stored gets it from the variant's file.
 """
 
-from collections.abc import Sequence
-from dataclasses import asdict, dataclass, fields, replace
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
 from typing import Any, Literal
 
-Head = Literal["endpoint", "maneuver", "constant_velocity", "lane_keeping", "plan_following"]
+from omegaconf import OmegaConf
+
+from epn_lightning.conf_path import CONFIG_DIR
+
 EvalProtocol = Literal["best_of_k", "most_likely", "unimodal"]
+PROTOCOLS: tuple[str, ...] = ("best_of_k", "most_likely", "unimodal")
+HEAD_PACKAGE = "epn_lightning.models.heads."
 
 
 @dataclass(frozen=True)
 class VariantSpec:
     name: str
     label: str  # human label for tables
-    head: Head
+    head_config: Mapping[str, Any]  # {_target_: models.heads class, its own arguments}
     protocol: EvalProtocol
     use_speed: bool = False
     use_accel: bool = False
     use_plan: bool = False
-    correction: bool = False  # endpoint head only: D_end refines the CVAE endpoints
+    row: int = 0  # position in Table 4 and the report tables
+    extra: Mapping[str, Any] = field(default_factory=dict)  # the variant file's other model settings
+
+    @property
+    def head_class(self) -> str:
+        """The head's class name in models/heads.py (EndpointHead, ManeuverHead, RuleHead)."""
+        target = str(self.head_config.get("_target_", ""))
+        if not target.startswith(HEAD_PACKAGE):
+            raise ValueError(f"model.head._target_ must name a class of {HEAD_PACKAGE[:-1]}, got {target!r}")
+        return target[len(HEAD_PACKAGE) :]
+
+    @property
+    def head(self) -> str:
+        """Short head name: endpoint, maneuver, or the rule of a RuleHead (constant_velocity, ...)."""
+        cls = self.head_class
+        if cls == "RuleHead":
+            return str(self.head_config.get("rule", "constant_velocity"))
+        return cls.removesuffix("Head").lower()
+
+    @property
+    def correction(self) -> bool:
+        """Endpoint head only: D_end refines the CVAE endpoints."""
+        return bool(self.head_config.get("correction", False))
+
+    @property
+    def is_baseline(self) -> bool:
+        """A no-learning rule (RuleHead): trained by nothing, evaluated directly."""
+        return self.head_class == "RuleHead"
+
+    def as_config(self) -> dict[str, Any]:
+        """The model-config keys that make this variant (what conf/model/<variant>.yaml sets)."""
+        return {
+            "variant": self.name,
+            "label": self.label,
+            "row": self.row,
+            "inputs": {"speed": self.use_speed, "accel": self.use_accel, "plan": self.use_plan},
+            "head": dict(self.head_config),
+            "protocol": self.protocol,
+        }
 
 
-VARIANTS: dict[str, VariantSpec] = {
-    spec.name: spec
-    for spec in (
-        VariantSpec("pcs_lstm", "PCS-LSTM", "maneuver", "most_likely", use_plan=True),
-        VariantSpec("pcs_lstm_v", "PCS-LSTM (V)", "maneuver", "most_likely", use_speed=True, use_plan=True),
-        VariantSpec("pcs_lstm_va", "PCS-LSTM (V+A)", "maneuver", "most_likely", True, True, True),
-        VariantSpec("pcs_lstm_vam", "PCS-LSTM (V+A+M)", "maneuver", "best_of_k", True, True, True),
-        VariantSpec("epn_r", "EPN (R)", "endpoint", "best_of_k", True, True, True, correction=False),
-        VariantSpec("epn", "EPN", "endpoint", "best_of_k", True, True, True, correction=True),
-        VariantSpec("constant_velocity", "Constant velocity", "constant_velocity", "unimodal"),
-        VariantSpec("cs_lstm", "CS-LSTM", "maneuver", "most_likely"),
-        VariantSpec("epn_no_plan", "EPN (no plan)", "endpoint", "best_of_k", True, True, False, True),
-        VariantSpec("lane_keeping", "Lane keeping", "lane_keeping", "unimodal"),
-        VariantSpec("plan_following", "Plan following (IDM)", "plan_following", "unimodal", use_plan=True),
+def spec_from_config(name: str, values: Mapping[str, Any]) -> VariantSpec:
+    """The spec of a variant from its model-config keys (label, row, inputs, head, protocol)."""
+    inputs = dict(values.get("inputs") or {})
+    unknown = sorted(set(inputs) - {"speed", "accel", "plan"})
+    if unknown:
+        raise ValueError(f"model.inputs: unknown streams {unknown}; known: speed, accel, plan")
+    protocol = str(values.get("protocol"))
+    if protocol not in PROTOCOLS:
+        raise ValueError(f"model.protocol must be one of {PROTOCOLS}, got {protocol!r}")
+    head = dict(values.get("head") or {})
+    spec = VariantSpec(
+        name=name,
+        label=str(values.get("label") or name),
+        head_config=head,
+        protocol=protocol,  # type: ignore[arg-type]
+        use_speed=bool(inputs.get("speed", False)),
+        use_accel=bool(inputs.get("accel", False)),
+        use_plan=bool(inputs.get("plan", False)),
+        row=int(values.get("row") or 0),
     )
-}
-"""Variant name -> switches. CS-LSTM is PCS-LSTM without the plan (position only, most likely).
-Lane keeping and plan following (IDM behind the ego's plan for followers) have no parameters."""
+    spec.head  # noqa: B018 - validates head._target_
+    return spec
 
-ABLATION_VARIANTS: tuple[str, ...] = ("pcs_lstm", "pcs_lstm_v", "pcs_lstm_va", "pcs_lstm_vam", "epn_r", "epn")
-BASELINE_VARIANTS: tuple[str, ...] = (
-    "constant_velocity",
-    "cs_lstm",
-    "epn_no_plan",
-    "lane_keeping",
-    "plan_following",
+
+_SPEC_KEYS = ("variant", "label", "row", "inputs", "head", "protocol")
+
+
+def load_variants(model_dir: Path = Path(CONFIG_DIR) / "model") -> dict[str, VariantSpec]:
+    """Every conf/model/<variant>.yaml (not `_base`) as a spec, in table-row order."""
+    specs = []
+    for path in sorted(model_dir.glob("*.yaml")):
+        if path.stem.startswith("_"):
+            continue
+        values = OmegaConf.to_container(OmegaConf.load(path))
+        assert isinstance(values, dict)
+        if values.get("variant") != path.stem:
+            raise ValueError(
+                f"{path}: variant must be the file's name {path.stem!r}, got {values.get('variant')!r}"
+            )
+        extra = {k: v for k, v in values.items() if k not in _SPEC_KEYS and k != "defaults"}
+        specs.append(replace(spec_from_config(path.stem, values), extra=extra))
+    return {spec.name: spec for spec in sorted(specs, key=lambda s: (s.row, s.name))}
+
+
+VARIANTS: dict[str, VariantSpec] = load_variants()
+"""Variant name -> spec, from conf/model/. CS-LSTM is PCS-LSTM without the plan (position only,
+most likely). Lane keeping and plan following (IDM behind the ego's plan for followers) have no
+parameters."""
+
+ABLATION_VARIANTS: tuple[str, ...] = tuple(
+    name for name, spec in VARIANTS.items() if spec.use_plan and not spec.is_baseline
 )
+"""The paper's Table 4 ablation: the learned variants with the ego plan."""
+BASELINE_VARIANTS: tuple[str, ...] = tuple(name for name in VARIANTS if name not in ABLATION_VARIANTS)
 
 _SWITCHES = ("use_speed", "use_accel", "use_plan", "correction", "protocol")
 
 
 def get_variant(name: str, overrides: dict[str, Any] | None = None) -> VariantSpec:
-    """The spec of `name`, optionally with some switches overridden (unknown names/keys raise)."""
+    """The spec of `name`, optionally with some legacy switches overridden (unknown names/keys raise)."""
     if name not in VARIANTS:
         raise ValueError(f"unknown model variant {name!r}; expected one of {sorted(VARIANTS)}")
+    return with_switches(VARIANTS[name], overrides)
+
+
+def with_switches(spec: VariantSpec, overrides: Mapping[str, Any] | None) -> VariantSpec:
+    """`model.switches` (use_speed, use_accel, use_plan, correction, protocol) applied to a spec."""
     overrides = dict(overrides or {})
     unknown = sorted(set(overrides) - set(_SWITCHES))
     if unknown:
         raise ValueError(f"unknown variant switches {unknown}; allowed: {list(_SWITCHES)}")
-    return replace(VARIANTS[name], **overrides)
+    if "protocol" in overrides and overrides["protocol"] not in PROTOCOLS:
+        raise ValueError(f"model.switches.protocol must be one of {PROTOCOLS}, got {overrides['protocol']!r}")
+    if "correction" in overrides:
+        spec = replace(
+            spec, head_config={**spec.head_config, "correction": bool(overrides.pop("correction"))}
+        )
+    return replace(spec, **overrides)
 
 
 RESIDUAL_PRIORS: tuple[str, ...] = ("constant_velocity", "smoothed", "lane_keeping")
@@ -143,6 +229,7 @@ class NetConfig:
 
 __all__ = [
     "ABLATION_VARIANTS",
+    "PROTOCOLS",
     "PLAN_FRAMES",
     "PLAN_FUSIONS",
     "RESIDUAL_PRIORS",
@@ -151,4 +238,7 @@ __all__ = [
     "NetConfig",
     "VariantSpec",
     "get_variant",
+    "load_variants",
+    "spec_from_config",
+    "with_switches",
 ]
