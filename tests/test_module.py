@@ -267,7 +267,7 @@ def test_checkpoint_keeps_variant_and_data_shape(tmp_path: Path) -> None:
 def test_bad_settings_fail_early() -> None:
     with pytest.raises(ValueError, match="unknown model variant"):
         TrajectoryModule("epn_x")
-    with pytest.raises(ValueError, match="selection must be"):
+    with pytest.raises(ValueError, match="model.selection"):
         TrajectoryModule("epn", selection="rmse")
     with pytest.raises(ValueError, match=r"unknown model.net settings \['decoder'\]"):
         TrajectoryModule("epn", net={"decoder": 3})

@@ -65,7 +65,8 @@ def test_sweep_runs_every_variant_with_its_own_wandb_run(sweep: Path) -> None:
     jobs = sorted(
         (p for p in sweep.iterdir() if (p / ".hydra").is_dir()), key=lambda p: int(p.name.split("_")[0])
     )
-    assert [job.name.split("_", 1)[1] for job in jobs] == list(VARIANTS)
+    # the sweep globs conf/model/ (alphabetical job order); every variant file is one job
+    assert sorted(job.name.split("_", 1)[1] for job in jobs) == sorted(VARIANTS)
     run_ids = set()
     for job in jobs:
         offline = list((job / "wandb").glob("offline-run-*"))

@@ -1,6 +1,7 @@
 # Shared by every dataset: conf/data/highd.yaml and ngsim.yaml start with `defaults: [_base, _self_]`
 # and add the datamodule (_target_) and the name. Not a dataset by itself. Each paper number has
 # its one default here; docs/design.md describes the sample protocol these settings shape.
+defaults: [_schema, _self_]      # the typed schema (src/epn_lightning/schemas.py): types, keys and values checked
 root: null                       # raw data directory; null = the bundled SIMULATED sample (SUMO), not real data
 cache_dir: ${paths.cache_dir}    # preprocessed samples, keyed by raw files + every preprocess setting
 batch_size: 64                   # paper §V-B

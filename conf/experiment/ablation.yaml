@@ -8,4 +8,4 @@ task_name: ablation
 hydra:
   sweeper:
     params:
-      model: pcs_lstm,pcs_lstm_v,pcs_lstm_va,pcs_lstm_vam,epn_r,epn,constant_velocity,cs_lstm,epn_no_plan,lane_keeping,plan_following
+      model: glob(*,exclude=_*)   # every conf/model/<variant>.yaml: the Table 4 variants and the baselines

@@ -1,5 +1,6 @@
 # Shared by every model variant: each conf/model/<variant>.yaml starts with `defaults: [_base, _self_]`.
 # Not a model by itself (it names no variant). Sizes: paper §V-B where it gives them, else CS-LSTM / PECNet.
+defaults: [_schema, _self_]   # the typed schema (src/epn_lightning/schemas.py): types, keys and values checked
 _target_: epn_lightning.models.module.TrajectoryModule
 _recursive_: false      # the module builds its head from `head` (a _target_ the head's class) itself
 variant: ???            # each conf/model/<variant>.yaml sets these six: what makes the variant

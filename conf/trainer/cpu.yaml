@@ -1,4 +1,5 @@
 # One CPU process. Paper §V-B: 15 epochs.
+defaults: [_schema, _self_]   # the typed schema (src/epn_lightning/schemas.py): every Trainer argument, checked
 _target_: lightning.pytorch.trainer.Trainer
 accelerator: cpu
 devices: 1

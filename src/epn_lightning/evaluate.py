@@ -29,6 +29,7 @@ from epn_lightning.checkpoints import (
 from epn_lightning.errors import ConfigValueError, reports_user_errors
 from epn_lightning.evaluation import evaluate_on_test
 from epn_lightning.hydra_app import CONFIG_DIR, build_loggers, build_trainer, finish_wandb, instantiate_config
+from epn_lightning.schemas import validate_config
 
 log = logging.getLogger(__name__)
 
@@ -54,6 +55,7 @@ def announce(lines: list[str]) -> None:
 @hydra.main(config_path=CONFIG_DIR, config_name="eval", version_base="1.3")
 @reports_user_errors("epn-eval")
 def main(cfg: DictConfig) -> float | None:
+    validate_config(cfg)
     pl.seed_everything(int(cfg.seed), workers=True)
     output_dir = Path(cfg.paths.output_dir)
     path = resolve_checkpoint(str(cfg.ckpt_path), [Path(HydraConfig.get().runtime.cwd), output_dir])

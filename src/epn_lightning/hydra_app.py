@@ -13,6 +13,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from epn_lightning.conf_path import CONFIG_DIR as CONFIG_DIR
 from epn_lightning.errors import ConfigValueError, UserError
+from epn_lightning.schemas import register_schemas
 
 
 def cpu_default_precision() -> str:
@@ -25,6 +26,7 @@ def cpu_default_precision() -> str:
 
 
 OmegaConf.register_new_resolver("epn_cpu_precision", cpu_default_precision, replace=True)
+register_schemas()
 
 
 CSV_LOGGER_TARGET = "epn_lightning.loggers.CSVLogger"

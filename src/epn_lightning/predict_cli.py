@@ -22,6 +22,7 @@ from epn_lightning.hydra_app import CONFIG_DIR
 from epn_lightning.plans import read_plans_csv, write_plans_csv
 from epn_lightning.predict import Prediction, Predictor, Scene, SceneError, pick_scene, scene_plans
 from epn_lightning.report.metrics_json import atomic_write_text
+from epn_lightning.schemas import validate_config
 
 log = logging.getLogger(__name__)
 
@@ -143,6 +144,8 @@ def run(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
 @reports_user_errors("epn-predict")
 def main(cfg: DictConfig) -> None:
     from hydra.core.hydra_config import HydraConfig
+
+    validate_config(cfg)
 
     out_dir = Path(HydraConfig.get().runtime.output_dir)
     try:

@@ -19,6 +19,7 @@ from epn_lightning.data.datamodule import TrajectoryDataModule
 from epn_lightning.data.schema import Recording
 from epn_lightning.errors import reports_user_errors
 from epn_lightning.hydra_app import CONFIG_DIR, instantiate_config
+from epn_lightning.schemas import validate_config
 
 __all__ = ["CONFIG_DIR", "main", "prepare"]
 
@@ -41,6 +42,7 @@ def prepare(datamodule: TrajectoryDataModule, show_progress: bool = True) -> dic
 @hydra.main(config_path=CONFIG_DIR, config_name="prepare", version_base="1.3")
 @reports_user_errors("epn-prepare")
 def main(cfg: DictConfig) -> None:
+    validate_config(cfg)
     datamodule = instantiate_config(cfg.data, "data")
     summary = prepare(datamodule)
     print(json.dumps(summary, indent=2))

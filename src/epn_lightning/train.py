@@ -26,6 +26,7 @@ from epn_lightning.hydra_app import (
     resolved_config,
 )
 from epn_lightning.report.cli import ERROR_FILE
+from epn_lightning.schemas import validate_config
 
 log = logging.getLogger(__name__)
 
@@ -86,6 +87,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
 @reports_user_errors("epn-train")
 def main(cfg: DictConfig) -> float | None:
     """Hydra entry point; returns the test RMSE at 5 s (for sweepers that optimise it)."""
+    validate_config(cfg)
     output_dir = Path(cfg.paths.output_dir)
     (output_dir / ERROR_FILE).unlink(missing_ok=True)  # an earlier attempt's failure no longer applies
     try:

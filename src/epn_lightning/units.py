@@ -2,12 +2,15 @@
 
 from typing import Final
 
+from epn_lightning.conf_path import yaml_defaults
+
 FT_TO_M: Final[float] = 0.3048
 """One international foot in metres (NGSIM is recorded in feet)."""
 
 NGSIM_FRAME_RATE_HZ: Final[float] = 10.0
-SAMPLE_RATE_HZ: Final[float] = 5.0
-"""Every dataset is downsampled to this rate before samples are cut (paper §V-A)."""
+SAMPLE_RATE_HZ: Final[float] = float(yaml_defaults("data/_base.yaml", "preprocess")["sample_rate_hz"])
+"""Every dataset is downsampled to this rate before samples are cut (paper §V-A); its one
+default is conf/data/_base.yaml `preprocess.sample_rate_hz`."""
 
 HORIZONS_S: Final[tuple[int, ...]] = (1, 2, 3, 4, 5)
 """Evaluation horizons in seconds; step index = horizon * SAMPLE_RATE_HZ - 1."""

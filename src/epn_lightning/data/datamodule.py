@@ -14,6 +14,7 @@ import pandas as pd
 from omegaconf import DictConfig, OmegaConf
 from torch.utils.data import DataLoader, Sampler
 
+from epn_lightning.conf_path import yaml_defaults
 from epn_lightning.data.cache import (
     CacheWarning,
     CorruptCacheError,
@@ -49,6 +50,10 @@ SPLIT_SETTINGS: tuple[str, ...] = ("split", "split_seed", "split_by")
 
 class SmallSplitWarning(UserWarning):
     """A split so small that its metrics say little."""
+
+
+_DATA = yaml_defaults("data/_base.yaml")
+"""The datamodule settings' defaults: conf/data/_base.yaml (the one place they are written)."""
 
 
 def as_preprocess_config(value: dict[str, Any] | DictConfig | PreprocessConfig | None) -> PreprocessConfig:
@@ -112,14 +117,14 @@ class TrajectoryDataModule(pl.LightningDataModule):
         self,
         root: str | None = None,
         cache_dir: str = ".cache/epn",
-        batch_size: int = 64,
+        batch_size: int = _DATA["batch_size"],
         num_workers: int = 0,
         preprocess: dict[str, Any] | DictConfig | PreprocessConfig | None = None,
         pin_memory: bool = False,
         limit_samples: int | None = None,
         name: str | None = None,
         shuffle_seed: int = 0,
-        sampler: str = "group_target",
+        sampler: str = _DATA["sampler"],
     ) -> None:
         super().__init__()
         if name is not None and name != self.dataset_name:

@@ -8,9 +8,14 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
+from epn_lightning.conf_path import yaml_defaults
 from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.data.relations import FOLLOWER
 from epn_lightning.extrapolation import constant_velocity
+
+_BASELINE = yaml_defaults("model/plan_following.yaml", "baseline")
+"""The rules' defaults: conf/model/plan_following.yaml `baseline` (the one place they are written)."""
+_IDM = _BASELINE["idm"]
 
 
 class ConstantVelocity(nn.Module):
@@ -31,20 +36,26 @@ class ConstantVelocity(nn.Module):
 class IDMConfig:
     """Intelligent Driver Model (Treiber et al. 2000) of `plan_following`; textbook motorway values."""
 
-    max_accel_mps2: float = 1.0  # a
-    comfortable_decel_mps2: float = 1.5  # b
-    min_gap_m: float = 2.0  # s0, bumper to bumper at standstill
-    time_headway_s: float = 1.5  # T
-    exponent: float = 4.0  # delta
-    vehicle_length_m: float = 5.0  # the ego's length: gap = distance between centres - this
-    min_desired_speed_mps: float = 1.0  # desired speed v0 = the follower's current speed, at least this
+    max_accel_mps2: float = _IDM["max_accel_mps2"]  # a
+    comfortable_decel_mps2: float = _IDM["comfortable_decel_mps2"]  # b
+    min_gap_m: float = _IDM["min_gap_m"]  # s0, bumper to bumper at standstill
+    time_headway_s: float = _IDM["time_headway_s"]  # T
+    exponent: float = _IDM["exponent"]  # delta
+    vehicle_length_m: float = _IDM[
+        "vehicle_length_m"
+    ]  # the ego's length: gap = distance between centres - this
+    min_desired_speed_mps: float = _IDM[
+        "min_desired_speed_mps"
+    ]  # desired speed v0 = the follower's current speed, at least this
 
 
 @dataclass(frozen=True)
 class BaselineConfig:
     """Settings of the no-learning baselines `lane_keeping` and `plan_following`."""
 
-    fit_window_s: float = 1.0  # longitudinal velocity: least-squares slope over this much history
+    fit_window_s: float = _BASELINE[
+        "fit_window_s"
+    ]  # longitudinal velocity: least-squares slope over this much history
     idm: IDMConfig = field(default_factory=IDMConfig)
 
     @classmethod

@@ -51,14 +51,14 @@ class HeadSettings:
     net: NetConfig
     future_steps: int
     sample_rate_hz: float
-    k: int = 6
-    sigma_t: float = 1.3
-    kl_weight: float = 0.01
-    recon_weight: float = 1.0
-    correction_detach: bool = True
-    kl_free_bits: float = 0.0
-    loss_axis_weights: tuple[float, float] = (1.0, 1.0)
-    baseline: BaselineConfig = BaselineConfig()
+    k: int
+    sigma_t: float
+    kl_weight: float
+    recon_weight: float
+    correction_detach: bool
+    kl_free_bits: float
+    loss_axis_weights: tuple[float, float]
+    baseline: BaselineConfig
 
 
 class TrajectoryHead(nn.Module):
@@ -129,8 +129,6 @@ class EndpointHead(TrajectoryHead):
         self.kl_weight = settings.kl_weight
         self.recon_weight = settings.recon_weight
         self.correction_detach = settings.correction_detach
-        if settings.kl_free_bits < 0:
-            raise ValueError(f"kl_free_bits must be >= 0, got {settings.kl_free_bits}")
         self.kl_free_bits = float(settings.kl_free_bits)
         enc_size = settings.enc_size
         self.cvae = EndpointCVAE(

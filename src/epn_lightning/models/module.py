@@ -21,7 +21,9 @@ optimiser):
   `decoder.` and `maneuver.` weights are moved under `head.` on load.
 """
 
+import inspect
 import json
+import typing
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -32,7 +34,9 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from torch import Tensor
 
 from epn_lightning import units
+from epn_lightning.conf_path import yaml_defaults
 from epn_lightning.data.batch import TrajectoryBatch
+from epn_lightning.errors import ConfigValueError
 from epn_lightning.metrics.breakdown import breakdown_groups
 from epn_lightning.metrics.displacement import horizon_key, trajectory_metrics
 from epn_lightning.metrics.plan_shift import PlanShift
@@ -44,6 +48,10 @@ from epn_lightning.models.scaling import scale_batch
 from epn_lightning.models.variants import VARIANTS, NetConfig, VariantSpec, spec_from_config, with_switches
 from epn_lightning.plans import apply_plan, check_plan
 from epn_lightning.report.metrics_json import atomic_write_text
+
+_MODEL = yaml_defaults("model/_base.yaml")
+"""The model settings' defaults: conf/model/_base.yaml (the one place they are written)."""
+_PRE = yaml_defaults("data/_base.yaml", "preprocess")
 
 SHAPE_HPARAMS: tuple[str, ...] = ("history_steps", "future_steps", "sample_rate_hz", "grid_rows", "grid_cols")
 """Data-shape settings stored in every checkpoint; `check_compatible` compares them."""
@@ -81,12 +89,51 @@ def head_class(spec: VariantSpec) -> type[TrajectoryHead]:
     return cls
 
 
+def check_head_arguments(spec: VariantSpec) -> None:
+    """Refuse head settings the head class does not take or of the wrong type (ConfigValueError
+    naming `model.head.<key>`): e.g. `correction: "no"`, which would otherwise count as true."""
+    cls = head_class(spec)
+    parameters = inspect.signature(cls.__init__).parameters
+    hints = typing.get_type_hints(cls.__init__)
+    for key, value in spec.head_config.items():
+        if key == "_target_":
+            continue
+        if key not in parameters or key in ("self", "settings"):
+            known = [name for name in parameters if name not in ("self", "settings")]
+            raise ConfigValueError(f"model.head.{key}", f"a setting of {cls.__name__} ({known})", key)
+        wanted = hints.get(key)
+        if wanted in (bool, int, float, str) and not (
+            isinstance(value, wanted) and not (wanted is not bool and isinstance(value, bool))
+        ):
+            if not (wanted is float and isinstance(value, int) and not isinstance(value, bool)):
+                raise ConfigValueError(f"model.head.{key}", f"a {wanted.__name__}", value)
+
+
 def _move_legacy_head_keys(module: Any, state_dict: dict[str, Any], prefix: str, *args: Any) -> None:
     """load_state_dict pre-hook: old checkpoints' head weights (`cvae.*`, ...) -> `head.*`."""
     for key in list(state_dict):
         local = key[len(prefix) :]
         if key.startswith(prefix) and local.startswith(LEGACY_STATE_PREFIXES):
             state_dict[f"{prefix}head.{local}"] = state_dict.pop(key)
+
+
+def check_model_settings(values: Mapping[str, Any]) -> None:
+    """Refuse model settings that cannot work (ConfigValueError naming `model.<key>`); `values`
+    holds some of k, sigma_t, selection, kl_free_bits, lr, loss_axis_weights."""
+    rules: dict[str, tuple[Any, str]] = {
+        "k": (lambda v: v >= 1, "an integer >= 1 (endpoint samples)"),
+        "sigma_t": (lambda v: v >= 0, "a latent std >= 0"),
+        "selection": (lambda v: v in ("ade", "fde"), "'ade' or 'fde' (the best-of-k rule)"),
+        "kl_free_bits": (lambda v: v >= 0, "a floor in nats >= 0"),
+        "lr": (lambda v: v > 0, "a positive learning rate"),
+        "loss_axis_weights": (
+            lambda v: len(v) == 2 and min(v) > 0,
+            "two positive numbers (lateral, longitudinal)",
+        ),
+    }
+    for key, (ok, expected) in rules.items():
+        if key in values and not ok(values[key]):
+            raise ConfigValueError(f"model.{key}", expected, values[key])
 
 
 class TrajectoryModule(LightningModule):
@@ -98,21 +145,21 @@ class TrajectoryModule(LightningModule):
         inputs: Mapping[str, bool] | None = None,
         head: Mapping[str, Any] | None = None,
         protocol: str | None = None,
-        history_steps: int = 15,
-        future_steps: int = 25,
-        sample_rate_hz: float = units.SAMPLE_RATE_HZ,
-        grid_rows: int = 25,
-        grid_cols: int = 5,
+        history_steps: int = _PRE["history_steps"],
+        future_steps: int = _PRE["future_steps"],
+        sample_rate_hz: float = _PRE["sample_rate_hz"],
+        grid_rows: int = _PRE["grid"]["rows"],
+        grid_cols: int = _PRE["grid"]["cols"],
         net: Mapping[str, Any] | None = None,
-        k: int = 6,
-        sigma_t: float = 1.3,
-        kl_weight: float = 0.01,
-        recon_weight: float = 1.0,
-        correction_detach: bool = True,
-        kl_free_bits: float = 0.0,
-        loss_axis_weights: tuple[float, float] | list[float] = (1.0, 1.0),
-        lr: float = 1e-3,
-        selection: str = "ade",
+        k: int = _MODEL["k"],
+        sigma_t: float = _MODEL["sigma_t"],
+        kl_weight: float = _MODEL["kl_weight"],
+        recon_weight: float = _MODEL["recon_weight"],
+        correction_detach: bool = _MODEL["correction_detach"],
+        kl_free_bits: float = _MODEL["kl_free_bits"],
+        loss_axis_weights: tuple[float, float] | list[float] = tuple(_MODEL["loss_axis_weights"]),
+        lr: float = _MODEL["lr"],
+        selection: str = _MODEL["selection"],
         switches: Mapping[str, Any] | None = None,
         baseline: Mapping[str, Any] | None = None,
     ):
@@ -134,17 +181,10 @@ class TrajectoryModule(LightningModule):
         net_config = NetConfig.from_dict(_plain(net))
         net = net_config.to_dict()
         inputs, head = _plain(inputs), _plain(head)  # plain in hparams (weights_only loading)
-        if selection not in ("ade", "fde"):
-            raise ValueError(f"selection must be 'ade' or 'fde', got {selection!r}")
-        if k < 1:
-            raise ValueError(f"k must be >= 1, got {k}")
-        if sigma_t < 0:
-            raise ValueError(f"sigma_t must be >= 0, got {sigma_t}")
-        if len(loss_axis_weights) != 2 or min(loss_axis_weights) <= 0:
-            raise ValueError(
-                "loss_axis_weights must be two positive numbers (lateral, longitudinal), "
-                f"got {loss_axis_weights}"
-            )
+        check_model_settings(
+            {"k": k, "sigma_t": sigma_t, "selection": selection, "kl_free_bits": kl_free_bits, "lr": lr}
+            | {"loss_axis_weights": loss_axis_weights}
+        )
         self.save_hyperparameters()
         self.variant = spec.name
         self.spec = spec
@@ -157,6 +197,7 @@ class TrajectoryModule(LightningModule):
             if net_config.cv_residual
             else None
         )
+        check_head_arguments(spec)
         cls = head_class(spec)
         self.encoder = (
             FeatureFusionEncoder(

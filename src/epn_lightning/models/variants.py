@@ -12,14 +12,18 @@ spec; a checkpoint written before the spec was stored gets it from the variant's
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 from omegaconf import OmegaConf
 
-from epn_lightning.conf_path import CONFIG_DIR
+from epn_lightning.conf_path import CONFIG_DIR, yaml_defaults
+from epn_lightning.errors import ConfigValueError
+
+_NET = yaml_defaults("model/_base.yaml", "net")
+"""The network sizes' defaults: conf/model/_base.yaml `net` (the one place they are written)."""
 
 EvalProtocol = Literal["best_of_k", "most_likely", "unimodal"]
-PROTOCOLS: tuple[str, ...] = ("best_of_k", "most_likely", "unimodal")
+PROTOCOLS: tuple[str, ...] = get_args(EvalProtocol)
 HEAD_PACKAGE = "epn_lightning.models.heads."
 
 
@@ -40,7 +44,7 @@ class VariantSpec:
         """The head's class name in models/heads.py (EndpointHead, ManeuverHead, RuleHead)."""
         target = str(self.head_config.get("_target_", ""))
         if not target.startswith(HEAD_PACKAGE):
-            raise ValueError(f"model.head._target_ must name a class of {HEAD_PACKAGE[:-1]}, got {target!r}")
+            raise ConfigValueError("model.head._target_", f"a class of {HEAD_PACKAGE[:-1]}", target)
         return target[len(HEAD_PACKAGE) :]
 
     @property
@@ -78,10 +82,10 @@ def spec_from_config(name: str, values: Mapping[str, Any]) -> VariantSpec:
     inputs = dict(values.get("inputs") or {})
     unknown = sorted(set(inputs) - {"speed", "accel", "plan"})
     if unknown:
-        raise ValueError(f"model.inputs: unknown streams {unknown}; known: speed, accel, plan")
+        raise ConfigValueError("model.inputs", "streams among speed, accel, plan", unknown)
     protocol = str(values.get("protocol"))
     if protocol not in PROTOCOLS:
-        raise ValueError(f"model.protocol must be one of {PROTOCOLS}, got {protocol!r}")
+        raise ConfigValueError("model.protocol", "one of " + ", ".join(PROTOCOLS), protocol)
     head = dict(values.get("head") or {})
     spec = VariantSpec(
         name=name,
@@ -145,7 +149,9 @@ def with_switches(spec: VariantSpec, overrides: Mapping[str, Any] | None) -> Var
     if unknown:
         raise ValueError(f"unknown variant switches {unknown}; allowed: {list(_SWITCHES)}")
     if "protocol" in overrides and overrides["protocol"] not in PROTOCOLS:
-        raise ValueError(f"model.switches.protocol must be one of {PROTOCOLS}, got {overrides['protocol']!r}")
+        raise ConfigValueError(
+            "model.switches.protocol", "one of " + ", ".join(PROTOCOLS), overrides["protocol"]
+        )
     if "correction" in overrides:
         spec = replace(
             spec, head_config={**spec.head_config, "correction": bool(overrides.pop("correction"))}
@@ -153,11 +159,14 @@ def with_switches(spec: VariantSpec, overrides: Mapping[str, Any] | None) -> Var
     return replace(spec, **overrides)
 
 
-RESIDUAL_PRIORS: tuple[str, ...] = ("constant_velocity", "smoothed", "lane_keeping")
+ResidualPrior = Literal["constant_velocity", "smoothed", "lane_keeping"]
+PlanFusion = Literal["grid", "grid_direct"]
+PlanFrame = Literal["target", "ego", "residual"]
+RESIDUAL_PRIORS: tuple[str, ...] = get_args(ResidualPrior)
 """What decoded trajectories are added to with `cv_residual` (models/baselines.py `residual_prior`)."""
-PLAN_FUSIONS: tuple[str, ...] = ("grid", "grid_direct")
+PLAN_FUSIONS: tuple[str, ...] = get_args(PlanFusion)
 """How the encoded plan enters enc: only through its grid cell (paper) or also as the plan LSTM's state."""
-PLAN_FRAMES: tuple[str, ...] = ("target", "ego", "residual")
+PLAN_FRAMES: tuple[str, ...] = get_args(PlanFrame)
 """Origin of the plan positions the plan LSTM sees: the target at t (paper), the ego at t, or the
 target's trajectory prior (TrajectoryModule.plan_input)."""
 
@@ -166,47 +175,54 @@ target's trajectory prior (TrajectoryModule.plan_input)."""
 class NetConfig:
     """Layer sizes: encoder 64 / decoder 128 from the paper (§V-B), the rest ours, CS-LSTM's or PECNet's."""
 
-    embedding: int = 32  # Linear + LeakyReLU embedding of each input stream
-    encoder_hidden: int = 64  # LSTM encoder per stream (paper)
-    fused_size: int = 64  # fusion FC output per vehicle = t_nei channels
-    dyn_size: int = 32  # enc_dyn
-    plan_hidden: int = 64  # ego-plan LSTM = t_plan channels
-    conv1_channels: int = 64  # CS-LSTM
-    conv2_channels: int = 16  # CS-LSTM
-    conv1_kernel: tuple[int, int] = (3, 3)
-    conv2_kernel: tuple[int, int] = (3, 1)
-    pool_kernel: tuple[int, int] = (2, 1)  # MP1 and MP2
-    pool_padding: tuple[int, int] = (1, 0)
-    decoder_hidden: int = 128  # LSTM decoder (paper)
-    end_hidden: tuple[int, ...] = (8, 16)  # E_end hidden layers (PECNet)
-    end_feature: int = 16  # E_end output
-    latent_dim: int = 16  # z (PECNet)
-    latent_hidden: tuple[int, ...] = (128, 64)  # E_latent hidden layers
-    dlatent_hidden: tuple[int, ...] = (256, 128)  # D_latent hidden layers
-    dend_hidden: tuple[int, ...] = (256, 128)  # D_end hidden layers
-    leaky_slope: float = 0.1  # LeakyReLU slope (CS-LSTM)
-    cv_residual: bool = True  # decoders predict the deviation from constant velocity (False: paper form)
-    residual_prior: str = "constant_velocity"  # with cv_residual: RESIDUAL_PRIORS
-    residual_fit_steps: int = 5  # smoothed / lane_keeping: least-squares velocity of the last n points
-    plan_fusion: str = "grid"  # PLAN_FUSIONS: grid (paper) | grid_direct (+ the plan LSTM state in enc)
-    plan_frame: str = "target"  # PLAN_FRAMES: origin of the plan LSTM's input; target = paper
-    position_scale_m: float = 10.0  # networks see positions / this (see models/scaling.py)
-    speed_scale_mps: float = 10.0  # ... speeds / this
-    accel_scale_mps2: float = 1.0  # ... accelerations / this
-    lateral_classes: int = 3  # keep, left, right
-    longitudinal_classes: int = 2  # normal, braking
+    embedding: int = _NET["embedding"]  # Linear + LeakyReLU embedding of each input stream
+    encoder_hidden: int = _NET["encoder_hidden"]  # LSTM encoder per stream (paper)
+    fused_size: int = _NET["fused_size"]  # fusion FC output per vehicle = t_nei channels
+    dyn_size: int = _NET["dyn_size"]  # enc_dyn
+    plan_hidden: int = _NET["plan_hidden"]  # ego-plan LSTM = t_plan channels
+    conv1_channels: int = _NET["conv1_channels"]  # CS-LSTM
+    conv2_channels: int = _NET["conv2_channels"]  # CS-LSTM
+    conv1_kernel: tuple[int, int] = tuple(_NET["conv1_kernel"])
+    conv2_kernel: tuple[int, int] = tuple(_NET["conv2_kernel"])
+    pool_kernel: tuple[int, int] = tuple(_NET["pool_kernel"])  # MP1 and MP2
+    pool_padding: tuple[int, int] = tuple(_NET["pool_padding"])
+    decoder_hidden: int = _NET["decoder_hidden"]  # LSTM decoder (paper)
+    end_hidden: tuple[int, ...] = tuple(_NET["end_hidden"])  # E_end hidden layers (PECNet)
+    end_feature: int = _NET["end_feature"]  # E_end output
+    latent_dim: int = _NET["latent_dim"]  # z (PECNet)
+    latent_hidden: tuple[int, ...] = tuple(_NET["latent_hidden"])  # E_latent hidden layers
+    dlatent_hidden: tuple[int, ...] = tuple(_NET["dlatent_hidden"])  # D_latent hidden layers
+    dend_hidden: tuple[int, ...] = tuple(_NET["dend_hidden"])  # D_end hidden layers
+    leaky_slope: float = _NET["leaky_slope"]  # LeakyReLU slope (CS-LSTM)
+    cv_residual: bool = _NET[
+        "cv_residual"
+    ]  # decoders predict the deviation from constant velocity (False: paper form)
+    residual_prior: ResidualPrior = _NET["residual_prior"]  # with cv_residual: RESIDUAL_PRIORS
+    residual_fit_steps: int = _NET[
+        "residual_fit_steps"
+    ]  # smoothed / lane_keeping: least-squares velocity of the last n points
+    plan_fusion: PlanFusion = _NET[
+        "plan_fusion"
+    ]  # PLAN_FUSIONS: grid (paper) | grid_direct (+ plan state in enc)
+    plan_frame: PlanFrame = _NET["plan_frame"]  # PLAN_FRAMES: origin of the plan LSTM's input; target = paper
+    position_scale_m: float = _NET[
+        "position_scale_m"
+    ]  # networks see positions / this (see models/scaling.py)
+    speed_scale_mps: float = _NET["speed_scale_mps"]  # ... speeds / this
+    accel_scale_mps2: float = _NET["accel_scale_mps2"]  # ... accelerations / this
+    lateral_classes: int = _NET["lateral_classes"]  # keep, left, right
+    longitudinal_classes: int = _NET["longitudinal_classes"]  # normal, braking
 
     def __post_init__(self) -> None:
-        if self.residual_prior not in RESIDUAL_PRIORS:
-            raise ValueError(
-                f"model.net.residual_prior must be one of {RESIDUAL_PRIORS}, got {self.residual_prior!r}"
-            )
-        if self.plan_frame not in PLAN_FRAMES:
-            raise ValueError(f"model.net.plan_frame must be one of {PLAN_FRAMES}, got {self.plan_frame!r}")
-        if self.plan_fusion not in PLAN_FUSIONS:
-            raise ValueError(f"model.net.plan_fusion must be one of {PLAN_FUSIONS}, got {self.plan_fusion!r}")
+        for key, allowed in (
+            ("residual_prior", RESIDUAL_PRIORS),
+            ("plan_frame", PLAN_FRAMES),
+            ("plan_fusion", PLAN_FUSIONS),
+        ):
+            if getattr(self, key) not in allowed:
+                raise ConfigValueError(f"model.net.{key}", "one of " + ", ".join(allowed), getattr(self, key))
         if self.residual_fit_steps < 2:
-            raise ValueError(f"model.net.residual_fit_steps must be >= 2, got {self.residual_fit_steps}")
+            raise ConfigValueError("model.net.residual_fit_steps", "an integer >= 2", self.residual_fit_steps)
 
     @classmethod
     def from_dict(cls, values: dict[str, Any] | None) -> "NetConfig":
