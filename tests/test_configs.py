@@ -148,8 +148,17 @@ def test_paper_defaults() -> None:
 
 
 def test_experiment_ablation_sweeps_every_variant() -> None:
+    """The sweep globs the model group, as Hydra's sweeper expands it: every variant file, no
+    schema (`_schema` is in the group's ConfigStore part) and no `_base`."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
     cfg = compose_train(["experiment=ablation"])
-    swept = str(cfg.hydra.sweeper.params.model).split(",")
+    override = OverridesParser.create().parse_override(f"model={cfg.hydra.sweeper.params.model}")
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        options = GlobalHydra.instance().config_loader().get_group_options("model")
+    assert {"_base", "_schema"} <= set(options)
+    swept = override.value().filter(options)
     assert sorted(swept) == MODELS
     assert cfg.task_name == "ablation"
 

@@ -41,6 +41,12 @@ class ConfigValueError(UserError, ValueError):
         self.key = key
 
 
+def choice_text(allowed: tuple[str, ...] | list[str]) -> str:
+    """`'a' or 'b'`, or `one of 'a', 'b', 'c'`: what an error says a choice expects."""
+    quoted = [repr(a) for a in allowed]
+    return " or ".join(quoted) if len(quoted) == 2 else "one of " + ", ".join(quoted)
+
+
 class InputFileError(UserError, OSError):
     """A file that is missing or cannot be read."""
 

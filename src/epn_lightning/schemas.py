@@ -26,7 +26,7 @@ from typing import Any, Literal, Optional, Union
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
-from epn_lightning.errors import ConfigValueError
+from epn_lightning.errors import ConfigValueError, choice_text
 
 SCHEMA_NAME = "_schema"
 """Name of each group's schema in the ConfigStore (`defaults: [_schema, _self_]`)."""
@@ -88,7 +88,7 @@ def _schema(
         for key, allowed in choices.items():
             value = getattr(self, key)
             if value is not None and str(value) not in allowed:
-                raise ConfigValueError(f"{prefix}{key}", "one of " + ", ".join(allowed), value)
+                raise ConfigValueError(f"{prefix}{key}", choice_text(allowed), value)
         if check is not None:
             check({f.name: _plain(getattr(self, f.name)) for f in fields(self)})
 

@@ -17,7 +17,7 @@ from typing import Any, Literal, get_args
 from omegaconf import OmegaConf
 
 from epn_lightning.conf_path import CONFIG_DIR, yaml_defaults
-from epn_lightning.errors import ConfigValueError
+from epn_lightning.errors import ConfigValueError, choice_text
 
 _NET = yaml_defaults("model/_base.yaml", "net")
 """The network sizes' defaults: conf/model/_base.yaml `net` (the one place they are written)."""
@@ -85,7 +85,7 @@ def spec_from_config(name: str, values: Mapping[str, Any]) -> VariantSpec:
         raise ConfigValueError("model.inputs", "streams among speed, accel, plan", unknown)
     protocol = str(values.get("protocol"))
     if protocol not in PROTOCOLS:
-        raise ConfigValueError("model.protocol", "one of " + ", ".join(PROTOCOLS), protocol)
+        raise ConfigValueError("model.protocol", choice_text(PROTOCOLS), protocol)
     head = dict(values.get("head") or {})
     spec = VariantSpec(
         name=name,
@@ -149,9 +149,7 @@ def with_switches(spec: VariantSpec, overrides: Mapping[str, Any] | None) -> Var
     if unknown:
         raise ValueError(f"unknown variant switches {unknown}; allowed: {list(_SWITCHES)}")
     if "protocol" in overrides and overrides["protocol"] not in PROTOCOLS:
-        raise ConfigValueError(
-            "model.switches.protocol", "one of " + ", ".join(PROTOCOLS), overrides["protocol"]
-        )
+        raise ConfigValueError("model.switches.protocol", choice_text(PROTOCOLS), overrides["protocol"])
     if "correction" in overrides:
         spec = replace(
             spec, head_config={**spec.head_config, "correction": bool(overrides.pop("correction"))}
@@ -220,7 +218,7 @@ class NetConfig:
             ("plan_fusion", PLAN_FUSIONS),
         ):
             if getattr(self, key) not in allowed:
-                raise ConfigValueError(f"model.net.{key}", "one of " + ", ".join(allowed), getattr(self, key))
+                raise ConfigValueError(f"model.net.{key}", choice_text(allowed), getattr(self, key))
         if self.residual_fit_steps < 2:
             raise ConfigValueError("model.net.residual_fit_steps", "an integer >= 2", self.residual_fit_steps)
 
