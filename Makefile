@@ -60,10 +60,10 @@ bench: install ## Benchmarks: make bench ARGS="prepare|train|infer"
 	$(BIN)/epn-bench $(or $(ARGS),all)
 
 simulate: install ## Regenerate the bundled SIMULATED sample data with SUMO (free-flow and interaction presets)
-	$(BIN)/python -m epn_lightning.data.simulate --preset all
+	$(BIN)/python -m epn_lightning.sim.simulate --preset all
 
 simulate-eval: install ## Simulate the larger highD-format evaluation recording (data=highd_sim_eval) into data/sim/
-	$(BIN)/python -m epn_lightning.data.simulate --preset highd-eval --out data/sim
+	$(BIN)/python -m epn_lightning.sim.simulate --preset highd-eval --out data/sim
 
 clean: ## Remove caches, run outputs and the virtual environment
 	rm -rf .cache outputs multirun .pytest_cache .ruff_cache wandb $(VENV)

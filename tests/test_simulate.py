@@ -10,8 +10,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from epn_lightning.data import sim_writers as sw
 from epn_lightning.data.maneuvers import longitudinal_labels
+from epn_lightning.sim import writers as sw
 from epn_lightning.units import FT_TO_M
 
 SAMPLE = Path(__file__).resolve().parents[1] / "src" / "epn_lightning" / "sample_data"
@@ -310,7 +310,7 @@ def test_brakers_are_waypoints_on_their_departure_lane_and_seeded() -> None:
     routes; a preset without brakers has none."""
     import xml.etree.ElementTree as ET
 
-    from epn_lightning.data import simulate as sim
+    from epn_lightning.sim import simulate as sim
 
     preset = sim.PRESETS["ngsim-interaction"]
     b = preset.brakers
@@ -337,7 +337,24 @@ def test_brakers_are_waypoints_on_their_departure_lane_and_seeded() -> None:
 def test_sample_readme_says_simulated() -> None:
     text = (SAMPLE / "README.md").read_text()
     assert "SIMULATED" in text and "SUMO" in text
-    assert "python -m epn_lightning.data.simulate --preset all" in text
+    assert "python -m epn_lightning.sim.simulate --preset all" in text
+
+
+def test_old_module_path_still_runs_the_simulator(monkeypatch: pytest.MonkeyPatch, capsys) -> None:
+    """`python -m epn_lightning.data.simulate` (the path before sim/) runs the same main."""
+    import runpy
+    import sys
+
+    monkeypatch.delitem(sys.modules, "epn_lightning.data.simulate", raising=False)
+    monkeypatch.setattr(sys, "argv", ["simulate", "--help"])
+    with pytest.raises(SystemExit) as exit_info:
+        runpy.run_module("epn_lightning.data.simulate", run_name="__main__")
+    assert exit_info.value.code == 0 and "--preset" in capsys.readouterr().out
+
+    from epn_lightning.data import simulate as old
+    from epn_lightning.sim import simulate as new
+
+    assert old.main is new.main
 
 
 # --------------------------------------------------------------------------- regeneration
@@ -348,7 +365,7 @@ needs_sumo = pytest.mark.skipif(importlib.util.find_spec("sumo") is None, reason
 @pytest.mark.slow
 @needs_sumo
 def test_regeneration_is_byte_identical_for_a_seed(tmp_path: Path) -> None:
-    from epn_lightning.data.simulate import main
+    from epn_lightning.sim.simulate import main
 
     def run(out: Path, seed: int) -> dict[str, bytes]:
         for preset in ("highd", "ngsim"):
@@ -372,7 +389,7 @@ def test_regeneration_is_byte_identical_for_a_seed(tmp_path: Path) -> None:
 def test_eval_preset_is_the_highd_road_with_its_own_seed(tmp_path: Path) -> None:
     """`--preset highd-eval` without --seed is the highD preset simulated with seed 7 (into
     OUT/highd-eval/), so it shares no vehicle with the bundled recording (seed 42)."""
-    from epn_lightning.data.simulate import PRESETS, main
+    from epn_lightning.sim.simulate import PRESETS, main
 
     assert (PRESETS["highd-eval"].seed, PRESETS["highd"].seed) == (7, 42)
 
@@ -392,7 +409,7 @@ def test_eval_preset_is_the_highd_road_with_its_own_seed(tmp_path: Path) -> None
 @pytest.mark.parametrize("preset", ["highd-interaction", "ngsim-interaction"])
 def test_interaction_preset_regenerates_the_bundled_files(tmp_path: Path, preset: str) -> None:
     """The full preset (about 30 s of SUMO each) rebuilds the shipped files byte for byte."""
-    from epn_lightning.data.simulate import main
+    from epn_lightning.sim.simulate import main
 
     main(["--preset", preset, "--out", str(tmp_path), "--quiet"])
     made = {p.name: p.read_bytes() for p in sorted((tmp_path / preset).iterdir())}

@@ -1,5 +1,5 @@
 # The bundled SIMULATED interaction-rich highD-format recording (SUMO; `python -m
-# epn_lightning.data.simulate --preset highd-interaction` regenerates it): the bundled highD road
+# epn_lightning.sim.simulate --preset highd-interaction` regenerates it): the bundled highD road
 # (3 + 3 lanes, 420 m in view), but after the view each carriageway takes an on-ramp and drops
 # from 4 to 2 lanes, and demand rises above that bottleneck's capacity for a while, so queues and
 # shock waves run back into the view; 150 veh/h per direction brake hard in the view to 1-12 m/s

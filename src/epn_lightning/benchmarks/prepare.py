@@ -18,7 +18,7 @@ from epn_lightning.data.datamodule import InMemoryDataModule, NGSIMDataModule, T
 def _simulated_ngsim(out: Path) -> Path | None:
     """Simulate the `ngsim-large` preset (~1 M rows) into `out`; None when SUMO is unavailable."""
     try:
-        from epn_lightning.data.simulate import PRESETS, simulate
+        from epn_lightning.sim.simulate import PRESETS, simulate
 
         simulate(PRESETS["ngsim-large"], out, quiet=True)
     except (ImportError, FileNotFoundError, OSError, RuntimeError) as err:
