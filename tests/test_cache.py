@@ -6,12 +6,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from epn_lightning.atomic import atomic_write_bytes
 from epn_lightning.data import datamodule as datamodule_module
 from epn_lightning.data.cache import (
     CACHE_VERSION,
     CacheWarning,
     CorruptCacheError,
-    atomic_write_bytes,
     cache_key,
     cache_path,
     load_arrays,

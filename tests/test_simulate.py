@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from epn_lightning.atomic import atomic_write_bytes
 from epn_lightning.data.maneuvers import longitudinal_labels
 from epn_lightning.sim import writers as sw
 from epn_lightning.units import FT_TO_M
@@ -74,7 +75,7 @@ def test_find_neighbours_same_lane_and_sides() -> None:
 def test_gzip_deterministic_and_atomic_write(tmp_path: Path) -> None:
     data = b"1 2 3\n" * 100
     assert sw.gzip_deterministic(data) == sw.gzip_deterministic(data)
-    out = sw.write_atomic(tmp_path / "a" / "f.gz", sw.gzip_deterministic(data))
+    out = atomic_write_bytes(tmp_path / "a" / "f.gz", sw.gzip_deterministic(data))
     assert gzip.decompress(out.read_bytes()) == data
     assert [p.name for p in out.parent.iterdir()] == ["f.gz"]
 

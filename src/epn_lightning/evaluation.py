@@ -9,12 +9,13 @@ import lightning.pytorch as pl
 import numpy as np
 import torch
 
+from epn_lightning.atomic import atomic_write_text
 from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.data.relations import FOLLOWER
 from epn_lightning.plans import apply_plan
 from epn_lightning.report.breakdown import breakdown_table
 from epn_lightning.report.figures import PredictionExample, plot_predictions, plot_rmse_over_horizon
-from epn_lightning.report.metrics_json import atomic_write_text, build_metrics_json, write_metrics_json
+from epn_lightning.report.metrics_json import build_metrics_json, write_metrics_json
 from epn_lightning.report.tables import ade_fde_table, rmse_table
 
 log = logging.getLogger(__name__)

@@ -16,12 +16,12 @@ import numpy as np
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 
+from epn_lightning.atomic import atomic_write_text
 from epn_lightning.data.relations import RELATION_NAMES
 from epn_lightning.errors import reports_user_errors
 from epn_lightning.hydra_app import CONFIG_DIR
 from epn_lightning.plans import read_plans_csv, write_plans_csv
 from epn_lightning.predict import Prediction, Predictor, Scene, SceneError, pick_scene, scene_plans
-from epn_lightning.report.metrics_json import atomic_write_text
 
 log = logging.getLogger(__name__)
 

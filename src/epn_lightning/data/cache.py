@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from epn_lightning.atomic import atomic_write_bytes
 from epn_lightning.data.config import PreprocessConfig
 from epn_lightning.data.errors import DataFormatError
 
@@ -76,19 +77,6 @@ def cache_path(cache_dir: str | Path, dataset: str, key: str) -> Path:
     return Path(cache_dir) / f"{dataset}-{key[:16]}.npz"
 
 
-def atomic_write_bytes(path: Path, write: Any) -> None:
-    """Call `write(file)` on `<path>.tmp-<pid>`, then rename onto `path`; no temp file survives."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
-    try:
-        with open(tmp, "wb") as handle:
-            write(handle)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
 def save_arrays(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
     """Write `arrays` as an uncompressed npz, atomically."""
     atomic_write_bytes(path, lambda handle: np.savez(handle, **arrays))
@@ -122,4 +110,4 @@ def cache_lock(cache_dir: Path) -> Iterator[None]:
 def save_summary(path: Path, summary: Mapping[str, Any]) -> None:
     """Write a JSON summary atomically."""
     text = json.dumps(summary, indent=2, sort_keys=False).encode()
-    atomic_write_bytes(path, lambda handle: handle.write(text))
+    atomic_write_bytes(path, text)

@@ -43,6 +43,7 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from torch import Tensor
 
 from epn_lightning import units
+from epn_lightning.atomic import atomic_write_text
 from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.metrics.breakdown import breakdown_groups
 from epn_lightning.metrics.displacement import horizon_key, trajectory_metrics
@@ -55,7 +56,6 @@ from epn_lightning.models.encoder import FeatureFusionEncoder, TargetContext
 from epn_lightning.models.scaling import scale_batch
 from epn_lightning.models.variants import NetConfig, get_variant
 from epn_lightning.plans import apply_plan, check_plan
-from epn_lightning.report.metrics_json import atomic_write_text
 
 SHAPE_HPARAMS: tuple[str, ...] = ("history_steps", "future_steps", "sample_rate_hz", "grid_rows", "grid_cols")
 """Data-shape settings stored in every checkpoint; `check_compatible` compares them."""

@@ -13,10 +13,11 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
+from epn_lightning.atomic import atomic_write_text
 from epn_lightning.errors import UserError, reports_user_errors
 from epn_lightning.report.breakdown import sweep_breakdown_table
 from epn_lightning.report.figures import plot_rmse_over_horizon
-from epn_lightning.report.metrics_json import MetricsFileError, atomic_write_text, read_metrics_json
+from epn_lightning.report.metrics_json import MetricsFileError, read_metrics_json
 from epn_lightning.report.tables import (
     SweepRow,
     paired_table,

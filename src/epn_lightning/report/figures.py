@@ -15,7 +15,7 @@ from matplotlib import colormaps
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from epn_lightning.report.metrics_json import atomic_write
+from epn_lightning.atomic import atomic_write
 
 DPI: Final[int] = 100
 PREDICTIONS_FIGSIZE_IN: Final[tuple[float, float]] = (12.0, 7.0)

@@ -4,11 +4,11 @@ import json
 import math
 import os
 import re
-import tempfile
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from epn_lightning.atomic import atomic_write_text
 from epn_lightning.metrics.displacement import horizon_key
 from epn_lightning.metrics.selection import protocol_label
 from epn_lightning.report.breakdown import breakdown_block
@@ -98,30 +98,6 @@ def build_metrics_json(
             number = float(value)
             payload["plan_shift"].setdefault(relation, {})[name] = None if math.isnan(number) else number
     return payload
-
-
-def atomic_write(path: str | os.PathLike, write: Callable[[Path], None]) -> Path:
-    """Call `write(tmp)` on a temporary file beside `path`, then rename it over `path`.
-
-    Nothing half-written is left behind: on error the temporary file is removed.
-    """
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    os.close(fd)
-    tmp = Path(tmp_name)
-    try:
-        write(tmp)
-        os.replace(tmp, target)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return target
-
-
-def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
-    """Write UTF-8 text atomically."""
-    return atomic_write(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
 
 def write_metrics_json(path: str | os.PathLike, payload: Mapping[str, Any]) -> Path:

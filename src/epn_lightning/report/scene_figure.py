@@ -14,9 +14,9 @@ from matplotlib import colormaps
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from epn_lightning.atomic import atomic_write
 from epn_lightning.plans import LANE_WIDTH_M
 from epn_lightning.predict import Prediction, Scene
-from epn_lightning.report.metrics_json import atomic_write
 
 SCENE_FIGSIZE_IN: Final[tuple[float, float]] = (14.0, 5.0)
 

@@ -8,13 +8,13 @@ coordinates (metres, y up), `heading` (rad, 0 = +x), `speed`, `accel`, `lane` (S
 from __future__ import annotations
 
 import gzip
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from epn_lightning.atomic import atomic_write_bytes
 from epn_lightning.units import FT_TO_M
 
 HIGHD_TRACK_COLUMNS = [
@@ -44,18 +44,6 @@ HIGHD_TOP_MARGIN_M = 8.0  # image y of the topmost lane marking
 # ---------------------------------------------------------------------------------------------
 # generic helpers
 # ---------------------------------------------------------------------------------------------
-
-
-def write_atomic(path: Path, data: bytes) -> Path:
-    """Write `data` to `path` via a temporary sibling and a rename (never half-written)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
 
 
 def gzip_deterministic(data: bytes) -> bytes:
@@ -350,9 +338,11 @@ def write_highd(
     """Write `{prefix}_tracks.csv.gz`, `{prefix}_tracksMeta.csv`, `{prefix}_recordingMeta.csv`."""
     tracks, meta, rec = highd_tables(fcd, geo, frame_rate)
     return [
-        write_atomic(out_dir / f"{prefix}_tracks.csv.gz", gzip_deterministic(table_bytes(tracks, ",", True))),
-        write_atomic(out_dir / f"{prefix}_tracksMeta.csv", table_bytes(meta, ",", True)),
-        write_atomic(out_dir / f"{prefix}_recordingMeta.csv", table_bytes(rec, ",", True)),
+        atomic_write_bytes(
+            out_dir / f"{prefix}_tracks.csv.gz", gzip_deterministic(table_bytes(tracks, ",", True))
+        ),
+        atomic_write_bytes(out_dir / f"{prefix}_tracksMeta.csv", table_bytes(meta, ",", True)),
+        atomic_write_bytes(out_dir / f"{prefix}_recordingMeta.csv", table_bytes(rec, ",", True)),
     ]
 
 
@@ -464,4 +454,4 @@ def write_ngsim(
 ) -> Path:
     """Write the NGSIM table (whitespace-separated, no header; gzip when `path` ends in .gz)."""
     data = table_bytes(ngsim_table(fcd, geo, step_length, rng), " ", False)
-    return write_atomic(path, gzip_deterministic(data) if path.suffix == ".gz" else data)
+    return atomic_write_bytes(path, gzip_deterministic(data) if path.suffix == ".gz" else data)
