@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import torch
 
-from epn_lightning.report.cli import RUNNING_FILE, main, sweep_settings, write_running_marker
+from epn_lightning.report.cli import main, sweep_settings
 from epn_lightning.report.figures import (
     PREDICTIONS_SIZE_PX,
     RMSE_SIZE_PX,
@@ -42,6 +42,7 @@ from epn_lightning.report.tables import (
     table4,
     variant_label,
 )
+from epn_lightning.runs import RUNNING_FILE, write_running_marker
 
 H = ["1s", "2s", "3s", "4s", "5s"]
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"

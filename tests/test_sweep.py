@@ -7,8 +7,8 @@ from pathlib import Path
 import pytest
 
 from epn_lightning.models.variants import VARIANTS
-from epn_lightning.report.cli import RUNNING_FILE
 from epn_lightning.report.metrics_json import read_metrics_json
+from epn_lightning.runs import RUNNING_FILE
 from tests.runs import png_size
 
 TINY = [

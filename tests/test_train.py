@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from epn_lightning.report.cli import failure_reason
+from epn_lightning.runs import failure_reason
 from tests.runs import FAST, assert_same_metrics, read_csv, read_metrics, run_train
 
 

@@ -9,6 +9,7 @@ import torch
 from epn_lightning.data.datamodule import DATA_IDENTITY_KEY
 from epn_lightning.errors import InputFileError, UserError
 from epn_lightning.models.module import SHAPE_HPARAMS, TrajectoryModule
+from epn_lightning.runs import last_checkpoint
 
 SAMPLE_SETTINGS: tuple[str, ...] = (
     "history_steps",
@@ -31,7 +32,7 @@ def resolve_checkpoint(ckpt_path: str, run_dirs: list[Path]) -> Path:
     """`last`: the first `<dir>/checkpoints/last.ckpt` of `run_dirs`; anything else a path.
     Raises InputFileError when no such file exists."""
     if ckpt_path == "last":
-        candidates = [Path(d) / "checkpoints" / "last.ckpt" for d in run_dirs]
+        candidates = [last_checkpoint(d) for d in run_dirs]
         for candidate in candidates:
             if candidate.is_file():
                 return candidate

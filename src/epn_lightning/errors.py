@@ -10,6 +10,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
 
+from epn_lightning.runs import in_multirun
+
 USAGE_EXIT_STATUS = 2
 """Exit status of a console script refusing its input (as argparse uses for bad arguments)."""
 
@@ -72,13 +74,6 @@ def format_error(prog: str, error: UserError) -> str:
     return text
 
 
-def _in_multirun() -> bool:
-    from hydra.core.hydra_config import HydraConfig
-    from hydra.types import RunMode
-
-    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
-
-
 F = TypeVar("F", bound=Callable[..., Any])
 
 
@@ -101,7 +96,7 @@ def reports_user_errors(prog: str) -> Callable[[F], F]:
                 if user_error is None or debug_requested():
                     raise
                 print(format_error(prog, user_error), file=sys.stderr, flush=True)
-                if _in_multirun():
+                if in_multirun():
                     raise  # Hydra records the failed job and the sweep goes on with the others
                 raise SystemExit(USAGE_EXIT_STATUS) from None
 

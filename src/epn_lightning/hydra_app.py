@@ -6,12 +6,12 @@ from typing import Any
 import lightning.pytorch as pl
 from hydra.core.hydra_config import HydraConfig
 from hydra.errors import InstantiationException
-from hydra.types import RunMode
 from hydra.utils import instantiate
 from lightning.pytorch.callbacks import ModelCheckpoint
 from omegaconf import DictConfig, OmegaConf
 
 from epn_lightning.errors import ConfigValueError, UserError
+from epn_lightning.runs import LAST_CHECKPOINT, checkpoint_dir, in_multirun
 
 CONFIG_DIR = str(Path(__file__).resolve().parents[2] / "conf")
 
@@ -30,10 +30,6 @@ OmegaConf.register_new_resolver("epn_cpu_precision", cpu_default_precision, repl
 
 
 CSV_LOGGER_TARGET = "epn_lightning.loggers.CSVLogger"
-
-
-def in_multirun() -> bool:
-    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
 
 
 def sweep_name() -> str | None:
@@ -94,8 +90,8 @@ def build_trainer(
         if isinstance(every, bool) or not isinstance(every, int) or every < 1:
             raise ConfigValueError(f"trainer.{STEP_CHECKPOINT_KEY}", "a positive integer or null", every)
         step_checkpoint = ModelCheckpoint(
-            dirpath=Path(str(cfg.paths.output_dir)) / "checkpoints",
-            filename="last",
+            dirpath=checkpoint_dir(str(cfg.paths.output_dir)),
+            filename=Path(LAST_CHECKPOINT).stem,
             monitor=None,
             save_top_k=1,
             every_n_train_steps=every,

@@ -25,7 +25,7 @@ from epn_lightning.hydra_app import (
     instantiate_config,
     resolved_config,
 )
-from epn_lightning.report.cli import ERROR_FILE
+from epn_lightning.runs import clear_error, write_error
 
 log = logging.getLogger(__name__)
 
@@ -87,12 +87,11 @@ def train(cfg: DictConfig) -> dict[str, Any]:
 def main(cfg: DictConfig) -> float | None:
     """Hydra entry point; returns the test RMSE at 5 s (for sweepers that optimise it)."""
     output_dir = Path(cfg.paths.output_dir)
-    (output_dir / ERROR_FILE).unlink(missing_ok=True)  # an earlier attempt's failure no longer applies
+    clear_error(output_dir)  # an earlier attempt's failure no longer applies
     try:
         payload = train(cfg)
     except BaseException:
-        output_dir.mkdir(parents=True, exist_ok=True)
-        (output_dir / ERROR_FILE).write_text(traceback.format_exc())
+        write_error(output_dir, traceback.format_exc())
         raise
     finally:
         finish_wandb()

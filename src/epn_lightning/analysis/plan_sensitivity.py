@@ -39,6 +39,7 @@ from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.data.dataset import TrajectoryDataset, expand_csr
 from epn_lightning.metrics.selection import select_trajectory
 from epn_lightning.models.baselines import ConstantVelocity
+from epn_lightning.runs import best_checkpoints, saved_overrides
 
 RELATIONS: tuple[str, ...] = ("follower", "leader", "side", "other")
 FOLLOWER, LEADER, SIDE, OTHER = range(4)
@@ -276,7 +277,7 @@ def to_markdown(summary: dict[str, dict[str, float]], title: str) -> str:
 
 
 def _find_checkpoint(run: Path) -> Path:
-    best = sorted((run / "checkpoints").glob("best-*.ckpt"))
+    best = best_checkpoints(run)
     if not best:
         raise FileNotFoundError(f"no checkpoints/best-*.ckpt under {run}")
     return best[-1]
@@ -318,7 +319,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             parser.error("--data is needed with --ckpt")
         import yaml
 
-        overrides = yaml.safe_load((args.run / ".hydra" / "overrides.yaml").read_text())
+        overrides = yaml.safe_load(saved_overrides(args.run).read_text())
         data = next((o.split("=", 1)[1] for o in overrides if o.startswith("data=")), "highd")
     model = TrajectoryModule.load_from_checkpoint(ckpt, map_location="cpu", weights_only=True)
     dataset = load_dataset(data, args.split)

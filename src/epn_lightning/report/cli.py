@@ -1,14 +1,10 @@
 """`epn-report SWEEP_DIR`: Table 4, Table 1 and an RMSE-over-horizon figure from a Hydra multirun."""
 
 import argparse
-import json
-import os
 import re
-import socket
 import sys
 from collections import Counter
 from collections.abc import Sequence
-from datetime import datetime
 from pathlib import Path
 
 from omegaconf import OmegaConf
@@ -28,14 +24,17 @@ from epn_lightning.report.tables import (
     table1,
     table4,
 )
+from epn_lightning.runs import (
+    METRICS_FILE,
+    failure_reason,
+    has_error,
+    is_hydra_run,
+    metrics_path,
+    running_since,
+    saved_config,
+    saved_overrides,
+)
 
-METRICS_FILE = "metrics.json"
-ERROR_FILE = "error.txt"
-"""Written into a job's directory by epn-train when the job fails; read here for the reason."""
-FAILED_MARKER = "FAILED"
-RUNNING_FILE = "running.json"
-"""Written into a job's directory when the job starts (SweepReportCallback), removed when it ends:
-{"pid": ..., "host": ..., "started": ISO time}."""
 OUTPUTS = ("table4.md", "table4.csv", "table1.md", "rmse_over_horizon.png")
 SEED_OUTPUTS = ("seeds.md", "seeds.csv")
 """Written besides OUTPUTS when some variant ran more than once (several seeds)."""
@@ -64,14 +63,14 @@ def find_jobs(sweep_dir: Path) -> list[Path]:
         for p in sweep_dir.iterdir()
         if p.is_dir()
         and not p.name.startswith(".")
-        and (_JOB_NAME.fullmatch(p.name) is not None or (p / ".hydra").is_dir())
+        and (_JOB_NAME.fullmatch(p.name) is not None or is_hydra_run(p))
     ]
     return sorted(jobs, key=_job_order)
 
 
 def _from_config(job: Path) -> tuple[str | None, int | None]:
     """(model.variant, seed) of the job's saved config, read once; None for what is missing or unreadable."""
-    config = job / ".hydra" / "config.yaml"
+    config = saved_config(job)
     if not config.is_file():
         return None, None
     try:
@@ -93,7 +92,7 @@ says how and where the job ran."""
 def job_overrides(job: Path) -> dict[str, str]:
     """The job's command-line overrides (`.hydra/overrides.yaml`) as key -> value, in order;
     empty when the file is missing or unreadable."""
-    overrides = job / ".hydra" / "overrides.yaml"
+    overrides = saved_overrides(job)
     if not overrides.is_file():
         return {}
     try:
@@ -120,65 +119,6 @@ def sweep_settings(overrides: Sequence[dict[str, str]]) -> list[str]:
     return [" ".join(f"{key}={job[key]}" for key in varying if key in job) for job in overrides]
 
 
-def _reason_line(path: Path) -> str | None:
-    """First non-empty line; for a Python traceback, its last line (the exception and message)."""
-    text = path.read_text(encoding="utf-8", errors="replace") if path.is_file() else ""
-    lines = [line.strip() for line in text.splitlines() if line.strip()]
-    if not lines:
-        return None
-    return lines[-1] if lines[0].startswith("Traceback (most recent call last)") else lines[0]
-
-
-def failure_reason(job: Path) -> str | None:
-    """Why a job failed (error.txt, a FAILED marker, no metrics.json); None if it did not."""
-    if (job / ERROR_FILE).is_file():
-        return _reason_line(job / ERROR_FILE) or f"{ERROR_FILE} present (empty)"
-    if (job / FAILED_MARKER).exists():
-        return _reason_line(job / FAILED_MARKER) or f"{FAILED_MARKER} marker present"
-    if not (job / METRICS_FILE).is_file():
-        return f"no {METRICS_FILE} (the job did not finish)"
-    return None
-
-
-def write_running_marker(job: Path) -> None:
-    """Mark `job` as started by this process (read back by `running_since`)."""
-    info = {
-        "pid": os.getpid(),
-        "host": socket.gethostname(),
-        "started": datetime.now().isoformat(timespec="seconds"),
-    }
-    atomic_write_text(job / RUNNING_FILE, json.dumps(info) + "\n")
-
-
-def _process_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # alive, owned by another user
-        return True
-    return True
-
-
-def running_since(job: Path) -> tuple[str | None, str | None]:
-    """(status text of a job still running, reason it stopped) from its running marker.
-
-    (None, None) without a marker. A marker left by a process of this host that no longer
-    exists means the job was killed: (None, reason). Other hosts' jobs are trusted to run.
-    """
-    marker = job / RUNNING_FILE
-    if not marker.is_file():
-        return None, None
-    try:
-        info = json.loads(marker.read_text(encoding="utf-8"))
-        pid, host, started = int(info["pid"]), str(info["host"]), str(info["started"])
-    except (OSError, ValueError, KeyError, TypeError):
-        return f"since an unknown time ({RUNNING_FILE} unreadable)", None
-    if host == socket.gethostname() and not _process_alive(pid):
-        return None, f"stopped without a result (process {pid} started {started} is gone)"
-    return f"since {started} (process {pid} on {host})", None
-
-
 def collect_row(job: Path, overrides: dict[str, str] | None = None, setting: str = "") -> SweepRow:
     """One SweepRow from a job directory: ok (metrics.json), running (a live marker) or failed.
 
@@ -188,10 +128,10 @@ def collect_row(job: Path, overrides: dict[str, str] | None = None, setting: str
     error = failure_reason(job)
     if error is None:
         try:
-            metrics, status = read_metrics_json(job / METRICS_FILE), "ok"
+            metrics, status = read_metrics_json(metrics_path(job)), "ok"
         except MetricsFileError as err:
             error = str(err)
-    elif not (job / METRICS_FILE).is_file() and not (job / ERROR_FILE).is_file():
+    elif not metrics_path(job).is_file() and not has_error(job):
         running, stopped = running_since(job)
         if running is not None:
             status, error = "running", running

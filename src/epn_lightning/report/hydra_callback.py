@@ -9,13 +9,16 @@ from hydra.core.utils import JobReturn, JobStatus
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
-from epn_lightning.report.cli import ERROR_FILE, RUNNING_FILE, aggregate_sweep, write_running_marker
+from epn_lightning.report.cli import aggregate_sweep
+from epn_lightning.runs import (
+    has_error,
+    in_multirun,
+    remove_running_marker,
+    write_error,
+    write_running_marker,
+)
 
 log = logging.getLogger(__name__)
-
-
-def _is_multirun(config: DictConfig) -> bool:
-    return str(config.hydra.mode) == "RunMode.MULTIRUN"
 
 
 class SweepReportCallback(Callback):
@@ -23,21 +26,21 @@ class SweepReportCallback(Callback):
     after each job, so the tables show finished, failed and still running jobs as such."""
 
     def on_job_start(self, config: DictConfig, **kwargs: Any) -> None:
-        if _is_multirun(config):
+        if in_multirun():
             write_running_marker(Path(config.hydra.runtime.output_dir))
 
     def on_job_end(self, config: DictConfig, job_return: JobReturn, **kwargs: Any) -> None:
         hydra_cfg = config.hydra
-        if not _is_multirun(config):
+        if not in_multirun():
             return
         job_dir = Path(hydra_cfg.runtime.output_dir)
-        (job_dir / RUNNING_FILE).unlink(missing_ok=True)
-        if job_return.status == JobStatus.FAILED and not (job_dir / ERROR_FILE).exists():
+        remove_running_marker(job_dir)
+        if job_return.status == JobStatus.FAILED and not has_error(job_dir):
             error = job_return._return_value
             text = (
                 "".join(traceback.format_exception(error)) if isinstance(error, BaseException) else str(error)
             )
-            (job_dir / ERROR_FILE).write_text(text)
+            write_error(job_dir, text)
         self._report(Path(hydra_cfg.sweep.dir))
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
