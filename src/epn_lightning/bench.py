@@ -49,7 +49,7 @@ def main(argv: list[str] | None = None) -> None:
     precisions = PRECISIONS if args.precision == "both" else (args.precision,)
     figures: dict[str, object] = {}
     if args.what in ("prepare", "all"):
-        from epn_lightning.benchmarks.prepare import run_prepare_benchmark
+        from epn_lightning.benchmarks.prepare_speed import run_prepare_benchmark
 
         figures["prepare"] = run_prepare_benchmark(args.raw_root)
     if args.what in ("train", "infer", "all"):

@@ -1,4 +1,4 @@
-"""Prepare benchmark: cold preprocessing, cached load and DataLoader throughput (figures printed).
+"""`epn-bench prepare`: cold preprocessing, cached load and DataLoader throughput (figures printed).
 
 Goals on a 2-core machine: cold < 30 s for ~1 M raw NGSIM rows, cached load < 3 s,
 DataLoader >= 50,000 samples/s (batch 64).
