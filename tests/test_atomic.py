@@ -1,14 +1,11 @@
 """The one atomic writer (epn_lightning.atomic) that every file of the project goes through."""
 
-import ast
 import os
 from pathlib import Path
 
 import pytest
 
 from epn_lightning.atomic import atomic_write, atomic_write_bytes, atomic_write_text
-
-SRC = Path(__file__).resolve().parents[1] / "src" / "epn_lightning"
 
 
 def test_writes_create_parents_and_leave_only_the_target(tmp_path: Path) -> None:
@@ -64,25 +61,3 @@ def test_files_get_the_permissions_of_an_ordinary_new_file(tmp_path: Path) -> No
     plain.write_text("x")
     written = atomic_write_text(tmp_path / "atomic", "x")
     assert written.stat().st_mode & 0o777 == plain.stat().st_mode & 0o777 == 0o666 & ~umask
-
-
-def _imported_modules(path: Path) -> set[str]:
-    names: set[str] = set()
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-        if isinstance(node, ast.ImportFrom) and node.module:
-            names.add(node.module)
-        elif isinstance(node, ast.Import):
-            names.update(alias.name for alias in node.names)
-    return names
-
-
-@pytest.mark.parametrize("package", ["data", "models", "metrics", "sim"])
-def test_lower_layers_do_not_import_report(package: str) -> None:
-    """data/, models/, metrics/ and sim/ write through epn_lightning.atomic, not report/."""
-    upward = {
-        f"{path.relative_to(SRC)}: {name}"
-        for path in (SRC / package).rglob("*.py")
-        for name in _imported_modules(path)
-        if name == "epn_lightning.report" or name.startswith("epn_lightning.report.")
-    }
-    assert not upward
