@@ -34,6 +34,7 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from torch import Tensor
 
 from epn_lightning import units
+from epn_lightning.atomic import atomic_write_text
 from epn_lightning.conf_path import yaml_defaults
 from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.errors import ConfigValueError
@@ -47,7 +48,6 @@ from epn_lightning.models.heads import LEGACY_STATE_PREFIXES, HeadInputs, HeadSe
 from epn_lightning.models.scaling import scale_batch
 from epn_lightning.models.variants import VARIANTS, NetConfig, VariantSpec, spec_from_config, with_switches
 from epn_lightning.plans import apply_plan, check_plan
-from epn_lightning.report.metrics_json import atomic_write_text
 
 _MODEL = yaml_defaults("model/_base.yaml")
 """The model settings' defaults: conf/model/_base.yaml (the one place they are written)."""

@@ -1,4 +1,4 @@
-"""Prepare benchmark: cold preprocessing, cached load and DataLoader throughput (figures printed).
+"""`epn-bench prepare`: cold preprocessing, cached load and DataLoader throughput (figures printed).
 
 Goals on a 2-core machine: cold < 30 s for ~1 M raw NGSIM rows, cached load < 3 s,
 DataLoader >= 50,000 samples/s (batch 64).
@@ -18,7 +18,7 @@ from epn_lightning.data.datamodule import InMemoryDataModule, NGSIMDataModule, T
 def _simulated_ngsim(out: Path) -> Path | None:
     """Simulate the `ngsim-large` preset (~1 M rows) into `out`; None when SUMO is unavailable."""
     try:
-        from epn_lightning.data.simulate import PRESETS, simulate
+        from epn_lightning.sim.simulate import PRESETS, simulate
 
         simulate(PRESETS["ngsim-large"], out, quiet=True)
     except (ImportError, FileNotFoundError, OSError, RuntimeError) as err:
