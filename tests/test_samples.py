@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+import torch
 from scipy.signal import savgol_filter
 
 from epn_lightning.data.config import PreprocessConfig
@@ -195,3 +196,58 @@ def test_splits_have_disjoint_target_vehicles() -> None:
     groups = [set(key[arrays["smp_split"] == i].tolist()) for i in range(len(SPLIT_NAMES))]
     assert all(groups)
     assert not (groups[0] & groups[1]) and not (groups[0] & groups[2]) and not (groups[1] & groups[2])
+
+
+def ego_sample(cfg: PreprocessConfig, scene: list[tuple[int, int, float, float]]):
+    """The batch of the sample (target 1, ego 2) at frame 40 of `scene`, and the recording."""
+    rec = scene_recording(scene)
+    arrays = build_arrays([rec], cfg)
+    tgt, ego = arrays["smp_target"], arrays["smp_ego"]
+    veh, frame = arrays["row_vehicle"], arrays["row_frame"]
+    sample = np.flatnonzero((veh[tgt] == 1) & (veh[ego] == 2) & (frame[tgt] == 40))
+    assert sample.shape == (1,)
+    return TrajectoryDataset(arrays, "train", sample_ids=sample)[0], rec
+
+
+def recorded_ego_history(rec, frame: int = 40) -> np.ndarray:
+    """(15, 2) vehicle 2's positions at the 5 Hz steps up to `frame` (10 Hz frames, every 2nd),
+    minus vehicle 1's position at `frame`, straight from the recording's track table."""
+    tracks = rec.tracks.set_index(["vehicle_id", "frame"])[["x", "y"]]
+    frames = [frame - 2 * steps for steps in range(14, -1, -1)]
+    return tracks.loc[[(2, f) for f in frames]].to_numpy() - tracks.loc[(1, frame)].to_numpy()
+
+
+def test_ego_history_when_the_ego_is_not_the_nearest_in_its_cell() -> None:
+    """T (vehicle 1, lane 2) at the origin; E (2) and V (3) both in lane 3 at dx 3.6 m, E at
+    dy 13.0 m and V at 11.2 m: both in row floor((dy + 100 ft) / 8 ft) = 17, col 4. The grid keeps
+    V, the nearer; the batch's ego history is E's own track (10 m/s: 2 m per 5 Hz step), where
+    the grid lookup `nbr_hist[nbr_cell == ego_cell]` returned V's."""
+    scene = [(1, 2, 0.0, 0.0), (2, 3, 3.6, 13.0), (3, 3, 3.6, 11.2)]
+    batch, rec = ego_sample(CFG, scene)
+    assert batch.ego_cell.tolist() == [17 * 5 + 4]
+    steps_back = np.arange(14, -1, -1)
+    expected = np.stack([np.full(15, 3.6), 13.0 - 2.0 * steps_back], axis=1)
+    np.testing.assert_allclose(recorded_ego_history(rec), expected, atol=1e-9)  # the hand numbers
+    np.testing.assert_allclose(batch.ego_hist[0].numpy(), expected, atol=1e-5)
+    (grid_lookup,) = batch.nbr_hist[batch.nbr_cell == batch.ego_cell[0]]  # what the figures used
+    np.testing.assert_allclose(grid_lookup[-1].numpy(), [3.6, 11.2], atol=1e-5)  # V, not E
+
+
+def test_ego_history_when_the_ego_sits_in_a_clipped_cell() -> None:
+    """Lane grid 13 x 3 of 15 ft rows (half length 97.5 ft = 29.72 m): E at dy 30.0 m is inside
+    A_tar (100 ft) but outside the grid, so its cell is clipped to the front row (12 * 3 + 2) and
+    it has no grid entry; V at dy 26.0 m (row floor(55.7 / 4.57) = 12) is the grid's vehicle of
+    that cell. The batch's ego history is still E's own track."""
+    cfg = PreprocessConfig.from_dict(
+        {"grid": {"kind": "lane", "rows": 13, "cols": 3, "cell_length_ft": 15.0}}
+    )
+    scene = [(1, 2, 0.0, 0.0), (2, 3, 3.6, 30.0), (3, 3, 3.6, 26.0)]
+    batch, rec = ego_sample(cfg, scene)
+    assert batch.ego_cell.tolist() == [12 * 3 + 2]
+    steps_back = np.arange(14, -1, -1)
+    expected = np.stack([np.full(15, 3.6), 30.0 - 2.0 * steps_back], axis=1)
+    np.testing.assert_allclose(recorded_ego_history(rec), expected, atol=1e-9)
+    np.testing.assert_allclose(batch.ego_hist[0].numpy(), expected, atol=1e-5)
+    assert not torch.isclose(batch.nbr_hist[:, -1, 1], torch.tensor(30.0)).any()  # E is not in the grid
+    (grid_lookup,) = batch.nbr_hist[batch.nbr_cell == batch.ego_cell[0]]
+    np.testing.assert_allclose(grid_lookup[-1].numpy(), [3.6, 26.0], atol=1e-5)
