@@ -110,7 +110,8 @@ def synthetic_batch(
     sample_rate_hz: float = units.SAMPLE_RATE_HZ,
     seed: int = 0,
 ) -> TrajectoryBatch:
-    """A random but physically plausible batch; neighbour 0 of every sample is its ego."""
+    """A random but physically plausible batch; neighbour 0 of every sample is its ego, and its
+    ego_hist that history with the dataset's padding (steps before the first observation repeat it)."""
     grid = grid or GridConfig()
     cells = grid.num_cells
     n_nbr = min(neighbours_per_sample, cells - 1)
@@ -156,12 +157,15 @@ def synthetic_batch(
     first_seen = torch.randint(0, history_steps, (nbr_cell.numel(),), generator=gen)
     first_seen = torch.where(torch.rand(nbr_cell.numel(), generator=gen) < 0.8, 0, first_seen)  # (N,)
     nbr_valid = torch.arange(history_steps).unsqueeze(0) >= first_seen.unsqueeze(1)  # (N, Th)
+    ego = torch.arange(b) * n_nbr  # (B,) neighbour 0 of every sample
+    # As the dataset's: steps before the ego's first observation repeat its first observed position.
+    ego_steps = torch.maximum(torch.arange(history_steps), first_seen[ego].unsqueeze(1))  # (B, Th)
+    ego_hist = nbr_hist[ego].gather(1, ego_steps.unsqueeze(-1).expand(-1, -1, 2))  # (B, Th, 2)
     invalid = (~nbr_valid).unsqueeze(-1)
     nbr_hist = nbr_hist.masked_fill(invalid, 0.0)
     nbr_speed = nbr_speed.masked_fill(~nbr_valid, 0.0)
     nbr_accel = nbr_accel.masked_fill(~nbr_valid, 0.0)
 
-    ego = torch.arange(b) * n_nbr  # (B,) neighbour 0 of every sample
     plan = (
         offset[ego].unsqueeze(1) + path(n_vel[ego], n_acc[ego], t_fut) - path(vel, acc, t_fut)
     )  # (B, Tf, 2)
@@ -185,6 +189,6 @@ def synthetic_batch(
         ego_id=torch.arange(b, dtype=torch.int64) + 1000,
         frame=torch.full((b,), 100, dtype=torch.int64),
         relation=torch.randint(0, 4, (b,), generator=gen),
-        ego_hist=nbr_hist[ego].clone(),
+        ego_hist=ego_hist,
         ego_speed=nbr_speed[ego, -1].clone(),
     )
