@@ -5,9 +5,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import lightning as L
+import numpy as np
 import pytest
 import torch
 
+from epn_lightning import evaluation
 from epn_lightning.checkpoints import (
     CheckpointMismatchError,
     check_compatible,
@@ -16,7 +19,10 @@ from epn_lightning.checkpoints import (
     read_checkpoint,
     read_hyperparameters,
 )
+from epn_lightning.data.relations import FOLLOWER, SIDE
+from epn_lightning.models import TrajectoryModule
 from epn_lightning.report.figures import PREDICTIONS_SIZE_PX, RMSE_SIZE_PX
+from epn_lightning.testing import synthetic_batch
 from tests.runs import FAST, png_size, run_train
 
 
@@ -235,3 +241,86 @@ def test_eval_ckpt_path_last_in_a_run_directory(
     assert result.returncode == 0, result.stderr[-4000:]
     metrics = json.loads((tmp_path / "eval" / "metrics.json").read_text())
     assert metrics["model"] == "pcs_lstm_vam" and metrics["trained_on"] == metrics["evaluated_on"]
+
+
+class CountingLoader:
+    """Test batches that count how many batches are drawn from them (Lightning's own check
+    calls iter() once without drawing any)."""
+
+    def __init__(self, batches: list) -> None:
+        self.batches, self.drawn = batches, 0
+
+    def __iter__(self):
+        for batch in self.batches:
+            self.drawn += 1
+            yield batch
+
+    def __len__(self) -> int:
+        return len(self.batches)
+
+
+class OnlyTestSplit(L.LightningDataModule):
+    def __init__(self, loader: CountingLoader) -> None:
+        super().__init__()
+        self.loader = loader
+
+    def test_dataloader(self) -> CountingLoader:
+        return self.loader
+
+
+def labelled_batches() -> list:
+    """Three batches of 4: lane keep first in batch 0, left change and follower first in batch 1
+    (samples 0 and 1), right change only in batch 2 (sample 1)."""
+    lat = [[0, 0, 0, 0], [1, 1, 0, 0], [0, 2, 2, 1]]
+    relation = [[SIDE] * 4, [SIDE, FOLLOWER, SIDE, FOLLOWER], [FOLLOWER] * 4]
+    batches = []
+    for seed, (lat_label, rel) in enumerate(zip(lat, relation, strict=True)):
+        batch = synthetic_batch(4, 15, seed=seed)
+        batch.lat_label, batch.relation = torch.tensor(lat_label), torch.tensor(rel)
+        batches.append(batch)
+    return batches
+
+
+def quiet_trainer() -> L.Trainer:
+    return L.Trainer(
+        accelerator="cpu",
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+    )
+
+
+def test_predictions_png_shows_samples_of_the_test_pass(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """evaluate_on_test draws each test batch once (in the test pass) and draws the first sample
+    of each kind that pass saw, with the ego's own history from the batch; the extra forwards
+    leave the test pass's latent draws, hence its metrics, as they are without them."""
+    batches = labelled_batches()
+    model = TrajectoryModule("epn")
+    torch.manual_seed(0)
+    (plain,) = quiet_trainer().test(model, CountingLoader(batches), verbose=False)
+
+    drawn: list = []
+    draw = evaluation.plot_predictions
+    monkeypatch.setattr(evaluation, "plot_predictions", lambda path, ex: drawn.append(ex) or draw(path, ex))
+    loader = CountingLoader(batches)
+    torch.manual_seed(0)
+    payload = evaluation.evaluate_on_test(
+        quiet_trainer(), model, OnlyTestSplit(loader), tmp_path, "synthetic"
+    )
+    assert loader.drawn == len(batches)  # one pass: the test's
+    assert payload["rmse"]["5s"] == pytest.approx(plain["test/rmse_5s"], rel=1e-6)
+    assert png_size(tmp_path / "predictions.png") == PREDICTIONS_SIZE_PX
+    assert not (tmp_path / evaluation.EXAMPLES_FILE).exists()
+    (examples,) = drawn
+    titles = ["left lane change", "lane keep", "right lane change", "follower: recorded and braking plan"]
+    assert [e.title for e in examples] == titles
+    for example, (b, i) in zip(examples, [(1, 0), (0, 0), (2, 1), (1, 1)], strict=True):
+        np.testing.assert_allclose(example.hist, batches[b].hist[i].numpy(), err_msg=example.title)
+        np.testing.assert_allclose(example.ego_hist, batches[b].ego_hist[i].numpy(), err_msg=example.title)
+        np.testing.assert_allclose(example.plan, batches[b].plan[i].numpy(), err_msg=example.title)
+        assert example.preds.shape == (6, 25, 2)
+    assert examples[3].alt_preds.shape == (6, 25, 2) and examples[3].alt_plan.shape == (25, 2)
+    assert [e.alt_preds is None for e in examples] == [True, True, True, False]

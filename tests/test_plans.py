@@ -137,15 +137,17 @@ def test_a_plan_equal_to_the_recorded_one_shifts_nothing() -> None:
 
 
 def test_the_follower_example_is_drawn_under_both_plans() -> None:
-    """prediction_examples adds the first follower, predicted under the recorded and the braking plan."""
-    from epn_lightning.evaluation import prediction_examples
+    """The figure examples add the first follower, predicted under the recorded and the braking plan."""
+    from epn_lightning.evaluation import FigureExamples
 
     batch = straight_ego(synthetic_batch(2, 1))
     k = torch.arange(-14, 1, dtype=torch.float32)
     batch.hist = torch.stack([torch.zeros(15), 4.0 * k], -1).expand(2, 15, 2).clone()
     batch.relation = torch.tensor([SIDE, FOLLOWER])
     batch.lat_label = torch.tensor([0, 0])
-    examples = prediction_examples(TrajectoryModule("plan_following"), [batch])
+    collector = FigureExamples()
+    collector.collect(TrajectoryModule("plan_following"), batch)
+    examples = collector.examples
     assert [e.title for e in examples] == ["lane keep", "follower: recorded and braking plan"]
     follower = examples[1]
     assert follower.alt_preds.shape == follower.preds.shape == (1, 25, 2)

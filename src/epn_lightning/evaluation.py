@@ -1,7 +1,13 @@
-"""Test-split evaluation of a trained model and the files it writes (metrics, tables, figures)."""
+"""Test-split evaluation of a trained model and the files it writes (metrics, tables, figures).
+
+predictions.png shows samples of the test pass itself: FigureExamples, a callback that
+`evaluate_on_test` adds to the trainer for its `trainer.test`, picks them as the test loop
+shows them to the model; nothing walks the test loader a second time.
+"""
 
 import json
 import logging
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -24,66 +30,125 @@ LATERAL_EXAMPLES: dict[int, str] = {1: "left lane change", 0: "lane keep", 2: "r
 
 
 FOLLOWER_EXAMPLE = "follower"
-"""Key of the follower example (drawn under the recorded and the braking plan) in find_examples."""
-
-
-def find_examples(loader: Any, max_batches: int = 200) -> dict[int | str, tuple[TrajectoryBatch, int]]:
-    """First test sample of each lateral manoeuvre (lat_label -> (its batch, index in it)) and
-    of a follower (FOLLOWER_EXAMPLE -> ...)."""
-    found: dict[int | str, tuple[TrajectoryBatch, int]] = {}
-    wanted: dict[int | str, Any] = {
-        label: lambda b, label=label: b.lat_label == label for label in LATERAL_EXAMPLES
-    }
-    wanted[FOLLOWER_EXAMPLE] = lambda b: b.relation == FOLLOWER
-    for batch_number, batch in enumerate(loader):
-        for key, select in wanted.items():
-            if key in found:
-                continue
-            hits = torch.nonzero(select(batch)).flatten()
-            if hits.numel():
-                found[key] = (batch, int(hits[0]))
-        if len(found) == len(wanted) or batch_number + 1 >= max_batches:
-            break
-    return found
+"""Key of the follower example (drawn under the recorded and the braking plan)."""
+FOLLOWER_TITLE = "follower: recorded and braking plan"
+EXAMPLES_FILE = ".test_examples.json"
+"""Where the test pass leaves its examples in the run directory (read, then removed, by
+evaluate_on_test); a file, since under ddp_spawn they are collected in another process."""
 
 
 def _predict(model: pl.LightningModule, one: TrajectoryBatch) -> np.ndarray:
     pred, _ = model(one)  # (1, K, T, 2) or (1, T, 2)
-    return (pred if pred.dim() == 4 else pred.unsqueeze(1))[0].cpu().numpy()  # (K, T, 2)
+    return (pred if pred.dim() == 4 else pred.unsqueeze(1))[0].float().cpu().numpy()  # (K, T, 2)
 
 
-@torch.no_grad()
-def prediction_examples(model: pl.LightningModule, loader: Any) -> list[PredictionExample]:
-    """Predict the k trajectories of one left-change, keep and right-change test sample, and of
-    one follower under the recorded and (dotted) the braking plan, with the same latent samples."""
-    model.eval()
-    examples: list[PredictionExample] = []
-    found = find_examples(loader)
+def _devices(model: pl.LightningModule) -> list[int]:
+    return [model.device.index or 0] if model.device.type == "cuda" else []
+
+
+def prediction_example(model: pl.LightningModule, one: TrajectoryBatch, key: int | str) -> PredictionExample:
+    """The panel of the one-sample batch `one`: its k predictions under the recorded plan and,
+    for the follower example, also under the braking plan with the same latent samples."""
     rate = float(model.hparams.sample_rate_hz)
-    for key, title in [*LATERAL_EXAMPLES.items(), (FOLLOWER_EXAMPLE, "follower: recorded and braking plan")]:
-        if key not in found:
-            continue
-        batch, index = found[key]
-        one = batch.select(torch.tensor([index])).to(model.device)
-        alt = {}
-        if key == FOLLOWER_EXAMPLE:
-            braked = apply_plan(one, "brake", rate)
-            with torch.random.fork_rng(
-                devices=[model.device.index or 0] if model.device.type == "cuda" else []
-            ):
-                alt = {"alt_preds": _predict(model, braked), "alt_plan": braked.plan[0].cpu().numpy()}
-        examples.append(
-            PredictionExample(
-                title=title,
-                hist=one.hist[0].cpu().numpy(),
-                plan=one.plan[0].cpu().numpy(),
-                fut=one.fut[0].cpu().numpy(),
-                preds=_predict(model, one),
-                ego_hist=one.ego_hist[0].cpu().numpy(),
-                rate_hz=rate,
-                **alt,
-            )
-        )
+    alt = {}
+    if key == FOLLOWER_EXAMPLE:
+        braked = apply_plan(one, "brake", rate)
+        with torch.random.fork_rng(devices=_devices(model)):
+            alt = {"alt_preds": _predict(model, braked), "alt_plan": braked.plan[0].cpu().numpy()}
+    return PredictionExample(
+        title=FOLLOWER_TITLE if key == FOLLOWER_EXAMPLE else LATERAL_EXAMPLES[int(key)],
+        hist=one.hist[0].cpu().numpy(),
+        plan=one.plan[0].cpu().numpy(),
+        fut=one.fut[0].cpu().numpy(),
+        preds=_predict(model, one),
+        ego_hist=one.ego_hist[0].cpu().numpy(),
+        rate_hz=rate,
+        **alt,
+    )
+
+
+class FigureExamples(pl.Callback):
+    """The samples of predictions.png, picked from the test pass itself: the first left-change,
+    lane-keep and right-change sample and the first follower that the test loop shows the
+    model (on_test_batch_end), each predicted by one extra forward of that sample (under the
+    recorded plan; the follower also under the braking plan, with the same latent samples).
+
+    The extra forwards run inside torch.random.fork_rng: the test pass draws exactly what it
+    would without them. Under DDP only global rank 0 collects, from its own shard of the test
+    split (so its first samples, not those of one process), and at on_test_end writes them to
+    `path` (JSON) if set: under ddp_spawn that is how they leave the worker.
+    """
+
+    KEYS: tuple[int | str, ...] = (*LATERAL_EXAMPLES, FOLLOWER_EXAMPLE)
+    """The examples, in panel order."""
+
+    def __init__(self, path: Path | None = None) -> None:
+        self.path = path
+        self.found: dict[int | str, PredictionExample] = {}
+
+    @property
+    def examples(self) -> list[PredictionExample]:
+        """The examples found, in panel order (Fig. 3's, then the follower)."""
+        return [self.found[key] for key in self.KEYS if key in self.found]
+
+    @torch.no_grad()
+    def collect(self, model: pl.LightningModule, batch: TrajectoryBatch) -> None:
+        """Add the first sample of `batch` of each kind not found yet."""
+        if len(self.found) == len(self.KEYS):
+            return
+        wanted = {label: batch.lat_label == label for label in LATERAL_EXAMPLES}
+        wanted[FOLLOWER_EXAMPLE] = batch.relation == FOLLOWER
+        training = model.training
+        model.eval()
+        try:
+            with torch.random.fork_rng(devices=_devices(model)):
+                for key, hits in wanted.items():
+                    if key in self.found:
+                        continue
+                    index = torch.nonzero(hits).flatten()[:1]
+                    if index.numel():
+                        self.found[key] = prediction_example(model, batch.select(index), key)
+        finally:
+            model.train(training)
+
+    def on_test_start(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        self.found = {}
+
+    def on_test_batch_end(
+        self,
+        trainer: pl.Trainer,
+        pl_module: pl.LightningModule,
+        outputs: Any,
+        batch: Any,
+        batch_idx: int,
+        dataloader_idx: int = 0,
+    ) -> None:
+        if trainer.is_global_zero:
+            self.collect(pl_module, batch)
+
+    def on_test_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        if trainer.is_global_zero and self.path is not None:
+            write_examples(self.path, self.examples)
+
+
+def write_examples(path: Path, examples: list[PredictionExample]) -> None:
+    """The examples as JSON (arrays as nested lists), atomically."""
+    plain = []
+    for example in examples:
+        entry = {f.name: getattr(example, f.name) for f in fields(example)}
+        plain.append({k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in entry.items()})
+    atomic_write_text(path, json.dumps(plain))
+
+
+def read_examples(path: Path) -> list[PredictionExample]:
+    """The examples write_examples wrote (arrays float32)."""
+    scalars = {"title", "alt_label", "rate_hz"}
+    examples = []
+    for entry in json.loads(path.read_text()):
+        arrays = {
+            k: np.asarray(v, np.float32) for k, v in entry.items() if k not in scalars and v is not None
+        }
+        examples.append(PredictionExample(**{**entry, **arrays}))
     return examples
 
 
@@ -118,7 +183,8 @@ def evaluate_on_test(
     plan: str = "recorded",
     provenance: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Run the test split under the ego plan `plan` (plans.py), write every output file, log
+    """Run the test split under the ego plan `plan` (plans.py), write every output file (on
+    global rank 0; predictions.png from the samples FigureExamples picked in that test pass), log
     figures to wandb; returns metrics.json (with `provenance`'s entries, e.g. `trained_on` /
     `evaluated_on`, added)."""
     model.set_eval_plan(plan)
@@ -126,7 +192,14 @@ def evaluate_on_test(
     extra_path = out_dir / ".test_extra_values.json"  # the breakdown, written by the test pass
     extra_path.unlink(missing_ok=True)
     model.extra_values_path = extra_path
-    results = trainer.test(model, datamodule=datamodule, ckpt_path=ckpt_path, verbose=False)
+    examples_path = out_dir / EXAMPLES_FILE  # predictions.png's samples, picked by the test pass
+    examples_path.unlink(missing_ok=True)
+    collector = FigureExamples(examples_path)
+    trainer.callbacks.append(collector)
+    try:
+        results = trainer.test(model, datamodule=datamodule, ckpt_path=ckpt_path, verbose=False)
+    finally:  # the trainer may test again (another plan): one collector per pass
+        trainer.callbacks = [c for c in trainer.callbacks if c is not collector]
     values = {key: float(value) for key, value in results[0].items()}
     if trainer.is_global_zero and extra_path.exists():  # also from ddp_spawn workers
         values.update(json.loads(extra_path.read_text()))
@@ -145,7 +218,8 @@ def evaluate_on_test(
         return payload
     write_report_files(payload, out_dir, model.label)
     figure = out_dir / "predictions.png"
-    examples = prediction_examples(model, datamodule.test_dataloader())
+    examples = read_examples(examples_path) if examples_path.exists() else []
+    examples_path.unlink(missing_ok=True)
     if examples:
         plot_predictions(figure, examples)
     log_to_wandb(trainer, payload, [p for p in (figure, out_dir / "rmse_over_horizon.png") if p.exists()])
