@@ -10,7 +10,8 @@ import pytest
 import torch
 
 from epn_lightning.report.cli import failure_reason
-from tests.runs import FAST, assert_same_metrics, read_csv, read_metrics, run_train
+from epn_lightning.report.figures import PREDICTIONS_SIZE_PX
+from tests.runs import FAST, assert_same_metrics, png_size, read_csv, read_metrics, run_train
 
 
 def test_train_writes_run_directory(tmp_path: Path, shared_cache_dir: Path) -> None:
@@ -104,6 +105,9 @@ def test_ddp_sim_matches_one_process(tmp_path: Path, shared_cache_dir: Path) -> 
     two = tmp_path / "two"
     run_train(two, shared_cache_dir, *common, "trainer=ddp_sim")
     assert_same_metrics(read_metrics(two), read_metrics(one))
+    # predictions.png from the examples rank 0's worker collected in its test pass
+    assert png_size(two / "predictions.png") == PREDICTIONS_SIZE_PX
+    assert not list(two.glob(".test_*"))
 
 
 @pytest.mark.slow
