@@ -24,6 +24,8 @@ from epn_lightning.atomic import atomic_write_text
 
 METRICS_FILE = "metrics.json"
 TEST_EXTRA_VALUES_FILE = ".test_extra_values.json"
+TEST_EXAMPLES_FILE = ".test_examples.json"
+"""The figure examples the test pass picked (evaluation.FigureExamples), read back and removed."""
 """Values of the test pass that are not logged (the breakdown), handed to the evaluation."""
 CHECKPOINT_DIR = "checkpoints"
 LAST_CHECKPOINT = "last.ckpt"
@@ -45,6 +47,10 @@ def metrics_path(run_dir: str | os.PathLike) -> Path:
 
 def extra_values_path(run_dir: str | os.PathLike) -> Path:
     return Path(run_dir) / TEST_EXTRA_VALUES_FILE
+
+
+def examples_path(run_dir: str | os.PathLike) -> Path:
+    return Path(run_dir) / TEST_EXAMPLES_FILE
 
 
 def checkpoint_dir(run_dir: str | os.PathLike) -> Path:
