@@ -72,13 +72,31 @@ def test_scene_equals_the_dataset_samples(highd: HighDDataModule, scene: Scene) 
     torch.testing.assert_close(scene.ego_hist.float() - scene.origin[0].float(), batch.ego_hist[0])
 
 
-@pytest.mark.parametrize("variant", ["epn", "epn_r", "pcs_lstm_vam", "constant_velocity", "plan_following"])
+PLAN_SWITCHES = {  # the issue 15 switches: the plan in another frame, and also fused directly
+    "plan_frame": "residual",
+    "plan_fusion": "grid_direct",
+    "residual_prior": "lane_keeping",
+}
+
+
+@pytest.mark.parametrize(
+    ("variant", "net"),
+    [
+        ("epn", None),
+        ("epn_r", None),
+        ("pcs_lstm_vam", None),
+        ("constant_velocity", None),
+        ("plan_following", None),
+        ("epn", PLAN_SWITCHES),
+        ("pcs_lstm_va", {"plan_frame": "ego", "plan_fusion": "grid_direct"}),
+    ],
+)
 def test_recorded_plan_equals_the_ordinary_forward(
-    highd: HighDDataModule, scene: Scene, variant: str
+    highd: HighDDataModule, scene: Scene, variant: str, net: dict | None
 ) -> None:
     """plans = the ego's recorded future, same latent draws (seed): the module's forward on the
-    dataset's samples, to 1e-5 m."""
-    module = eval_module(variant)
+    dataset's samples, to 1e-5 m; also with the plan in another frame and fused directly."""
+    module = eval_module(variant, net=net)
     batch = dataset_samples(highd, scene)
     torch.manual_seed(11)
     with torch.no_grad():
