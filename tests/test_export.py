@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from epn_lightning.benchmarks.whatif import candidate_plans, synthetic_scene
-from epn_lightning.export import example_inputs, export_program
+from epn_lightning.export import ExportError, example_inputs, export_program
 from epn_lightning.models import TrajectoryModule
 from epn_lightning.predict import Predictor
 
@@ -30,6 +30,17 @@ def test_exported_program_gives_the_eager_outputs(tmp_path: Path, variant: str) 
     exported = program(*example_inputs(scene, plans, z, module))
     assert exported.shape == eager.shape
     torch.testing.assert_close(exported.double(), eager, atol=1e-5, rtol=0)
+    # the sizes are dynamic: another scene (5 targets, 7 neighbours each), 2 plans, k = 4
+    other = synthetic_scene(targets=5, neighbours=7, seed=1)
+    other_plans = candidate_plans(other, 2)
+    k = 4 if module.head.samples_endpoints else None
+    other_z = predictor.latent_samples(other.num_targets, k=k, seed=2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        eager = predictor.predict(other, other_plans, k=k, seed=2).trajectories
+    exported = program(*example_inputs(other, other_plans, other_z, module))
+    assert exported.shape == eager.shape == (2, 5, k or 6, 25, 2)
+    torch.testing.assert_close(exported.double(), eager, atol=1e-5, rtol=0)
     # torch.export.load needs no epn_lightning: a fresh interpreter without it on the path
     code = (
         "import sys, torch; sys.modules['epn_lightning'] = None; "
@@ -37,3 +48,10 @@ def test_exported_program_gives_the_eager_outputs(tmp_path: Path, variant: str) 
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert result.returncode == 0 and result.stdout.strip() == "13", result.stderr[-2000:]
+
+
+def test_a_rule_without_parameters_is_refused_by_name() -> None:
+    module = TrajectoryModule("plan_following").eval()
+    scene = synthetic_scene()
+    with pytest.raises(ExportError, match="model 'plan_following': expected a learned variant"):
+        export_program(module, example_inputs(scene, candidate_plans(scene, 2), None, module))

@@ -10,6 +10,7 @@ the same in float64). `torch.export.load(FILE)` runs it without epn_lightning.
 """
 
 import argparse
+import copy
 from pathlib import Path
 
 import torch
@@ -17,9 +18,15 @@ from torch import Tensor, nn
 
 from epn_lightning.checkpoints import load_module
 from epn_lightning.data.batch import TrajectoryBatch
-from epn_lightning.errors import reports_user_errors
+from epn_lightning.errors import UserError, reports_user_errors
+from epn_lightning.models.decoders import TrajectoryDecoder
 from epn_lightning.models.module import TrajectoryModule
 from epn_lightning.predict import Scene, predict_tensors
+
+
+class ExportError(UserError, ValueError):
+    """A model that cannot be exported."""
+
 
 INPUT_NAMES: tuple[str, ...] = (
     "hist", "hist_speed", "hist_accel", "nbr_hist", "nbr_speed", "nbr_accel", "nbr_valid",
@@ -32,7 +39,17 @@ class ScenePrediction(nn.Module):
 
     def __init__(self, module: TrajectoryModule) -> None:
         super().__init__()
-        self.module = module.eval()
+        if module.encoder is None:
+            raise ExportError(
+                f"model {module.variant!r}",
+                "a learned variant (EPN, PCS-LSTM, CS-LSTM families)",
+                found="a rule without parameters",
+                hint="the baselines are a few lines of arithmetic (models/baselines.py); run them eagerly",
+            )
+        self.module = copy.deepcopy(module).eval()
+        for decoder in self.module.modules():
+            if isinstance(decoder, TrajectoryDecoder):
+                decoder.few_sequences = 0  # one code path for every size (the same numbers)
 
     def forward(
         self,
@@ -67,13 +84,18 @@ class ScenePrediction(nn.Module):
 
 
 def export_program(module: TrajectoryModule, example: tuple[Tensor, ...]) -> torch.export.ExportedProgram:
-    """torch.export of ScenePrediction; the leading dims are Dim.AUTO: dynamic where the code
-    allows it, fixed to the example's size where it specialises (the input shapes are checked)."""
-    u = n = p = torch.export.Dim.AUTO
+    """torch.export of ScenePrediction with dynamic sizes: targets U, neighbours N, plans P and
+    latent samples K (z's second dim) may differ from the example's; T_h, T_f and the latent
+    width are fixed by the model."""
+    u = torch.export.Dim("targets", min=1, max=4096)
+    n = torch.export.Dim("neighbours", min=1, max=1 << 16)
+    p = torch.export.Dim("plans", min=1, max=4096)
+    k = torch.export.Dim("samples", min=1, max=256)
     shapes = {
         "hist": {0: u}, "hist_speed": {0: u}, "hist_accel": {0: u}, "nbr_hist": {0: n},
         "nbr_speed": {0: n}, "nbr_accel": {0: n}, "nbr_valid": {0: n}, "nbr_sample": {0: n},
-        "nbr_cell": {0: n}, "ego_cell": {0: u}, "origin": {0: u}, "plans": {0: p}, "z": {0: u},
+        "nbr_cell": {0: n}, "ego_cell": {0: u}, "origin": {0: u}, "plans": {0: p},
+        "z": {0: u, 1: k} if module.head.samples_endpoints else {0: u},  # others ignore z
     }  # fmt: skip
     with torch.no_grad():
         return torch.export.export(ScenePrediction(module), example, dynamic_shapes=shapes, strict=False)

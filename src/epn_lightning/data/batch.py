@@ -40,7 +40,7 @@ class TrajectoryBatch:
 
     @property
     def batch_size(self) -> int:
-        return int(self.hist.shape[0])
+        return self.hist.shape[0]  # not int(): under torch.export it stays a symbolic size
 
     def to(self, device: torch.device | str) -> "TrajectoryBatch":
         """Move every tensor to `device` (Lightning calls this through transfer_batch_to_device)."""
