@@ -125,7 +125,7 @@ def check_model_settings(values: Mapping[str, Any]) -> None:
         "sigma_t": (lambda v: v >= 0, "a latent std >= 0"),
         "selection": (lambda v: v in ("ade", "fde"), "'ade' or 'fde' (the best-of-k rule)"),
         "kl_free_bits": (lambda v: v >= 0, "a floor in nats >= 0"),
-        "lr": (lambda v: v > 0, "a positive learning rate"),
+        "lr": (lambda v: v >= 0, "a learning rate >= 0"),
         "loss_axis_weights": (
             lambda v: len(v) == 2 and min(v) > 0,
             "two positive numbers (lateral, longitudinal)",
