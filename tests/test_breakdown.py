@@ -10,11 +10,11 @@ import pytest
 import torch
 
 from epn_lightning.data.relations import FOLLOWER, LEADER, OTHER, SIDE
-from epn_lightning.evaluation import summary_values, write_report_files
 from epn_lightning.metrics import trajectory_metrics
 from epn_lightning.metrics.breakdown import AXES, GROUPS, breakdown_groups
 from epn_lightning.report.cli import main
 from epn_lightning.report.metrics_json import build_metrics_json, write_metrics_json
+from epn_lightning.testpass import summary_values, write_report_files
 
 T = 25
 H = ["1s", "2s", "3s", "4s", "5s"]

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from epn_lightning import evaluation
+from epn_lightning import testpass as evaluation
 from epn_lightning.checkpoints import (
     CheckpointMismatchError,
     check_compatible,
@@ -24,7 +24,7 @@ from epn_lightning.models import TrajectoryModule
 from epn_lightning.report.figures import PREDICTIONS_SIZE_PX, RMSE_SIZE_PX
 from epn_lightning.runs import examples_path
 from epn_lightning.testing import synthetic_batch
-from tests.runs import FAST, png_size, run_train
+from tests.run_helpers import FAST, png_size, run_train
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 from epn_lightning.loggers import ContinuingExperimentWriter, CSVLogger
-from tests.runs import read_csv
+from tests.run_helpers import read_csv
 
 
 def test_writer_keeps_an_existing_file_and_appends_under_its_columns(tmp_path: Path) -> None:

@@ -138,7 +138,7 @@ def test_a_plan_equal_to_the_recorded_one_shifts_nothing() -> None:
 
 def test_the_follower_example_is_drawn_under_both_plans() -> None:
     """The figure examples add the first follower, predicted under the recorded and the braking plan."""
-    from epn_lightning.evaluation import FigureExamples
+    from epn_lightning.testpass import FigureExamples
 
     batch = straight_ego(synthetic_batch(2, 1))
     k = torch.arange(-14, 1, dtype=torch.float32)

@@ -19,7 +19,7 @@ from epn_lightning.models import TrajectoryModule
 from epn_lightning.plans import read_plans_csv, write_plans_csv
 from epn_lightning.predict import PREDICTION_COLUMNS, SceneError
 from epn_lightning.predict_cli import run
-from tests.runs import PNG_SIGNATURE
+from tests.run_helpers import PNG_SIGNATURE
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,7 @@ import pytest
 from epn_lightning.models.variants import VARIANTS
 from epn_lightning.report.metrics_json import read_metrics_json
 from epn_lightning.runs import RUNNING_FILE
-from tests.runs import png_size
+from tests.run_helpers import png_size
 
 TINY = [
     "debug=fast",

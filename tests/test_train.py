@@ -11,7 +11,7 @@ import torch
 
 from epn_lightning.report.figures import PREDICTIONS_SIZE_PX
 from epn_lightning.runs import failure_reason
-from tests.runs import FAST, assert_same_metrics, png_size, read_csv, read_metrics, run_train
+from tests.run_helpers import FAST, assert_same_metrics, png_size, read_csv, read_metrics, run_train
 
 
 def test_train_writes_run_directory(tmp_path: Path, shared_cache_dir: Path) -> None:

@@ -27,9 +27,9 @@ from epn_lightning.checkpoints import (
     resolve_checkpoint,
 )
 from epn_lightning.errors import ConfigValueError, reports_user_errors
-from epn_lightning.evaluation import evaluate_on_test
 from epn_lightning.hydra_app import CONFIG_DIR, build_loggers, build_trainer, finish_wandb, instantiate_config
 from epn_lightning.schemas import validate_config
+from epn_lightning.testpass import evaluate_on_test
 
 log = logging.getLogger(__name__)
 

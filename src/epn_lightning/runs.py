@@ -4,7 +4,7 @@ job of a multirun. Writers and readers (train.py, evaluate.py, report/) take the
 
     <run dir>/
       metrics.json             the test pass's metrics (report/metrics_json.py; docs/design.md)
-      .test_extra_values.json  the test pass's breakdown, from the module to evaluation.py (removed)
+      .test_extra_values.json  the test pass's breakdown, from the module to testpass.py (removed)
       checkpoints/             best-epochNN.ckpt and last.ckpt (conf/callbacks/default.yaml)
       .hydra/                  config.yaml and overrides.yaml, written by Hydra
       error.txt                why the job failed: epn-train's traceback, or the SweepReportCallback's

@@ -15,7 +15,6 @@ from omegaconf import DictConfig
 
 from epn_lightning.checkpoints import read_checkpoint, resolve_checkpoint
 from epn_lightning.errors import reports_user_errors
-from epn_lightning.evaluation import evaluate_on_test
 from epn_lightning.hydra_app import (
     CONFIG_DIR,
     build_callbacks,
@@ -27,6 +26,7 @@ from epn_lightning.hydra_app import (
 )
 from epn_lightning.runs import clear_error, write_error
 from epn_lightning.schemas import validate_config
+from epn_lightning.testpass import evaluate_on_test
 
 log = logging.getLogger(__name__)
 
