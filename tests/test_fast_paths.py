@@ -282,3 +282,20 @@ def test_inference_on_a_bundled_sample_batch_equals_reference(shared_cache_dir) 
         pred, _ = model(batch)
         ref_pred, _ = _reference_forward(model, batch, seed=8)
     torch.testing.assert_close(pred, ref_pred * model.net_config.position_scale_m, atol=1e-4, rtol=1e-5)
+
+
+@pytest.mark.parametrize("grad", [True, False])
+def test_lstm_constant_input_equals_nn_lstm_with_and_without_autograd(grad: bool) -> None:
+    """Both code paths of lstm_constant_input (autograd, and the in-place inference loop) give
+    nn.LSTM's hidden states over T copies of the input."""
+    from epn_lightning.models.decoders import lstm_constant_input
+
+    torch.manual_seed(3)
+    lstm = torch.nn.LSTM(7, 16, batch_first=True)
+    x = torch.randn(60, 7)  # (M, I)
+    with torch.set_grad_enabled(grad):
+        expected, _ = lstm(x.unsqueeze(1).expand(-1, 9, -1))  # (M, 9, 16)
+        gates = x @ lstm.weight_ih_l0.t() + lstm.bias_ih_l0 + lstm.bias_hh_l0  # (M, 64)
+        got = lstm_constant_input(lstm, gates, 9)
+    assert got.shape == (60, 9, 16) and got.requires_grad == grad
+    torch.testing.assert_close(got, expected, atol=1e-6, rtol=1e-5)

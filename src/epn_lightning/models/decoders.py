@@ -23,6 +23,12 @@ def lstm_constant_input(lstm: nn.LSTM, input_gates: Tensor, steps: int) -> Tenso
     """
     w_hh = lstm.weight_hh_l0.t()  # (H, 4H)
     input_gates = input_gates.float()
+    if (
+        not torch.is_grad_enabled()
+        and not torch.is_autocast_enabled("cpu")
+        and input_gates.device.type == "cpu"
+    ):
+        return _lstm_constant_input_inference(input_gates, w_hh, steps)
     h = c = None
     states = []
     for _ in range(steps):
@@ -33,6 +39,26 @@ def lstm_constant_input(lstm: nn.LSTM, input_gates: Tensor, steps: int) -> Tenso
         h = o * torch.tanh(c)  # (M, H)
         states.append(h)
     return torch.stack(states, dim=1)  # (M, steps, H)
+
+
+def _lstm_constant_input_inference(input_gates: Tensor, w_hh: Tensor, steps: int) -> Tensor:
+    """lstm_constant_input without autograd on the CPU in float32: the recurrent product is
+    added by the GEMM itself (addmm), one sigmoid covers the contiguous gates and the cell is
+    updated in place, so each step makes fewer passes over the (M, 4H) gates. The same
+    arithmetic up to the order of float32 additions."""
+    m, hidden = input_gates.shape[0], w_hh.shape[0]
+    states = input_gates.new_empty(m, steps, hidden)  # (M, steps, H)
+    gates = input_gates.clone()  # (M, 4H)
+    c = input_gates.new_zeros(m, hidden)  # (M, H)
+    for step in range(steps):
+        if step:
+            torch.addmm(input_gates, states[:, step - 1], w_hh, out=gates)
+        act = torch.sigmoid(gates)  # (M, 4H): i, f, o used; g's slot recomputed below
+        i, f, _, o = act.chunk(4, dim=-1)
+        g = torch.tanh(gates[:, 2 * hidden : 3 * hidden])  # (M, H)
+        c.mul_(f).addcmul_(i, g)  # c = f * c + i * g
+        torch.mul(o, torch.tanh(c), out=states[:, step])  # h = o * tanh(c)
+    return states
 
 
 class TrajectoryDecoder(nn.Module):
