@@ -93,8 +93,13 @@ def test_table4_matches_every_job(sweep: Path) -> None:
 def test_failed_job_is_a_failed_row(tmp_path: Path, shared_cache_dir: Path) -> None:
     """A job that crashes shows as FAILED in table4.md; the sweep still exits non-zero."""
     sweep_dir = tmp_path / "broken"
+    # a zero-width decoder LSTM: EPN's job fails when it builds it; the rule has no decoder
     result = run_sweep(
-        sweep_dir, shared_cache_dir, "logger=csv", "model.lr=-1", models="constant_velocity,epn"
+        sweep_dir,
+        shared_cache_dir,
+        "logger=csv",
+        "model.net.decoder_hidden=0",
+        models="constant_velocity,epn",
     )
     assert result.returncode != 0
     rows = table_rows((sweep_dir / "table4.md").read_text())
