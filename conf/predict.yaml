@@ -10,6 +10,7 @@ defaults:
 task_name: predict
 ckpt_path: ???             # required: path to a .ckpt written by epn-train
 device: null               # cpu (default) | cuda
+precision: 32-true         # 32-true (float32) | bf16-mixed (bfloat16 matrix products: faster on CPUs with AMX; docs/results.md)
 seed: 42                   # latent draws of the CVAE variants (shared by all plans)
 k: null                    # CVAE variants: latent samples per target (null: as trained)
 scene:

@@ -279,3 +279,17 @@ def test_from_checkpoint(tmp_path: Path, scene: Scene) -> None:
         InputFileError, match=r"missing\.ckpt: expected a checkpoint file, found no such file"
     ):
         Predictor.from_checkpoint(tmp_path / "missing.ckpt")
+
+
+def test_bf16_precision_is_close_and_a_bad_precision_is_refused(scene: Scene) -> None:
+    """bf16-mixed autocasts the matrix products: near the float32 answer (the untrained model's
+    trajectories differ by centimetres), not equal; an unknown precision is a ValueError."""
+    module = eval_module("epn")
+    plans = scene_plans(scene, ["recorded", "brake"])
+    exact = Predictor(module).predict(scene, plans, seed=3).trajectories
+    low = Predictor(module, precision="bf16-mixed").predict(scene, plans, seed=3).trajectories
+    assert low.dtype == exact.dtype == torch.float64 and low.shape == exact.shape
+    difference = float((low - exact).abs().max())
+    assert 0.0 < difference < 0.5, difference
+    with pytest.raises(ValueError, match="precision must be one of"):
+        Predictor(module, precision="16-mixed")

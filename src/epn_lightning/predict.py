@@ -356,16 +356,29 @@ def warn_plans_leaving(scene: Scene, plans: Tensor, names: Sequence[str]) -> lis
     return messages
 
 
+PRECISIONS: tuple[str, ...] = ("32-true", "bf16-mixed")
+"""What `Predictor(precision=...)` accepts (Lightning's names)."""
+
+
 class Predictor:
     """A trained model (any EPN-family variant or a baseline) answering plan queries on scenes."""
 
-    def __init__(self, module: TrajectoryModule, device: str | torch.device | None = None) -> None:
+    def __init__(
+        self, module: TrajectoryModule, device: str | torch.device | None = None, precision: str = "32-true"
+    ) -> None:
+        """`precision`: 32-true (float32; equals the ordinary forward to 1e-5) or bf16-mixed
+        (bfloat16 autocast of the matrix products: faster on CPUs with AMX, not bit-equal)."""
+        if precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
         self.device = torch.device(device) if device is not None else torch.device("cpu")
         self.module = module.to(self.device).eval()
+        self.precision = precision
 
     @classmethod
-    def from_checkpoint(cls, path: str | Path, device: str | torch.device | None = None) -> "Predictor":
-        return cls(load_module(Path(path), {}), device)
+    def from_checkpoint(
+        cls, path: str | Path, device: str | torch.device | None = None, precision: str = "32-true"
+    ) -> "Predictor":
+        return cls(load_module(Path(path), {}), device, precision)
 
     @property
     def future_steps(self) -> int:
@@ -424,16 +437,17 @@ class Predictor:
         warn_plans_leaving(scene, plans64, names)
         rel = (plans64.unsqueeze(1) - scene.origin.view(1, -1, 1, 2)).float()  # (P, U, Tf, 2)
         z = self.latent_samples(scene.num_targets, k, seed)
-        pred, probs = predict_tensors(
-            self.module,
-            scene.batch.to(self.device),
-            rel.to(self.device),
-            None if z is None else z.to(self.device),
-        )  # (P, U, K, Tf, 2)
-        trajectories = pred.cpu().double() + scene.origin.view(1, -1, 1, 1, 2)  # (P, U, K, Tf, 2)
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.precision == "bf16-mixed"):
+            pred, probs = predict_tensors(
+                self.module,
+                scene.batch.to(self.device),
+                rel.to(self.device),
+                None if z is None else z.to(self.device),
+            )  # (P, U, K, Tf, 2)
+        trajectories = pred.float().cpu().double() + scene.origin.view(1, -1, 1, 1, 2)  # (P, U, K, Tf, 2)
         return Prediction(
             trajectories=trajectories,
-            probs=None if probs is None else probs.cpu(),
+            probs=None if probs is None else probs.float().cpu(),
             target_ids=scene.target_ids,
             plan_names=names,
             plans=plans64,

@@ -18,10 +18,18 @@ from omegaconf import DictConfig
 
 from epn_lightning.atomic import atomic_write_text
 from epn_lightning.data.relations import RELATION_NAMES
-from epn_lightning.errors import reports_user_errors
+from epn_lightning.errors import ConfigValueError, reports_user_errors
 from epn_lightning.hydra_app import CONFIG_DIR
 from epn_lightning.plans import read_plans_csv, write_plans_csv
-from epn_lightning.predict import Prediction, Predictor, Scene, SceneError, pick_scene, scene_plans
+from epn_lightning.predict import (
+    PRECISIONS,
+    Prediction,
+    Predictor,
+    Scene,
+    SceneError,
+    pick_scene,
+    scene_plans,
+)
 from epn_lightning.schemas import validate_config
 
 log = logging.getLogger(__name__)
@@ -104,7 +112,10 @@ def choose_scene(cfg: DictConfig, arrays: dict[str, np.ndarray]) -> tuple[Scene,
 
 def run(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
     """Everything `epn-predict` does; returns summary.json's content."""
-    predictor = Predictor.from_checkpoint(Path(cfg.ckpt_path), cfg.device)
+    precision = str(cfg.get("precision", "32-true"))
+    if precision not in PRECISIONS:
+        raise ConfigValueError("precision", " or ".join(map(repr, PRECISIONS)), precision)
+    predictor = Predictor.from_checkpoint(Path(cfg.ckpt_path), cfg.device, precision)
     datamodule = instantiate(cfg.data)
     datamodule.setup()
     scene, picked = choose_scene(cfg, datamodule.arrays)

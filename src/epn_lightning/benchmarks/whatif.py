@@ -61,6 +61,7 @@ def run_whatif_benchmark(
     dev = _device(device)
     torch.manual_seed(0)
     predictor = Predictor(_module(variant, k, dev, GridConfig()), dev)
+    low = Predictor(predictor.module, dev, precision="bf16-mixed")  # the same weights, bf16 autocast
     scene = synthetic_scene()
     figures: dict[str, Any] = {"variant": variant, "device": str(dev), "targets": scene.num_targets, "k": k}
     for count in plan_counts:
@@ -74,6 +75,11 @@ def run_whatif_benchmark(
                 warnings.simplefilter("ignore")
                 predictor.predict(scene, plans, seed=0)
 
+        def shared_bf16(plans: torch.Tensor = plans) -> None:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                low.predict(scene, plans, seed=0)
+
         def naive(batch: Any = tiled) -> None:
             with torch.no_grad():
                 predictor.module(batch)
@@ -83,10 +89,21 @@ def run_whatif_benchmark(
         def naive_unshared(batch: Any = unshared) -> None:
             naive(batch)
 
-        for name, work in (("shared", shared), ("naive", naive), ("naive_unshared", naive_unshared)):
+        paths = (
+            ("shared", shared),
+            ("shared_bf16", shared_bf16),
+            ("naive", naive),
+            ("naive_unshared", naive_unshared),
+        )
+        for name, work in paths:
             times = torch.tensor([s * 1e3 for s in _timed(work, dev, warmup, iterations)])
             p50, p95 = times.quantile(torch.tensor([0.5, 0.95])).tolist()
             row[f"{name}_p50_ms"], row[f"{name}_p95_ms"] = p50, p95
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            exact = predictor.predict(scene, plans, seed=0).trajectories
+            rounded = low.predict(scene, plans, seed=0).trajectories
+        row["bf16_max_abs_diff_m"] = float((exact - rounded).abs().max())  # bf16 against float32
         row["naive_over_shared"] = row["naive_p50_ms"] / row["shared_p50_ms"]
         row["naive_unshared_over_shared"] = row["naive_unshared_p50_ms"] / row["shared_p50_ms"]
         figures[f"plans_{count}"] = row

@@ -23,12 +23,9 @@ def lstm_constant_input(lstm: nn.LSTM, input_gates: Tensor, steps: int) -> Tenso
     """
     w_hh = lstm.weight_hh_l0.t()  # (H, 4H)
     input_gates = input_gates.float()
-    if (
-        not torch.is_grad_enabled()
-        and not torch.is_autocast_enabled("cpu")
-        and input_gates.device.type == "cpu"
-    ):
-        return _lstm_constant_input_inference(input_gates, w_hh, steps)
+    if not torch.is_grad_enabled() and input_gates.device.type == "cpu":
+        bf16 = torch.is_autocast_enabled("cpu") and torch.get_autocast_dtype("cpu") == torch.bfloat16
+        return _lstm_constant_input_inference(input_gates, w_hh, steps, bf16)
     h = c = None
     states = []
     for _ in range(steps):
@@ -41,23 +38,28 @@ def lstm_constant_input(lstm: nn.LSTM, input_gates: Tensor, steps: int) -> Tenso
     return torch.stack(states, dim=1)  # (M, steps, H)
 
 
-def _lstm_constant_input_inference(input_gates: Tensor, w_hh: Tensor, steps: int) -> Tensor:
-    """lstm_constant_input without autograd on the CPU in float32: the recurrent product is
-    added by the GEMM itself (addmm), one sigmoid covers the contiguous gates and the cell is
-    updated in place, so each step makes fewer passes over the (M, 4H) gates. The same
-    arithmetic up to the order of float32 additions."""
+def _lstm_constant_input_inference(input_gates: Tensor, w_hh: Tensor, steps: int, bf16: bool) -> Tensor:
+    """lstm_constant_input without autograd on the CPU: the recurrent product is added by the
+    GEMM itself (addmm), one sigmoid covers the contiguous gates and the cell is updated in
+    place, so each step makes fewer passes over the (M, 4H) gates; the same float32 arithmetic
+    up to the order of additions. With `bf16` (under bfloat16 autocast) only the recurrent
+    product runs in bfloat16, as autocast would run it; gates, cell and states stay float32."""
     m, hidden = input_gates.shape[0], w_hh.shape[0]
     states = input_gates.new_empty(m, steps, hidden)  # (M, steps, H)
     gates = input_gates.clone()  # (M, 4H)
     c = input_gates.new_zeros(m, hidden)  # (M, H)
-    for step in range(steps):
-        if step:
-            torch.addmm(input_gates, states[:, step - 1], w_hh, out=gates)
-        act = torch.sigmoid(gates)  # (M, 4H): i, f, o used; g's slot recomputed below
-        i, f, _, o = act.chunk(4, dim=-1)
-        g = torch.tanh(gates[:, 2 * hidden : 3 * hidden])  # (M, H)
-        c.mul_(f).addcmul_(i, g)  # c = f * c + i * g
-        torch.mul(o, torch.tanh(c), out=states[:, step])  # h = o * tanh(c)
+    w_low = w_hh.to(torch.bfloat16) if bf16 else None  # (H, 4H)
+    with torch.autocast("cpu", enabled=False):
+        for step in range(steps):
+            if step and w_low is not None:
+                torch.add(input_gates, states[:, step - 1].to(torch.bfloat16) @ w_low, out=gates)
+            elif step:
+                torch.addmm(input_gates, states[:, step - 1], w_hh, out=gates)
+            act = torch.sigmoid(gates)  # (M, 4H): i, f, o used; g's slot recomputed below
+            i, f, _, o = act.chunk(4, dim=-1)
+            g = torch.tanh(gates[:, 2 * hidden : 3 * hidden])  # (M, H)
+            c.mul_(f).addcmul_(i, g)  # c = f * c + i * g
+            torch.mul(o, torch.tanh(c), out=states[:, step])  # h = o * tanh(c)
     return states
 
 
