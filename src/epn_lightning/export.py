@@ -46,7 +46,7 @@ class ScenePrediction(nn.Module):
                 found="a rule without parameters",
                 hint="the baselines are a few lines of arithmetic (models/baselines.py); run them eagerly",
             )
-        self.module = copy.deepcopy(module).eval()
+        self.module = copy.deepcopy(module).eval().requires_grad_(False)  # an inference program
         for decoder in self.module.modules():
             if isinstance(decoder, TrajectoryDecoder):
                 decoder.few_sequences = 0  # one code path for every size (the same numbers)

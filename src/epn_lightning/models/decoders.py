@@ -8,6 +8,8 @@ are unchanged). The input is also given in two parts, one shared by the modes of
 projection is computed once per sample rather than once per mode.
 """
 
+import contextlib
+
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
@@ -49,7 +51,9 @@ def _lstm_constant_input_inference(input_gates: Tensor, w_hh: Tensor, steps: int
     gates = input_gates.clone()  # (M, 4H)
     c = input_gates.new_zeros(m, hidden)  # (M, H)
     w_low = w_hh.to(torch.bfloat16) if bf16 else None  # (H, 4H)
-    with torch.autocast("cpu", enabled=False):
+    # under autocast the float32 gate arithmetic must not be recast; outside it, no context at
+    # all (torch.export cannot trace an autocast region)
+    with torch.autocast("cpu", enabled=False) if bf16 else contextlib.nullcontext():
         for step in range(steps):
             if step and w_low is not None:
                 torch.add(input_gates, states[:, step - 1].to(torch.bfloat16) @ w_low, out=gates)
