@@ -1,5 +1,7 @@
 """Where the Hydra configs are: the repository's conf/ (the package is installed editable)."""
 
+import copy
+import functools
 from pathlib import Path
 from typing import Any
 
@@ -9,11 +11,17 @@ CONFIG_DIR = str(Path(__file__).resolve().parents[2] / "conf")
 """Absolute path of the repository's conf/."""
 
 
+@functools.cache
+def _read_yaml(relative: str) -> Any:
+    """A conf/ file as plain containers, read once per process."""
+    return OmegaConf.to_container(OmegaConf.load(Path(CONFIG_DIR) / relative), resolve=False)
+
+
 def yaml_defaults(relative: str, *keys: str) -> dict[str, Any]:
     """The values a conf/ YAML file sets (`relative`, e.g. "model/_base.yaml"), at `keys` inside
     it, unresolved: the Python defaults of the classes those values configure read them from
     here, so each default is written once, in the YAML."""
-    node: Any = OmegaConf.to_container(OmegaConf.load(Path(CONFIG_DIR) / relative), resolve=False)
+    node: Any = copy.deepcopy(_read_yaml(relative))
     for key in keys:
         node = node[key]
     assert isinstance(node, dict)

@@ -19,7 +19,7 @@ The formulas are described in docs/design.md; the switches' measured effects in 
 """
 
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import torch
 import torch.nn.functional as F
@@ -308,13 +308,6 @@ class RuleHead(TrajectoryHead):
     def predict(self, inputs: HeadInputs, z: Tensor | None = None) -> tuple[Tensor, None]:
         return self.baseline(inputs.batch), None  # (B, 1, T, 2) metres
 
-
-HEAD_KINDS: dict[str, tuple[type[TrajectoryHead], dict[str, Any]]] = {
-    "endpoint": (EndpointHead, {}),
-    "maneuver": (ManeuverHead, {}),
-    **{rule: (RuleHead, {"rule": rule}) for rule in BASELINE_HEADS},
-}
-"""Short head names (VariantSpec.head) -> class and its own arguments."""
 
 LEGACY_STATE_PREFIXES: tuple[str, ...] = ("cvae.", "correction.", "decoder.", "maneuver.")
 """state_dict prefixes of checkpoints written before the heads were modules: now under `head.`."""

@@ -102,11 +102,15 @@ def check_head_arguments(spec: VariantSpec) -> None:
             known = [name for name in parameters if name not in ("self", "settings")]
             raise ConfigValueError(f"model.head.{key}", f"a setting of {cls.__name__} ({known})", key)
         wanted = hints.get(key)
-        if wanted in (bool, int, float, str) and not (
-            isinstance(value, wanted) and not (wanted is not bool and isinstance(value, bool))
-        ):
-            if not (wanted is float and isinstance(value, int) and not isinstance(value, bool)):
-                raise ConfigValueError(f"model.head.{key}", f"a {wanted.__name__}", value)
+        if wanted in (bool, int, float, str) and not _is_plain(value, wanted):
+            raise ConfigValueError(f"model.head.{key}", f"a {wanted.__name__}", value)
+
+
+def _is_plain(value: Any, wanted: type) -> bool:
+    """Whether a config value is of a plain type: a bool is no number, an int is a float."""
+    if isinstance(value, bool):
+        return wanted is bool
+    return isinstance(value, wanted) or (wanted is float and isinstance(value, int))
 
 
 def _move_legacy_head_keys(module: Any, state_dict: dict[str, Any], prefix: str, *args: Any) -> None:

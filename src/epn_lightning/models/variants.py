@@ -10,7 +10,7 @@ spec; a checkpoint written before the spec was stored gets it from the variant's
 """
 
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any, Literal, get_args
 
@@ -37,7 +37,6 @@ class VariantSpec:
     use_accel: bool = False
     use_plan: bool = False
     row: int = 0  # position in Table 4 and the report tables
-    extra: Mapping[str, Any] = field(default_factory=dict)  # the variant file's other model settings
 
     @property
     def head_class(self) -> str:
@@ -101,9 +100,6 @@ def spec_from_config(name: str, values: Mapping[str, Any]) -> VariantSpec:
     return spec
 
 
-_SPEC_KEYS = ("variant", "label", "row", "inputs", "head", "protocol")
-
-
 def load_variants(model_dir: Path = Path(CONFIG_DIR) / "model") -> dict[str, VariantSpec]:
     """Every conf/model/<variant>.yaml (not `_base`) as a spec, in table-row order."""
     specs = []
@@ -116,8 +112,7 @@ def load_variants(model_dir: Path = Path(CONFIG_DIR) / "model") -> dict[str, Var
             raise ValueError(
                 f"{path}: variant must be the file's name {path.stem!r}, got {values.get('variant')!r}"
             )
-        extra = {k: v for k, v in values.items() if k not in _SPEC_KEYS and k != "defaults"}
-        specs.append(replace(spec_from_config(path.stem, values), extra=extra))
+        specs.append(spec_from_config(path.stem, values))
     return {spec.name: spec for spec in sorted(specs, key=lambda s: (s.row, s.name))}
 
 
