@@ -84,3 +84,25 @@ def test_plan_following_settings_from_config() -> None:
     assert model.head.baseline.fit_points == 3 and model.head.baseline.idm.min_gap_m == 3.0
     with pytest.raises(TypeError):
         TrajectoryModule("plan_following", baseline={"idm": {"gap": 3.0}})
+
+
+def test_plan_following_prior_is_the_rule_in_network_units() -> None:
+    """net.residual_prior=plan_following with the rule's fit window (6 points = 1 s at 5 Hz):
+    the prior of the scaled batch times 10 m is the plan_following rule's prediction; under
+    another plan only the follower's prior changes."""
+    batch = one_lane_batch()
+    batch.relation = torch.tensor([FOLLOWER, SIDE])
+    batch.ego_hist = torch.zeros(2, 15, 2)
+    batch.ego_hist[..., 1] = 30.0
+    batch.plan = torch.zeros(2, 25, 2)
+    batch.plan[..., 1] = 30.0  # the ego stands 30 m ahead
+    epn = TrajectoryModule("epn", net={"residual_prior": "plan_following", "residual_fit_steps": 6})
+    assert epn.prior_reads_plan and not TrajectoryModule("epn").prior_reads_plan
+    scaled = epn.scaled_batch(batch)
+    prior = epn.trajectory_prior(scaled) * 10.0  # (2, 1, 25, 2) metres
+    rule = TrajectoryModule("plan_following").eval()(batch)[0]
+    torch.testing.assert_close(prior, rule, atol=1e-4, rtol=0)
+    driving = scaled.plan + torch.tensor([0.0, 1.0]) * torch.arange(1, 26).view(1, 25, 1)  # 10 m per step
+    moved = epn.trajectory_prior(scaled, driving) * 10.0
+    assert torch.equal(moved[1], prior[1])  # the side target keeps its lane-keeping prior
+    assert float(moved[0, 0, -1, 1]) > float(prior[0, 0, -1, 1]) + 10.0  # the follower no longer stops

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from epn_lightning.benchmarks.whatif import candidate_plans, synthetic_scene
-from epn_lightning.export import ExportError, example_inputs, export_program
+from epn_lightning.export import ExportError, ScenePrediction, example_inputs, export_program
 from epn_lightning.models import TrajectoryModule
 from epn_lightning.predict import Predictor
 
@@ -55,3 +55,9 @@ def test_a_rule_without_parameters_is_refused_by_name() -> None:
     scene = synthetic_scene()
     with pytest.raises(ExportError, match="model 'plan_following': expected a learned variant"):
         export_program(module, example_inputs(scene, candidate_plans(scene, 2), None, module))
+
+
+def test_a_prior_that_reads_the_plan_is_refused() -> None:
+    module = TrajectoryModule("epn", net={"residual_prior": "plan_following"}).eval()
+    with pytest.raises(ExportError, match="model.net.residual_prior: expected a prior that reads only"):
+        ScenePrediction(module)

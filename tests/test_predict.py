@@ -14,7 +14,7 @@ from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.data.datamodule import HighDDataModule, bundled_root
 from epn_lightning.data.dataset import collate_batch
 from epn_lightning.data.highd import read_highd
-from epn_lightning.errors import InputFileError
+from epn_lightning.errors import ConfigValueError, InputFileError
 from epn_lightning.models import TrajectoryModule
 from epn_lightning.predict import (
     PREDICTION_COLUMNS,
@@ -113,10 +113,12 @@ def test_recorded_plan_equals_the_ordinary_forward(
     assert out.target_ids == batch.target_id.tolist() and out.protocol == module.protocol
 
 
-def test_plans_share_the_latent_draws_and_equal_the_naive_path(scene: Scene) -> None:
+@pytest.mark.parametrize("net", [None, {"residual_prior": "plan_following"}])
+def test_plans_share_the_latent_draws_and_equal_the_naive_path(scene: Scene, net: dict | None) -> None:
     """P plans at once: plan p's trajectories equal plan p alone (same seed), and equal the
-    ordinary forward on the P x U tiled samples given the same z."""
-    module = eval_module("epn")
+    ordinary forward on the P x U tiled samples given the same z; also with a prior that reads
+    the plan (it is recomputed per plan)."""
+    module = eval_module("epn", net=net)
     predictor = Predictor(module)
     names = ["brake", "accelerate", "left"]
     plans = scene_plans(scene, names)
@@ -130,8 +132,8 @@ def test_plans_share_the_latent_draws_and_equal_the_naive_path(scene: Scene) -> 
     tiled = module.scaled_batch(tile_plans(scene.batch, rel.float()))  # (3U) samples
     z = predictor.latent_samples(u, seed=5).repeat(3, 1, 1)  # (3U, K, L)
     with torch.no_grad():
-        enc = module.encoder(tiled)
-        naive = module.head.endpoint_outputs(enc, prior=module.trajectory_prior(tiled), z=z)["pred"]
+        prior = module.trajectory_prior(tiled)  # (3U, 1, Tf, 2)
+        naive = module.head.endpoint_outputs(module.encode(tiled, prior), prior=prior, z=z)["pred"]
     naive = naive * module.net_config.position_scale_m + scene.origin.repeat(3, 1).view(-1, 1, 1, 2)
     torch.testing.assert_close(
         together.trajectories.reshape(naive.shape), naive.double(), atol=1e-4, rtol=1e-6
@@ -145,6 +147,12 @@ def test_plans_change_predictions_only_for_plan_using_models(scene: Scene) -> No
     for variant in ("epn_no_plan", "constant_velocity"):
         same = Predictor(eval_module(variant)).predict(scene, plans, seed=1).trajectories
         assert torch.equal(same[0], same[1]), variant
+
+
+def test_a_plan_following_prior_needs_the_plan_input() -> None:
+    """EPN (no plan) must not see the plan through its prior."""
+    with pytest.raises(ConfigValueError, match="model.net.residual_prior: expected a prior that does not read"):
+        TrajectoryModule("epn_no_plan", net={"residual_prior": "plan_following"})
 
 
 def test_shapes_k_probs_and_frame(scene: Scene) -> None:

@@ -46,6 +46,14 @@ class ScenePrediction(nn.Module):
                 found="a rule without parameters",
                 hint="the baselines are a few lines of arithmetic (models/baselines.py); run them eagerly",
             )
+        if module.prior_reads_plan:
+            raise ExportError(
+                "model.net.residual_prior",
+                "a prior that reads only the target's history (constant_velocity, smoothed, lane_keeping)",
+                found="plan_following",
+                hint="that prior needs the target's relation to the ego and the ego's position, "
+                "which the exported program does not take; use the eager Predictor",
+            )
         self.module = copy.deepcopy(module).eval().requires_grad_(False)  # an inference program
         for decoder in self.module.modules():
             if isinstance(decoder, TrajectoryDecoder):

@@ -270,7 +270,10 @@ def predict_tensors(
     context = module.encoder.encode_targets(scaled, distinct=True)  # rows (U,): one sample per target
     per_plan = TargetContext(context.social_nei, context.enc_dyn, context.row.repeat(p))  # row (P*U,)
     plan = plans_rel.reshape(p * u, *plans_rel.shape[2:]) / scale  # (P*U, Tf, 2)
-    prior = module.trajectory_prior(scaled).repeat(p, 1, 1, 1)  # (P*U, 1, Tf, 2)
+    if module.prior_reads_plan:  # a plan-following prior: one per plan
+        prior = module.trajectory_prior(scaled.repeat(p), plan)  # (P*U, 1, Tf, 2)
+    else:
+        prior = module.trajectory_prior(scaled).repeat(p, 1, 1, 1)  # (P*U, 1, Tf, 2)
     # through the module's encode_plan, so net.plan_frame and net.plan_fusion apply as in training
     enc = module.encode_plan(per_plan, plan, scaled.ego_cell.repeat(p), prior)  # (P*U, E)
     inputs = HeadInputs(enc=enc, prior=prior, scaled=scaled, batch=batch)  # batch: only rules read it

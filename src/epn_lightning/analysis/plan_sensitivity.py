@@ -139,9 +139,9 @@ def predict_under_plans(
     scale = model.net_config.position_scale_m
     scaled = model.scaled_batch(batch)
     context = model.encoder.encode_targets(scaled)
-    prior = model.trajectory_prior(scaled)  # (B, 1, T, 2)
     out = []
     for plan in plans:
+        prior = model.trajectory_prior(scaled, plan / scale)  # (B, 1, T, 2); plan_following reads the plan
         enc = model.encode_plan(context, plan / scale, scaled.ego_cell, prior)  # (B, E)
         torch.manual_seed(seed)
         out.append(model.head.endpoint_outputs(enc, prior=prior)["pred"] * scale)  # (B, K, T, 2)
@@ -308,6 +308,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--split", default="test", choices=("train", "val", "test"))
     parser.add_argument("--limit", type=int, default=None, help="first N samples of the split")
     parser.add_argument("--seed", type=int, default=0, help="seed of the latent samples")
+    parser.add_argument("--k", type=int, default=None, help="modes per target (default: the model's k)")
+    parser.add_argument(
+        "--sigma-t", type=float, default=None, help="latent std at test (default: the model's; 0 = the prior mean)"
+    )
     parser.add_argument("--out", type=Path, help="write <out>.json and <out>.md")
     args = parser.parse_args(argv)
     from epn_lightning.models.module import TrajectoryModule
@@ -322,6 +326,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         overrides = yaml.safe_load(saved_overrides(args.run).read_text())
         data = next((o.split("=", 1)[1] for o in overrides if o.startswith("data=")), "highd")
     model = TrajectoryModule.load_from_checkpoint(ckpt, map_location="cpu", weights_only=True)
+    try:
+        model.head.set_sampling(args.k, args.sigma_t, None, owner=str(ckpt))
+    except ValueError as error:
+        parser.error(str(error))
     dataset = load_dataset(data, args.split)
     dt = 1.0 / float(model.hparams.sample_rate_hz)
     summary = summarise(collect(model, dataset, seed=args.seed, limit=args.limit, dt=dt))
@@ -339,6 +347,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             "checkpoint": str(ckpt),
             "data": data,
             "split": args.split,
+            "k": getattr(model.head, "k", None),
+            "sigma_t": getattr(model.head, "sigma_t", None),
             "groups": summary,
             "reliance": reliance,
         }

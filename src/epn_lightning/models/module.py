@@ -197,10 +197,23 @@ class TrajectoryModule(LightningModule):
         self.net_config = net_config
         self.lr = lr
         self.cv_prior = (
-            residual_prior(net_config.residual_prior, future_steps, net_config.residual_fit_steps)
+            residual_prior(
+                net_config.residual_prior,
+                future_steps,
+                net_config.residual_fit_steps,
+                sample_rate_hz,
+                net_config.position_scale_m,
+            )
             if net_config.cv_residual
             else None
         )
+        if self.cv_prior is not None and net_config.residual_prior == "plan_following" and not spec.use_plan:
+            raise ConfigValueError(
+                "model.net.residual_prior",
+                f"a prior that does not read the ego's plan for {spec.name!r}, whose inputs leave it out",
+                net_config.residual_prior,
+                hint="compare against lane_keeping, the same rule without the plan",
+            )
         check_head_arguments(spec)
         cls = head_class(spec)
         self.encoder = (
@@ -345,13 +358,21 @@ class TrajectoryModule(LightningModule):
         """enc (B, E) of a scaled batch: the encoder's two parts, the plan in net.plan_frame."""
         return self.encode_plan(self.encoder.encode_targets(batch), batch.plan, batch.ego_cell, prior)
 
-    def trajectory_prior(self, batch: TrajectoryBatch) -> Tensor:
+    @property
+    def prior_reads_plan(self) -> bool:
+        """Whether the trajectory prior depends on the ego's plan (`net.residual_prior=plan_following`)."""
+        return bool(getattr(self.cv_prior, "reads_plan", False))
+
+    def trajectory_prior(self, batch: TrajectoryBatch, plan: Tensor | None = None) -> Tensor:
         """What decoded trajectories are added to (B, 1, T, 2): with `net.cv_residual` the rule
-        `net.residual_prior` names (constant velocity, smoothed velocity or lane keeping; decoders
-        then learn the deviation from it), else zeros (paper form)."""
-        if self.cv_prior is not None:
-            return self.cv_prior(batch.hist)
-        return batch.fut.new_zeros(batch.batch_size, 1, *batch.fut.shape[1:])
+        `net.residual_prior` names (constant velocity, smoothed velocity, lane keeping, or plan
+        following, which reads `plan` (B, T, 2), default batch.plan; decoders then learn the
+        deviation from it), else zeros (paper form)."""
+        if self.cv_prior is None:
+            return batch.fut.new_zeros(batch.batch_size, 1, *batch.fut.shape[1:])
+        if self.prior_reads_plan:
+            return self.cv_prior(batch, plan)
+        return self.cv_prior(batch.hist)
 
     def compute_loss(self, batch: TrajectoryBatch) -> tuple[Tensor, dict[str, Tensor]]:
         """Training objective of the variant, in scaled units: (total loss, named parts)."""

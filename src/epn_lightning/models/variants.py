@@ -152,7 +152,7 @@ def with_switches(spec: VariantSpec, overrides: Mapping[str, Any] | None) -> Var
     return replace(spec, **overrides)
 
 
-ResidualPrior = Literal["constant_velocity", "smoothed", "lane_keeping"]
+ResidualPrior = Literal["constant_velocity", "smoothed", "lane_keeping", "plan_following"]
 PlanFusion = Literal["grid", "grid_direct"]
 PlanFrame = Literal["target", "ego", "residual"]
 RESIDUAL_PRIORS: tuple[str, ...] = get_args(ResidualPrior)
