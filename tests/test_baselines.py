@@ -7,7 +7,7 @@ import torch
 
 from epn_lightning.data.relations import FOLLOWER, SIDE
 from epn_lightning.models import TrajectoryModule
-from epn_lightning.models.baselines import IDMConfig, idm_rollout, least_squares_step
+from epn_lightning.models.baselines import IDMConfig, idm_rollout, least_squares_step, residual_prior
 from epn_lightning.testing import synthetic_batch
 
 DT = 0.2
@@ -86,23 +86,37 @@ def test_plan_following_settings_from_config() -> None:
         TrajectoryModule("plan_following", baseline={"idm": {"gap": 3.0}})
 
 
-def test_plan_following_prior_is_the_rule_in_network_units() -> None:
-    """net.residual_prior=plan_following with the rule's fit window (6 points = 1 s at 5 Hz):
-    the prior of the scaled batch times 10 m is the plan_following rule's prediction; under
-    another plan only the follower's prior changes."""
+def test_newell_prior_by_hand() -> None:
+    """Delay 2 steps. The ego drove 2 m per step up to t (y = 30 + 2 k, k <= 0), then stands at
+    y = 30. The follower (sample 0) repeats that 2 steps later: +2, +4, then +4 for ever; the
+    side target (sample 1) keeps its lane-keeping prior. Lateral positions are held."""
     batch = one_lane_batch()
     batch.relation = torch.tensor([FOLLOWER, SIDE])
-    batch.ego_hist = torch.zeros(2, 15, 2)
-    batch.ego_hist[..., 1] = 30.0
+    k = torch.arange(-14, 1, dtype=torch.float32)
+    batch.ego_hist = torch.stack([torch.zeros(15), 30.0 + 2.0 * k], dim=-1).expand(2, 15, 2).clone()
     batch.plan = torch.zeros(2, 25, 2)
-    batch.plan[..., 1] = 30.0  # the ego stands 30 m ahead
-    epn = TrajectoryModule("epn", net={"residual_prior": "plan_following", "residual_fit_steps": 6})
-    assert epn.prior_reads_plan and not TrajectoryModule("epn").prior_reads_plan
-    scaled = epn.scaled_batch(batch)
-    prior = epn.trajectory_prior(scaled) * 10.0  # (2, 1, 25, 2) metres
-    rule = TrajectoryModule("plan_following").eval()(batch)[0]
-    torch.testing.assert_close(prior, rule, atol=1e-4, rtol=0)
-    driving = scaled.plan + torch.tensor([0.0, 1.0]) * torch.arange(1, 26).view(1, 25, 1)  # 10 m per step
-    moved = epn.trajectory_prior(scaled, driving) * 10.0
-    assert torch.equal(moved[1], prior[1])  # the side target keeps its lane-keeping prior
-    assert float(moved[0, 0, -1, 1]) > float(prior[0, 0, -1, 1]) + 10.0  # the follower no longer stops
+    batch.plan[..., 1] = 30.0
+    prior = residual_prior("newell", 25, 6, newell_delay_steps=2)
+    assert prior.reads_plan
+    out = prior(batch)  # (2, 1, 25, 2)
+    expected = torch.full((25,), 4.0)
+    expected[0] = 2.0
+    torch.testing.assert_close(out[0, 0, :, 1], expected)
+    keep = residual_prior("lane_keeping", 25, 6)(batch.hist)  # (2, 1, 25, 2)
+    torch.testing.assert_close(out[1], keep[1])
+    assert torch.all(out[..., 0] == batch.hist[:, -1:, 0].view(2, 1, 1))
+    driving = 30.0 + 2.0 * torch.arange(1, 26, dtype=torch.float32)  # the ego keeps 2 m per step
+    plan = torch.stack([torch.zeros(25), driving], dim=-1).expand(2, 25, 2)
+    torch.testing.assert_close(prior(batch, plan)[0, 0, :, 1], 2.0 * torch.arange(1, 26, dtype=torch.float32))
+    with pytest.raises(ValueError, match="needs more than 15 history steps"):
+        residual_prior("newell", 25, 6, newell_delay_steps=15)(batch)
+
+
+def test_newell_prior_in_the_module() -> None:
+    """model.net.residual_prior=newell: the module's prior reads the plan; 1 s = 5 steps at 5 Hz;
+    a negative delay is refused by key."""
+    epn = TrajectoryModule("epn", net={"residual_prior": "newell"})
+    assert epn.prior_reads_plan and epn.cv_prior.delay == 5
+    assert not TrajectoryModule("epn").prior_reads_plan
+    with pytest.raises(ValueError, match="model.net.newell_delay_s"):
+        TrajectoryModule("epn", net={"residual_prior": "newell", "newell_delay_s": -1.0})

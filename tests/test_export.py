@@ -58,6 +58,6 @@ def test_a_rule_without_parameters_is_refused_by_name() -> None:
 
 
 def test_a_prior_that_reads_the_plan_is_refused() -> None:
-    module = TrajectoryModule("epn", net={"residual_prior": "plan_following"}).eval()
+    module = TrajectoryModule("epn", net={"residual_prior": "newell"}).eval()
     with pytest.raises(ExportError, match="model.net.residual_prior: expected a prior that reads only"):
         ScenePrediction(module)

@@ -113,7 +113,7 @@ def test_recorded_plan_equals_the_ordinary_forward(
     assert out.target_ids == batch.target_id.tolist() and out.protocol == module.protocol
 
 
-@pytest.mark.parametrize("net", [None, {"residual_prior": "plan_following"}])
+@pytest.mark.parametrize("net", [None, {"residual_prior": "newell"}])
 def test_plans_share_the_latent_draws_and_equal_the_naive_path(scene: Scene, net: dict | None) -> None:
     """P plans at once: plan p's trajectories equal plan p alone (same seed), and equal the
     ordinary forward on the P x U tiled samples given the same z; also with a prior that reads
@@ -152,7 +152,7 @@ def test_plans_change_predictions_only_for_plan_using_models(scene: Scene) -> No
 def test_a_plan_following_prior_needs_the_plan_input() -> None:
     """EPN (no plan) must not see the plan through its prior."""
     with pytest.raises(ConfigValueError, match="model.net.residual_prior: expected a prior that does not read"):
-        TrajectoryModule("epn_no_plan", net={"residual_prior": "plan_following"})
+        TrajectoryModule("epn_no_plan", net={"residual_prior": "newell"})
 
 
 def test_shapes_k_probs_and_frame(scene: Scene) -> None:

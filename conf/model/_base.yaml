@@ -39,10 +39,12 @@ net:
   residual_prior: constant_velocity  # what cv_residual adds the decoded output to: constant_velocity (x_t plus
                           # the last step, repeated) | smoothed (the least-squares velocity of the last
                           # residual_fit_steps points) | lane_keeping (smoothed longitudinally, the
-                          # lateral position held at x_t's) | plan_following (lane keeping, but a
-                          # follower, the ego directly ahead in its lane, drives IDM behind the ego's
-                          # plan: model=plan_following's rule; recomputed under every plan; ours)
+                          # lateral position held at x_t's) | newell (lane keeping, but a follower,
+                          # the ego directly ahead in its lane, repeats the ego's plan newell_delay_s
+                          # later: Newell's car-following model; recomputed under every plan; ours)
   residual_fit_steps: 5   # points of that least-squares fit (5 = the last 0.8 s at 5 Hz)
+  newell_delay_s: 1.0     # residual_prior=newell: the follower's delay behind the ego (Newell's tau; rounded
+                          # to whole steps, below the history length); 1 s fits highd_interaction's train split
   plan_fusion: grid       # how the encoded plan enters enc: grid (paper: the plan LSTM state at the ego's cell of
                           # t_plan, conv, max-pool) | grid_direct (also the state itself, concatenated
                           # before enc_dyn; the grid branch stays). No new parameters; the CVAE's,

@@ -50,7 +50,7 @@ class ScenePrediction(nn.Module):
             raise ExportError(
                 "model.net.residual_prior",
                 "a prior that reads only the target's history (constant_velocity, smoothed, lane_keeping)",
-                found="plan_following",
+                found="newell",
                 hint="that prior needs the target's relation to the ego and the ego's position, "
                 "which the exported program does not take; use the eager Predictor",
             )

@@ -127,35 +127,27 @@ def idm_rollout(
     return torch.stack(out, dim=1)  # (B, T)
 
 
-def plan_following_trajectory(
-    hist: Tensor, ego_hist: Tensor, plan: Tensor, relation: Tensor, fit_points: int, dt: float, idm: IDMConfig
-) -> Tensor:
-    """Lane keeping, except that a follower (relation FOLLOWER: the ego directly ahead in its lane)
-    follows the ego's plan by IDM from its least-squares speed, lateral position held. Metres:
-    hist, ego_hist (B, T_h, 2), plan (B, T_f, 2), relation (B,) -> (B, 1, T_f, 2)."""
-    step = least_squares_step(hist, fit_points)  # (B, 2)
-    tau = torch.arange(1, plan.shape[1] + 1, device=hist.device, dtype=hist.dtype)  # (T_f,)
-    keep = hist[:, -1:, 1] + tau.view(1, -1) * step[:, 1:]  # (B, T_f) lane keeping
-    speed = (step[:, 1] / dt).clamp(min=0.0)  # (B,)
-    follow = idm_rollout(hist[:, -1, 1], speed, ego_hist[:, -1, 1], plan[:, :, 1], dt, idm)  # (B, T_f)
-    y = torch.where((relation == FOLLOWER).view(-1, 1), follow, keep)  # (B, T_f)
-    return torch.stack([hist[:, -1:, 0].expand_as(y), y], dim=-1).unsqueeze(1)  # (B, 1, T_f, 2)
-
-
 class PlanFollowing(nn.Module):
-    """`plan_following_trajectory` of a batch in metres: batch -> (B, 1, T_f, 2)."""
+    """A follower (the ego directly ahead in its lane) follows the ego's plan by IDM from its
+    least-squares speed, lateral position held; every other target is lane keeping.
+    batch (metres) -> (B, 1, T_f, 2)."""
 
     def __init__(self, future_steps: int, fit_points: int, rate_hz: float, idm: IDMConfig) -> None:
         super().__init__()
-        self.future_steps = future_steps
+        self.lane_keeping = LaneKeeping(future_steps, fit_points)
         self.fit_points = fit_points
         self.dt = 1.0 / rate_hz
         self.idm = idm
 
     def forward(self, batch: TrajectoryBatch) -> Tensor:
-        return plan_following_trajectory(
-            batch.hist, batch.ego_hist, batch.plan, batch.relation, self.fit_points, self.dt, self.idm
-        )
+        pred = self.lane_keeping(batch)  # (B, 1, T_f, 2)
+        speed = (least_squares_step(batch.hist, self.fit_points)[:, 1] / self.dt).clamp(min=0.0)  # (B,)
+        follow = idm_rollout(
+            batch.hist[:, -1, 1], speed, batch.ego_hist[:, -1, 1], batch.plan[:, :, 1], self.dt, self.idm
+        )  # (B, T_f)
+        follower = (batch.relation == FOLLOWER).view(-1, 1)  # (B, 1)
+        y = torch.where(follower, follow, pred[:, 0, :, 1])  # (B, T_f)
+        return torch.stack([pred[:, 0, :, 0], y], dim=-1).unsqueeze(1)  # (B, 1, T_f, 2)
 
 
 class ConstantVelocityHead(nn.Module):
@@ -204,40 +196,46 @@ class SmoothedVelocity(nn.Module):
         return pred.unsqueeze(1)  # (B, 1, T_f, 2)
 
 
-class PlanFollowingPrior(nn.Module):
-    """`net.residual_prior=plan_following`: the plan-following rule as the trajectory prior of a
-    batch in network units (positions / `position_scale_m`). It reads the ego's plan, so it is
-    recomputed under every plan. (batch, plan (B, T_f, 2) or None for batch.plan) -> (B, 1, T_f, 2)."""
+class NewellPrior(nn.Module):
+    """`net.residual_prior=newell`: lane keeping (`SmoothedVelocity`, lateral held), except that a
+    follower (relation FOLLOWER: the ego directly ahead in its lane) repeats the ego's planned
+    longitudinal motion `delay_steps` later, as in Newell's simplified car-following model
+    (Newell 2002): y(t + h) = y(t) + y_ego(t + h - delay) - y_ego(t - delay), the ego's positions
+    up to t from its history and after t from the plan. Linear in positions, so it works in any
+    units. It reads the plan, so it is recomputed under every plan.
+    (batch, plan (B, T_f, 2) or None for batch.plan) -> (B, 1, T_f, 2)."""
 
     reads_plan = True
 
-    def __init__(self, fit_steps: int, rate_hz: float, position_scale_m: float, idm: IDMConfig) -> None:
+    def __init__(self, future_steps: int, fit_steps: int, delay_steps: int) -> None:
         super().__init__()
-        self.fit_steps = fit_steps
-        self.dt = 1.0 / rate_hz
-        self.scale = position_scale_m
-        self.idm = idm
+        if delay_steps < 0:
+            raise ValueError(f"the Newell delay must be >= 0 steps, got {delay_steps}")
+        self.lane_keeping = SmoothedVelocity(future_steps, fit_steps, hold_lateral=True)
+        self.delay = delay_steps
 
     def forward(self, batch: TrajectoryBatch, plan: Tensor | None = None) -> Tensor:
-        plan = batch.plan if plan is None else plan
-        s = self.scale
-        metres = plan_following_trajectory(
-            batch.hist * s, batch.ego_hist * s, plan * s, batch.relation, self.fit_steps, self.dt, self.idm
-        )  # (B, 1, T_f, 2)
-        return metres / s
+        plan = batch.plan if plan is None else plan  # (B, T_f, 2)
+        keep = self.lane_keeping(batch.hist)  # (B, 1, T_f, 2)
+        th, tf = batch.ego_hist.shape[1], plan.shape[1]
+        if self.delay >= th:
+            raise ValueError(f"a Newell delay of {self.delay} steps needs more than {th} history steps")
+        ego_y = torch.cat([batch.ego_hist[..., 1], plan[..., 1]], dim=1)  # (B, T_h + T_f) at t-T_h+1 .. t+T_f
+        now = th - 1 - self.delay  # index of the ego at t - delay
+        follow = batch.hist[:, -1:, 1] + ego_y[:, now + 1 : now + 1 + tf] - ego_y[:, now : now + 1]  # (B, T_f)
+        y = torch.where((batch.relation == FOLLOWER).view(-1, 1), follow, keep[:, 0, :, 1])  # (B, T_f)
+        return torch.stack([keep[:, 0, :, 0], y], dim=-1).unsqueeze(1)  # (B, 1, T_f, 2)
 
 
-def residual_prior(
-    kind: str, future_steps: int, fit_steps: int = 5, rate_hz: float = 5.0, position_scale_m: float = 10.0
-) -> nn.Module:
+def residual_prior(kind: str, future_steps: int, fit_steps: int = 5, newell_delay_steps: int = 5) -> nn.Module:
     """The trajectory EPN's decoders add their output to: constant_velocity (last step),
     smoothed (least-squares velocity over fit_steps), lane_keeping (smoothed, lateral held) or
-    plan_following (lane keeping, a follower by IDM behind the ego's plan; `PlanFollowingPrior`).
-    All but plan_following map hist (B, T_h, 2) -> (B, 1, T_f, 2)."""
+    newell (lane keeping; a follower repeats the ego's plan `newell_delay_steps` later,
+    `NewellPrior`). All but newell map hist (B, T_h, 2) -> (B, 1, T_f, 2)."""
     if kind == "constant_velocity":
         return ConstantVelocity(future_steps)
     if kind in ("smoothed", "lane_keeping"):
         return SmoothedVelocity(future_steps, fit_steps, hold_lateral=kind == "lane_keeping")
-    if kind == "plan_following":
-        return PlanFollowingPrior(fit_steps, rate_hz, position_scale_m, IDMConfig())
+    if kind == "newell":
+        return NewellPrior(future_steps, fit_steps, newell_delay_steps)
     raise ValueError(f"unknown residual prior {kind!r}")

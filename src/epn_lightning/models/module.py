@@ -201,13 +201,12 @@ class TrajectoryModule(LightningModule):
                 net_config.residual_prior,
                 future_steps,
                 net_config.residual_fit_steps,
-                sample_rate_hz,
-                net_config.position_scale_m,
+                round(net_config.newell_delay_s * sample_rate_hz),
             )
             if net_config.cv_residual
             else None
         )
-        if self.cv_prior is not None and net_config.residual_prior == "plan_following" and not spec.use_plan:
+        if self.cv_prior is not None and self.prior_reads_plan and not spec.use_plan:
             raise ConfigValueError(
                 "model.net.residual_prior",
                 f"a prior that does not read the ego's plan for {spec.name!r}, whose inputs leave it out",
@@ -360,13 +359,13 @@ class TrajectoryModule(LightningModule):
 
     @property
     def prior_reads_plan(self) -> bool:
-        """Whether the trajectory prior depends on the ego's plan (`net.residual_prior=plan_following`)."""
+        """Whether the trajectory prior depends on the ego's plan (`net.residual_prior=newell`)."""
         return bool(getattr(self.cv_prior, "reads_plan", False))
 
     def trajectory_prior(self, batch: TrajectoryBatch, plan: Tensor | None = None) -> Tensor:
         """What decoded trajectories are added to (B, 1, T, 2): with `net.cv_residual` the rule
         `net.residual_prior` names (constant velocity, smoothed velocity, lane keeping, or plan
-        following, which reads `plan` (B, T, 2), default batch.plan; decoders then learn the
+        following by Newell's model, which reads `plan` (B, T, 2), default batch.plan; decoders then learn the
         deviation from it), else zeros (paper form)."""
         if self.cv_prior is None:
             return batch.fut.new_zeros(batch.batch_size, 1, *batch.fut.shape[1:])

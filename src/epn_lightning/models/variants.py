@@ -152,7 +152,7 @@ def with_switches(spec: VariantSpec, overrides: Mapping[str, Any] | None) -> Var
     return replace(spec, **overrides)
 
 
-ResidualPrior = Literal["constant_velocity", "smoothed", "lane_keeping", "plan_following"]
+ResidualPrior = Literal["constant_velocity", "smoothed", "lane_keeping", "newell"]
 PlanFusion = Literal["grid", "grid_direct"]
 PlanFrame = Literal["target", "ego", "residual"]
 RESIDUAL_PRIORS: tuple[str, ...] = get_args(ResidualPrior)
@@ -194,6 +194,7 @@ class NetConfig:
     residual_fit_steps: int = _NET[
         "residual_fit_steps"
     ]  # smoothed / lane_keeping: least-squares velocity of the last n points
+    newell_delay_s: float = _NET["newell_delay_s"]  # residual_prior=newell: a follower repeats the ego's plan this much later
     plan_fusion: PlanFusion = _NET[
         "plan_fusion"
     ]  # PLAN_FUSIONS: grid (paper) | grid_direct (+ plan state in enc)
@@ -214,6 +215,8 @@ class NetConfig:
         ):
             if getattr(self, key) not in allowed:
                 raise ConfigValueError(f"model.net.{key}", choice_text(allowed), getattr(self, key))
+        if self.newell_delay_s < 0:
+            raise ConfigValueError("model.net.newell_delay_s", "a delay in seconds >= 0", self.newell_delay_s)
         if self.residual_fit_steps < 2:
             raise ConfigValueError("model.net.residual_fit_steps", "an integer >= 2", self.residual_fit_steps)
 
