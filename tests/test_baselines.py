@@ -120,3 +120,18 @@ def test_newell_prior_in_the_module() -> None:
     assert not TrajectoryModule("epn").prior_reads_plan
     with pytest.raises(ValueError, match="model.net.newell_delay_s"):
         TrajectoryModule("epn", net={"residual_prior": "newell", "newell_delay_s": -1.0})
+
+
+def test_newell_following_rule_is_the_prior_in_metres() -> None:
+    """model=newell_following: the newell prior with 6 fit points and 5 delay steps on the batch in metres."""
+    batch = one_lane_batch()
+    batch.relation = torch.tensor([FOLLOWER, SIDE])
+    k = torch.arange(-14, 1, dtype=torch.float32)
+    batch.ego_hist = torch.stack([torch.zeros(15), 30.0 + 2.0 * k], dim=-1).expand(2, 15, 2).clone()
+    batch.plan = torch.zeros(2, 25, 2)
+    batch.plan[..., 1] = 30.0
+    rule = TrajectoryModule("newell_following").eval()
+    pred, probs = rule(batch)
+    assert probs is None and rule.protocol == "unimodal"
+    torch.testing.assert_close(pred, residual_prior("newell", 25, 6, newell_delay_steps=5)(batch))
+    assert float(pred[0, 0, -1, 1]) == pytest.approx(10.0)  # the ego's last 5 steps of 2 m, then standing

@@ -44,7 +44,8 @@ net:
                           # later: Newell's car-following model; recomputed under every plan; ours)
   residual_fit_steps: 5   # points of that least-squares fit (5 = the last 0.8 s at 5 Hz)
   newell_delay_s: 1.0     # residual_prior=newell: the follower's delay behind the ego (Newell's tau; rounded
-                          # to whole steps, below the history length); 1 s fits highd_interaction's train split
+                          # to whole steps, below the history length). The rule alone on highd_interaction's train
+                          # followers: RMSE at 5 s 5.58-5.73 m for 0.8-1.6 s (lane keeping 9.35)
   plan_fusion: grid       # how the encoded plan enters enc: grid (paper: the plan LSTM state at the ego's cell of
                           # t_plan, conv, max-pool) | grid_direct (also the state itself, concatenated
                           # before enc_dyn; the grid branch stays). No new parameters; the CVAE's,

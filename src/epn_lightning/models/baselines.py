@@ -161,11 +161,25 @@ class ConstantVelocityHead(nn.Module):
         return self.cv(batch.hist)
 
 
-BASELINE_HEADS: tuple[str, ...] = ("constant_velocity", "lane_keeping", "plan_following")
+BASELINE_HEADS: tuple[str, ...] = ("constant_velocity", "lane_keeping", "plan_following", "newell_following")
 
 
-def build_baseline(head: str, future_steps: int, rate_hz: float, config: BaselineConfig) -> nn.Module:
-    """The baseline of a no-learning variant's head; it maps a batch in metres to (B, 1, T_f, 2)."""
+class NewellFollowing(nn.Module):
+    """`NewellPrior` as a rule on a batch in metres: batch -> (B, 1, T_f, 2)."""
+
+    def __init__(self, future_steps: int, fit_points: int, delay_steps: int) -> None:
+        super().__init__()
+        self.rule = NewellPrior(future_steps, fit_points, delay_steps)
+
+    def forward(self, batch: TrajectoryBatch) -> Tensor:
+        return self.rule(batch)
+
+
+def build_baseline(
+    head: str, future_steps: int, rate_hz: float, config: BaselineConfig, newell_delay_s: float = 1.0
+) -> nn.Module:
+    """The baseline of a no-learning variant's head; it maps a batch in metres to (B, 1, T_f, 2).
+    `newell_delay_s` (net.newell_delay_s, shared with the newell prior) sets newell_following's delay."""
     fit_points = round(config.fit_window_s * rate_hz) + 1
     if head == "constant_velocity":
         return ConstantVelocityHead(future_steps)
@@ -173,6 +187,8 @@ def build_baseline(head: str, future_steps: int, rate_hz: float, config: Baselin
         return LaneKeeping(future_steps, fit_points)
     if head == "plan_following":
         return PlanFollowing(future_steps, fit_points, rate_hz, config.idm)
+    if head == "newell_following":
+        return NewellFollowing(future_steps, fit_points, round(newell_delay_s * rate_hz))
     raise ValueError(f"unknown baseline head {head!r}; expected one of {BASELINE_HEADS}")
 
 
