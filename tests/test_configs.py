@@ -206,3 +206,18 @@ def test_prepare_train_and_eval_share_the_cache_dir(tmp_path: Path, monkeypatch:
     HydraConfig.instance().set_config(configs["prepare"])
     log_dir = tmp_path / "root" / "outputs" / "prepare" / "highd"
     assert configs["prepare"].hydra.run.dir.startswith(str(log_dir))
+
+
+def test_experiment_plan_informed_sets_the_plan_switches() -> None:
+    """experiment=plan_informed = the four overrides of docs/results.md; the defaults stay the paper's."""
+    cfg = compose_train(["experiment=plan_informed"])
+    net = cfg.model.net
+    assert (cfg.model.kl_weight, net.residual_prior, net.plan_frame, net.plan_fusion) == (
+        0.1,
+        "newell",
+        "residual",
+        "grid_direct",
+    )
+    assert cfg.model.variant == "epn" and cfg.task_name == "plan_informed"
+    plain = compose_train([]).model
+    assert (plain.kl_weight, plain.net.residual_prior, plain.net.plan_frame) == (0.01, "constant_velocity", "target")

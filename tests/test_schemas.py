@@ -174,3 +174,13 @@ def test_the_sweep_and_the_tables_derive_from_conf_model() -> None:
     assert sweep.hydra.sweeper.params.model.startswith("glob(")
     assert list(VARIANTS) == sorted(MODELS, key=lambda name: VARIANTS[name].row)
     assert [VARIANTS[name].row for name in VARIANTS] == list(range(1, len(VARIANTS) + 1))
+
+
+def test_a_plan_prior_without_the_plan_input_is_refused_at_the_door() -> None:
+    """validate_config refuses model=epn_no_plan with the newell prior, naming the key."""
+    from epn_lightning.errors import ConfigValueError
+
+    cfg = composed("model=epn_no_plan", "model.net.residual_prior=newell", NO_DATA)
+    with pytest.raises(ConfigValueError, match="model.net.residual_prior: expected a prior that does not read"):
+        validate_config(cfg)
+    validate_config(composed("model=epn", "model.net.residual_prior=newell", NO_DATA))

@@ -132,7 +132,12 @@ def _check_net(values: dict[str, Any]) -> None:
 
 
 def _check_model(values: dict[str, Any]) -> None:
-    from epn_lightning.models.module import check_head_arguments, check_model_settings, variant_spec
+    from epn_lightning.models.module import (
+        check_head_arguments,
+        check_model_settings,
+        check_prior_inputs,
+        variant_spec,
+    )
 
     given = {key: values.get(key) for key in ("label", "row", "inputs", "head", "protocol")}
     try:
@@ -143,6 +148,9 @@ def _check_model(values: dict[str, Any]) -> None:
         raise ConfigValueError("model.variant", "a variant of conf/model/", str(error)) from None
     check_head_arguments(spec)
     check_model_settings(values)
+    net = values.get("net") or {}
+    get = net.get if isinstance(net, dict) else lambda key: getattr(net, key)
+    check_prior_inputs(spec, bool(get("cv_residual")), str(get("residual_prior")))
 
 
 def _check_grid(values: dict[str, Any]) -> None:

@@ -243,6 +243,10 @@ class NewellPrior(nn.Module):
         return torch.stack([keep[:, 0, :, 0], y], dim=-1).unsqueeze(1)  # (B, 1, T_f, 2)
 
 
+PLAN_PRIORS: tuple[str, ...] = ("newell",)
+"""Residual priors that read the ego's plan (their modules have `reads_plan = True`)."""
+
+
 def residual_prior(kind: str, future_steps: int, fit_steps: int = 5, newell_delay_steps: int = 5) -> nn.Module:
     """The trajectory EPN's decoders add their output to: constant_velocity (last step),
     smoothed (least-squares velocity over fit_steps), lane_keeping (smoothed, lateral held) or

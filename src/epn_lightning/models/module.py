@@ -42,7 +42,7 @@ from epn_lightning.metrics.breakdown import breakdown_groups
 from epn_lightning.metrics.displacement import horizon_key, trajectory_metrics
 from epn_lightning.metrics.plan_shift import PlanShift
 from epn_lightning.models import heads as head_classes
-from epn_lightning.models.baselines import BaselineConfig, residual_prior
+from epn_lightning.models.baselines import PLAN_PRIORS, BaselineConfig, residual_prior
 from epn_lightning.models.encoder import FeatureFusionEncoder, TargetContext
 from epn_lightning.models.heads import LEGACY_STATE_PREFIXES, HeadInputs, HeadSettings, TrajectoryHead
 from epn_lightning.models.scaling import scale_batch
@@ -140,6 +140,17 @@ def check_model_settings(values: Mapping[str, Any]) -> None:
             raise ConfigValueError(f"model.{key}", expected, values[key])
 
 
+def check_prior_inputs(spec: VariantSpec, cv_residual: bool, residual_prior: str) -> None:
+    """A variant without the plan input must not see the plan through its trajectory prior."""
+    if cv_residual and residual_prior in PLAN_PRIORS and not spec.use_plan:
+        raise ConfigValueError(
+            "model.net.residual_prior",
+            f"a prior that does not read the ego's plan for {spec.name!r}, whose inputs leave it out",
+            residual_prior,
+            hint="compare against lane_keeping, the same rule without the plan",
+        )
+
+
 class TrajectoryModule(LightningModule):
     def __init__(
         self,
@@ -206,13 +217,7 @@ class TrajectoryModule(LightningModule):
             if net_config.cv_residual
             else None
         )
-        if self.cv_prior is not None and self.prior_reads_plan and not spec.use_plan:
-            raise ConfigValueError(
-                "model.net.residual_prior",
-                f"a prior that does not read the ego's plan for {spec.name!r}, whose inputs leave it out",
-                net_config.residual_prior,
-                hint="compare against lane_keeping, the same rule without the plan",
-            )
+        check_prior_inputs(spec, net_config.cv_residual, net_config.residual_prior)
         check_head_arguments(spec)
         cls = head_class(spec)
         self.encoder = (

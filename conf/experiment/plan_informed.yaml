@@ -1,0 +1,14 @@
+# @package _global_
+# EPN with the settings under which its ego plan acts causally (docs/results.md, "Today's code,
+# and a car-following prior"): a conditional CVAE, the plan as the gap to the target's prior,
+# the plan LSTM's state also fused directly, and the Newell car-following prior (a follower
+# repeats the ego's plan 1 s later). Measured on the simulated highd_interaction preset only:
+#   epn-train experiment=plan_informed data=highd_interaction
+# For a learned variant with the plan input (EPN, EPN (R), PCS-LSTM ...); without the plan it is refused.
+task_name: plan_informed
+model:
+  kl_weight: 0.1             # default 0.01 (the paper's weight 1 in metres): the posterior then carries the future alone
+  net:
+    residual_prior: newell   # default constant_velocity
+    plan_frame: residual     # default target (paper)
+    plan_fusion: grid_direct # default grid (paper)
