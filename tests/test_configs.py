@@ -220,4 +220,8 @@ def test_experiment_plan_informed_sets_the_plan_switches() -> None:
     )
     assert cfg.model.variant == "epn" and cfg.task_name == "plan_informed"
     plain = compose_train([]).model
-    assert (plain.kl_weight, plain.net.residual_prior, plain.net.plan_frame) == (0.01, "constant_velocity", "target")
+    assert (plain.kl_weight, plain.net.residual_prior, plain.net.plan_frame) == (
+        0.01,
+        "constant_velocity",
+        "target",
+    )

@@ -171,7 +171,12 @@ def test_variant_table() -> None:
     protocols = {name: spec.protocol for name, spec in VARIANTS.items()}
     assert [protocols[v] for v in ABLATION_VARIANTS] == ["most_likely"] * 3 + ["best_of_k"] * 3
     assert protocols["constant_velocity"] == "unimodal" and protocols["cs_lstm"] == "most_likely"
-    assert protocols["lane_keeping"] == protocols["plan_following"] == protocols["newell_following"] == "unimodal"
+    assert (
+        protocols["lane_keeping"]
+        == protocols["plan_following"]
+        == protocols["newell_following"]
+        == "unimodal"
+    )
     inputs = {n: (s.use_speed, s.use_accel, s.use_plan) for n, s in VARIANTS.items()}
     assert inputs["pcs_lstm"] == (False, False, True) and inputs["pcs_lstm_v"] == (True, False, True)
     assert inputs["cs_lstm"] == (False, False, False) and inputs["epn_no_plan"] == (True, True, False)

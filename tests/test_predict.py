@@ -151,7 +151,9 @@ def test_plans_change_predictions_only_for_plan_using_models(scene: Scene) -> No
 
 def test_a_plan_following_prior_needs_the_plan_input() -> None:
     """EPN (no plan) must not see the plan through its prior."""
-    with pytest.raises(ConfigValueError, match="model.net.residual_prior: expected a prior that does not read"):
+    with pytest.raises(
+        ConfigValueError, match="model.net.residual_prior: expected a prior that does not read"
+    ):
         TrajectoryModule("epn_no_plan", net={"residual_prior": "newell"})
 
 

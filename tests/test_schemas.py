@@ -181,6 +181,8 @@ def test_a_plan_prior_without_the_plan_input_is_refused_at_the_door() -> None:
     from epn_lightning.errors import ConfigValueError
 
     cfg = composed("model=epn_no_plan", "model.net.residual_prior=newell", NO_DATA)
-    with pytest.raises(ConfigValueError, match="model.net.residual_prior: expected a prior that does not read"):
+    with pytest.raises(
+        ConfigValueError, match="model.net.residual_prior: expected a prior that does not read"
+    ):
         validate_config(cfg)
     validate_config(composed("model=epn", "model.net.residual_prior=newell", NO_DATA))

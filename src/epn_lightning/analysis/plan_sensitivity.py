@@ -310,7 +310,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0, help="seed of the latent samples")
     parser.add_argument("--k", type=int, default=None, help="modes per target (default: the model's k)")
     parser.add_argument(
-        "--sigma-t", type=float, default=None, help="latent std at test (default: the model's; 0 = the prior mean)"
+        "--sigma-t",
+        type=float,
+        default=None,
+        help="latent std at test (default: the model's; 0 = the prior mean)",
     )
     parser.add_argument("--out", type=Path, help="write <out>.json and <out>.md")
     args = parser.parse_args(argv)

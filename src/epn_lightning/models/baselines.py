@@ -238,7 +238,9 @@ class NewellPrior(nn.Module):
             raise ValueError(f"a Newell delay of {self.delay} steps needs more than {th} history steps")
         ego_y = torch.cat([batch.ego_hist[..., 1], plan[..., 1]], dim=1)  # (B, T_h + T_f) at t-T_h+1 .. t+T_f
         now = th - 1 - self.delay  # index of the ego at t - delay
-        follow = batch.hist[:, -1:, 1] + ego_y[:, now + 1 : now + 1 + tf] - ego_y[:, now : now + 1]  # (B, T_f)
+        follow = (
+            batch.hist[:, -1:, 1] + ego_y[:, now + 1 : now + 1 + tf] - ego_y[:, now : now + 1]
+        )  # (B, T_f)
         y = torch.where((batch.relation == FOLLOWER).view(-1, 1), follow, keep[:, 0, :, 1])  # (B, T_f)
         return torch.stack([keep[:, 0, :, 0], y], dim=-1).unsqueeze(1)  # (B, 1, T_f, 2)
 
@@ -247,7 +249,9 @@ PLAN_PRIORS: tuple[str, ...] = ("newell",)
 """Residual priors that read the ego's plan (their modules have `reads_plan = True`)."""
 
 
-def residual_prior(kind: str, future_steps: int, fit_steps: int = 5, newell_delay_steps: int = 5) -> nn.Module:
+def residual_prior(
+    kind: str, future_steps: int, fit_steps: int = 5, newell_delay_steps: int = 5
+) -> nn.Module:
     """The trajectory EPN's decoders add their output to: constant_velocity (last step),
     smoothed (least-squares velocity over fit_steps), lane_keeping (smoothed, lateral held) or
     newell (lane keeping; a follower repeats the ego's plan `newell_delay_steps` later,

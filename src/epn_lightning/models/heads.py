@@ -289,7 +289,11 @@ class RuleHead(TrajectoryHead):
             raise ValueError(f"unknown rule {rule!r}; expected one of {BASELINE_HEADS}")
         self.rule = rule
         self.baseline = build_baseline(
-            rule, settings.future_steps, settings.sample_rate_hz, settings.baseline, settings.net.newell_delay_s
+            rule,
+            settings.future_steps,
+            settings.sample_rate_hz,
+            settings.baseline,
+            settings.net.newell_delay_s,
         )
 
     @property

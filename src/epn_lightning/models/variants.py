@@ -194,7 +194,9 @@ class NetConfig:
     residual_fit_steps: int = _NET[
         "residual_fit_steps"
     ]  # smoothed / lane_keeping: least-squares velocity of the last n points
-    newell_delay_s: float = _NET["newell_delay_s"]  # residual_prior=newell: a follower repeats the ego's plan this much later
+    newell_delay_s: float = _NET[
+        "newell_delay_s"
+    ]  # residual_prior=newell: a follower repeats the ego's plan this much later
     plan_fusion: PlanFusion = _NET[
         "plan_fusion"
     ]  # PLAN_FUSIONS: grid (paper) | grid_direct (+ plan state in enc)
