@@ -11,6 +11,7 @@ import torch
 from torch.utils.data import DataLoader
 
 from epn_lightning.data.batch import TrajectoryBatch
+from epn_lightning.data.relations import FOLLOWER
 from epn_lightning.data.datamodule import HighDDataModule, bundled_root
 from epn_lightning.data.dataset import collate_batch
 from epn_lightning.data.highd import read_highd
@@ -119,6 +120,8 @@ def test_plans_share_the_latent_draws_and_equal_the_naive_path(scene: Scene, net
     ordinary forward on the P x U tiled samples given the same z; also with a prior that reads
     the plan (it is recomputed per plan)."""
     module = eval_module("epn", net=net)
+    if net is not None:  # the newell prior differs between plans only for followers
+        assert int((scene.batch.relation == FOLLOWER).sum()) >= 1, "the scene needs a follower"
     predictor = Predictor(module)
     names = ["brake", "accelerate", "left"]
     plans = scene_plans(scene, names)
