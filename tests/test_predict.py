@@ -11,10 +11,10 @@ import torch
 from torch.utils.data import DataLoader
 
 from epn_lightning.data.batch import TrajectoryBatch
-from epn_lightning.data.relations import FOLLOWER
 from epn_lightning.data.datamodule import HighDDataModule, bundled_root
 from epn_lightning.data.dataset import collate_batch
 from epn_lightning.data.highd import read_highd
+from epn_lightning.data.relations import FOLLOWER
 from epn_lightning.errors import ConfigValueError, InputFileError
 from epn_lightning.models import TrajectoryModule
 from epn_lightning.predict import (

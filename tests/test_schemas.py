@@ -186,3 +186,10 @@ def test_a_plan_prior_without_the_plan_input_is_refused_at_the_door() -> None:
     ):
         validate_config(cfg)
     validate_config(composed("model=epn", "model.net.residual_prior=newell", NO_DATA))
+    # 3 s = 15 steps at 5 Hz: no ego position that long ago in a 15-step history
+    for model, prior in (("epn", "newell"), ("newell_following", "constant_velocity")):
+        cfg = composed(
+            f"model={model}", f"model.net.residual_prior={prior}", "model.net.newell_delay_s=3.0", NO_DATA
+        )
+        with pytest.raises(ConfigValueError, match="model.net.newell_delay_s: expected a delay shorter than"):
+            validate_config(cfg)

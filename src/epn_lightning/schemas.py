@@ -150,7 +150,14 @@ def _check_model(values: dict[str, Any]) -> None:
     check_model_settings(values)
     net = values.get("net") or {}
     get = net.get if isinstance(net, dict) else lambda key: getattr(net, key)
-    check_prior_inputs(spec, bool(get("cv_residual")), str(get("residual_prior")))
+    check_prior_inputs(
+        spec,
+        bool(get("cv_residual")),
+        str(get("residual_prior")),
+        float(get("newell_delay_s")),
+        int(values["history_steps"]),
+        float(values["sample_rate_hz"]),
+    )
 
 
 def _check_grid(values: dict[str, Any]) -> None:

@@ -140,14 +140,30 @@ def check_model_settings(values: Mapping[str, Any]) -> None:
             raise ConfigValueError(f"model.{key}", expected, values[key])
 
 
-def check_prior_inputs(spec: VariantSpec, cv_residual: bool, residual_prior: str) -> None:
-    """A variant without the plan input must not see the plan through its trajectory prior."""
-    if cv_residual and residual_prior in PLAN_PRIORS and not spec.use_plan:
+def check_prior_inputs(
+    spec: VariantSpec,
+    cv_residual: bool,
+    residual_prior: str,
+    newell_delay_s: float,
+    history_steps: int,
+    sample_rate_hz: float,
+) -> None:
+    """A variant without the plan input must not see the plan through its trajectory prior, and
+    Newell's delay (the newell prior, the newell_following rule) must fall inside the history."""
+    reads_plan = cv_residual and residual_prior in PLAN_PRIORS
+    if reads_plan and not spec.use_plan:
         raise ConfigValueError(
             "model.net.residual_prior",
             f"a prior that does not read the ego's plan for {spec.name!r}, whose inputs leave it out",
             residual_prior,
             hint="compare against lane_keeping, the same rule without the plan",
+        )
+    uses_newell = reads_plan or spec.head_config.get("rule") == "newell_following"
+    if uses_newell and round(newell_delay_s * sample_rate_hz) >= history_steps:
+        raise ConfigValueError(
+            "model.net.newell_delay_s",
+            f"a delay shorter than the history ({history_steps} steps at {sample_rate_hz:g} Hz)",
+            newell_delay_s,
         )
 
 
@@ -217,7 +233,14 @@ class TrajectoryModule(LightningModule):
             if net_config.cv_residual
             else None
         )
-        check_prior_inputs(spec, net_config.cv_residual, net_config.residual_prior)
+        check_prior_inputs(
+            spec,
+            net_config.cv_residual,
+            net_config.residual_prior,
+            net_config.newell_delay_s,
+            history_steps,
+            sample_rate_hz,
+        )
         check_head_arguments(spec)
         cls = head_class(spec)
         self.encoder = (
