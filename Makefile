@@ -25,7 +25,7 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP) ## Create .venv and install pinned dependencies (no-op when up to date)
 
-test: install ## Run the whole test suite (what CI runs; 8.5-9.5 minutes on 2 cores)
+test: install ## Run the whole test suite (what CI runs; about 10 minutes on 2 cores)
 	$(BIN)/python -m pytest -q
 
 test-fast: install ## The suite without the tests marked slow (DDP, failing sweeps, SUMO regeneration)
