@@ -86,16 +86,23 @@ def test_plan_following_settings_from_config() -> None:
         TrajectoryModule("plan_following", baseline={"idm": {"gap": 3.0}})
 
 
-def test_newell_prior_by_hand() -> None:
-    """Delay 2 steps. The ego drove 2 m per step up to t (y = 30 + 2 k, k <= 0), then stands at
-    y = 30. The follower (sample 0) repeats that 2 steps later: +2, +4, then +4 for ever; the
-    side target (sample 1) keeps its lane-keeping prior. Lateral positions are held."""
+def ego_stops_batch():
+    """one_lane_batch with a follower (sample 0) and a side target (sample 1) of an ego that drove
+    2 m per step up to t (y = 30 + 2 k, k <= 0) and then stands at y = 30."""
     batch = one_lane_batch()
     batch.relation = torch.tensor([FOLLOWER, SIDE])
     k = torch.arange(-14, 1, dtype=torch.float32)
     batch.ego_hist = torch.stack([torch.zeros(15), 30.0 + 2.0 * k], dim=-1).expand(2, 15, 2).clone()
     batch.plan = torch.zeros(2, 25, 2)
     batch.plan[..., 1] = 30.0
+    return batch
+
+
+def test_newell_prior_by_hand() -> None:
+    """Delay 2 steps. The ego drove 2 m per step up to t (y = 30 + 2 k, k <= 0), then stands at
+    y = 30. The follower (sample 0) repeats that 2 steps later: +2, +4, then +4 for ever; the
+    side target (sample 1) keeps its lane-keeping prior. Lateral positions are held."""
+    batch = ego_stops_batch()
     prior = residual_prior("newell", 25, 6, newell_delay_steps=2)
     assert prior.reads_plan
     out = prior(batch)  # (2, 1, 25, 2)
@@ -124,12 +131,7 @@ def test_newell_prior_in_the_module() -> None:
 
 def test_newell_following_rule_is_the_prior_in_metres() -> None:
     """model=newell_following: the newell prior with 6 fit points and 5 delay steps on the batch in metres."""
-    batch = one_lane_batch()
-    batch.relation = torch.tensor([FOLLOWER, SIDE])
-    k = torch.arange(-14, 1, dtype=torch.float32)
-    batch.ego_hist = torch.stack([torch.zeros(15), 30.0 + 2.0 * k], dim=-1).expand(2, 15, 2).clone()
-    batch.plan = torch.zeros(2, 25, 2)
-    batch.plan[..., 1] = 30.0
+    batch = ego_stops_batch()
     rule = TrajectoryModule("newell_following").eval()
     pred, probs = rule(batch)
     assert probs is None and rule.protocol == "unimodal"

@@ -138,6 +138,7 @@ def _check_model(values: dict[str, Any]) -> None:
         check_prior_inputs,
         variant_spec,
     )
+    from epn_lightning.models.variants import NetConfig
 
     given = {key: values.get(key) for key in ("label", "row", "inputs", "head", "protocol")}
     try:
@@ -148,13 +149,12 @@ def _check_model(values: dict[str, Any]) -> None:
         raise ConfigValueError("model.variant", "a variant of conf/model/", str(error)) from None
     check_head_arguments(spec)
     check_model_settings(values)
-    net = values.get("net") or {}
-    get = net.get if isinstance(net, dict) else lambda key: getattr(net, key)
+    net = NetConfig.from_dict(values.get("net") or {})
     check_prior_inputs(
         spec,
-        bool(get("cv_residual")),
-        str(get("residual_prior")),
-        float(get("newell_delay_s")),
+        net.cv_residual,
+        net.residual_prior,
+        net.newell_delay_s,
         int(values["history_steps"]),
         float(values["sample_rate_hz"]),
     )

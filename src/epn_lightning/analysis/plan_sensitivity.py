@@ -141,7 +141,7 @@ def predict_under_plans(
     context = model.encoder.encode_targets(scaled)
     out = []
     for plan in plans:
-        prior = model.trajectory_prior(scaled, plan / scale)  # (B, 1, T, 2); plan_following reads the plan
+        prior = model.trajectory_prior(scaled, plan / scale)  # (B, 1, T, 2); the newell prior reads the plan
         enc = model.encode_plan(context, plan / scale, scaled.ego_cell, prior)  # (B, E)
         torch.manual_seed(seed)
         out.append(model.head.endpoint_outputs(enc, prior=prior)["pred"] * scale)  # (B, K, T, 2)

@@ -164,15 +164,9 @@ class ConstantVelocityHead(nn.Module):
 BASELINE_HEADS: tuple[str, ...] = ("constant_velocity", "lane_keeping", "plan_following", "newell_following")
 
 
-class NewellFollowing(nn.Module):
-    """`NewellPrior` as a rule on a batch in metres: batch -> (B, 1, T_f, 2)."""
-
-    def __init__(self, future_steps: int, fit_points: int, delay_steps: int) -> None:
-        super().__init__()
-        self.rule = NewellPrior(future_steps, fit_points, delay_steps)
-
-    def forward(self, batch: TrajectoryBatch) -> Tensor:
-        return self.rule(batch)
+def newell_delay_steps(delay_s: float, rate_hz: float) -> int:
+    """Newell's delay (`net.newell_delay_s`) in whole steps at `rate_hz`."""
+    return round(delay_s * rate_hz)
 
 
 def build_baseline(
@@ -188,7 +182,7 @@ def build_baseline(
     if head == "plan_following":
         return PlanFollowing(future_steps, fit_points, rate_hz, config.idm)
     if head == "newell_following":
-        return NewellFollowing(future_steps, fit_points, round(newell_delay_s * rate_hz))
+        return NewellPrior(future_steps, fit_points, newell_delay_steps(newell_delay_s, rate_hz))
     raise ValueError(f"unknown baseline head {head!r}; expected one of {BASELINE_HEADS}")
 
 

@@ -42,7 +42,7 @@ from epn_lightning.metrics.breakdown import breakdown_groups
 from epn_lightning.metrics.displacement import horizon_key, trajectory_metrics
 from epn_lightning.metrics.plan_shift import PlanShift
 from epn_lightning.models import heads as head_classes
-from epn_lightning.models.baselines import PLAN_PRIORS, BaselineConfig, residual_prior
+from epn_lightning.models.baselines import PLAN_PRIORS, BaselineConfig, newell_delay_steps, residual_prior
 from epn_lightning.models.encoder import FeatureFusionEncoder, TargetContext
 from epn_lightning.models.heads import LEGACY_STATE_PREFIXES, HeadInputs, HeadSettings, TrajectoryHead
 from epn_lightning.models.scaling import scale_batch
@@ -159,7 +159,7 @@ def check_prior_inputs(
             hint="compare against lane_keeping, the same rule without the plan",
         )
     uses_newell = reads_plan or spec.head_config.get("rule") == "newell_following"
-    if uses_newell and round(newell_delay_s * sample_rate_hz) >= history_steps:
+    if uses_newell and newell_delay_steps(newell_delay_s, sample_rate_hz) >= history_steps:
         raise ConfigValueError(
             "model.net.newell_delay_s",
             f"a delay shorter than the history ({history_steps} steps at {sample_rate_hz:g} Hz)",
@@ -228,7 +228,7 @@ class TrajectoryModule(LightningModule):
                 net_config.residual_prior,
                 future_steps,
                 net_config.residual_fit_steps,
-                round(net_config.newell_delay_s * sample_rate_hz),
+                newell_delay_steps(net_config.newell_delay_s, sample_rate_hz),
             )
             if net_config.cv_residual
             else None
