@@ -328,6 +328,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         overrides = yaml.safe_load(saved_overrides(args.run).read_text())
         data = next((o.split("=", 1)[1] for o in overrides if o.startswith("data=")), "highd")
+    if not Path(ckpt).is_file():
+        parser.error(f"{ckpt}: expected a checkpoint file, found none")
     model = TrajectoryModule.load_from_checkpoint(ckpt, map_location="cpu", weights_only=True)
     try:
         model.head.set_sampling(args.k, args.sigma_t, None, owner=str(ckpt))
