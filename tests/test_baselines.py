@@ -137,3 +137,30 @@ def test_newell_following_rule_is_the_prior_in_metres() -> None:
     assert probs is None and rule.protocol == "unimodal"
     torch.testing.assert_close(pred, residual_prior("newell", 25, 6, newell_delay_steps=5)(batch))
     assert float(pred[0, 0, -1, 1]) == pytest.approx(10.0)  # the ego's last 5 steps of 2 m, then standing
+
+
+def test_damped_lateral_by_hand() -> None:
+    """one_lane_batch drifts 0.06 m per step to the left (x falling). With a time constant of 2
+    steps the lane-keeping prior moves 0.06 * 2 * (1 - e^(-h/2)) of it: 0.04722 m at h = 1,
+    0.10373 at h = 4, and at most 0.12 m (2 steps of the drift); 0 is the lateral position held."""
+    batch = one_lane_batch()
+    damped = residual_prior("lane_keeping", 25, 6, lateral_decay_steps=2.0)(batch.hist)  # (2, 1, 25, 2)
+    held = residual_prior("lane_keeping", 25, 6)(batch.hist)
+    assert float(damped[0, 0, 0, 0]) == pytest.approx(-0.06 * 2 * (1 - math.exp(-0.5)), rel=1e-5)
+    assert float(damped[0, 0, 3, 0]) == pytest.approx(-0.06 * 2 * (1 - math.exp(-2.0)), rel=1e-5)
+    assert float(damped[0, 0, -1, 0]) == pytest.approx(-0.12, rel=1e-4)
+    torch.testing.assert_close(damped[..., 1], held[..., 1])  # longitudinal unchanged
+    assert torch.all(held[..., 0] == 0.0)
+
+
+def test_lateral_decay_in_the_module_and_its_refusals() -> None:
+    """model.net.lateral_decay_s is in seconds (1.6 s = 8 steps at 5 Hz) and reaches the newell
+    prior too; negative values and priors that do not hold the lateral position are refused by key."""
+    lk = TrajectoryModule("epn", net={"residual_prior": "lane_keeping", "lateral_decay_s": 1.6})
+    assert lk.cv_prior.lateral_decay_steps == pytest.approx(8.0)
+    nw = TrajectoryModule("epn", net={"residual_prior": "newell", "lateral_decay_s": 1.6})
+    assert nw.cv_prior.lane_keeping.lateral_decay_steps == pytest.approx(8.0)
+    with pytest.raises(ValueError, match="model.net.lateral_decay_s: expected a time constant"):
+        TrajectoryModule("epn", net={"residual_prior": "lane_keeping", "lateral_decay_s": -1.0})
+    with pytest.raises(ValueError, match="model.net.lateral_decay_s: expected 0 with residual_prior=smoothed"):
+        TrajectoryModule("epn", net={"residual_prior": "smoothed", "lateral_decay_s": 1.0})

@@ -46,6 +46,9 @@ net:
   newell_delay_s: 1.0     # residual_prior=newell: the follower's delay behind the ego (Newell's tau; rounded
                           # to whole steps, below the history length). The rule alone on highd_interaction's train
                           # followers: RMSE at 5 s 5.58-5.73 m for 0.8-1.6 s (lane keeping 9.35)
+  lateral_decay_s: 0.0    # residual_prior=lane_keeping / newell: the lateral velocity at t decays with this time
+                          # constant (s) instead of stopping at once: x_t + v tau (1 - exp(-h / tau)); 0 = the
+                          # lateral position held (lane keeping). Other priors refuse a value > 0 (ours)
   plan_fusion: grid       # how the encoded plan enters enc: grid (paper: the plan LSTM state at the ego's cell of
                           # t_plan, conv, max-pool) | grid_direct (also the state itself, concatenated
                           # before enc_dyn; the grid branch stays). No new parameters; the CVAE's,

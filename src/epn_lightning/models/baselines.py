@@ -186,23 +186,45 @@ def build_baseline(
     raise ValueError(f"unknown baseline head {head!r}; expected one of {BASELINE_HEADS}")
 
 
+def damped_lateral(step_x: Tensor, future_steps: int, decay_steps: float) -> Tensor:
+    """Lateral displacement (B, T_f) from x_t of a lateral velocity `step_x` (B,) per step that
+    decays exponentially with time constant `decay_steps`: v * tau * (1 - exp(-h / tau)) at
+    h = 1..T_f; 0 (the lateral position held) for tau = 0."""
+    if decay_steps < 0:
+        raise ValueError(f"the lateral decay must be >= 0 steps, got {decay_steps}")
+    if decay_steps == 0:
+        return step_x.new_zeros(step_x.shape[0], future_steps)
+    h = torch.arange(1, future_steps + 1, device=step_x.device, dtype=step_x.dtype)  # (T_f,)
+    reach = decay_steps * -torch.expm1(-h / decay_steps)  # (T_f,) steps of velocity covered by h
+    return step_x.unsqueeze(1) * reach.unsqueeze(0)  # (B, T_f)
+
+
 class SmoothedVelocity(nn.Module):
     """From x_t, the least-squares velocity of the last `fit_steps` points (1 s at 5 Hz for 5);
-    with `hold_lateral` the lateral position stays at x_t's (lane keeping). No parameters;
+    with `hold_lateral` the lateral velocity decays with time constant `lateral_decay_steps`
+    (0: the lateral position stays at x_t's, lane keeping; `damped_lateral`). No parameters;
     hist (B, T_h, 2) -> (B, 1, T_f, 2)."""
 
-    def __init__(self, future_steps: int = 25, fit_steps: int = 5, hold_lateral: bool = False):
+    def __init__(
+        self,
+        future_steps: int = 25,
+        fit_steps: int = 5,
+        hold_lateral: bool = False,
+        lateral_decay_steps: float = 0.0,
+    ):
         super().__init__()
         self.future_steps = future_steps
         self.fit_steps = fit_steps
         self.hold_lateral = hold_lateral
+        self.lateral_decay_steps = lateral_decay_steps
 
     def forward(self, hist: Tensor) -> Tensor:
         step = least_squares_step(hist, min(self.fit_steps, hist.shape[1]))  # (B, 2)
-        if self.hold_lateral:
-            step = torch.stack([torch.zeros_like(step[:, 0]), step[:, 1]], dim=-1)
         tau = torch.arange(1, self.future_steps + 1, device=hist.device, dtype=hist.dtype)  # (T_f,)
         pred = hist[:, -1:, :] + tau.view(1, -1, 1) * step.unsqueeze(1)  # (B, T_f, 2)
+        if self.hold_lateral:
+            lateral = damped_lateral(step[:, 0], self.future_steps, self.lateral_decay_steps)  # (B, T_f)
+            pred = torch.stack([hist[:, -1:, 0] + lateral, pred[..., 1]], dim=-1)  # (B, T_f, 2)
         return pred.unsqueeze(1)  # (B, 1, T_f, 2)
 
 
@@ -217,11 +239,13 @@ class NewellPrior(nn.Module):
 
     reads_plan = True
 
-    def __init__(self, future_steps: int, fit_steps: int, delay_steps: int) -> None:
+    def __init__(
+        self, future_steps: int, fit_steps: int, delay_steps: int, lateral_decay_steps: float = 0.0
+    ) -> None:
         super().__init__()
         if delay_steps < 0:
             raise ValueError(f"the Newell delay must be >= 0 steps, got {delay_steps}")
-        self.lane_keeping = SmoothedVelocity(future_steps, fit_steps, hold_lateral=True)
+        self.lane_keeping = SmoothedVelocity(future_steps, fit_steps, True, lateral_decay_steps)
         self.delay = delay_steps
 
     def forward(self, batch: TrajectoryBatch, plan: Tensor | None = None) -> Tensor:
@@ -244,16 +268,23 @@ PLAN_PRIORS: tuple[str, ...] = ("newell",)
 
 
 def residual_prior(
-    kind: str, future_steps: int, fit_steps: int = 5, newell_delay_steps: int = 5
+    kind: str,
+    future_steps: int,
+    fit_steps: int = 5,
+    newell_delay_steps: int = 5,
+    lateral_decay_steps: float = 0.0,
 ) -> nn.Module:
     """The trajectory EPN's decoders add their output to: constant_velocity (last step),
-    smoothed (least-squares velocity over fit_steps), lane_keeping (smoothed, lateral held) or
-    newell (lane keeping; a follower repeats the ego's plan `newell_delay_steps` later,
-    `NewellPrior`). All but newell map hist (B, T_h, 2) -> (B, 1, T_f, 2)."""
+    smoothed (least-squares velocity over fit_steps), lane_keeping (smoothed, the lateral velocity
+    decaying with time constant `lateral_decay_steps`, 0 = lateral position held) or newell (lane
+    keeping; a follower repeats the ego's plan `newell_delay_steps` later, `NewellPrior`). All but
+    newell map hist (B, T_h, 2) -> (B, 1, T_f, 2)."""
     if kind == "constant_velocity":
         return ConstantVelocity(future_steps)
-    if kind in ("smoothed", "lane_keeping"):
-        return SmoothedVelocity(future_steps, fit_steps, hold_lateral=kind == "lane_keeping")
+    if kind == "smoothed":
+        return SmoothedVelocity(future_steps, fit_steps)
+    if kind == "lane_keeping":
+        return SmoothedVelocity(future_steps, fit_steps, True, lateral_decay_steps)
     if kind == "newell":
-        return NewellPrior(future_steps, fit_steps, newell_delay_steps)
+        return NewellPrior(future_steps, fit_steps, newell_delay_steps, lateral_decay_steps)
     raise ValueError(f"unknown residual prior {kind!r}")

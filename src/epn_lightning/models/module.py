@@ -229,6 +229,7 @@ class TrajectoryModule(LightningModule):
                 future_steps,
                 net_config.residual_fit_steps,
                 newell_delay_steps(net_config.newell_delay_s, sample_rate_hz),
+                net_config.lateral_decay_s * sample_rate_hz,
             )
             if net_config.cv_residual
             else None
