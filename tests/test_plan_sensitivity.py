@@ -263,3 +263,24 @@ def test_linear_probe_recovers_a_planted_dependence() -> None:
     r = fit_and_evaluate(data, data)["follower"]
     assert r["with_plan"] == pytest.approx(0.0, abs=1e-9)
     assert r["histories"] > 0.3 and r["brake_shift"] == pytest.approx(-5.0)
+
+
+def test_lateral_rules_by_hand() -> None:
+    """Two targets drifting 0.1 m per step sideways. Sample 0's future follows the 1 s damped
+    rule exactly, sample 1 (a lane change) keeps drifting for the whole horizon: the 1 s row has
+    no error on sample 0, lane keeping errs by the whole displacement, constant velocity by none
+    on sample 1."""
+    from epn_lightning.analysis.lateral_rules import rule_table
+    from epn_lightning.models.baselines import damped_lateral
+
+    k = torch.arange(-14, 1, dtype=torch.float32)  # (Th,)
+    hist = torch.stack([0.1 * k, 2.0 * k], dim=-1).expand(2, 15, 2).clone()  # (2, Th, 2), x_t = 0
+    damped = damped_lateral(torch.tensor([0.1]), 25, 5.0)[0]  # (Tf,) tau = 1 s at 5 Hz
+    fut = torch.stack([damped, 0.1 * torch.arange(1, 26, dtype=torch.float32)])  # (2, Tf)
+    rows = {r["rule"]: r for r in rule_table(hist, fut, torch.tensor([False, True]), [0.0, 1.0], 5.0, 5)}
+    one_s, keep, cv = rows["tau = 1 s"], rows["tau = 0 s (lane keeping)"], rows["constant velocity (last step)"]
+    assert one_s["last"] == pytest.approx(abs(2.5 - float(damped[-1])) / math.sqrt(2), rel=1e-5)
+    assert one_s["last_lane_change"] == pytest.approx(2.5 - float(damped[-1]), rel=1e-5)
+    assert keep["last_lane_change"] == pytest.approx(2.5, rel=1e-5)
+    assert cv["last_lane_change"] == pytest.approx(0.0, abs=1e-5)
+    assert cv["last"] == pytest.approx(abs(2.5 - float(damped[-1])) / math.sqrt(2), rel=1e-5)
