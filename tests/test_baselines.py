@@ -155,12 +155,11 @@ def test_damped_lateral_by_hand() -> None:
 
 def test_lateral_decay_in_the_module_and_its_refusals() -> None:
     """model.net.lateral_decay_s is in seconds (1.6 s = 8 steps at 5 Hz) and reaches the newell
-    prior too; negative values and priors that do not hold the lateral position are refused by key."""
+    prior too; a negative value is refused by key."""
     lk = TrajectoryModule("epn", net={"residual_prior": "lane_keeping", "lateral_decay_s": 1.6})
     assert lk.cv_prior.lateral_decay_steps == pytest.approx(8.0)
     nw = TrajectoryModule("epn", net={"residual_prior": "newell", "lateral_decay_s": 1.6})
     assert nw.cv_prior.lane_keeping.lateral_decay_steps == pytest.approx(8.0)
     with pytest.raises(ValueError, match="model.net.lateral_decay_s: expected a time constant"):
         TrajectoryModule("epn", net={"residual_prior": "lane_keeping", "lateral_decay_s": -1.0})
-    with pytest.raises(ValueError, match="model.net.lateral_decay_s: expected 0 with residual_prior=smoothed"):
-        TrajectoryModule("epn", net={"residual_prior": "smoothed", "lateral_decay_s": 1.0})
+    assert TrajectoryModule("epn").cv_prior.lateral_decay_steps == pytest.approx(6.0)  # the default, 1.2 s

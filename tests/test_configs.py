@@ -209,7 +209,8 @@ def test_prepare_train_and_eval_share_the_cache_dir(tmp_path: Path, monkeypatch:
 
 
 def test_experiment_plan_informed_sets_the_plan_switches() -> None:
-    """experiment=plan_informed = the four overrides of docs/results.md; the defaults stay the paper's."""
+    """experiment=plan_informed = the four overrides of docs/results.md; without it the plan switches
+    are the paper's and the prior is lane keeping with a decaying lateral velocity."""
     cfg = compose_train(["experiment=plan_informed"])
     net = cfg.model.net
     assert (cfg.model.kl_weight, net.residual_prior, net.plan_frame, net.plan_fusion) == (
@@ -220,8 +221,9 @@ def test_experiment_plan_informed_sets_the_plan_switches() -> None:
     )
     assert cfg.model.variant == "epn" and cfg.task_name == "plan_informed"
     plain = compose_train([]).model
-    assert (plain.kl_weight, plain.net.residual_prior, plain.net.plan_frame) == (
+    assert (plain.kl_weight, plain.net.residual_prior, plain.net.plan_frame, plain.net.lateral_decay_s) == (
         0.01,
-        "constant_velocity",
+        "lane_keeping",
         "target",
+        1.2,
     )

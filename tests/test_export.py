@@ -29,7 +29,7 @@ def test_exported_program_gives_the_eager_outputs(tmp_path: Path, variant: str) 
         eager = predictor.predict(scene, plans, seed=4).trajectories
     exported = program(*example_inputs(scene, plans, z, module))
     assert exported.shape == eager.shape
-    torch.testing.assert_close(exported.double(), eager, atol=1e-5, rtol=0)
+    torch.testing.assert_close(exported.double(), eager, atol=1e-5, rtol=1e-6)  # float32: a few ulps at 100 m
     # the sizes are dynamic: another scene (5 targets, 7 neighbours each), 2 plans, k = 4
     other = synthetic_scene(targets=5, neighbours=7, seed=1)
     other_plans = candidate_plans(other, 2)
@@ -40,7 +40,7 @@ def test_exported_program_gives_the_eager_outputs(tmp_path: Path, variant: str) 
         eager = predictor.predict(other, other_plans, k=k, seed=2).trajectories
     exported = program(*example_inputs(other, other_plans, other_z, module))
     assert exported.shape == eager.shape == (2, 5, k or 6, 25, 2)
-    torch.testing.assert_close(exported.double(), eager, atol=1e-5, rtol=0)
+    torch.testing.assert_close(exported.double(), eager, atol=1e-5, rtol=1e-6)  # float32: a few ulps at 100 m
     # torch.export.load needs no epn_lightning: a fresh interpreter without it on the path
     code = (
         "import sys, torch; sys.modules['epn_lightning'] = None; "

@@ -13,6 +13,8 @@ from torch.utils.data import DataLoader
 from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.data.config import GridConfig
 from epn_lightning.models import VARIANTS, TrajectoryModule
+from epn_lightning.models.baselines import residual_prior
+from epn_lightning.schemas import register_schemas
 from epn_lightning.testing import synthetic_batch
 
 CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
@@ -274,6 +276,7 @@ def test_bad_settings_fail_early() -> None:
 
 
 def test_model_configs_compose_and_instantiate() -> None:
+    register_schemas()  # conf/model/_base.yaml's defaults name the schema (registered by hydra_app otherwise)
     names = sorted(p.stem for p in (CONF_DIR / "model").glob("*.yaml") if not p.stem.startswith("_"))
     assert names == sorted(VARIANTS)
     for name in names:
@@ -292,18 +295,24 @@ def test_model_configs_compose_and_instantiate() -> None:
 
 @pytest.mark.parametrize("variant", ["epn", "pcs_lstm_va"])
 def test_cv_residual_decodes_deviations_from_constant_velocity(variant: str) -> None:
-    """With a zero decoder output layer, every mode is exactly the constant-velocity trajectory."""
-    model = TrajectoryModule(variant).eval()
+    """With a zero decoder output layer, every mode is exactly the prior: the constant-velocity
+    trajectory with `residual_prior=constant_velocity`, the lane-keeping prior by default."""
+    model = TrajectoryModule(variant, net={"residual_prior": "constant_velocity"}).eval()
     decoder = model.head  # its decoder (EPN) or manoeuvre decoder (PCS-LSTM)
     output_layers = [m for m in decoder.modules() if isinstance(m, torch.nn.Linear) and m.out_features == 2]
     for layer in output_layers:
         torch.nn.init.zeros_(layer.weight)
         torch.nn.init.zeros_(layer.bias)
+    default = TrajectoryModule(variant).eval()
+    default.load_state_dict(model.state_dict())  # the same zeroed layers, the default prior
     batch = small_batch()
     pred, _ = model(batch)  # (B, K, T, 2)
     step = batch.hist[:, -1] - batch.hist[:, -2]  # (B, 2)
     expected = step[:, None, :] * torch.arange(1, 26, dtype=torch.float32)[None, :, None]  # (B, T, 2)
     assert torch.allclose(pred, expected[:, None].expand_as(pred), atol=1e-4)
+    lane_keeping = residual_prior("lane_keeping", 25, 5, lateral_decay_steps=6.0)(batch.hist)  # (B, 1, T, 2)
+    pred_default, _ = default(batch)
+    assert torch.allclose(pred_default, lane_keeping.expand_as(pred_default), atol=1e-4)
     plain = TrajectoryModule(variant, net={"cv_residual": False})
     assert plain.cv_prior is None and model.cv_prior is not None
 
@@ -313,7 +322,7 @@ def test_cvae_sees_endpoints_from_the_constant_velocity_endpoint(cv_residual: bo
     """On a straight line the true endpoint IS the constant-velocity endpoint: with cv_residual the
     posterior's E_end input is (0, 0) (only the deviation is encoded); without, the absolute endpoint.
     With D_latent's output layer zeroed, g_bar is the constant-velocity endpoint, resp. (0, 0)."""
-    model = TrajectoryModule("epn", net={"cv_residual": cv_residual}).eval()
+    model = TrajectoryModule("epn", net={"cv_residual": cv_residual, "residual_prior": "constant_velocity"}).eval()
     seen: list[torch.Tensor] = []
     hook = model.head.cvae.end_encoder.register_forward_hook(lambda mod, args, out: seen.append(args[0]))
     batch = straight_line_batch()

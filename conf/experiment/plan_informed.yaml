@@ -9,6 +9,6 @@ task_name: plan_informed
 model:
   kl_weight: 0.1             # default 0.01 (the paper's weight 1 in metres): the posterior then carries the future alone
   net:
-    residual_prior: newell   # default constant_velocity
+    residual_prior: newell   # default lane_keeping
     plan_frame: residual     # default target (paper)
     plan_fusion: grid_direct # default grid (paper)

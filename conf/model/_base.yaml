@@ -36,19 +36,22 @@ net:
   leaky_slope: 0.1        # LeakyReLU negative slope
   cv_residual: true       # decoded displacements are added to a constant-velocity extrapolation of the
                           # last observed step (ours); false = plain displacements (paper eqs. 27-28)
-  residual_prior: constant_velocity  # what cv_residual adds the decoded output to: constant_velocity (x_t plus
-                          # the last step, repeated) | smoothed (the least-squares velocity of the last
-                          # residual_fit_steps points) | lane_keeping (smoothed longitudinally, the
-                          # lateral position held at x_t's) | newell (lane keeping, but a follower,
-                          # the ego directly ahead in its lane, repeats the ego's plan newell_delay_s
-                          # later: Newell's car-following model; recomputed under every plan; ours)
+  residual_prior: lane_keeping  # what cv_residual adds the decoded output to: lane_keeping (default: the least-squares
+                          # velocity of the last residual_fit_steps points longitudinally; laterally that
+                          # velocity decaying with lateral_decay_s) | constant_velocity (x_t plus the last step,
+                          # repeated; the default before issue 15) | smoothed (the least-squares velocity, both
+                          # axes) | newell (lane keeping, but a follower, the ego directly ahead in its lane,
+                          # repeats the ego's plan newell_delay_s later: Newell's car-following model;
+                          # recomputed under every plan). All ours; cv_residual=false is the paper's form
   residual_fit_steps: 5   # points of that least-squares fit (5 = the last 0.8 s at 5 Hz)
   newell_delay_s: 1.0     # residual_prior=newell: the follower's delay behind the ego (Newell's tau; rounded
                           # to whole steps, below the history length). The rule alone on highd_interaction's train
                           # followers: RMSE at 5 s 5.58-5.73 m for 0.8-1.6 s (lane keeping 9.35)
-  lateral_decay_s: 0.0    # residual_prior=lane_keeping / newell: the lateral velocity at t decays with this time
-                          # constant (s) instead of stopping at once: x_t + v tau (1 - exp(-h / tau)); 0 = the
-                          # lateral position held (lane keeping). Other priors refuse a value > 0 (ours)
+  lateral_decay_s: 1.2    # lane_keeping / newell priors: the lateral velocity at t decays with this time constant
+                          # (s): x_t + v tau (1 - exp(-h / tau)); 0 = the lateral position held. constant_velocity
+                          # and smoothed keep the whole lateral velocity and ignore it. 1.2 s is within 0.01 m
+                          # of the best rule at 5 s on every bundled train split (analysis/lateral_rules.py;
+                          # docs/results.md, "A lateral prior")
   plan_fusion: grid       # how the encoded plan enters enc: grid (paper: the plan LSTM state at the ego's cell of
                           # t_plan, conv, max-pool) | grid_direct (also the state itself, concatenated
                           # before enc_dyn; the grid branch stays). No new parameters; the CVAE's,

@@ -157,8 +157,6 @@ PlanFusion = Literal["grid", "grid_direct"]
 PlanFrame = Literal["target", "ego", "residual"]
 RESIDUAL_PRIORS: tuple[str, ...] = get_args(ResidualPrior)
 """What decoded trajectories are added to with `cv_residual` (models/baselines.py `residual_prior`)."""
-LATERAL_DECAY_PRIORS: tuple[str, ...] = ("lane_keeping", "newell")
-"""The residual priors whose lateral motion `net.lateral_decay_s` shapes (the others extrapolate it)."""
 PLAN_FUSIONS: tuple[str, ...] = get_args(PlanFusion)
 """How the encoded plan enters enc: only through its grid cell (paper) or also as the plan LSTM's state."""
 PLAN_FRAMES: tuple[str, ...] = get_args(PlanFrame)
@@ -201,7 +199,7 @@ class NetConfig:
     ]  # residual_prior=newell: a follower repeats the ego's plan this much later
     lateral_decay_s: float = _NET[
         "lateral_decay_s"
-    ]  # lane_keeping / newell priors: time constant of the lateral velocity's decay; 0 = held
+    ]  # lane_keeping / newell priors: time constant of the lateral velocity's decay; 0 = held (the others extrapolate it)
     plan_fusion: PlanFusion = _NET[
         "plan_fusion"
     ]  # PLAN_FUSIONS: grid (paper) | grid_direct (+ plan state in enc)
@@ -226,12 +224,6 @@ class NetConfig:
             raise ConfigValueError("model.net.newell_delay_s", "a delay in seconds >= 0", self.newell_delay_s)
         if self.lateral_decay_s < 0:
             raise ConfigValueError("model.net.lateral_decay_s", "a time constant in seconds >= 0", self.lateral_decay_s)
-        if self.lateral_decay_s > 0 and self.residual_prior not in LATERAL_DECAY_PRIORS:
-            raise ConfigValueError(
-                "model.net.lateral_decay_s",
-                f"0 with residual_prior={self.residual_prior} (it applies to {', '.join(LATERAL_DECAY_PRIORS)})",
-                self.lateral_decay_s,
-            )
         if self.residual_fit_steps < 2:
             raise ConfigValueError("model.net.residual_fit_steps", "an integer >= 2", self.residual_fit_steps)
 
