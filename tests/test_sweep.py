@@ -154,3 +154,19 @@ def test_swept_setting_labels_the_rows(tmp_path: Path, shared_cache_dir: Path) -
         "Constant velocity (model.sigma_t=1.3)",
     ]
     assert not (sweep_dir / "seeds.md").exists()  # one run per setting
+
+
+def test_default_sweep_directory_from_a_fresh_directory(tmp_path: Path, shared_cache_dir: Path) -> None:
+    """`epn-train --multirun` as a user starts it: no hydra.sweep.dir, no EPN_ROOT. Hydra resolves
+    the sweep directory before it sets its config, so paths.root_dir must not need that config; the
+    sweep lands under ./outputs/train/multirun/<data>/<date_time>/ of the directory it starts from."""
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k != "EPN_ROOT"}
+    command = [sys.executable, "-m", "epn_lightning.train", "--multirun", "model=constant_velocity,lane_keeping"]
+    command += [f"paths.cache_dir={shared_cache_dir}", "logger=csv", *TINY]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=900, cwd=tmp_path, env=env)
+    assert result.returncode == 0, result.stderr[-6000:]
+    (sweep_dir,) = (tmp_path / "outputs" / "train" / "multirun" / "highd").iterdir()
+    assert sorted(p.name for p in sweep_dir.iterdir() if p.is_dir()) == ["0_constant_velocity", "1_lane_keeping"]
+    assert set(table_rows((sweep_dir / "table4.md").read_text())) == {"Constant velocity", "Lane keeping"}

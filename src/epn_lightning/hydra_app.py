@@ -1,5 +1,6 @@
 """Shared plumbing of the Hydra entry points: where conf/ is, and building objects from config."""
 
+import os
 from pathlib import Path
 from typing import Any
 
@@ -25,7 +26,17 @@ def cpu_default_precision() -> str:
     return "bf16-mixed" if native else "32-true"
 
 
+def launch_dir() -> str:
+    """Hydra's `runtime.cwd` inside a job; before Hydra has set its config, the current directory.
+    `paths.root_dir` reads it: Hydra 1.3's sweeper resolves `hydra.sweep.dir` (under
+    `paths.log_dir`) before it sets the config that `${hydra:runtime.cwd}` reads."""
+    if HydraConfig.initialized():
+        return str(HydraConfig.get().runtime.cwd)
+    return os.getcwd()
+
+
 OmegaConf.register_new_resolver("epn_cpu_precision", cpu_default_precision, replace=True)
+OmegaConf.register_new_resolver("epn_launch_dir", launch_dir, replace=True)
 register_schemas()
 
 
