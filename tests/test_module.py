@@ -322,7 +322,9 @@ def test_cvae_sees_endpoints_from_the_constant_velocity_endpoint(cv_residual: bo
     """On a straight line the true endpoint IS the constant-velocity endpoint: with cv_residual the
     posterior's E_end input is (0, 0) (only the deviation is encoded); without, the absolute endpoint.
     With D_latent's output layer zeroed, g_bar is the constant-velocity endpoint, resp. (0, 0)."""
-    model = TrajectoryModule("epn", net={"cv_residual": cv_residual, "residual_prior": "constant_velocity"}).eval()
+    model = TrajectoryModule(
+        "epn", net={"cv_residual": cv_residual, "residual_prior": "constant_velocity"}
+    ).eval()
     seen: list[torch.Tensor] = []
     hook = model.head.cvae.end_encoder.register_forward_hook(lambda mod, args, out: seen.append(args[0]))
     batch = straight_line_batch()

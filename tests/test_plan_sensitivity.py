@@ -278,7 +278,11 @@ def test_lateral_rules_by_hand() -> None:
     damped = damped_lateral(torch.tensor([0.1]), 25, 5.0)[0]  # (Tf,) tau = 1 s at 5 Hz
     fut = torch.stack([damped, 0.1 * torch.arange(1, 26, dtype=torch.float32)])  # (2, Tf)
     rows = {r["rule"]: r for r in rule_table(hist, fut, torch.tensor([False, True]), [0.0, 1.0], 5.0, 5)}
-    one_s, keep, cv = rows["tau = 1 s"], rows["tau = 0 s (lane keeping)"], rows["constant velocity (last step)"]
+    one_s, keep, cv = (
+        rows["tau = 1 s"],
+        rows["tau = 0 s (lane keeping)"],
+        rows["constant velocity (last step)"],
+    )
     assert one_s["last"] == pytest.approx(abs(2.5 - float(damped[-1])) / math.sqrt(2), rel=1e-5)
     assert one_s["last_lane_change"] == pytest.approx(2.5 - float(damped[-1]), rel=1e-5)
     assert keep["last_lane_change"] == pytest.approx(2.5, rel=1e-5)

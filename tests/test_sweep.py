@@ -163,10 +163,19 @@ def test_default_sweep_directory_from_a_fresh_directory(tmp_path: Path, shared_c
     import os
 
     env = {k: v for k, v in os.environ.items() if k != "EPN_ROOT"}
-    command = [sys.executable, "-m", "epn_lightning.train", "--multirun", "model=constant_velocity,lane_keeping"]
+    command = [
+        sys.executable,
+        "-m",
+        "epn_lightning.train",
+        "--multirun",
+        "model=constant_velocity,lane_keeping",
+    ]
     command += [f"paths.cache_dir={shared_cache_dir}", "logger=csv", *TINY]
     result = subprocess.run(command, capture_output=True, text=True, timeout=900, cwd=tmp_path, env=env)
     assert result.returncode == 0, result.stderr[-6000:]
     (sweep_dir,) = (tmp_path / "outputs" / "train" / "multirun" / "highd").iterdir()
-    assert sorted(p.name for p in sweep_dir.iterdir() if p.is_dir()) == ["0_constant_velocity", "1_lane_keeping"]
+    assert sorted(p.name for p in sweep_dir.iterdir() if p.is_dir()) == [
+        "0_constant_velocity",
+        "1_lane_keeping",
+    ]
     assert set(table_rows((sweep_dir / "table4.md").read_text())) == {"Constant velocity", "Lane keeping"}

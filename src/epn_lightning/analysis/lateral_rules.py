@@ -27,7 +27,9 @@ from epn_lightning.models.baselines import damped_lateral, least_squares_step
 DEFAULT_TAUS_S: tuple[float, ...] = (0.0, 0.4, 0.8, 1.2, 1.6, 2.0, 3.0, 5.0)
 
 
-def lateral_displacements(dataset: TrajectoryDataset, limit: int | None, batch_size: int = 4096) -> tuple[Tensor, Tensor, Tensor]:
+def lateral_displacements(
+    dataset: TrajectoryDataset, limit: int | None, batch_size: int = 4096
+) -> tuple[Tensor, Tensor, Tensor]:
     """The first `limit` samples' history (S, T_h, 2), future lateral displacement from x_t (S, T_f)
     and lane-change flag (S,)."""
     n = len(dataset) if limit is None else min(limit, len(dataset))
@@ -41,13 +43,21 @@ def lateral_displacements(dataset: TrajectoryDataset, limit: int | None, batch_s
 
 
 def rule_table(
-    hist: Tensor, fut_lat: Tensor, lane_change: Tensor, taus_s: Sequence[float], rate_hz: float, fit_steps: int
+    hist: Tensor,
+    fut_lat: Tensor,
+    lane_change: Tensor,
+    taus_s: Sequence[float],
+    rate_hz: float,
+    fit_steps: int,
 ) -> list[dict[str, float | str]]:
     """One row per rule: name, RMSE at the last step (all, lane changes), RMSE over all steps."""
     steps = fut_lat.shape[1]
     step_x = least_squares_step(hist, min(fit_steps, hist.shape[1]))[:, 0]  # (S,) m per step
     preds: list[tuple[str, Tensor]] = [
-        (f"tau = {tau:g} s" + (" (lane keeping)" if tau == 0 else ""), damped_lateral(step_x, steps, tau * rate_hz))
+        (
+            f"tau = {tau:g} s" + (" (lane keeping)" if tau == 0 else ""),
+            damped_lateral(step_x, steps, tau * rate_hz),
+        )
         for tau in taus_s
     ]
     cv = constant_velocity(hist, steps)[..., 0] - hist[:, -1:, 0]  # (S, T_f)
@@ -72,7 +82,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--data", default="highd_interaction", help="data preset (conf/data/<data>.yaml)")
     parser.add_argument("--split", default="train", choices=("train", "val", "test"))
     parser.add_argument("--limit", type=int, default=None, help="first N samples of the split")
-    parser.add_argument("--taus", type=float, nargs="+", default=list(DEFAULT_TAUS_S), help="time constants in s (>= 0)")
+    parser.add_argument(
+        "--taus", type=float, nargs="+", default=list(DEFAULT_TAUS_S), help="time constants in s (>= 0)"
+    )
     args = parser.parse_args(argv)
     if any(tau < 0 for tau in args.taus):
         parser.error(f"--taus: expected time constants >= 0, found {min(args.taus)}")
@@ -83,11 +95,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     hist, fut, changes = lateral_displacements(dataset, args.limit)
     rate = float(json.loads(str(dataset.arrays["preprocess_json"]))["sample_rate_hz"])
     rows = rule_table(hist, fut, changes, args.taus, rate, int(net["residual_fit_steps"]))
-    print(f"{args.data}/{args.split}: lateral RMSE (m) of rules, {hist.shape[0]} samples, {int(changes.sum())} lane changes\n")
+    counts = f"{hist.shape[0]} samples, {int(changes.sum())} lane changes"
+    print(f"{args.data}/{args.split}: lateral RMSE (m) of rules, {counts}\n")
     print(f"| rule | at {fut.shape[1] / rate:g} s | at {fut.shape[1] / rate:g} s, lane changes | all steps |")
     print("| --- | --- | --- | --- |")
     for row in rows:
-        print(f"| {row['rule']} | {row['last']:.3f} | {row['last_lane_change']:.3f} | {row['all_steps']:.3f} |")
+        print(
+            f"| {row['rule']} | {row['last']:.3f} | {row['last_lane_change']:.3f} | {row['all_steps']:.3f} |"
+        )
     return 0
 
 

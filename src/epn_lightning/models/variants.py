@@ -199,7 +199,7 @@ class NetConfig:
     ]  # residual_prior=newell: a follower repeats the ego's plan this much later
     lateral_decay_s: float = _NET[
         "lateral_decay_s"
-    ]  # lane_keeping / newell priors: time constant of the lateral velocity's decay; 0 = held (the others extrapolate it)
+    ]  # lane_keeping / newell priors: time constant of the lateral velocity's decay (s); 0 = held
     plan_fusion: PlanFusion = _NET[
         "plan_fusion"
     ]  # PLAN_FUSIONS: grid (paper) | grid_direct (+ plan state in enc)
@@ -223,7 +223,9 @@ class NetConfig:
         if self.newell_delay_s < 0:
             raise ConfigValueError("model.net.newell_delay_s", "a delay in seconds >= 0", self.newell_delay_s)
         if self.lateral_decay_s < 0:
-            raise ConfigValueError("model.net.lateral_decay_s", "a time constant in seconds >= 0", self.lateral_decay_s)
+            raise ConfigValueError(
+                "model.net.lateral_decay_s", "a time constant in seconds >= 0", self.lateral_decay_s
+            )
         if self.residual_fit_steps < 2:
             raise ConfigValueError("model.net.residual_fit_steps", "an integer >= 2", self.residual_fit_steps)
 
