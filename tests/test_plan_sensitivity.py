@@ -288,3 +288,17 @@ def test_lateral_rules_by_hand() -> None:
     assert keep["last_lane_change"] == pytest.approx(2.5, rel=1e-5)
     assert cv["last_lane_change"] == pytest.approx(0.0, abs=1e-5)
     assert cv["last"] == pytest.approx(abs(2.5 - float(damped[-1])) / math.sqrt(2), rel=1e-5)
+
+
+@pytest.mark.parametrize("module", ["lateral_rules", "linear_probe", "plan_sensitivity"])
+def test_an_unknown_data_preset_is_one_usage_error(module: str, capsys: pytest.CaptureFixture[str]) -> None:
+    """--data names a conf/data preset; anything else is refused by argparse (exit 2) with the
+    presets listed, before Hydra is asked for it (it answered with a traceback)."""
+    import importlib
+
+    main = importlib.import_module(f"epn_lightning.analysis.{module}").main
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--data", "nosuch"])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert "invalid choice: 'nosuch'" in err and "'highd_interaction'" in err and "'ngsim'" in err

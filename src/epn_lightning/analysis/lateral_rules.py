@@ -18,7 +18,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from epn_lightning.analysis.plan_sensitivity import load_dataset, rmse
+from epn_lightning.analysis.plan_sensitivity import data_presets, load_dataset, rmse
 from epn_lightning.conf_path import yaml_defaults
 from epn_lightning.data.dataset import TrajectoryDataset
 from epn_lightning.extrapolation import constant_velocity
@@ -79,7 +79,12 @@ def rule_table(
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--data", default="highd_interaction", help="data preset (conf/data/<data>.yaml)")
+    parser.add_argument(
+        "--data",
+        default="highd_interaction",
+        choices=data_presets(),
+        help="data preset (conf/data/<data>.yaml)",
+    )
     parser.add_argument("--split", default="train", choices=("train", "val", "test"))
     parser.add_argument("--limit", type=int, default=None, help="first N samples of the split")
     parser.add_argument(
