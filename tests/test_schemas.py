@@ -13,6 +13,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
+from epn_lightning.conf_path import group_options
 from epn_lightning.data.config import PreprocessConfig
 from epn_lightning.errors import ConfigValueError
 from epn_lightning.hydra_app import CONFIG_DIR
@@ -22,8 +23,8 @@ from epn_lightning.models.variants import VARIANTS, NetConfig, load_variants
 from epn_lightning.schemas import validate_config
 
 CONF = Path(CONFIG_DIR)
-MODELS = sorted(p.stem for p in (CONF / "model").glob("*.yaml") if not p.stem.startswith("_"))
-DATASETS = sorted(p.stem for p in (CONF / "data").glob("*.yaml") if not p.stem.startswith("_"))
+MODELS = group_options("model")
+DATASETS = group_options("data")
 TRAINERS = sorted(p.stem for p in (CONF / "trainer").glob("*.yaml"))
 NO_DATA = "data.root=/nonexistent/epn-data"  # reading any data would fail on this
 

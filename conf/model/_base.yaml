@@ -34,8 +34,8 @@ net:
   dlatent_hidden: [256, 128] # D_latent hidden layers
   dend_hidden: [256, 128]    # D_end (endpoint correction) hidden layers
   leaky_slope: 0.1        # LeakyReLU negative slope
-  cv_residual: true       # decoded displacements are added to a constant-velocity extrapolation of the
-                          # last observed step (ours); false = plain displacements (paper eqs. 27-28)
+  cv_residual: true       # decoded displacements are added to a trajectory prior, residual_prior below
+                          # (ours); false = plain displacements (paper eqs. 27-28)
   residual_prior: lane_keeping  # what cv_residual adds the decoded output to: lane_keeping (default: the least-squares
                           # velocity of the last residual_fit_steps points longitudinally; laterally that
                           # velocity decaying with lateral_decay_s) | constant_velocity (x_t plus the last step,

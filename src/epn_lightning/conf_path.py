@@ -11,6 +11,12 @@ CONFIG_DIR = str(Path(__file__).resolve().parents[2] / "conf")
 """Absolute path of the repository's conf/."""
 
 
+def group_options(group: str) -> list[str]:
+    """The options of a config group (`data` -> highd, ngsim, ...): conf/<group>/*.yaml, sorted,
+    without the `_`-prefixed shared files."""
+    return sorted(p.stem for p in (Path(CONFIG_DIR) / group).glob("*.yaml") if not p.stem.startswith("_"))
+
+
 @functools.cache
 def _read_yaml(relative: str) -> Any:
     """A conf/ file as plain containers, read once per process."""

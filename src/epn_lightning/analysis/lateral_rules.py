@@ -10,19 +10,17 @@ constant velocity (the last step, kept for the whole horizon) is the last row.
 """
 
 import argparse
-import json
-import math
 from collections.abc import Sequence
 
-import numpy as np
 import torch
 from torch import Tensor
 
-from epn_lightning.analysis.plan_sensitivity import data_presets, load_dataset, rmse
-from epn_lightning.conf_path import yaml_defaults
+from epn_lightning.analysis.plan_sensitivity import load_dataset, rmse
+from epn_lightning.conf_path import group_options
 from epn_lightning.data.dataset import TrajectoryDataset
 from epn_lightning.extrapolation import constant_velocity
 from epn_lightning.models.baselines import damped_lateral, least_squares_step
+from epn_lightning.models.variants import NetConfig
 
 DEFAULT_TAUS_S: tuple[float, ...] = (0.0, 0.4, 0.8, 1.2, 1.6, 2.0, 3.0, 5.0)
 
@@ -71,7 +69,7 @@ def rule_table(
                 "rule": name,
                 "last": rmse(err[:, -1]),
                 "last_lane_change": rmse(err[changes, -1]),
-                "all_steps": float(np.sqrt(np.mean(np.square(err)))) if err.size else math.nan,
+                "all_steps": rmse(err.ravel()),
             }
         )
     return rows
@@ -82,7 +80,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--data",
         default="highd_interaction",
-        choices=data_presets(),
+        choices=group_options("data"),
         help="data preset (conf/data/<data>.yaml)",
     )
     parser.add_argument("--split", default="train", choices=("train", "val", "test"))
@@ -95,11 +93,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(f"--taus: expected time constants >= 0, found {min(args.taus)}")
     if args.limit is not None and args.limit < 1:
         parser.error(f"--limit: expected a positive number of samples, found {args.limit}")
-    net = yaml_defaults("model/_base.yaml", "net")
     dataset = load_dataset(args.data, args.split)
     hist, fut, changes = lateral_displacements(dataset, args.limit)
-    rate = float(json.loads(str(dataset.arrays["preprocess_json"]))["sample_rate_hz"])
-    rows = rule_table(hist, fut, changes, args.taus, rate, int(net["residual_fit_steps"]))
+    rate = dataset.sample_rate_hz
+    rows = rule_table(hist, fut, changes, args.taus, rate, NetConfig().residual_fit_steps)
     counts = f"{hist.shape[0]} samples, {int(changes.sum())} lane changes"
     print(f"{args.data}/{args.split}: lateral RMSE (m) of rules, {counts}\n")
     print(f"| rule | at {fut.shape[1] / rate:g} s | at {fut.shape[1] / rate:g} s, lane changes | all steps |")

@@ -25,10 +25,10 @@ from epn_lightning.analysis.plan_sensitivity import (
     BRAKE_DECEL_MPS2,
     RELATIONS,
     braking_plan,
-    data_presets,
     load_dataset,
     sample_relations,
 )
+from epn_lightning.conf_path import group_options
 from epn_lightning.data.dataset import TrajectoryDataset
 
 
@@ -116,7 +116,7 @@ def fit_and_evaluate(
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--data", default="highd_interaction", choices=data_presets())
+    parser.add_argument("--data", default="highd_interaction", choices=group_options("data"))
     parser.add_argument("--split", default="val", choices=("val", "test"))
     args = parser.parse_args(argv)
     result = fit_and_evaluate(

@@ -35,6 +35,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from epn_lightning.conf_path import group_options
 from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.data.dataset import TrajectoryDataset, expand_csr
 from epn_lightning.metrics.selection import select_trajectory
@@ -283,13 +284,6 @@ def _find_checkpoint(run: Path) -> Path:
     return best[-1]
 
 
-def data_presets() -> list[str]:
-    """The data presets a `--data` option accepts: the names of conf/data/<name>.yaml."""
-    from epn_lightning.conf_path import CONFIG_DIR
-
-    return sorted(p.stem for p in (Path(CONFIG_DIR) / "data").glob("*.yaml") if not p.stem.startswith("_"))
-
-
 def load_dataset(data: str, split: str, overrides: Sequence[str] = ()) -> TrajectoryDataset:
     """The `split` of data preset `data` (conf/data/<data>.yaml with `overrides`)."""
     import os
@@ -311,7 +305,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--run", type=Path, help="run directory (its best checkpoint and data preset)")
     parser.add_argument("--ckpt", type=Path, help="checkpoint (instead of --run)")
-    parser.add_argument("--data", choices=data_presets(), help="data preset (default: the run's)")
+    parser.add_argument("--data", choices=group_options("data"), help="data preset (default: the run's)")
     parser.add_argument("--split", default="test", choices=("train", "val", "test"))
     parser.add_argument("--limit", type=int, default=None, help="first N samples of the split")
     parser.add_argument("--seed", type=int, default=0, help="seed of the latent samples")

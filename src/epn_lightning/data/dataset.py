@@ -37,6 +37,7 @@ class TrajectoryDataset(Dataset[TrajectoryBatch]):
         settings = json.loads(str(arrays["preprocess_json"]))
         self.history_steps = int(settings["history_steps"])
         self.future_steps = int(settings["future_steps"])
+        self.sample_rate_hz = float(settings["sample_rate_hz"])
         if sample_ids is None:
             sample_ids = np.flatnonzero(arrays["smp_split"] == SPLIT_NAMES.index(split))
         self.sample_ids = np.asarray(sample_ids, dtype=np.int64)

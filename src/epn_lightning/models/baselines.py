@@ -200,29 +200,22 @@ def damped_lateral(step_x: Tensor, future_steps: int, decay_steps: float) -> Ten
 
 
 class SmoothedVelocity(nn.Module):
-    """From x_t, the least-squares velocity of the last `fit_steps` points (1 s at 5 Hz for 5);
-    with `hold_lateral` the lateral velocity decays with time constant `lateral_decay_steps`
-    (0: the lateral position stays at x_t's, lane keeping; `damped_lateral`). No parameters;
-    hist (B, T_h, 2) -> (B, 1, T_f, 2)."""
+    """From x_t, the least-squares velocity of the last `fit_steps` points (1 s at 5 Hz for 5).
+    Laterally that velocity is kept (`lateral_decay_steps` None, `smoothed`) or decays with time
+    constant `lateral_decay_steps` (`damped_lateral`; 0: the lateral position stays at x_t's, lane
+    keeping). No parameters; hist (B, T_h, 2) -> (B, 1, T_f, 2)."""
 
-    def __init__(
-        self,
-        future_steps: int = 25,
-        fit_steps: int = 5,
-        hold_lateral: bool = False,
-        lateral_decay_steps: float = 0.0,
-    ):
+    def __init__(self, future_steps: int = 25, fit_steps: int = 5, lateral_decay_steps: float | None = None):
         super().__init__()
         self.future_steps = future_steps
         self.fit_steps = fit_steps
-        self.hold_lateral = hold_lateral
         self.lateral_decay_steps = lateral_decay_steps
 
     def forward(self, hist: Tensor) -> Tensor:
         step = least_squares_step(hist, min(self.fit_steps, hist.shape[1]))  # (B, 2)
         tau = torch.arange(1, self.future_steps + 1, device=hist.device, dtype=hist.dtype)  # (T_f,)
         pred = hist[:, -1:, :] + tau.view(1, -1, 1) * step.unsqueeze(1)  # (B, T_f, 2)
-        if self.hold_lateral:
+        if self.lateral_decay_steps is not None:
             lateral = damped_lateral(step[:, 0], self.future_steps, self.lateral_decay_steps)  # (B, T_f)
             pred = torch.stack([hist[:, -1:, 0] + lateral, pred[..., 1]], dim=-1)  # (B, T_f, 2)
         return pred.unsqueeze(1)  # (B, 1, T_f, 2)
@@ -245,7 +238,7 @@ class NewellPrior(nn.Module):
         super().__init__()
         if delay_steps < 0:
             raise ValueError(f"the Newell delay must be >= 0 steps, got {delay_steps}")
-        self.lane_keeping = SmoothedVelocity(future_steps, fit_steps, True, lateral_decay_steps)
+        self.lane_keeping = SmoothedVelocity(future_steps, fit_steps, lateral_decay_steps)
         self.delay = delay_steps
 
     def forward(self, batch: TrajectoryBatch, plan: Tensor | None = None) -> Tensor:
@@ -284,7 +277,7 @@ def residual_prior(
     if kind == "smoothed":
         return SmoothedVelocity(future_steps, fit_steps)
     if kind == "lane_keeping":
-        return SmoothedVelocity(future_steps, fit_steps, True, lateral_decay_steps)
+        return SmoothedVelocity(future_steps, fit_steps, lateral_decay_steps)
     if kind == "newell":
         return NewellPrior(future_steps, fit_steps, newell_delay_steps, lateral_decay_steps)
     raise ValueError(f"unknown residual prior {kind!r}")
