@@ -170,10 +170,16 @@ def newell_delay_steps(delay_s: float, rate_hz: float) -> int:
 
 
 def build_baseline(
-    head: str, future_steps: int, rate_hz: float, config: BaselineConfig, newell_delay_s: float = 1.0
+    head: str,
+    future_steps: int,
+    rate_hz: float,
+    config: BaselineConfig,
+    newell_delay_s: float = 1.0,
+    newell_gate_lateral_m: float | None = None,
 ) -> nn.Module:
     """The baseline of a no-learning variant's head; it maps a batch in metres to (B, 1, T_f, 2).
-    `newell_delay_s` (net.newell_delay_s, shared with the newell prior) sets newell_following's delay."""
+    `newell_delay_s` and `newell_gate_lateral_m` (net.*, shared with the newell prior) set
+    newell_following's delay and lateral gate."""
     fit_points = round(config.fit_window_s * rate_hz) + 1
     if head == "constant_velocity":
         return ConstantVelocityHead(future_steps)
@@ -182,7 +188,12 @@ def build_baseline(
     if head == "plan_following":
         return PlanFollowing(future_steps, fit_points, rate_hz, config.idm)
     if head == "newell_following":
-        return NewellPrior(future_steps, fit_points, newell_delay_steps(newell_delay_s, rate_hz))
+        return NewellPrior(
+            future_steps,
+            fit_points,
+            newell_delay_steps(newell_delay_s, rate_hz),
+            gate_lateral=newell_gate_lateral_m,
+        )
     raise ValueError(f"unknown baseline head {head!r}; expected one of {BASELINE_HEADS}")
 
 
@@ -226,20 +237,30 @@ class NewellPrior(nn.Module):
     follower (relation FOLLOWER: the ego directly ahead in its lane) repeats the ego's planned
     longitudinal motion `delay_steps` later, as in Newell's simplified car-following model
     (Newell 2002): y(t + h) = y(t) + y_ego(t + h - delay) - y_ego(t - delay), the ego's positions
-    up to t from its history and after t from the plan. Linear in positions, so it works in any
-    units. It reads the plan, so it is recomputed under every plan.
+    up to t from its history and after t from the plan. A follower whose lateral offset from the
+    ego at t is `gate_lateral` or more (in the batch's units; None = no gate) is not behind the ego
+    but beside it, passing or leaving, and keeps lane keeping. Linear in positions, so it works in
+    any units. It reads the plan, so it is recomputed under every plan.
     (batch, plan (B, T_f, 2) or None for batch.plan) -> (B, 1, T_f, 2)."""
 
     reads_plan = True
 
     def __init__(
-        self, future_steps: int, fit_steps: int, delay_steps: int, lateral_decay_steps: float = 0.0
+        self,
+        future_steps: int,
+        fit_steps: int,
+        delay_steps: int,
+        lateral_decay_steps: float = 0.0,
+        gate_lateral: float | None = None,
     ) -> None:
         super().__init__()
         if delay_steps < 0:
             raise ValueError(f"the Newell delay must be >= 0 steps, got {delay_steps}")
+        if gate_lateral is not None and gate_lateral <= 0:
+            raise ValueError(f"the Newell lateral gate must be > 0, got {gate_lateral}")
         self.lane_keeping = SmoothedVelocity(future_steps, fit_steps, lateral_decay_steps)
         self.delay = delay_steps
+        self.gate_lateral = gate_lateral
 
     def forward(self, batch: TrajectoryBatch, plan: Tensor | None = None) -> Tensor:
         plan = batch.plan if plan is None else plan  # (B, T_f, 2)
@@ -252,7 +273,10 @@ class NewellPrior(nn.Module):
         follow = (
             batch.hist[:, -1:, 1] + ego_y[:, now + 1 : now + 1 + tf] - ego_y[:, now : now + 1]
         )  # (B, T_f)
-        y = torch.where((batch.relation == FOLLOWER).view(-1, 1), follow, keep[:, 0, :, 1])  # (B, T_f)
+        behind = batch.relation == FOLLOWER  # (B,)
+        if self.gate_lateral is not None:
+            behind = behind & ((batch.ego_hist[:, -1, 0] - batch.hist[:, -1, 0]).abs() < self.gate_lateral)
+        y = torch.where(behind.view(-1, 1), follow, keep[:, 0, :, 1])  # (B, T_f)
         return torch.stack([keep[:, 0, :, 0], y], dim=-1).unsqueeze(1)  # (B, 1, T_f, 2)
 
 
@@ -266,12 +290,13 @@ def residual_prior(
     fit_steps: int = 5,
     newell_delay_steps: int = 5,
     lateral_decay_steps: float = 0.0,
+    newell_gate_lateral: float | None = None,
 ) -> nn.Module:
     """The trajectory EPN's decoders add their output to: constant_velocity (last step),
     smoothed (least-squares velocity over fit_steps), lane_keeping (smoothed, the lateral velocity
     decaying with time constant `lateral_decay_steps`, 0 = lateral position held) or newell (lane
-    keeping; a follower repeats the ego's plan `newell_delay_steps` later, `NewellPrior`). All but
-    newell map hist (B, T_h, 2) -> (B, 1, T_f, 2)."""
+    keeping; a follower less than `newell_gate_lateral` beside the ego repeats the ego's plan
+    `newell_delay_steps` later, `NewellPrior`). All but newell map hist (B, T_h, 2) -> (B, 1, T_f, 2)."""
     if kind == "constant_velocity":
         return ConstantVelocity(future_steps)
     if kind == "smoothed":
@@ -279,5 +304,7 @@ def residual_prior(
     if kind == "lane_keeping":
         return SmoothedVelocity(future_steps, fit_steps, lateral_decay_steps)
     if kind == "newell":
-        return NewellPrior(future_steps, fit_steps, newell_delay_steps, lateral_decay_steps)
+        return NewellPrior(
+            future_steps, fit_steps, newell_delay_steps, lateral_decay_steps, newell_gate_lateral
+        )
     raise ValueError(f"unknown residual prior {kind!r}")
