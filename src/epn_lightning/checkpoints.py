@@ -24,6 +24,12 @@ SAMPLE_SETTINGS: tuple[str, ...] = (
 checkpoint trained with other values (the other settings only choose which samples exist)."""
 
 
+NET_SETTINGS_ADDED: dict[str, Any] = {"lateral_decay_s": 0.0, "newell_gate_lateral_m": None}
+"""`model.net` settings added after checkpoints were first written, with the value that gives
+what a checkpoint without them was trained with (the lateral position held; every follower
+following), so an older checkpoint predicts as it did."""
+
+
 class CheckpointMismatchError(UserError, ValueError):
     """A checkpoint that cannot be read or does not fit the requested model or data."""
 
@@ -142,5 +148,14 @@ def load_module(
     """The TrajectoryModule of `path` (loaded with `weights_only=True`), after checking that it
     is an epn-lightning checkpoint that fits `data_shape` (and `variant`, if given)."""
     checkpoint = read_checkpoint(path)
-    check_compatible(path, hyperparameters(path, checkpoint), data_shape or {}, variant)
-    return TrajectoryModule.load_from_checkpoint(path, map_location="cpu", weights_only=True)
+    hparams = hyperparameters(path, checkpoint)
+    check_compatible(path, hparams, data_shape or {}, variant)
+    return TrajectoryModule.load_from_checkpoint(
+        path, map_location="cpu", weights_only=True, net=net_settings_as_trained(hparams)
+    )
+
+
+def net_settings_as_trained(hparams: dict[str, Any]) -> dict[str, Any]:
+    """The checkpoint's `net` settings, with NET_SETTINGS_ADDED filled in where it has none."""
+    net = dict(hparams.get("net") or {})
+    return {**{key: value for key, value in NET_SETTINGS_ADDED.items() if key not in net}, **net}

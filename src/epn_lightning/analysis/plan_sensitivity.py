@@ -318,7 +318,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument("--out", type=Path, help="write <out>.json and <out>.md")
     args = parser.parse_args(argv)
-    from epn_lightning.models.module import TrajectoryModule
+    from epn_lightning.checkpoints import load_module
 
     ckpt = args.ckpt or _find_checkpoint(args.run)
     data = args.data
@@ -331,7 +331,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         data = next((o.split("=", 1)[1] for o in overrides if o.startswith("data=")), "highd")
     if not Path(ckpt).is_file():
         parser.error(f"{ckpt}: expected a checkpoint file, found none")
-    model = TrajectoryModule.load_from_checkpoint(ckpt, map_location="cpu", weights_only=True)
+    model = load_module(Path(ckpt))
     try:
         model.head.set_sampling(args.k, args.sigma_t, None, owner=str(ckpt))
     except ValueError as error:

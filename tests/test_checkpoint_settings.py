@@ -1,0 +1,43 @@
+"""Checkpoints written before a `model.net` setting existed load with the value they were trained with."""
+
+from pathlib import Path
+
+import pytest
+import torch
+
+from epn_lightning.checkpoints import NET_SETTINGS_ADDED, load_module
+from epn_lightning.models.module import TrajectoryModule
+
+
+def write_checkpoint(model: TrajectoryModule, path: Path, drop: tuple[str, ...] = ()) -> Path:
+    hparams = dict(model.hparams)
+    hparams["net"] = {key: value for key, value in dict(hparams["net"]).items() if key not in drop}
+    torch.save(
+        {"hyper_parameters": hparams, "state_dict": model.state_dict(), "pytorch-lightning_version": "2.5.0"},
+        path,
+    )
+    return path
+
+
+def test_an_older_newell_checkpoint_keeps_its_held_lateral_and_ungated_followers(tmp_path: Path) -> None:
+    """A newell checkpoint without lateral_decay_s and newell_gate_lateral_m was trained with the
+    lateral position held and every follower following: it loads so, not with today's defaults."""
+    trained = TrajectoryModule("epn", net={"residual_prior": "newell", "lateral_decay_s": 0.0})
+    path = write_checkpoint(trained, tmp_path / "old.ckpt", drop=tuple(NET_SETTINGS_ADDED))
+    old = load_module(path)
+    assert old.cv_prior.gate_lateral is None
+    assert old.cv_prior.lane_keeping.lateral_decay_steps == 0.0
+    today = TrajectoryModule("epn", net={"residual_prior": "newell"})
+    assert today.cv_prior.gate_lateral == pytest.approx(0.15)  # 1.5 m / position_scale_m 10
+    assert today.cv_prior.lane_keeping.lateral_decay_steps == pytest.approx(6.0)
+
+
+def test_a_checkpoint_with_the_settings_keeps_its_own(tmp_path: Path) -> None:
+    trained = TrajectoryModule(
+        "epn", net={"residual_prior": "newell", "lateral_decay_s": 0.4, "newell_gate_lateral_m": 2.0}
+    )
+    loaded = load_module(write_checkpoint(trained, tmp_path / "new.ckpt"))
+    assert loaded.cv_prior.gate_lateral == pytest.approx(0.2)
+    assert loaded.cv_prior.lane_keeping.lateral_decay_steps == pytest.approx(2.0)
+    for name, value in trained.state_dict().items():
+        torch.testing.assert_close(loaded.state_dict()[name], value)
