@@ -302,3 +302,24 @@ def test_an_unknown_data_preset_is_one_usage_error(module: str, capsys: pytest.C
     assert exit_info.value.code == 2
     err = capsys.readouterr().err
     assert "invalid choice: 'nosuch'" in err and "'highd_interaction'" in err and "'ngsim'" in err
+
+
+def test_mean_endpoint_weight_adds_the_endpoint_at_z_zero() -> None:
+    """model.mean_endpoint_weight=w adds w * MSE(G, D_latent(enc, 0) + the prior's last point):
+    the loss grows by exactly that (same posterior draw), and 0 leaves the paper's loss."""
+    batch = synthetic_batch(8, 3, seed=4)
+    plain = TrajectoryModule("epn")
+    weighted = TrajectoryModule("epn", mean_endpoint_weight=2.0)
+    weighted.load_state_dict(plain.state_dict())
+    torch.manual_seed(0)
+    loss0, parts0 = plain.compute_loss(batch)
+    torch.manual_seed(0)
+    loss2, parts2 = weighted.compute_loss(batch)
+    assert "mean_end_mse" not in parts0
+    scaled = weighted.scaled_batch(batch)
+    prior = weighted.trajectory_prior(scaled)  # (B, 1, T, 2)
+    enc = weighted.encode_plan(weighted.encoder.encode_targets(scaled), scaled.plan, scaled.ego_cell, prior)
+    g_mean = weighted.head.cvae.decode(enc, enc.new_zeros(8, 1, 16))[:, 0] + prior[:, 0, -1]  # (B, 2)
+    expected = ((g_mean - scaled.fut[:, -1]) ** 2).mean()
+    torch.testing.assert_close(parts2["mean_end_mse"], expected)
+    torch.testing.assert_close(loss2, loss0 + 2.0 * expected)

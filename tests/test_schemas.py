@@ -57,6 +57,7 @@ REFUSED_VALUES: list[tuple[str, str]] = [
     ("model.k=0", "config model.k"),
     ("model.sigma_t=-1", "config model.sigma_t"),
     ("model.kl_free_bits=-0.5", "config model.kl_free_bits"),
+    ("model.mean_endpoint_weight=-1", "config model.mean_endpoint_weight"),
     ("model.loss_axis_weights=[1.0,0.0]", "config model.loss_axis_weights"),
     ("model.head.correction=no", "config model.head.correction"),
     ("model.net.residual_prior=cv", "config model.net.residual_prior"),
@@ -141,6 +142,7 @@ def test_each_default_is_written_once_in_the_yaml() -> None:
         "recon_weight",
         "correction_detach",
         "kl_free_bits",
+        "mean_endpoint_weight",
         "lr",
         "selection",
     ):

@@ -81,6 +81,9 @@ correction_detach: true   # the correction reads E_end(stop_gradient(G_bar)): it
 kl_free_bits: 0.0     # free-bits floor in nats per latent dim: the KL term is sum_d max(KL_d, floor) (KL_d
                       # the batch mean); 0 = the plain KL. With a large kl_weight it caps what the
                       # posterior z can carry about the true endpoint at about latent_dim * floor nats
+mean_endpoint_weight: 0.0   # weight of MSE(G, D_latent(enc, z = 0)): the CVAE's endpoint at the latent prior's
+                      # mean must also hit the true endpoint, so enc (the plan with it) has to carry what is
+                      # predictable and z only the rest (ours); 0 = the paper's loss
 loss_axis_weights: [1.0, 1.0]   # factors on the (lateral, longitudinal) squared errors in every MSE term;
                       # [1, 1] = plain MSE (paper). E.g. [9, 1]: a lateral metre counts like 3
                       # longitudinal ones (the lateral errors are metres, the longitudinal ones tens)

@@ -277,11 +277,20 @@ def to_markdown(summary: dict[str, dict[str, float]], title: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _find_checkpoint(run: Path) -> Path:
+def find_checkpoint(run: Path) -> Path:
+    """The run's last best-*.ckpt; FileNotFoundError if it has none."""
     best = best_checkpoints(run)
     if not best:
         raise FileNotFoundError(f"no checkpoints/best-*.ckpt under {run}")
     return best[-1]
+
+
+def run_data_preset(run: Path) -> str:
+    """The data preset a run was trained on (its saved `data=` override; highd, the default, if none)."""
+    import yaml
+
+    overrides = yaml.safe_load(saved_overrides(run).read_text())
+    return next((o.split("=", 1)[1] for o in overrides if o.startswith("data=")), "highd")
 
 
 def load_dataset(data: str, split: str, overrides: Sequence[str] = ()) -> TrajectoryDataset:
@@ -320,15 +329,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     from epn_lightning.checkpoints import load_module
 
-    ckpt = args.ckpt or _find_checkpoint(args.run)
+    ckpt = args.ckpt or find_checkpoint(args.run)
     data = args.data
     if data is None:
         if args.run is None:
             parser.error("--data is needed with --ckpt")
-        import yaml
-
-        overrides = yaml.safe_load(saved_overrides(args.run).read_text())
-        data = next((o.split("=", 1)[1] for o in overrides if o.startswith("data=")), "highd")
+        data = run_data_preset(args.run)
     if not Path(ckpt).is_file():
         parser.error(f"{ckpt}: expected a checkpoint file, found none")
     model = load_module(Path(ckpt))

@@ -57,6 +57,7 @@ class HeadSettings:
     recon_weight: float
     correction_detach: bool
     kl_free_bits: float
+    mean_endpoint_weight: float
     loss_axis_weights: tuple[float, float]
     baseline: BaselineConfig
 
@@ -107,6 +108,11 @@ class TrajectoryHead(nn.Module):
         return None
 
 
+def endpoint_origin(enc: Tensor, prior: Tensor | None) -> Tensor:
+    """(B, 2) where the CVAE's endpoints are measured from: the prior's last point (B, 1, T, 2), or 0."""
+    return enc.new_zeros(enc.shape[0], 2) if prior is None else prior[:, 0, -1]
+
+
 class EndpointHead(TrajectoryHead):
     """EPN's head: CVAE endpoints (+ correction), then the trajectory decoder.
 
@@ -114,6 +120,7 @@ class EndpointHead(TrajectoryHead):
     true endpoint G); the decoder's gradient flows back into G_hat. Loss = MSE(Y, Y_hat) +
     MSE(G, G_hat) + kl_weight * KL (KL summed over latent dims, averaged over the batch; with
     `kl_free_bits` sum_d max(KL_d, floor)). With the correction, + recon_weight * MSE(G, G_bar);
+    with `mean_endpoint_weight`, + that weight * MSE(G, D_latent(enc, 0)), the endpoint at z = 0;
     `correction_detach` stops the gradient from the correction's input E_end(G_bar) into the
     CVAE. At evaluation k latent samples z ~ N(0, sigma_T^2 I), vectorised as B * k rows.
     """
@@ -130,6 +137,7 @@ class EndpointHead(TrajectoryHead):
         self.recon_weight = settings.recon_weight
         self.correction_detach = settings.correction_detach
         self.kl_free_bits = float(settings.kl_free_bits)
+        self.mean_endpoint_weight = settings.mean_endpoint_weight
         enc_size = settings.enc_size
         self.cvae = EndpointCVAE(
             enc_size, net.end_hidden, net.end_feature, net.latent_dim, net.latent_hidden, net.dlatent_hidden
@@ -192,7 +200,7 @@ class EndpointHead(TrajectoryHead):
         """
         out: dict[str, Tensor] = {}
         b = enc.shape[0]
-        origin = enc.new_zeros(b, 2) if prior is None else prior[:, 0, -1]  # (B, 2)
+        origin = endpoint_origin(enc, prior)  # (B, 2)
         if goal is not None:
             out["mu"], out["logvar"] = self.cvae.posterior(enc, goal - origin)  # (B, L) each
             z = self.cvae.reparameterize(out["mu"], out["logvar"]).unsqueeze(1)  # (B, 1, L)
@@ -229,6 +237,13 @@ class EndpointHead(TrajectoryHead):
         if self.applies_correction and self.recon_weight:
             parts["recon_mse"] = self.axis_mse(out["g_bar"][:, 0], goal)
             total = total + self.recon_weight * parts["recon_mse"]
+        if self.mean_endpoint_weight:
+            z0 = inputs.enc.new_zeros(inputs.enc.shape[0], 1, self.cvae.latent_dim)  # (B, 1, L)
+            g_mean = self.cvae.decode(inputs.enc, z0)[:, 0] + endpoint_origin(
+                inputs.enc, inputs.prior
+            )  # (B, 2)
+            parts["mean_end_mse"] = self.axis_mse(g_mean, goal)
+            total = total + self.mean_endpoint_weight * parts["mean_end_mse"]
         return total, parts
 
     def predict(self, inputs: HeadInputs, z: Tensor | None = None) -> tuple[Tensor, None]:

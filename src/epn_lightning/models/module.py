@@ -123,12 +123,13 @@ def _move_legacy_head_keys(module: Any, state_dict: dict[str, Any], prefix: str,
 
 def check_model_settings(values: Mapping[str, Any]) -> None:
     """Refuse model settings that cannot work (ConfigValueError naming `model.<key>`); `values`
-    holds some of k, sigma_t, selection, kl_free_bits, lr, loss_axis_weights."""
+    holds some of k, sigma_t, selection, kl_free_bits, mean_endpoint_weight, lr, loss_axis_weights."""
     rules: dict[str, tuple[Any, str]] = {
         "k": (lambda v: v >= 1, "an integer >= 1 (endpoint samples)"),
         "sigma_t": (lambda v: v >= 0, "a latent std >= 0"),
         "selection": (lambda v: v in ("ade", "fde"), "'ade' or 'fde' (the best-of-k rule)"),
         "kl_free_bits": (lambda v: v >= 0, "a floor in nats >= 0"),
+        "mean_endpoint_weight": (lambda v: v >= 0, "a loss weight >= 0"),
         "lr": (lambda v: v >= 0, "a learning rate >= 0"),
         "loss_axis_weights": (
             lambda v: len(v) == 2 and min(v) > 0,
@@ -188,6 +189,7 @@ class TrajectoryModule(LightningModule):
         recon_weight: float = _MODEL["recon_weight"],
         correction_detach: bool = _MODEL["correction_detach"],
         kl_free_bits: float = _MODEL["kl_free_bits"],
+        mean_endpoint_weight: float = _MODEL["mean_endpoint_weight"],
         loss_axis_weights: tuple[float, float] | list[float] = tuple(_MODEL["loss_axis_weights"]),
         lr: float = _MODEL["lr"],
         selection: str = _MODEL["selection"],
@@ -214,7 +216,7 @@ class TrajectoryModule(LightningModule):
         inputs, head = _plain(inputs), _plain(head)  # plain in hparams (weights_only loading)
         check_model_settings(
             {"k": k, "sigma_t": sigma_t, "selection": selection, "kl_free_bits": kl_free_bits, "lr": lr}
-            | {"loss_axis_weights": loss_axis_weights}
+            | {"loss_axis_weights": loss_axis_weights, "mean_endpoint_weight": mean_endpoint_weight}
         )
         self.save_hyperparameters()
         self.variant = spec.name
@@ -273,6 +275,7 @@ class TrajectoryModule(LightningModule):
             recon_weight=recon_weight,
             correction_detach=correction_detach,
             kl_free_bits=kl_free_bits,
+            mean_endpoint_weight=float(mean_endpoint_weight),
             loss_axis_weights=(loss_axis_weights[0], loss_axis_weights[1]),
             baseline=BaselineConfig.from_dict(_plain(baseline)),
         )
