@@ -323,3 +323,17 @@ def test_mean_endpoint_weight_adds_the_endpoint_at_z_zero() -> None:
     expected = ((g_mean - scaled.fut[:, -1]) ** 2).mean()
     torch.testing.assert_close(parts2["mean_end_mse"], expected)
     torch.testing.assert_close(loss2, loss0 + 2.0 * expected)
+
+
+def test_plan_frame_ego_deviation_is_the_deviation_from_constant_velocity() -> None:
+    """An ego at 5 m per step: zeros. One that brakes by 0.5 m per step per step from its first
+    step (5, 4.5, 4, ...): 0, 0, -0.5, -1.5, -3 (the sum of the lost metres), laterally 0."""
+    steps = torch.arange(0, 25, dtype=torch.float32)
+    model = TrajectoryModule("epn", net={"plan_frame": "ego_deviation"})
+    keeping = torch.stack([torch.full((25,), 1.0), 10.0 + 5.0 * steps], dim=-1).unsqueeze(0)  # (1, 25, 2)
+    torch.testing.assert_close(model.plan_input(keeping, torch.zeros(1, 1, 25, 2)), torch.zeros(1, 25, 2))
+    gaps = torch.cat([torch.zeros(1), (5.0 - 0.5 * steps[:-1]).clamp(min=0)])  # (25,) metres of step h
+    braking = torch.stack([torch.full((25,), 1.0), 10.0 + gaps.cumsum(0)], dim=-1).unsqueeze(0)
+    out = model.plan_input(braking, torch.zeros(1, 1, 25, 2))
+    torch.testing.assert_close(out[0, :5, 1], torch.tensor([0.0, 0.0, -0.5, -1.5, -3.0]))
+    assert torch.all(out[..., 0] == 0.0)

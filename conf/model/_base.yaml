@@ -65,6 +65,9 @@ net:
                           # from the target stays in the ego's grid cell and its history in t_nei)
                           # | residual (relative to the target's own trajectory prior, the rule above:
                           # for the ego ahead, the gap the target would keep at its own velocity)
+                          # | ego_deviation (the plan minus the ego's constant-velocity extrapolation
+                          # from its first planned step: 0 for an ego that keeps its speed, what
+                          # only the plan tells; docs/results.md, "What the plan could add")
   position_scale_m: 10.0  # networks see positions / 10 m, predictions are scaled back to metres
   speed_scale_mps: 10.0   # networks see speeds / 10 m/s
   accel_scale_mps2: 1.0   # networks see accelerations / 1 m/s^2

@@ -12,6 +12,11 @@ share the plan removes beyond the histories. For a model without the plan that s
 lower bound on what the plan could add (a linear read of two numbers); for a model with the
 plan, what it leaves unused. Near 0: the plan tells nothing the model does not know already.
 
+Then the same for the model's own best-of-k (its k and sigma_T, selected by 2-D ADE as the
+metrics do): RMSE at the horizon in 2-D of the k trajectories as predicted, and with each
+probe's correction added to all k, longitudinally, growing linearly over the horizon. Does a fan
+moved by what the plan says get closer than the fan as it is?
+
     python -m epn_lightning.analysis.plan_residual_probe --run /path/to/run --split test
 """
 
@@ -32,38 +37,61 @@ from epn_lightning.analysis.plan_sensitivity import (
     run_data_preset,
 )
 from epn_lightning.data.dataset import TrajectoryDataset
+from epn_lightning.metrics.selection import select_trajectory
 
 
 @torch.no_grad()
-def mean_trajectory_residual(
+def predictions(
     model: torch.nn.Module, dataset: TrajectoryDataset, n: int, batch_size: int = 512
-) -> np.ndarray:
-    """(n,) true minus predicted longitudinal endpoint (m) of the model's k = 1 trajectory on the
-    first n samples, in sample order."""
-    out = []
+) -> tuple[np.ndarray, np.ndarray]:
+    """The model's trajectories (n, K, T, 2) in metres under the recorded plan and the true
+    futures (n, T, 2), first n samples in order, the same frame."""
+    preds, futs = [], []
     model.eval()
     for start in range(0, n, batch_size):
         batch = dataset.__getitems__(list(range(start, min(start + batch_size, n))))
-        pred = predict_under_plans(model, batch, [batch.plan], seed=start)[0]  # (B, 1, T, 2)
-        out.append((batch.fut[:, -1, 1] - pred[:, 0, -1, 1]).numpy())
-    return np.concatenate(out)
+        preds.append(predict_under_plans(model, batch, [batch.plan], seed=start)[0].numpy())  # (B, K, T, 2)
+        futs.append(batch.fut.numpy())
+    return np.concatenate(preds), np.concatenate(futs)
 
 
 def first(features: dict[str, np.ndarray], n: int) -> dict[str, np.ndarray]:
     return {name: values[:n] for name, values in features.items()}
 
 
-def residual_rms(y: np.ndarray, x_fit: np.ndarray, y_fit: np.ndarray, x: np.ndarray) -> float:
-    """RMS of y - x @ c, c the least-squares fit of y_fit on x_fit."""
-    coef, *_ = np.linalg.lstsq(x_fit, y_fit, rcond=None)
-    return float(np.sqrt(np.mean((y - x @ coef) ** 2)))
+def fit(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Least-squares coefficients of y (S,) on x (S, F)."""
+    coef, *_ = np.linalg.lstsq(x, y, rcond=None)
+    return coef
+
+
+def rms(values: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(values**2)))
+
+
+def shifted_best_of_k(pred: np.ndarray, fut: np.ndarray, shift: np.ndarray) -> float:
+    """2-D RMSE at the last step of the best-of-k (2-D ADE) after moving every mode of sample i
+    longitudinally by shift[i] * h / T at step h: pred (S, K, T, 2), fut (S, T, 2), shift (S,)."""
+    steps = pred.shape[2]
+    ramp = np.arange(1, steps + 1) / steps  # (T,)
+    moved = pred.copy()
+    moved[..., 1] += shift[:, None, None] * ramp[None, None, :]
+    chosen = select_trajectory(torch.from_numpy(moved), torch.from_numpy(fut))  # (S, T, 2)
+    return rms(np.linalg.norm(chosen[:, -1].numpy() - fut[:, -1], axis=-1))
 
 
 def probe_residuals(
-    train: dict[str, np.ndarray], train_res: np.ndarray, other: dict[str, np.ndarray], other_res: np.ndarray
+    train: dict[str, np.ndarray],
+    train_res: np.ndarray,
+    other: dict[str, np.ndarray],
+    other_res: np.ndarray,
+    fan: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> dict[str, dict[str, float]]:
     """Per relation with >= 20 training samples: samples, the model's residual RMS, after the
-    histories probe, after the histories + plan probe, and the plan's share (1 - plan / histories)."""
+    histories probe, after the histories + plan probe, and the plan's share (1 - plan / histories).
+    With `fan` (the other split's k trajectories and futures): best-of-k 2-D RMSE at the horizon
+    as predicted and moved by each probe (`shifted_best_of_k`), and the plan's gain over the
+    histories' shift (1 - plan / histories)."""
     out = {}
     for index, name in enumerate(RELATIONS[:3]):
         mt, mv = train["relation"] == index, other["relation"] == index
@@ -71,19 +99,27 @@ def probe_residuals(
             continue
         with_plan_t = np.concatenate([train["hist"][mt], train["plan"][mt]], axis=1)
         with_plan_v = np.concatenate([other["hist"][mv], other["plan"][mv]], axis=1)
-        histories = residual_rms(other_res[mv], train["hist"][mt], train_res[mt], other["hist"][mv])
-        plan = residual_rms(other_res[mv], with_plan_t, train_res[mt], with_plan_v)
-        out[name] = {
+        shift_hist = other["hist"][mv] @ fit(train["hist"][mt], train_res[mt])  # (S_rel,)
+        shift_plan = with_plan_v @ fit(with_plan_t, train_res[mt])  # (S_rel,)
+        histories, plan = rms(other_res[mv] - shift_hist), rms(other_res[mv] - shift_plan)
+        row = {
             "samples": int(mv.sum()),
-            "model": float(np.sqrt(np.mean(other_res[mv] ** 2))),
+            "model": rms(other_res[mv]),
             "histories": histories,
             "with_plan": plan,
             "plan_share": 1.0 - plan / histories if histories > 0 else 0.0,
         }
+        if fan is not None:
+            pred, fut = fan[0][mv], fan[1][mv]
+            row["fan"] = shifted_best_of_k(pred, fut, np.zeros(len(fut)))
+            row["fan_histories"] = shifted_best_of_k(pred, fut, shift_hist)
+            row["fan_plan"] = shifted_best_of_k(pred, fut, shift_plan)
+            row["fan_plan_gain"] = 1.0 - row["fan_plan"] / row["fan_histories"]
+        out[name] = row
     return out
 
 
-def to_markdown(result: dict[str, dict[str, float]], title: str) -> str:
+def to_markdown(result: dict[str, dict[str, float]], title: str, k: int | None = None) -> str:
     lines = [
         title,
         "",
@@ -95,6 +131,20 @@ def to_markdown(result: dict[str, dict[str, float]], title: str) -> str:
             f"| {name} | {r['samples']} | {r['model']:.2f} | {r['histories']:.2f} | {r['with_plan']:.2f} "
             f"| {100 * r['plan_share']:.1f} % |"
         )
+    if k is not None:
+        lines += [
+            "",
+            f"best-of-{k} 2-D RMSE at the horizon (m), the fan as predicted and moved by each probe",
+            "",
+            "| relation | samples | as predicted | moved by histories probe | moved by + plan probe "
+            "| plan's gain |",
+            "| --- | --- | --- | --- | --- | --- |",
+        ]
+        for name, r in result.items():
+            lines.append(
+                f"| {name} | {r['samples']} | {r['fan']:.2f} | {r['fan_histories']:.2f} "
+                f"| {r['fan_plan']:.2f} | {100 * r['fan_plan_gain']:.1f} % |"
+            )
     return "\n".join(lines) + "\n"
 
 
@@ -114,18 +164,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     except FileNotFoundError as error:
         parser.error(str(error))
     model = load_module(ckpt)
-    model.head.set_sampling(1, 0.0, None, owner=str(ckpt))
+    k, sigma_t = model.head.num_modes, getattr(model.head, "sigma_t", None)
     data = run_data_preset(args.run)
-    sets = {}
-    for split in ("train", args.split):
-        dataset = load_dataset(data, split)
-        n = len(dataset) if args.limit is None else min(args.limit, len(dataset))
-        sets[split] = (
-            first(probe_features(dataset, dataset.sample_rate_hz), n),
-            mean_trajectory_residual(model, dataset, n),
-        )
-    result = probe_residuals(*sets["train"], *sets[args.split])
-    text = to_markdown(result, f"{ckpt} on {data}/{args.split}: longitudinal residual at the horizon (m)")
+    datasets = {split: load_dataset(data, split) for split in ("train", args.split)}
+    count = {name: len(d) if args.limit is None else min(args.limit, len(d)) for name, d in datasets.items()}
+    fan = predictions(model, datasets[args.split], count[args.split])  # k trajectories, as the metrics
+    model.head.set_sampling(1, 0.0, None, owner=str(ckpt))
+    sets = []
+    for split, dataset in datasets.items():
+        pred, fut = predictions(model, dataset, count[split])  # (n, 1, T, 2): z at the prior's mean
+        feats = first(probe_features(dataset, dataset.sample_rate_hz), count[split])
+        sets += [feats, fut[:, -1, 1] - pred[:, 0, -1, 1]]
+    model.head.set_sampling(k, sigma_t, None, owner=str(ckpt))
+    result = probe_residuals(*sets, fan=fan)
+    title = f"{ckpt} on {data}/{args.split}: longitudinal residual of the k = 1 trajectory at the horizon (m)"
+    text = to_markdown(result, title, k)
     print(text)
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -368,13 +368,19 @@ class TrajectoryModule(LightningModule):
           target stays in t_plan's cell and in the ego's history in t_nei;
         - residual: relative to the trajectory prior (B, 1, Tf, 2) the decoders add to (the
           target's own extrapolation with cv_residual): for the ego ahead, the gap the target
-          would have to it if it kept its velocity, step by step.
+          would have to it if it kept its velocity, step by step;
+        - ego_deviation: the ego's deviation from its own constant velocity, the velocity of the
+          plan's first step: plan[h] - plan[0] - h (plan[1] - plan[0]); 0 for an ego that keeps
+          its speed and lane.
         """
         frame = self.net_config.plan_frame
         if frame == "target":
             return plan
         if frame == "ego":
             return plan - (2.0 * plan[:, :1] - plan[:, 1:2])
+        if frame == "ego_deviation":
+            h = torch.arange(plan.shape[1], device=plan.device, dtype=plan.dtype).view(1, -1, 1)  # (1, Tf, 1)
+            return plan - plan[:, :1] - h * (plan[:, 1:2] - plan[:, :1])
         return plan - prior[:, 0]
 
     def encode_plan(self, context: TargetContext, plan: Tensor, ego_cell: Tensor, prior: Tensor) -> Tensor:

@@ -154,14 +154,15 @@ def with_switches(spec: VariantSpec, overrides: Mapping[str, Any] | None) -> Var
 
 ResidualPrior = Literal["constant_velocity", "smoothed", "lane_keeping", "newell"]
 PlanFusion = Literal["grid", "grid_direct"]
-PlanFrame = Literal["target", "ego", "residual"]
+PlanFrame = Literal["target", "ego", "residual", "ego_deviation"]
 RESIDUAL_PRIORS: tuple[str, ...] = get_args(ResidualPrior)
 """What decoded trajectories are added to with `cv_residual` (models/baselines.py `residual_prior`)."""
 PLAN_FUSIONS: tuple[str, ...] = get_args(PlanFusion)
 """How the encoded plan enters enc: only through its grid cell (paper) or also as the plan LSTM's state."""
 PLAN_FRAMES: tuple[str, ...] = get_args(PlanFrame)
-"""Origin of the plan positions the plan LSTM sees: the target at t (paper), the ego at t, or the
-target's trajectory prior (TrajectoryModule.plan_input)."""
+"""Origin of the plan positions the plan LSTM sees: the target at t (paper), the ego at t, the
+target's trajectory prior, or the ego's own constant-velocity extrapolation
+(TrajectoryModule.plan_input)."""
 
 
 @dataclass(frozen=True)
