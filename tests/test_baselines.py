@@ -170,7 +170,7 @@ def test_newell_lateral_gate_by_hand() -> None:
     motion (+4 m at 5 s); with the ego 1.6 m aside, on either side, it is passing, not following,
     and keeps lane keeping. The side target is not touched."""
     batch = ego_stops_batch()
-    gated = residual_prior("newell", 25, 6, newell_delay_steps=2, newell_gate_lateral=1.5)
+    gated = residual_prior("newell", 25, 6, newell_delay_steps=2, follower_gate_lateral=1.5)
     keep = residual_prior("lane_keeping", 25, 6)(batch.hist)  # (2, 1, 25, 2)
     x_t = float(batch.hist[0, -1, 0])
     kept = float(keep[0, 0, -1, 1] - batch.hist[0, -1, 1])  # lane keeping's 5 s displacement
@@ -181,17 +181,31 @@ def test_newell_lateral_gate_by_hand() -> None:
         assert end == pytest.approx(4.0 if follows else kept), offset
         torch.testing.assert_close(out[1], keep[1])
     with pytest.raises(ValueError, match="lateral gate must be > 0"):
-        residual_prior("newell", 25, 6, newell_gate_lateral=0.0)
+        residual_prior("newell", 25, 6, follower_gate_lateral=0.0)
 
 
 def test_newell_gate_in_metres_through_the_module() -> None:
-    """model.net.newell_gate_lateral_m is in metres: the prior, which sees positions / position_scale_m,
+    """model.net.follower_gate_lateral_m is in metres: the prior, which sees positions / position_scale_m,
     gets it scaled; the newell_following rule (in metres) gets it as it is; null turns it off;
     0 is refused by key."""
     epn = TrajectoryModule("epn", net={"residual_prior": "newell", "position_scale_m": 10.0})
     assert epn.cv_prior.gate_lateral == pytest.approx(0.15)  # the default 1.5 m
     assert TrajectoryModule("newell_following").head.baseline.gate_lateral == pytest.approx(1.5)
-    ungated = TrajectoryModule("epn", net={"residual_prior": "newell", "newell_gate_lateral_m": None})
+    ungated = TrajectoryModule("epn", net={"residual_prior": "newell", "follower_gate_lateral_m": None})
     assert ungated.cv_prior.gate_lateral is None
-    with pytest.raises(ValueError, match="model.net.newell_gate_lateral_m: expected a lateral offset"):
-        TrajectoryModule("epn", net={"residual_prior": "newell", "newell_gate_lateral_m": 0.0})
+    with pytest.raises(ValueError, match="model.net.follower_gate_lateral_m: expected a lateral offset"):
+        TrajectoryModule("epn", net={"residual_prior": "newell", "follower_gate_lateral_m": 0.0})
+
+
+def test_plan_following_uses_the_same_gate() -> None:
+    """The IDM rule: a follower 1.6 m beside the ego (the default gate 1.5 m) is lane keeping;
+    0.5 m beside it, it stops behind the ego as before."""
+    batch = ego_stops_batch()
+    following = TrajectoryModule("plan_following").eval()
+    assert following.head.baseline.gate_lateral == pytest.approx(1.5)
+    keep = TrajectoryModule("lane_keeping").eval()(batch)[0]  # (2, 1, 25, 2)
+    x_t = float(batch.hist[0, -1, 0])
+    batch.ego_hist[0, :, 0] = x_t + 1.6
+    torch.testing.assert_close(following(batch)[0][0], keep[0])
+    batch.ego_hist[0, :, 0] = x_t + 0.5
+    assert float(following(batch)[0][0, 0, -1, 1]) < float(keep[0, 0, -1, 1])

@@ -20,7 +20,7 @@ def write_checkpoint(model: TrajectoryModule, path: Path, drop: tuple[str, ...] 
 
 
 def test_an_older_newell_checkpoint_keeps_its_held_lateral_and_ungated_followers(tmp_path: Path) -> None:
-    """A newell checkpoint without lateral_decay_s and newell_gate_lateral_m was trained with the
+    """A newell checkpoint without lateral_decay_s and follower_gate_lateral_m was trained with the
     lateral position held and every follower following: it loads so, not with today's defaults."""
     trained = TrajectoryModule("epn", net={"residual_prior": "newell", "lateral_decay_s": 0.0})
     path = write_checkpoint(trained, tmp_path / "old.ckpt", drop=tuple(NET_SETTINGS_ADDED))
@@ -34,7 +34,7 @@ def test_an_older_newell_checkpoint_keeps_its_held_lateral_and_ungated_followers
 
 def test_a_checkpoint_with_the_settings_keeps_its_own(tmp_path: Path) -> None:
     trained = TrajectoryModule(
-        "epn", net={"residual_prior": "newell", "lateral_decay_s": 0.4, "newell_gate_lateral_m": 2.0}
+        "epn", net={"residual_prior": "newell", "lateral_decay_s": 0.4, "follower_gate_lateral_m": 2.0}
     )
     loaded = load_module(write_checkpoint(trained, tmp_path / "new.ckpt"))
     assert loaded.cv_prior.gate_lateral == pytest.approx(0.2)

@@ -47,10 +47,11 @@ net:
   newell_delay_s: 1.0     # residual_prior=newell: the follower's delay behind the ego (Newell's tau; rounded
                           # to whole steps, below the history length). The rule alone on highd_interaction's train
                           # followers: RMSE at 5 s 5.58-5.73 m for 0.8-1.6 s (lane keeping 9.35)
-  newell_gate_lateral_m: 1.5  # ... and the newell_following rule: only a follower less than this beside the ego at
-                          # t (m) follows it; one further aside is passing or leaving and keeps lane keeping.
-                          # null = every follower. 1.5 m gave the lowest mean and worst ratio to lane keeping
-                          # over the four bundled train splits (docs/results.md, "A lateral gate")
+  follower_gate_lateral_m: 1.5  # the newell prior and the newell_following / plan_following rules: only a
+                          # follower less than this beside the ego at t (m) follows it; one further aside shares
+                          # its lane id but is passing or leaving, and keeps lane keeping. null = every follower.
+                          # 1.5 m: the lowest mean and worst ratio of Newell's rule to lane keeping on the
+                          # followers of the four bundled train splits (docs/results.md, "A lateral gate")
   lateral_decay_s: 1.2    # lane_keeping / newell priors: the lateral velocity at t decays with this time constant
                           # (s): x_t + v tau (1 - exp(-h / tau)); 0 = the lateral position held. constant_velocity
                           # and smoothed keep the whole lateral velocity and ignore it. 1.2 s is within 0.01 m

@@ -1,5 +1,5 @@
 # conf/model/newell_following.yaml — Newell following baseline: a follower (the ego directly ahead in
-# its lane) repeats the ego's planned longitudinal motion net.newell_delay_s later (Newell's
+# its lane, less than net.follower_gate_lateral_m beside it) repeats the ego's planned longitudinal motion net.newell_delay_s later (Newell's
 # simplified car-following model, 2002), keeping its lateral position; every other target is lane
 # keeping. The same rule is EPN's trajectory prior with model.net.residual_prior=newell (there the
 # lateral velocity also decays with net.lateral_decay_s instead of stopping at once).

@@ -1,5 +1,6 @@
-# conf/model/plan_following.yaml — plan following baseline: a follower (the ego directly ahead in its lane)
-# drives an IDM car-following rollout behind the ego's plan; every other target is lane keeping.
+# conf/model/plan_following.yaml — plan following baseline: a follower (the ego directly ahead in its lane,
+# less than net.follower_gate_lateral_m beside it) drives an IDM car-following rollout behind the ego's plan;
+# every other target is lane keeping.
 # No parameters, unimodal.
 defaults: [_base, _self_]
 variant: plan_following

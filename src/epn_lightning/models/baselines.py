@@ -127,17 +127,37 @@ def idm_rollout(
     return torch.stack(out, dim=1)  # (B, T)
 
 
-class PlanFollowing(nn.Module):
-    """A follower (the ego directly ahead in its lane) follows the ego's plan by IDM from its
-    least-squares speed, lateral position held; every other target is lane keeping.
-    batch (metres) -> (B, 1, T_f, 2)."""
+def behind_ego(batch: TrajectoryBatch, gate_lateral: float | None) -> Tensor:
+    """(B,) bool: the target is a follower (the ego directly ahead in its lane) and, with a gate,
+    less than `gate_lateral` (the batch's units) beside the ego at t. One further aside shares
+    the ego's lane id but is passing or leaving it, not following (`net.follower_gate_lateral_m`)."""
+    behind = batch.relation == FOLLOWER  # (B,)
+    if gate_lateral is None:
+        return behind
+    if gate_lateral <= 0:
+        raise ValueError(f"the follower's lateral gate must be > 0, got {gate_lateral}")
+    return behind & ((batch.ego_hist[:, -1, 0] - batch.hist[:, -1, 0]).abs() < gate_lateral)
 
-    def __init__(self, future_steps: int, fit_points: int, rate_hz: float, idm: IDMConfig) -> None:
+
+class PlanFollowing(nn.Module):
+    """A follower (the ego directly ahead in its lane, less than `gate_lateral` m beside it;
+    `behind_ego`) follows the ego's plan by IDM from its least-squares speed, lateral position
+    held; every other target is lane keeping. batch (metres) -> (B, 1, T_f, 2)."""
+
+    def __init__(
+        self,
+        future_steps: int,
+        fit_points: int,
+        rate_hz: float,
+        idm: IDMConfig,
+        gate_lateral: float | None = None,
+    ) -> None:
         super().__init__()
         self.lane_keeping = LaneKeeping(future_steps, fit_points)
         self.fit_points = fit_points
         self.dt = 1.0 / rate_hz
         self.idm = idm
+        self.gate_lateral = gate_lateral
 
     def forward(self, batch: TrajectoryBatch) -> Tensor:
         pred = self.lane_keeping(batch)  # (B, 1, T_f, 2)
@@ -145,7 +165,7 @@ class PlanFollowing(nn.Module):
         follow = idm_rollout(
             batch.hist[:, -1, 1], speed, batch.ego_hist[:, -1, 1], batch.plan[:, :, 1], self.dt, self.idm
         )  # (B, T_f)
-        follower = (batch.relation == FOLLOWER).view(-1, 1)  # (B, 1)
+        follower = behind_ego(batch, self.gate_lateral).view(-1, 1)  # (B, 1)
         y = torch.where(follower, follow, pred[:, 0, :, 1])  # (B, T_f)
         return torch.stack([pred[:, 0, :, 0], y], dim=-1).unsqueeze(1)  # (B, 1, T_f, 2)
 
@@ -175,24 +195,24 @@ def build_baseline(
     rate_hz: float,
     config: BaselineConfig,
     newell_delay_s: float = 1.0,
-    newell_gate_lateral_m: float | None = None,
+    follower_gate_lateral_m: float | None = None,
 ) -> nn.Module:
     """The baseline of a no-learning variant's head; it maps a batch in metres to (B, 1, T_f, 2).
-    `newell_delay_s` and `newell_gate_lateral_m` (net.*, shared with the newell prior) set
-    newell_following's delay and lateral gate."""
+    `newell_delay_s` (net.*, shared with the newell prior) sets newell_following's delay,
+    `follower_gate_lateral_m` the lateral gate of both car-following rules (`behind_ego`)."""
     fit_points = round(config.fit_window_s * rate_hz) + 1
     if head == "constant_velocity":
         return ConstantVelocityHead(future_steps)
     if head == "lane_keeping":
         return LaneKeeping(future_steps, fit_points)
     if head == "plan_following":
-        return PlanFollowing(future_steps, fit_points, rate_hz, config.idm)
+        return PlanFollowing(future_steps, fit_points, rate_hz, config.idm, follower_gate_lateral_m)
     if head == "newell_following":
         return NewellPrior(
             future_steps,
             fit_points,
             newell_delay_steps(newell_delay_s, rate_hz),
-            gate_lateral=newell_gate_lateral_m,
+            gate_lateral=follower_gate_lateral_m,
         )
     raise ValueError(f"unknown baseline head {head!r}; expected one of {BASELINE_HEADS}")
 
@@ -257,7 +277,7 @@ class NewellPrior(nn.Module):
         if delay_steps < 0:
             raise ValueError(f"the Newell delay must be >= 0 steps, got {delay_steps}")
         if gate_lateral is not None and gate_lateral <= 0:
-            raise ValueError(f"the Newell lateral gate must be > 0, got {gate_lateral}")
+            raise ValueError(f"the follower's lateral gate must be > 0, got {gate_lateral}")
         self.lane_keeping = SmoothedVelocity(future_steps, fit_steps, lateral_decay_steps)
         self.delay = delay_steps
         self.gate_lateral = gate_lateral
@@ -273,9 +293,7 @@ class NewellPrior(nn.Module):
         follow = (
             batch.hist[:, -1:, 1] + ego_y[:, now + 1 : now + 1 + tf] - ego_y[:, now : now + 1]
         )  # (B, T_f)
-        behind = batch.relation == FOLLOWER  # (B,)
-        if self.gate_lateral is not None:
-            behind = behind & ((batch.ego_hist[:, -1, 0] - batch.hist[:, -1, 0]).abs() < self.gate_lateral)
+        behind = behind_ego(batch, self.gate_lateral)  # (B,)
         y = torch.where(behind.view(-1, 1), follow, keep[:, 0, :, 1])  # (B, T_f)
         return torch.stack([keep[:, 0, :, 0], y], dim=-1).unsqueeze(1)  # (B, 1, T_f, 2)
 
@@ -290,12 +308,12 @@ def residual_prior(
     fit_steps: int = 5,
     newell_delay_steps: int = 5,
     lateral_decay_steps: float = 0.0,
-    newell_gate_lateral: float | None = None,
+    follower_gate_lateral: float | None = None,
 ) -> nn.Module:
     """The trajectory EPN's decoders add their output to: constant_velocity (last step),
     smoothed (least-squares velocity over fit_steps), lane_keeping (smoothed, the lateral velocity
     decaying with time constant `lateral_decay_steps`, 0 = lateral position held) or newell (lane
-    keeping; a follower less than `newell_gate_lateral` beside the ego repeats the ego's plan
+    keeping; a follower less than `follower_gate_lateral` beside the ego repeats the ego's plan
     `newell_delay_steps` later, `NewellPrior`). All but newell map hist (B, T_h, 2) -> (B, 1, T_f, 2)."""
     if kind == "constant_velocity":
         return ConstantVelocity(future_steps)
@@ -305,6 +323,6 @@ def residual_prior(
         return SmoothedVelocity(future_steps, fit_steps, lateral_decay_steps)
     if kind == "newell":
         return NewellPrior(
-            future_steps, fit_steps, newell_delay_steps, lateral_decay_steps, newell_gate_lateral
+            future_steps, fit_steps, newell_delay_steps, lateral_decay_steps, follower_gate_lateral
         )
     raise ValueError(f"unknown residual prior {kind!r}")

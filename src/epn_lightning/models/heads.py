@@ -309,7 +309,7 @@ class RuleHead(TrajectoryHead):
             settings.sample_rate_hz,
             settings.baseline,
             settings.net.newell_delay_s,
-            settings.net.newell_gate_lateral_m,
+            settings.net.follower_gate_lateral_m,
         )
 
     @property

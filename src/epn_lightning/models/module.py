@@ -233,8 +233,8 @@ class TrajectoryModule(LightningModule):
                 newell_delay_steps(net_config.newell_delay_s, sample_rate_hz),
                 net_config.lateral_decay_s * sample_rate_hz,
                 None  # the prior sees positions / position_scale_m
-                if net_config.newell_gate_lateral_m is None
-                else net_config.newell_gate_lateral_m / net_config.position_scale_m,
+                if net_config.follower_gate_lateral_m is None
+                else net_config.follower_gate_lateral_m / net_config.position_scale_m,
             )
             if net_config.cv_residual
             else None

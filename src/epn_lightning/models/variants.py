@@ -198,8 +198,8 @@ class NetConfig:
     newell_delay_s: float = _NET[
         "newell_delay_s"
     ]  # residual_prior=newell: a follower repeats the ego's plan this much later
-    newell_gate_lateral_m: float | None = _NET[
-        "newell_gate_lateral_m"
+    follower_gate_lateral_m: float | None = _NET[
+        "follower_gate_lateral_m"
     ]  # ... only if less than this beside the ego at t (m); None = every follower
     lateral_decay_s: float = _NET[
         "lateral_decay_s"
@@ -226,11 +226,11 @@ class NetConfig:
                 raise ConfigValueError(f"model.net.{key}", choice_text(allowed), getattr(self, key))
         if self.newell_delay_s < 0:
             raise ConfigValueError("model.net.newell_delay_s", "a delay in seconds >= 0", self.newell_delay_s)
-        if self.newell_gate_lateral_m is not None and not self.newell_gate_lateral_m > 0:
+        if self.follower_gate_lateral_m is not None and not self.follower_gate_lateral_m > 0:
             raise ConfigValueError(
-                "model.net.newell_gate_lateral_m",
+                "model.net.follower_gate_lateral_m",
                 "a lateral offset in metres > 0, or null",
-                self.newell_gate_lateral_m,
+                self.follower_gate_lateral_m,
             )
         if self.lateral_decay_s < 0:
             raise ConfigValueError(
