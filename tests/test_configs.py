@@ -210,7 +210,8 @@ def test_prepare_train_and_eval_share_the_cache_dir(tmp_path: Path, monkeypatch:
 
 
 def test_experiment_plan_informed_sets_the_plan_switches() -> None:
-    """experiment=plan_informed = the four overrides of docs/results.md; without it the plan switches
+    """experiment=plan_informed = the four overrides of docs/results.md, experiment=plan_deviation
+    its three; without them the plan switches
     are the paper's and the prior is lane keeping with a decaying lateral velocity."""
     cfg = compose_train(["experiment=plan_informed"])
     net = cfg.model.net
@@ -221,6 +222,15 @@ def test_experiment_plan_informed_sets_the_plan_switches() -> None:
         "grid_direct",
     )
     assert cfg.model.variant == "epn" and cfg.task_name == "plan_informed"
+    deviation = compose_train(["experiment=plan_deviation"])
+    net = deviation.model.net
+    assert (deviation.model.kl_weight, net.residual_prior, net.plan_frame, net.plan_fusion) == (
+        0.1,
+        "lane_keeping",
+        "ego_deviation",
+        "grid_direct",
+    )
+    assert deviation.task_name == "plan_deviation"
     plain = compose_train([]).model
     assert (plain.kl_weight, plain.net.residual_prior, plain.net.plan_frame, plain.net.lateral_decay_s) == (
         0.01,
