@@ -127,6 +127,13 @@ def idm_rollout(
     return torch.stack(out, dim=1)  # (B, T)
 
 
+def checked_gate(gate_lateral: float | None) -> float | None:
+    """A follower gate for `behind_ego`: None (no gate) or > 0; ValueError otherwise."""
+    if gate_lateral is not None and not gate_lateral > 0:
+        raise ValueError(f"the follower's lateral gate must be > 0, got {gate_lateral}")
+    return gate_lateral
+
+
 def behind_ego(batch: TrajectoryBatch, gate_lateral: float | None) -> Tensor:
     """(B,) bool: the target is a follower (the ego directly ahead in its lane) and, with a gate,
     less than `gate_lateral` (the batch's units) beside the ego at t. One further aside shares
@@ -134,8 +141,6 @@ def behind_ego(batch: TrajectoryBatch, gate_lateral: float | None) -> Tensor:
     behind = batch.relation == FOLLOWER  # (B,)
     if gate_lateral is None:
         return behind
-    if gate_lateral <= 0:
-        raise ValueError(f"the follower's lateral gate must be > 0, got {gate_lateral}")
     return behind & ((batch.ego_hist[:, -1, 0] - batch.hist[:, -1, 0]).abs() < gate_lateral)
 
 
@@ -157,7 +162,7 @@ class PlanFollowing(nn.Module):
         self.fit_points = fit_points
         self.dt = 1.0 / rate_hz
         self.idm = idm
-        self.gate_lateral = gate_lateral
+        self.gate_lateral = checked_gate(gate_lateral)
 
     def forward(self, batch: TrajectoryBatch) -> Tensor:
         pred = self.lane_keeping(batch)  # (B, 1, T_f, 2)
@@ -276,11 +281,9 @@ class NewellPrior(nn.Module):
         super().__init__()
         if delay_steps < 0:
             raise ValueError(f"the Newell delay must be >= 0 steps, got {delay_steps}")
-        if gate_lateral is not None and gate_lateral <= 0:
-            raise ValueError(f"the follower's lateral gate must be > 0, got {gate_lateral}")
         self.lane_keeping = SmoothedVelocity(future_steps, fit_steps, lateral_decay_steps)
         self.delay = delay_steps
-        self.gate_lateral = gate_lateral
+        self.gate_lateral = checked_gate(gate_lateral)
 
     def forward(self, batch: TrajectoryBatch, plan: Tensor | None = None) -> Tensor:
         plan = batch.plan if plan is None else plan  # (B, T_f, 2)
