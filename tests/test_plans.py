@@ -92,9 +92,9 @@ def _test(model: TrajectoryModule, batch) -> dict[str, float]:
 
 
 def test_plan_shift_of_plan_following_under_brake() -> None:
-    """A follower 20 m behind an ego at 20 m/s: told the ego brakes, plan following moves back;
-    a side target (lane keeping) does not move."""
-    batch = straight_ego(synthetic_batch(2, 1))
+    """A follower 20 m behind an ego at 20 m/s, straight behind it: told the ego brakes, plan
+    following moves back; a side target (lane keeping) does not move."""
+    batch = straight_ego(synthetic_batch(2, 1), x=0.0)
     k = torch.arange(-14, 1, dtype=torch.float32)
     batch.hist = torch.stack([torch.zeros(15), 4.0 * k], -1).expand(2, 15, 2).clone()
     batch.relation = torch.tensor([FOLLOWER, SIDE])
@@ -140,7 +140,7 @@ def test_the_follower_example_is_drawn_under_both_plans() -> None:
     """The figure examples add the first follower, predicted under the recorded and the braking plan."""
     from epn_lightning.testpass import FigureExamples
 
-    batch = straight_ego(synthetic_batch(2, 1))
+    batch = straight_ego(synthetic_batch(2, 1), x=0.0)  # straight ahead of the follower
     k = torch.arange(-14, 1, dtype=torch.float32)
     batch.hist = torch.stack([torch.zeros(15), 4.0 * k], -1).expand(2, 15, 2).clone()
     batch.relation = torch.tensor([SIDE, FOLLOWER])
