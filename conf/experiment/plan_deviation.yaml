@@ -2,8 +2,8 @@
 # EPN with the settings under which its ego plan makes it most accurate (docs/results.md, "What the
 # plan could add"): a conditional CVAE and the plan as the ego's deviation from its own constant
 # velocity, the plan LSTM's state also fused directly. On the simulated highd_interaction preset
-# (3 seeds, short runs) followers' RMSE at 5 s is 12 % below the same model without the plan and
-# 15 % below the default; a braking plan moves followers back by only 3 m (experiment=plan_informed,
+# (short runs) followers' RMSE at 5 s is 14 % below the same model without the plan (6 seeds) and
+# 15 % below the default (3 seeds); a braking plan moves followers back by only 3 m (experiment=plan_informed,
 # with the car-following prior, by 24 m). Laterally 0.15 m worse than the default on highD-format data.
 #   epn-train experiment=plan_deviation data=highd_interaction
 # For a learned variant with the plan input (EPN, EPN (R), PCS-LSTM ...).
