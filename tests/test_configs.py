@@ -209,28 +209,21 @@ def test_prepare_train_and_eval_share_the_cache_dir(tmp_path: Path, monkeypatch:
     assert configs["prepare"].hydra.run.dir.startswith(str(log_dir))
 
 
-def test_experiment_plan_informed_sets_the_plan_switches() -> None:
+@pytest.mark.parametrize(
+    ("experiment", "switches"),
+    [
+        ("plan_informed", (0.1, "newell", "residual", "grid_direct")),
+        ("plan_deviation", (0.1, "lane_keeping", "ego_deviation", "grid_direct")),
+    ],
+)
+def test_experiment_plan_configs_set_the_plan_switches(experiment: str, switches: tuple) -> None:
     """experiment=plan_informed = the four overrides of docs/results.md, experiment=plan_deviation
-    its three; without them the plan switches
+    its three (kl_weight, residual_prior, plan_frame, plan_fusion); without them the plan switches
     are the paper's and the prior is lane keeping with a decaying lateral velocity."""
-    cfg = compose_train(["experiment=plan_informed"])
+    cfg = compose_train([f"experiment={experiment}"])
     net = cfg.model.net
-    assert (cfg.model.kl_weight, net.residual_prior, net.plan_frame, net.plan_fusion) == (
-        0.1,
-        "newell",
-        "residual",
-        "grid_direct",
-    )
-    assert cfg.model.variant == "epn" and cfg.task_name == "plan_informed"
-    deviation = compose_train(["experiment=plan_deviation"])
-    net = deviation.model.net
-    assert (deviation.model.kl_weight, net.residual_prior, net.plan_frame, net.plan_fusion) == (
-        0.1,
-        "lane_keeping",
-        "ego_deviation",
-        "grid_direct",
-    )
-    assert deviation.task_name == "plan_deviation"
+    assert (cfg.model.kl_weight, net.residual_prior, net.plan_frame, net.plan_fusion) == switches
+    assert cfg.model.variant == "epn" and cfg.task_name == experiment
     plain = compose_train([]).model
     assert (plain.kl_weight, plain.net.residual_prior, plain.net.plan_frame, plain.net.lateral_decay_s) == (
         0.01,

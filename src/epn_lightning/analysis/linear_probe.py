@@ -16,7 +16,7 @@ the probe's mean shift of y under the braking plan (plan_sensitivity.braking_pla
 """
 
 import argparse
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 
 import numpy as np
 import torch
@@ -26,6 +26,7 @@ from epn_lightning.analysis.plan_sensitivity import (
     RELATIONS,
     braking_plan,
     load_dataset,
+    rmse,
     sample_relations,
 )
 from epn_lightning.conf_path import group_options
@@ -90,25 +91,46 @@ def probe_features(dataset: TrajectoryDataset, rate_hz: float = 5.0) -> dict[str
     }
 
 
+MIN_TRAIN_SAMPLES = 20
+"""A relation with fewer training samples gets no probe."""
+
+
+def fit(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Least-squares coefficients (F,) of y (S,) on x (S, F)."""
+    coef, *_ = np.linalg.lstsq(x, y, rcond=None)
+    return coef
+
+
+def with_plan(features: dict[str, np.ndarray], mask: np.ndarray, plan_key: str = "plan") -> np.ndarray:
+    """The histories and plan features (`plan_key`: plan or brake) of the masked samples, (S', 12)."""
+    return np.concatenate([features["hist"][mask], features[plan_key][mask]], axis=1)
+
+
+def relation_probes(
+    train: dict[str, np.ndarray], train_y: np.ndarray, other: dict[str, np.ndarray]
+) -> Iterator[tuple[str, np.ndarray, np.ndarray, np.ndarray]]:
+    """Per relation (follower, leader, side) with >= MIN_TRAIN_SAMPLES training samples and any in
+    `other`: its name, its mask over `other`, and the least-squares coefficients of train_y on
+    the histories features and on the histories and plan features, fitted on train."""
+    for index, name in enumerate(RELATIONS[:3]):
+        mt, mv = train["relation"] == index, other["relation"] == index
+        if mt.sum() < MIN_TRAIN_SAMPLES or mv.sum() == 0:
+            continue
+        yield name, mv, fit(train["hist"][mt], train_y[mt]), fit(with_plan(train, mt), train_y[mt])
+
+
 def fit_and_evaluate(
     train: dict[str, np.ndarray], other: dict[str, np.ndarray]
 ) -> dict[str, dict[str, float]]:
     out = {}
-    for index, name in enumerate(RELATIONS[:3]):
-        mt, mv = train["relation"] == index, other["relation"] == index
-        if mt.sum() < 20 or mv.sum() == 0:
-            continue
-        y, yv = train["y"][mt], other["y"][mv]
-        c0, *_ = np.linalg.lstsq(train["hist"][mt], y, rcond=None)
-        full_t = np.concatenate([train["hist"][mt], train["plan"][mt]], axis=1)
-        c1, *_ = np.linalg.lstsq(full_t, y, rcond=None)
-        full_v = np.concatenate([other["hist"][mv], other["plan"][mv]], axis=1)
-        braked = np.concatenate([other["hist"][mv], other["brake"][mv]], axis=1)
+    for name, mv, c0, c1 in relation_probes(train, train["y"], other):
+        yv = other["y"][mv]
+        full_v, braked = with_plan(other, mv), with_plan(other, mv, "brake")
         out[name] = {
             "samples": int(mv.sum()),
-            "rms": float(np.sqrt(np.mean(yv**2))),
-            "histories": float(np.sqrt(np.mean((yv - other["hist"][mv] @ c0) ** 2))),
-            "with_plan": float(np.sqrt(np.mean((yv - full_v @ c1) ** 2))),
+            "rms": rmse(yv),
+            "histories": rmse(yv - other["hist"][mv] @ c0),
+            "with_plan": rmse(yv - full_v @ c1),
             "brake_shift": float(np.mean(braked @ c1 - full_v @ c1)),
         }
     return out

@@ -28,12 +28,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from epn_lightning.analysis.linear_probe import probe_features
+from epn_lightning.analysis.linear_probe import probe_features, relation_probes, with_plan
 from epn_lightning.analysis.plan_sensitivity import (
-    RELATIONS,
     find_checkpoint,
     load_dataset,
     predict_under_plans,
+    rmse,
     run_data_preset,
 )
 from epn_lightning.data.dataset import TrajectoryDataset
@@ -59,16 +59,6 @@ def first(features: dict[str, np.ndarray], n: int) -> dict[str, np.ndarray]:
     return {name: values[:n] for name, values in features.items()}
 
 
-def fit(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Least-squares coefficients of y (S,) on x (S, F)."""
-    coef, *_ = np.linalg.lstsq(x, y, rcond=None)
-    return coef
-
-
-def rms(values: np.ndarray) -> float:
-    return float(np.sqrt(np.mean(values**2)))
-
-
 def shifted_best_of_k(pred: np.ndarray, fut: np.ndarray, shift: np.ndarray) -> float:
     """2-D RMSE at the last step of the best-of-k (2-D ADE) after moving every mode of sample i
     longitudinally by shift[i] * h / T at step h: pred (S, K, T, 2), fut (S, T, 2), shift (S,)."""
@@ -77,7 +67,7 @@ def shifted_best_of_k(pred: np.ndarray, fut: np.ndarray, shift: np.ndarray) -> f
     moved = pred.copy()
     moved[..., 1] += shift[:, None, None] * ramp[None, None, :]
     chosen = select_trajectory(torch.from_numpy(moved), torch.from_numpy(fut))  # (S, T, 2)
-    return rms(np.linalg.norm(chosen[:, -1].numpy() - fut[:, -1], axis=-1))
+    return rmse(np.linalg.norm(chosen[:, -1].numpy() - fut[:, -1], axis=-1))
 
 
 def probe_residuals(
@@ -87,24 +77,19 @@ def probe_residuals(
     other_res: np.ndarray,
     fan: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> dict[str, dict[str, float]]:
-    """Per relation with >= 20 training samples: samples, the model's residual RMS, after the
+    """Per relation of `relation_probes`: samples, the model's residual RMS, after the
     histories probe, after the histories + plan probe, and the plan's share (1 - plan / histories).
     With `fan` (the other split's k trajectories and futures): best-of-k 2-D RMSE at the horizon
     as predicted and moved by each probe (`shifted_best_of_k`), and the plan's gain over the
     histories' shift (1 - plan / histories)."""
     out = {}
-    for index, name in enumerate(RELATIONS[:3]):
-        mt, mv = train["relation"] == index, other["relation"] == index
-        if mt.sum() < 20 or mv.sum() == 0:
-            continue
-        with_plan_t = np.concatenate([train["hist"][mt], train["plan"][mt]], axis=1)
-        with_plan_v = np.concatenate([other["hist"][mv], other["plan"][mv]], axis=1)
-        shift_hist = other["hist"][mv] @ fit(train["hist"][mt], train_res[mt])  # (S_rel,)
-        shift_plan = with_plan_v @ fit(with_plan_t, train_res[mt])  # (S_rel,)
-        histories, plan = rms(other_res[mv] - shift_hist), rms(other_res[mv] - shift_plan)
+    for name, mv, hist_coef, plan_coef in relation_probes(train, train_res, other):
+        shift_hist = other["hist"][mv] @ hist_coef  # (S_rel,)
+        shift_plan = with_plan(other, mv) @ plan_coef  # (S_rel,)
+        histories, plan = rmse(other_res[mv] - shift_hist), rmse(other_res[mv] - shift_plan)
         row = {
             "samples": int(mv.sum()),
-            "model": rms(other_res[mv]),
+            "model": rmse(other_res[mv]),
             "histories": histories,
             "with_plan": plan,
             "plan_share": 1.0 - plan / histories if histories > 0 else 0.0,
