@@ -234,14 +234,14 @@ def test_grid_direct_adds_the_plan_state_to_enc_and_no_parameters() -> None:
     assert plain.state_dict().keys() == direct.state_dict().keys()
     scaled = direct.scaled_batch(batch)
     prior = direct.trajectory_prior(scaled)
-    enc = direct.encode(scaled, prior)
-    assert enc.shape[1] == plain.encode(plain.scaled_batch(batch), prior).shape[1] + 64
+    enc, _ = direct.encode(scaled, prior)
+    assert enc.shape[1] == plain.encode(plain.scaled_batch(batch), prior)[0].shape[1] + 64
     state = direct.encoder.plan(scaled.plan)
     dyn = direct.encoder.encode_targets(scaled).enc_dyn
     assert torch.allclose(enc[:, -32 - 64 : -32], state) and torch.allclose(enc[:, -32:], dyn)
     assert input_reliance(direct.eval(), batch, perm=torch.arange(8).flip(0))["plan"] > 0
     no_plan = TrajectoryModule("epn_no_plan", net={"plan_fusion": "grid_direct"})
-    assert no_plan.encode(no_plan.scaled_batch(batch), prior).shape[1] == no_plan.encoder.out_features
+    assert no_plan.encode(no_plan.scaled_batch(batch), prior)[0].shape[1] == no_plan.encoder.out_features
 
 
 def test_linear_probe_recovers_a_planted_dependence() -> None:
@@ -318,7 +318,7 @@ def test_mean_endpoint_weight_adds_the_endpoint_at_z_zero() -> None:
     assert "mean_end_mse" not in parts0
     scaled = weighted.scaled_batch(batch)
     prior = weighted.trajectory_prior(scaled)  # (B, 1, T, 2)
-    enc = weighted.encode_plan(weighted.encoder.encode_targets(scaled), scaled.plan, scaled.ego_cell, prior)
+    enc, _ = weighted.encode_plan(weighted.encoder.encode_targets(scaled), scaled.plan, scaled.ego_cell, prior)
     g_mean = weighted.head.cvae.decode(enc, enc.new_zeros(8, 1, 16))[:, 0] + prior[:, 0, -1]  # (B, 2)
     expected = ((g_mean - scaled.fut[:, -1]) ** 2).mean()
     torch.testing.assert_close(parts2["mean_end_mse"], expected)

@@ -136,7 +136,8 @@ def test_plans_share_the_latent_draws_and_equal_the_naive_path(scene: Scene, net
     z = predictor.latent_samples(u, seed=5).repeat(3, 1, 1)  # (3U, K, L)
     with torch.no_grad():
         prior = module.trajectory_prior(tiled)  # (3U, 1, Tf, 2)
-        naive = module.head.endpoint_outputs(module.encode(tiled, prior), prior=prior, z=z)["pred"]
+        enc, prior = module.encode(tiled, prior)
+        naive = module.head.endpoint_outputs(enc, prior=prior, z=z)["pred"]
     naive = naive * module.net_config.position_scale_m + scene.origin.repeat(3, 1).view(-1, 1, 1, 2)
     torch.testing.assert_close(
         together.trajectories.reshape(naive.shape), naive.double(), atol=1e-4, rtol=1e-6

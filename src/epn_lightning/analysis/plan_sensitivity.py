@@ -143,7 +143,7 @@ def predict_under_plans(
     out = []
     for plan in plans:
         prior = model.trajectory_prior(scaled, plan / scale)  # (B, 1, T, 2); the newell prior reads the plan
-        enc = model.encode_plan(context, plan / scale, scaled.ego_cell, prior)  # (B, E)
+        enc, prior = model.encode_plan(context, plan / scale, scaled.ego_cell, prior)  # (B, E), (B, 1, T, 2)
         torch.manual_seed(seed)
         out.append(model.head.endpoint_outputs(enc, prior=prior)["pred"] * scale)  # (B, K, T, 2)
     return out
@@ -162,7 +162,7 @@ def input_reliance(
     scaled = model.scaled_batch(batch)
     prior = model.trajectory_prior(scaled)
     context = model.encoder.encode_targets(scaled)
-    enc = model.encode_plan(context, scaled.plan, scaled.ego_cell, prior)  # (B, E)
+    enc, prior = model.encode_plan(context, scaled.plan, scaled.ego_cell, prior)  # (B, E), (B, 1, T, 2)
     nei, dyn = context.social_nei.shape[1], context.enc_dyn.shape[1]
     parts = {
         "nei": slice(0, nei),

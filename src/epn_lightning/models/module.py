@@ -45,6 +45,7 @@ from epn_lightning.models import heads as head_classes
 from epn_lightning.models.baselines import PLAN_PRIORS, BaselineConfig, newell_delay_steps, residual_prior
 from epn_lightning.models.encoder import FeatureFusionEncoder, TargetContext
 from epn_lightning.models.heads import LEGACY_STATE_PREFIXES, HeadInputs, HeadSettings, TrajectoryHead
+from epn_lightning.models.plan_gain import PlanGain, ego_deviation
 from epn_lightning.models.scaling import scale_batch
 from epn_lightning.models.variants import VARIANTS, NetConfig, VariantSpec, spec_from_config, with_switches
 from epn_lightning.plans import apply_plan, check_plan
@@ -123,13 +124,15 @@ def _move_legacy_head_keys(module: Any, state_dict: dict[str, Any], prefix: str,
 
 def check_model_settings(values: Mapping[str, Any]) -> None:
     """Refuse model settings that cannot work (ConfigValueError naming `model.<key>`); `values`
-    holds some of k, sigma_t, selection, kl_free_bits, mean_endpoint_weight, lr, loss_axis_weights."""
+    holds some of k, sigma_t, selection, kl_free_bits, mean_endpoint_weight, prior_loss_weight, lr,
+    loss_axis_weights."""
     rules: dict[str, tuple[Any, str]] = {
         "k": (lambda v: v >= 1, "an integer >= 1 (endpoint samples)"),
         "sigma_t": (lambda v: v >= 0, "a latent std >= 0"),
         "selection": (lambda v: v in ("ade", "fde"), "'ade' or 'fde' (the best-of-k rule)"),
         "kl_free_bits": (lambda v: v >= 0, "a floor in nats >= 0"),
         "mean_endpoint_weight": (lambda v: v >= 0, "a loss weight >= 0"),
+        "prior_loss_weight": (lambda v: v >= 0, "a loss weight >= 0"),
         "lr": (lambda v: v >= 0, "a learning rate >= 0"),
         "loss_axis_weights": (
             lambda v: len(v) == 2 and min(v) > 0,
@@ -168,6 +171,16 @@ def check_prior_inputs(
         )
 
 
+def check_plan_gain(spec: VariantSpec, plan_gain: bool, needs_encoder: bool) -> None:
+    """`net.plan_gain` needs the plan input and an encoder (a learned variant)."""
+    if plan_gain and not (spec.use_plan and needs_encoder):
+        raise ConfigValueError(
+            "model.net.plan_gain",
+            f"false for {spec.name!r}: the gain reads the ego's plan and enc, which it does not have",
+            plan_gain,
+        )
+
+
 class TrajectoryModule(LightningModule):
     def __init__(
         self,
@@ -190,6 +203,7 @@ class TrajectoryModule(LightningModule):
         correction_detach: bool = _MODEL["correction_detach"],
         kl_free_bits: float = _MODEL["kl_free_bits"],
         mean_endpoint_weight: float = _MODEL["mean_endpoint_weight"],
+        prior_loss_weight: float = _MODEL["prior_loss_weight"],
         loss_axis_weights: tuple[float, float] | list[float] = tuple(_MODEL["loss_axis_weights"]),
         lr: float = _MODEL["lr"],
         selection: str = _MODEL["selection"],
@@ -217,6 +231,7 @@ class TrajectoryModule(LightningModule):
         check_model_settings(
             {"k": k, "sigma_t": sigma_t, "selection": selection, "kl_free_bits": kl_free_bits, "lr": lr}
             | {"loss_axis_weights": loss_axis_weights, "mean_endpoint_weight": mean_endpoint_weight}
+            | {"prior_loss_weight": prior_loss_weight}
         )
         self.save_hyperparameters()
         self.variant = spec.name
@@ -249,6 +264,7 @@ class TrajectoryModule(LightningModule):
         )
         check_head_arguments(spec)
         cls = head_class(spec)
+        check_plan_gain(spec, net_config.plan_gain, cls.needs_encoder)
         self.encoder = (
             FeatureFusionEncoder(
                 grid_rows, grid_cols, net_config, spec.use_speed, spec.use_accel, spec.use_plan
@@ -264,6 +280,18 @@ class TrajectoryModule(LightningModule):
             if self.encoder is None
             else self.encoder.out_features + (net_config.plan_hidden if self.direct_plan else 0)
         )
+        self.plan_gain = (
+            PlanGain(
+                enc_size,
+                future_steps,
+                newell_delay_steps(net_config.newell_delay_s, sample_rate_hz),
+                net_config.plan_hidden,
+                net_config.leaky_slope,
+            )
+            if net_config.plan_gain
+            else None
+        )
+        self.prior_loss_weight = float(prior_loss_weight)
         settings = HeadSettings(
             enc_size=enc_size,
             net=net_config,
@@ -350,7 +378,9 @@ class TrajectoryModule(LightningModule):
         """What the head reads: the batch in metres and scaled, its trajectory prior and enc."""
         scaled = self.scaled_batch(batch)
         prior = self.trajectory_prior(scaled)  # (B, 1, T, 2)
-        enc = None if self.encoder is None else self.encode(scaled, prior)  # (B, E)
+        enc = None
+        if self.encoder is not None:
+            enc, prior = self.encode(scaled, prior)  # (B, E), (B, 1, T, 2) with the plan gain
         return HeadInputs(enc=enc, prior=prior, scaled=scaled, batch=batch)
 
     def forward(self, batch: TrajectoryBatch) -> tuple[Tensor, Tensor | None]:
@@ -379,23 +409,29 @@ class TrajectoryModule(LightningModule):
         if frame == "ego":
             return plan - (2.0 * plan[:, :1] - plan[:, 1:2])
         if frame == "ego_deviation":
-            h = torch.arange(plan.shape[1], device=plan.device, dtype=plan.dtype).view(1, -1, 1)  # (1, Tf, 1)
-            return plan - plan[:, :1] - h * (plan[:, 1:2] - plan[:, :1])
+            return ego_deviation(plan)
         return plan - prior[:, 0]
 
-    def encode_plan(self, context: TargetContext, plan: Tensor, ego_cell: Tensor, prior: Tensor) -> Tensor:
-        """enc (B, E) of encoded targets under a plan (B, Tf, 2), scaled units, net.plan_frame applied
-        (prior (B, 1, Tf, 2): `trajectory_prior` of the batch)."""
-        plan = self.plan_input(plan, prior)  # (B, Tf, 2)
-        enc = self.encoder.encode_plan(context, plan, ego_cell)  # (B, E): [t_nei, t_plan branches, enc_dyn]
-        if not self.direct_plan:
-            return enc
-        # net.plan_fusion = grid_direct: the plan LSTM state (B, plan_hidden) also enters enc, before enc_dyn
-        dyn = context.enc_dyn.shape[1]
-        return torch.cat([enc[:, :-dyn], self.encoder.plan(plan), enc[:, -dyn:]], dim=-1)
+    def encode_plan(
+        self, context: TargetContext, plan: Tensor, ego_cell: Tensor, prior: Tensor
+    ) -> tuple[Tensor, Tensor]:
+        """(enc (B, E), prior (B, 1, Tf, 2)) of encoded targets under a plan (B, Tf, 2), scaled
+        units: enc with net.plan_frame and net.plan_fusion applied; the prior given
+        (`trajectory_prior` under the same plan) plus, with `net.plan_gain`, the learned gain on
+        the ego's deviation (models/plan_gain.py), which reads enc."""
+        plan_in = self.plan_input(plan, prior)  # (B, Tf, 2)
+        enc = self.encoder.encode_plan(context, plan_in, ego_cell)  # (B, E): [t_nei, t_plan branches, enc_dyn]
+        if self.direct_plan:
+            # net.plan_fusion = grid_direct: the plan LSTM state (B, plan_hidden) also enters enc, before enc_dyn
+            dyn = context.enc_dyn.shape[1]
+            enc = torch.cat([enc[:, :-dyn], self.encoder.plan(plan_in), enc[:, -dyn:]], dim=-1)
+        if self.plan_gain is not None:
+            prior = prior + self.plan_gain(enc, plan)  # (B, 1, Tf, 2)
+        return enc, prior
 
-    def encode(self, batch: TrajectoryBatch, prior: Tensor) -> Tensor:
-        """enc (B, E) of a scaled batch: the encoder's two parts, the plan in net.plan_frame."""
+    def encode(self, batch: TrajectoryBatch, prior: Tensor) -> tuple[Tensor, Tensor]:
+        """(enc (B, E), prior (B, 1, Tf, 2)) of a scaled batch: the encoder's two parts under the
+        batch's plan (see `encode_plan`)."""
         return self.encode_plan(self.encoder.encode_targets(batch), batch.plan, batch.ego_cell, prior)
 
     @property
@@ -417,7 +453,14 @@ class TrajectoryModule(LightningModule):
     def compute_loss(self, batch: TrajectoryBatch) -> tuple[Tensor, dict[str, Tensor]]:
         """Training objective of the variant, in scaled units: (total loss, named parts)."""
         self._check_batch(batch)
-        return self.head.loss(self.head_inputs(batch))
+        inputs = self.head_inputs(batch)
+        total, parts = self.head.loss(inputs)
+        if self.plan_gain is not None and self.prior_loss_weight:
+            # the gained prior is also fitted on its own, so the gain learns what the plan predicts
+            # even where the posterior latent would carry the future (models/plan_gain.py)
+            parts["prior_mse"] = self.head.axis_mse(inputs.prior[:, 0], inputs.scaled.fut)
+            total = total + self.prior_loss_weight * parts["prior_mse"]
+        return total, parts
 
     # ---- Lightning hooks ------------------------------------------------------------------
 

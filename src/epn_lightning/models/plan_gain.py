@@ -1,0 +1,57 @@
+"""A learned plan gain on the trajectory prior (`model.net.plan_gain`, ours).
+
+The ego's longitudinal deviation from its own constant velocity, d(h) (`ego_deviation`), is what
+only the plan tells. Newell's car-following model says a follower repeats it a delay later; the
+data may also link other targets to it (a wave that reaches the ego and the target). The gain
+adds to the prior's longitudinal part
+
+    g0(enc)[h] * d(h) + g1(enc)[h] * d(h - delay)      (d = 0 before the plan starts)
+
+with per-sample, per-step gains from a small MLP of enc, so the network decides for whom the
+plan counts and how much. It starts at zero (the last layer is zero-initialised), so an
+untrained gain leaves the prior as it was, and it is linear in the plan, so a plan unlike any in
+training (a hard brake) moves the prediction in proportion rather than saturating.
+"""
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+LONGITUDINAL: int = 1
+"""Index of the longitudinal coordinate in (lateral, longitudinal) positions."""
+
+
+def ego_deviation(plan: Tensor) -> Tensor:
+    """The ego's deviation from the constant velocity of its first planned step:
+    plan[h] - plan[0] - h (plan[1] - plan[0]); (B, Tf, 2) -> (B, Tf, 2), 0 at h = 0 and 1."""
+    h = torch.arange(plan.shape[1], device=plan.device, dtype=plan.dtype).view(1, -1, 1)  # (1, Tf, 1)
+    return plan - plan[:, :1] - h * (plan[:, 1:2] - plan[:, :1])
+
+
+def delayed(series: Tensor, steps: int) -> Tensor:
+    """series[:, h - steps], 0 where h < steps: (B, T) -> (B, T)."""
+    if steps == 0:
+        return series
+    return F.pad(series, (steps, 0))[:, : series.shape[1]]
+
+
+class PlanGain(nn.Module):
+    """(enc (B, E), plan (B, Tf, 2)) -> the prior's addition (B, 1, Tf, 2), plan and output in
+    the same units; only the longitudinal coordinate is non-zero."""
+
+    def __init__(self, enc_size: int, future_steps: int, delay_steps: int, hidden: int, slope: float):
+        super().__init__()
+        self.future_steps = future_steps
+        self.delay_steps = delay_steps
+        last = nn.Linear(hidden, 2 * future_steps)
+        nn.init.zeros_(last.weight)
+        nn.init.zeros_(last.bias)
+        self.gains = nn.Sequential(nn.Linear(enc_size, hidden), nn.LeakyReLU(slope), last)
+
+    def forward(self, enc: Tensor, plan: Tensor) -> Tensor:
+        dev = ego_deviation(plan)[..., LONGITUDINAL]  # (B, Tf)
+        lagged = delayed(dev, self.delay_steps)  # (B, Tf)
+        gains = self.gains(enc).view(-1, 2, self.future_steps)  # (B, 2, Tf)
+        longitudinal = gains[:, 0] * dev + gains[:, 1] * lagged  # (B, Tf)
+        added = torch.stack([torch.zeros_like(longitudinal), longitudinal], dim=-1)  # (B, Tf, 2)
+        return added.unsqueeze(1)  # (B, 1, Tf, 2)
