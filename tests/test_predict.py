@@ -59,8 +59,13 @@ def dataset_samples(dm: HighDDataModule, scene: Scene) -> TrajectoryBatch:
 
 
 def eval_module(variant: str, **kwargs) -> TrajectoryModule:
+    """A freshly initialised module in eval mode; a plan gain gets random weights (it starts at 0)."""
     torch.manual_seed(0)
-    return TrajectoryModule(variant, **kwargs).eval()
+    module = TrajectoryModule(variant, **kwargs).eval()
+    if module.plan_gain is not None:
+        with torch.no_grad():
+            module.plan_gain.gains[-1].weight.normal_(0.0, 0.1)
+    return module
 
 
 def test_scene_equals_the_dataset_samples(highd: HighDDataModule, scene: Scene) -> None:
@@ -90,6 +95,7 @@ PLAN_SWITCHES = {  # the issue 15 switches: the plan in another frame, and also 
         ("plan_following", None),
         ("epn", PLAN_SWITCHES),
         ("pcs_lstm_va", {"plan_frame": "ego", "plan_fusion": "grid_direct"}),
+        ("epn", {"plan_gain": True, "plan_frame": "ego_deviation"}),
     ],
 )
 def test_recorded_plan_equals_the_ordinary_forward(
@@ -114,13 +120,15 @@ def test_recorded_plan_equals_the_ordinary_forward(
     assert out.target_ids == batch.target_id.tolist() and out.protocol == module.protocol
 
 
-@pytest.mark.parametrize("net", [None, {"residual_prior": "newell"}])
+@pytest.mark.parametrize("net", [None, {"residual_prior": "newell"}, {"plan_gain": True}])
 def test_plans_share_the_latent_draws_and_equal_the_naive_path(scene: Scene, net: dict | None) -> None:
     """P plans at once: plan p's trajectories equal plan p alone (same seed), and equal the
     ordinary forward on the P x U tiled samples given the same z; also with a prior that reads
-    the plan (it is recomputed per plan)."""
+    the plan (it is recomputed per plan) or a gain on it."""
     module = eval_module("epn", net=net)
-    if net is not None:  # the newell prior differs between plans only for followers
+    if (
+        net is not None and "residual_prior" in net
+    ):  # the newell prior differs between plans only for followers
         assert int((scene.batch.relation == FOLLOWER).sum()) >= 1, "the scene needs a follower"
     predictor = Predictor(module)
     names = ["brake", "accelerate", "left"]

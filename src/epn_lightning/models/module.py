@@ -420,9 +420,11 @@ class TrajectoryModule(LightningModule):
         (`trajectory_prior` under the same plan) plus, with `net.plan_gain`, the learned gain on
         the ego's deviation (models/plan_gain.py), which reads enc."""
         plan_in = self.plan_input(plan, prior)  # (B, Tf, 2)
-        enc = self.encoder.encode_plan(context, plan_in, ego_cell)  # (B, E): [t_nei, t_plan branches, enc_dyn]
+        enc = self.encoder.encode_plan(
+            context, plan_in, ego_cell
+        )  # (B, E): [t_nei, t_plan branches, enc_dyn]
         if self.direct_plan:
-            # net.plan_fusion = grid_direct: the plan LSTM state (B, plan_hidden) also enters enc, before enc_dyn
+            # plan_fusion = grid_direct: the plan LSTM state (B, plan_hidden) also enters enc, before enc_dyn
             dyn = context.enc_dyn.shape[1]
             enc = torch.cat([enc[:, :-dyn], self.encoder.plan(plan_in), enc[:, -dyn:]], dim=-1)
         if self.plan_gain is not None:

@@ -208,7 +208,9 @@ class NetConfig:
         "plan_fusion"
     ]  # PLAN_FUSIONS: grid (paper) | grid_direct (+ plan state in enc)
     plan_frame: PlanFrame = _NET["plan_frame"]  # PLAN_FRAMES: origin of the plan LSTM's input; target = paper
-    plan_gain: bool = _NET["plan_gain"]  # a learned gain on the ego's deviation added to the prior (plan_gain.py)
+    plan_gain: bool = _NET[
+        "plan_gain"
+    ]  # a learned gain on the ego's deviation added to the prior (plan_gain.py)
     position_scale_m: float = _NET[
         "position_scale_m"
     ]  # networks see positions / this (see models/scaling.py)

@@ -1,0 +1,95 @@
+"""model.net.plan_gain: the learned gain on the ego's deviation, added to the trajectory prior."""
+
+import pytest
+import torch
+
+from epn_lightning.errors import ConfigValueError
+from epn_lightning.models.module import TrajectoryModule
+from epn_lightning.models.plan_gain import PlanGain, delayed, ego_deviation
+from epn_lightning.testing import synthetic_batch
+
+
+def braking_plan(steps: int = 25) -> torch.Tensor:
+    """An ego at 5 m per step that loses 0.5 m per step from its second step: (1, steps, 2)."""
+    h = torch.arange(steps, dtype=torch.float32)
+    gaps = torch.cat([torch.zeros(1), (5.0 - 0.5 * h[:-1]).clamp(min=0)])  # (steps,)
+    return torch.stack([torch.full((steps,), 1.0), 10.0 + gaps.cumsum(0)], dim=-1).unsqueeze(0)
+
+
+def set_gains(gain: PlanGain, now: float, later: float) -> None:
+    """Constant gains: weights 0, the bias `now` for d(h) and `later` for d(h - delay)."""
+    last = gain.gains[-1]
+    with torch.no_grad():
+        last.weight.zero_()
+        last.bias[: gain.future_steps] = now
+        last.bias[gain.future_steps :] = later
+
+
+def test_delayed_shifts_right_and_pads_with_zeros() -> None:
+    series = torch.tensor([[1.0, 2.0, 3.0, 4.0]])
+    assert delayed(series, 2).tolist() == [[0.0, 0.0, 1.0, 2.0]]
+    assert delayed(series, 0).tolist() == series.tolist()
+
+
+def test_the_gain_starts_at_zero_and_adds_the_weighted_deviation_longitudinally() -> None:
+    """d = 0, 0, -0.5, -1.5, -3, ... (the braking plan's lost metres); with gains 0.5 now and
+    0.25 two steps later the addition is 0, 0, -0.25, -0.75, -1.5 - 0.125, ...; laterally 0."""
+    plan = braking_plan()
+    gain = PlanGain(enc_size=4, future_steps=25, delay_steps=2, hidden=8, slope=0.1)
+    enc = torch.randn(1, 4)
+    assert torch.equal(gain(enc, plan), torch.zeros(1, 1, 25, 2))
+    set_gains(gain, now=0.5, later=0.25)
+    added = gain(enc, plan)[0, 0]  # (25, 2)
+    torch.testing.assert_close(added[:5, 1], torch.tensor([0.0, 0.0, -0.25, -0.75, -1.625]))
+    assert torch.all(added[:, 0] == 0.0)
+    keeping = plan.clone()
+    keeping[0, :, 1] = 10.0 + 5.0 * torch.arange(25)  # an ego that keeps its speed: nothing added
+    torch.testing.assert_close(gain(enc, keeping), torch.zeros(1, 1, 25, 2))
+
+
+def test_the_module_adds_the_gain_to_the_prior_under_every_plan() -> None:
+    """head_inputs' prior = the rule's prior + g * d of the scaled plan (d by hand), and a braking
+    plan moves the prior by g times the change of d."""
+    batch = synthetic_batch(8, 3, seed=4)
+    model = TrajectoryModule("epn", net={"plan_gain": True, "newell_delay_s": 0.4})  # 2 steps at 5 Hz
+    assert model.plan_gain is not None and model.plan_gain.delay_steps == 2
+    set_gains(model.plan_gain, now=0.5, later=0.0)
+    scaled = model.scaled_batch(batch)
+    rule = model.trajectory_prior(scaled)  # (B, 1, T, 2)
+    plan = scaled.plan[..., 1]  # (B, T) longitudinal, network units
+    h = torch.arange(25, dtype=torch.float32)
+    dev = plan - plan[:, :1] - h * (plan[:, 1:2] - plan[:, :1])  # (B, T)
+    prior = model.head_inputs(batch).prior  # (B, 1, T, 2)
+    torch.testing.assert_close(prior[:, 0, :, 1] - rule[:, 0, :, 1], 0.5 * dev)
+    torch.testing.assert_close(prior[..., 0], rule[..., 0])
+    torch.testing.assert_close(ego_deviation(scaled.plan)[..., 1], dev)
+
+
+def test_the_gained_prior_is_fitted_on_its_own_by_prior_loss_weight() -> None:
+    batch = synthetic_batch(8, 3, seed=4)
+    torch.manual_seed(0)
+    weighted = TrajectoryModule("epn", net={"plan_gain": True}, prior_loss_weight=2.0)
+    unweighted = TrajectoryModule("epn", net={"plan_gain": True}, prior_loss_weight=0.0)
+    unweighted.load_state_dict(weighted.state_dict())
+    torch.manual_seed(1)
+    loss2, parts2 = weighted.compute_loss(batch)
+    torch.manual_seed(1)
+    loss0, parts0 = unweighted.compute_loss(batch)
+    assert "prior_mse" not in parts0
+    inputs = weighted.head_inputs(batch)
+    expected = ((inputs.prior[:, 0] - inputs.scaled.fut) ** 2).mean()
+    torch.testing.assert_close(parts2["prior_mse"], expected)
+    torch.testing.assert_close(loss2, loss0 + 2.0 * expected)
+    loss2.backward()
+    assert float(weighted.plan_gain.gains[-1].weight.grad.abs().sum()) > 0  # the gain learns
+
+
+@pytest.mark.parametrize("variant", ["epn_no_plan", "lane_keeping"])
+def test_a_plan_gain_needs_the_plan_and_an_encoder(variant: str) -> None:
+    with pytest.raises(ConfigValueError, match=f"model.net.plan_gain: expected false for '{variant}'"):
+        TrajectoryModule(variant, net={"plan_gain": True})
+
+
+def test_a_negative_prior_loss_weight_is_refused() -> None:
+    with pytest.raises(ConfigValueError, match="model.prior_loss_weight: expected a loss weight >= 0"):
+        TrajectoryModule("epn", prior_loss_weight=-1.0)
