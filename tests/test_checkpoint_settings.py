@@ -19,17 +19,23 @@ def write_checkpoint(model: TrajectoryModule, path: Path, drop: tuple[str, ...] 
     return path
 
 
-def test_an_older_newell_checkpoint_keeps_its_held_lateral_and_ungated_followers(tmp_path: Path) -> None:
-    """A newell checkpoint without lateral_decay_s and follower_gate_lateral_m was trained with the
-    lateral position held and every follower following: it loads so, not with today's defaults."""
-    trained = TrajectoryModule("epn", net={"residual_prior": "newell", "lateral_decay_s": 0.0})
+def test_an_older_newell_checkpoint_keeps_its_held_lateral_ungated_followers_and_no_gain(
+    tmp_path: Path,
+) -> None:
+    """A newell checkpoint without lateral_decay_s, follower_gate_lateral_m and plan_gain was trained
+    with the lateral position held, every follower following and no plan gain: it loads so, not
+    with today's defaults."""
+    trained = TrajectoryModule(
+        "epn", net={"residual_prior": "newell", "lateral_decay_s": 0.0, "plan_gain": False}
+    )
     path = write_checkpoint(trained, tmp_path / "old.ckpt", drop=tuple(NET_SETTINGS_ADDED))
     old = load_module(path)
-    assert old.cv_prior.gate_lateral is None
+    assert old.cv_prior.gate_lateral is None and old.plan_gain is None
     assert old.cv_prior.lane_keeping.lateral_decay_steps == 0.0
     today = TrajectoryModule("epn", net={"residual_prior": "newell"})
     assert today.cv_prior.gate_lateral == pytest.approx(0.15)  # 1.5 m / position_scale_m 10
     assert today.cv_prior.lane_keeping.lateral_decay_steps == pytest.approx(6.0)
+    assert today.plan_gain is not None
 
 
 def test_a_checkpoint_with_the_settings_keeps_its_own(tmp_path: Path) -> None:

@@ -223,7 +223,7 @@ def test_experiment_plan_configs_set_the_plan_switches(experiment: str, switches
     cfg = compose_train([f"experiment={experiment}"])
     net = cfg.model.net
     assert (cfg.model.kl_weight, net.residual_prior, net.plan_frame, net.plan_fusion) == switches
-    assert cfg.model.variant == "epn" and cfg.task_name == experiment
+    assert cfg.model.variant == "epn" and cfg.task_name == experiment and net.plan_gain is False
     plain = compose_train([]).model
     assert (plain.kl_weight, plain.net.residual_prior, plain.net.plan_frame, plain.net.lateral_decay_s) == (
         0.01,
@@ -231,3 +231,4 @@ def test_experiment_plan_configs_set_the_plan_switches(experiment: str, switches
         "target",
         1.2,
     )
+    assert (plain.net.plan_gain, plain.prior_loss_weight) == (True, 0.0)

@@ -203,6 +203,8 @@ def test_training_loss_gradients_equal_reference(variant: str) -> None:
     scaled = model.scaled_batch(batch)
     enc = encoder_reference(model.encoder, scaled)
     prior = model.trajectory_prior(scaled)
+    if model.plan_gain is not None:  # the default gain on the ego's deviation (no fast path of its own)
+        prior = prior + model.plan_gain(enc, scaled.plan)
     if variant == "pcs_lstm":
         lat, lon = model.head.maneuver.classify(enc)
         lat_1h = torch.nn.functional.one_hot(scaled.lat_label, 3).float()

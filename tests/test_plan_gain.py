@@ -84,10 +84,18 @@ def test_the_gained_prior_is_fitted_on_its_own_by_prior_loss_weight() -> None:
     assert float(weighted.plan_gain.gains[-1].weight.grad.abs().sum()) > 0  # the gain learns
 
 
-@pytest.mark.parametrize("variant", ["epn_no_plan", "lane_keeping"])
-def test_a_plan_gain_needs_the_plan_and_an_encoder(variant: str) -> None:
-    with pytest.raises(ConfigValueError, match=f"model.net.plan_gain: expected false for '{variant}'"):
-        TrajectoryModule(variant, net={"plan_gain": True})
+@pytest.mark.parametrize("variant", ["epn", "pcs_lstm_vam", "epn_no_plan", "cs_lstm", "lane_keeping"])
+def test_only_learned_variants_with_the_plan_input_have_the_default_gain(variant: str) -> None:
+    """The gain is on by default; a variant without the plan input or without an encoder ignores
+    it, so its prior and parameters are those of plan_gain=false."""
+    model = TrajectoryModule(variant)
+    plain = TrajectoryModule(variant, net={"plan_gain": False})
+    has_plan = model.spec.use_plan and model.encoder is not None
+    assert (model.plan_gain is not None) == has_plan and plain.plan_gain is None
+    extra = set(model.state_dict()) - set(plain.state_dict())
+    assert extra == (
+        {f"plan_gain.gains.{i}.{p}" for i in (0, 2) for p in ("weight", "bias")} if has_plan else set()
+    )
 
 
 def test_a_negative_prior_loss_weight_is_refused() -> None:

@@ -1,10 +1,10 @@
 # @package _global_
-# EPN with the settings under which its ego plan makes it most accurate (docs/results.md, "What the
-# plan could add"): a conditional CVAE and the plan as the ego's deviation from its own constant
-# velocity, the plan LSTM's state also fused directly. On the simulated highd_interaction preset
-# (short runs) followers' RMSE at 5 s is 14 % below the same model without the plan (6 seeds) and
-# 15 % below the default (3 seeds); a braking plan moves followers back by only 3 m (experiment=plan_informed,
-# with the car-following prior, by 24 m). Laterally 0.15 m worse than the default on highD-format data.
+# EPN with the plan read as the ego's deviation from its own constant velocity through the plan LSTM
+# (docs/results.md, "What the plan could add"): a conditional CVAE, plan_frame=ego_deviation, the plan
+# LSTM's state also fused directly, and no plan gain. Before the gain became the default it was the
+# most accurate plan setting on followers (highd_interaction, short runs: 14 % below the same model
+# without the plan, 6 seeds); the default with its gain is lower still (3.12 against 3.62 m, 3 seeds),
+# and moves followers back by 10 m under a braking plan where this moves them by 3 m.
 #   epn-train experiment=plan_deviation data=highd_interaction
 # For a learned variant with the plan input (EPN, EPN (R), PCS-LSTM ...).
 task_name: plan_deviation
@@ -13,3 +13,4 @@ model:
   net:
     plan_frame: ego_deviation   # default target (paper)
     plan_fusion: grid_direct    # default grid (paper)
+    plan_gain: false            # default true; as measured before the gain existed

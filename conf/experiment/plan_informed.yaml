@@ -12,3 +12,4 @@ model:
     residual_prior: newell   # default lane_keeping
     plan_frame: residual     # default target (paper)
     plan_fusion: grid_direct # default grid (paper)
+    plan_gain: false         # default true; as measured before the gain existed (the Newell prior is the plan's path here)

@@ -69,11 +69,13 @@ net:
                           # | ego_deviation (the plan minus the ego's constant-velocity extrapolation
                           # from its first planned step: 0 for an ego that keeps its speed, what
                           # only the plan tells; docs/results.md, "What the plan could add")
-  plan_gain: false        # true: the trajectory prior also gets g0[h] d(h) + g1[h] d(h - newell_delay_s)
-                          # longitudinally, d the ego's deviation from its own constant velocity (as
-                          # plan_frame=ego_deviation) and the per-step gains g0, g1 from an MLP of enc
-                          # (hidden plan_hidden, last layer zero at start), fitted also by prior_loss_weight
-                          # (models/plan_gain.py; ours). Needs the plan input. false = the paper's model
+  plan_gain: true         # the trajectory prior also gets g0[h] d(h) + g1[h] d(h - newell_delay_s) longitudinally:
+                          # d the ego's deviation from its own constant velocity (as plan_frame=ego_deviation),
+                          # the per-step gains g0, g1 from an MLP of enc (hidden plan_hidden; zero at the start),
+                          # learnt end to end (models/plan_gain.py; ours). Only variants with the plan input and
+                          # an encoder have it; the others ignore it. On three simulated presets followers'
+                          # RMSE at 5 s 16-27 % lower than without it, and a braking plan moves them back
+                          # 10-12 m (docs/results.md, "A learned plan gain"). false = the paper's model
   position_scale_m: 10.0  # networks see positions / 10 m, predictions are scaled back to metres
   speed_scale_mps: 10.0   # networks see speeds / 10 m/s
   accel_scale_mps2: 1.0   # networks see accelerations / 1 m/s^2
@@ -93,9 +95,9 @@ kl_free_bits: 0.0     # free-bits floor in nats per latent dim: the KL term is s
 mean_endpoint_weight: 0.0   # weight of MSE(G, D_latent(enc, z = 0)): the CVAE's endpoint at the latent prior's
                       # mean must also hit the true endpoint, so enc (the plan with it) has to carry what is
                       # predictable and z only the rest (ours); 0 = the paper's loss
-prior_loss_weight: 1.0   # with net.plan_gain: weight of MSE(Y, prior + gain), the gained prior fitted on its own,
-                      # so the gain learns what the plan predicts though the posterior z sees the future;
-                      # ignored without net.plan_gain
+prior_loss_weight: 0.0   # with net.plan_gain: weight of MSE(Y, prior + gain), the gained prior also fitted on its own
+                      # (ours); 0 = the gain learns only through the model's losses. 1 was worse on validation
+                      # (RMSE at 5 s 5.26 against 4.53 m: the fan shrank); ignored without the gain
 loss_axis_weights: [1.0, 1.0]   # factors on the (lateral, longitudinal) squared errors in every MSE term;
                       # [1, 1] = plain MSE (paper). E.g. [9, 1]: a lateral metre counts like 3
                       # longitudinal ones (the lateral errors are metres, the longitudinal ones tens)

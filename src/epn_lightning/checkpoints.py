@@ -24,10 +24,14 @@ SAMPLE_SETTINGS: tuple[str, ...] = (
 checkpoint trained with other values (the other settings only choose which samples exist)."""
 
 
-NET_SETTINGS_ADDED: dict[str, Any] = {"lateral_decay_s": 0.0, "follower_gate_lateral_m": None}
+NET_SETTINGS_ADDED: dict[str, Any] = {
+    "lateral_decay_s": 0.0,
+    "follower_gate_lateral_m": None,
+    "plan_gain": False,
+}
 """`model.net` settings added after checkpoints were first written, with the value that gives
 what a checkpoint without them was trained with (the lateral position held; every follower
-following), so an older checkpoint predicts as it did."""
+following; no plan gain), so an older checkpoint predicts as it did."""
 
 
 class CheckpointMismatchError(UserError, ValueError):

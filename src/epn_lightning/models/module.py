@@ -171,16 +171,6 @@ def check_prior_inputs(
         )
 
 
-def check_plan_gain(spec: VariantSpec, plan_gain: bool, needs_encoder: bool) -> None:
-    """`net.plan_gain` needs the plan input and an encoder (a learned variant)."""
-    if plan_gain and not (spec.use_plan and needs_encoder):
-        raise ConfigValueError(
-            "model.net.plan_gain",
-            f"false for {spec.name!r}: the gain reads the ego's plan and enc, which it does not have",
-            plan_gain,
-        )
-
-
 class TrajectoryModule(LightningModule):
     def __init__(
         self,
@@ -264,7 +254,6 @@ class TrajectoryModule(LightningModule):
         )
         check_head_arguments(spec)
         cls = head_class(spec)
-        check_plan_gain(spec, net_config.plan_gain, cls.needs_encoder)
         self.encoder = (
             FeatureFusionEncoder(
                 grid_rows, grid_cols, net_config, spec.use_speed, spec.use_accel, spec.use_plan
@@ -288,7 +277,7 @@ class TrajectoryModule(LightningModule):
                 net_config.plan_hidden,
                 net_config.leaky_slope,
             )
-            if net_config.plan_gain
+            if net_config.plan_gain and spec.use_plan and cls.needs_encoder  # the others ignore it
             else None
         )
         self.prior_loss_weight = float(prior_loss_weight)
