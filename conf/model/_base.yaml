@@ -73,9 +73,10 @@ net:
                           # d the ego's deviation from its own constant velocity (as plan_frame=ego_deviation),
                           # the per-step gains g0, g1 from an MLP of enc (hidden plan_hidden; zero at the start),
                           # learnt end to end (models/plan_gain.py; ours). Only variants with the plan input and
-                          # an encoder have it; the others ignore it. On three simulated presets followers'
-                          # RMSE at 5 s 16-27 % lower than without it, and a braking plan moves them back
-                          # 10-12 m (docs/results.md, "A learned plan gain"). false = the paper's model
+                          # an encoder have it; the others ignore it. On the two simulated interaction presets
+                          # followers' RMSE at 5 s is 16-28 % lower than without it and a braking plan moves
+                          # them back 9-12 m; on free flow it adds nothing (docs/results.md, "A learned plan
+                          # gain"). false = the paper's model
   position_scale_m: 10.0  # networks see positions / 10 m, predictions are scaled back to metres
   speed_scale_mps: 10.0   # networks see speeds / 10 m/s
   accel_scale_mps2: 1.0   # networks see accelerations / 1 m/s^2

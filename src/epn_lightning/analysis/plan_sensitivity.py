@@ -157,7 +157,9 @@ def input_reliance(
     (nei: t_nei branch, plan: t_plan branch, dyn: enc_dyn) is swapped between samples (a random
     permutation, or `perm`) with the same latent samples; `spread` is the mean distance of the k
     endpoints from their mean. A conditional model moves by about its error when the part that
-    informs it is swapped; one whose latent carries the future by itself hardly moves."""
+    informs it is swapped; one whose latent carries the future by itself hardly moves. The plan
+    gain's addition to the prior (`net.plan_gain`) stays that of the unswapped enc: this measures
+    what the head reads."""
     scale = model.net_config.position_scale_m
     scaled = model.scaled_batch(batch)
     prior = model.trajectory_prior(scaled)

@@ -409,9 +409,8 @@ class TrajectoryModule(LightningModule):
         (`trajectory_prior` under the same plan) plus, with `net.plan_gain`, the learned gain on
         the ego's deviation (models/plan_gain.py), which reads enc."""
         plan_in = self.plan_input(plan, prior)  # (B, Tf, 2)
-        enc = self.encoder.encode_plan(
-            context, plan_in, ego_cell
-        )  # (B, E): [t_nei, t_plan branches, enc_dyn]
+        # (B, E): [t_nei, t_plan branches, enc_dyn]
+        enc = self.encoder.encode_plan(context, plan_in, ego_cell)
         if self.direct_plan:
             # plan_fusion = grid_direct: the plan LSTM state (B, plan_hidden) also enters enc, before enc_dyn
             dyn = context.enc_dyn.shape[1]
