@@ -267,3 +267,21 @@ def test_train_bad_model_setting_is_a_config_error(tmp_path: Path) -> None:
     assert_refused(
         result, "epn-train", "config model: expected settings", "unknown model.net settings ['decoder']"
     )
+
+
+def test_train_refused_setting_is_recorded_in_the_run_directory(tmp_path: Path) -> None:
+    """A value the schema refuses stops the run before anything is read, and the run directory
+    Hydra already made says why (error.txt), as for a run that fails later."""
+    run_dir = tmp_path / "run"
+    result = run_script(
+        "epn-train",
+        f"hydra.run.dir={run_dir}",
+        f"paths.cache_dir={tmp_path / 'cache'}",
+        "logger=csv",
+        "model.prior_loss_weight=-1",
+    )
+    assert_refused(
+        result, "epn-train", "config model.prior_loss_weight: expected a loss weight >= 0, found -1.0"
+    )
+    assert "model.prior_loss_weight" in (run_dir / "error.txt").read_text()
+    assert not (tmp_path / "cache").exists()

@@ -86,11 +86,12 @@ def train(cfg: DictConfig) -> dict[str, Any]:
 @hydra.main(config_path=CONFIG_DIR, config_name="train", version_base="1.3")
 @reports_user_errors("epn-train")
 def main(cfg: DictConfig) -> float | None:
-    """Hydra entry point; returns the test RMSE at 5 s (for sweepers that optimise it)."""
-    validate_config(cfg)
+    """Hydra entry point; returns the test RMSE at 5 s (for sweepers that optimise it). A failure,
+    a refused setting included, is recorded in the run directory's error.txt (runs.write_error)."""
     output_dir = Path(cfg.paths.output_dir)
     clear_error(output_dir)  # an earlier attempt's failure no longer applies
     try:
+        validate_config(cfg)
         payload = train(cfg)
     except BaseException:
         write_error(output_dir, traceback.format_exc())
