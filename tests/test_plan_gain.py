@@ -6,7 +6,7 @@ import torch
 from epn_lightning.errors import ConfigValueError
 from epn_lightning.models.module import TrajectoryModule
 from epn_lightning.models.plan_gain import PlanGain, delayed, ego_deviation
-from epn_lightning.testing import synthetic_batch
+from epn_lightning.testing import losses_with_one_draw, synthetic_batch
 
 
 def braking_plan(steps: int = 25) -> torch.Tensor:
@@ -70,11 +70,7 @@ def test_the_gained_prior_is_fitted_on_its_own_by_prior_loss_weight() -> None:
     torch.manual_seed(0)
     weighted = TrajectoryModule("epn", net={"plan_gain": True}, prior_loss_weight=2.0)
     unweighted = TrajectoryModule("epn", net={"plan_gain": True}, prior_loss_weight=0.0)
-    unweighted.load_state_dict(weighted.state_dict())
-    torch.manual_seed(1)
-    loss2, parts2 = weighted.compute_loss(batch)
-    torch.manual_seed(1)
-    loss0, parts0 = unweighted.compute_loss(batch)
+    (loss2, parts2), (loss0, parts0) = losses_with_one_draw(weighted, unweighted, batch, seed=1)
     assert "prior_mse" not in parts0
     inputs = weighted.head_inputs(batch)
     expected = ((inputs.prior[:, 0] - inputs.scaled.fut) ** 2).mean()

@@ -25,6 +25,7 @@ from epn_lightning.models import TrajectoryModule
 from epn_lightning.models.baselines import SmoothedVelocity, least_squares_step, residual_prior
 from epn_lightning.models.cvae import kl_free_bits, kl_to_standard_normal
 from epn_lightning.models.variants import NetConfig
+from epn_lightning.testing import losses_with_one_draw
 
 
 def test_braking_plan_on_a_straight_path() -> None:
@@ -310,11 +311,7 @@ def test_mean_endpoint_weight_adds_the_endpoint_at_z_zero() -> None:
     batch = synthetic_batch(8, 3, seed=4)
     plain = TrajectoryModule("epn")
     weighted = TrajectoryModule("epn", mean_endpoint_weight=2.0)
-    weighted.load_state_dict(plain.state_dict())
-    torch.manual_seed(0)
-    loss0, parts0 = plain.compute_loss(batch)
-    torch.manual_seed(0)
-    loss2, parts2 = weighted.compute_loss(batch)
+    (loss0, parts0), (loss2, parts2) = losses_with_one_draw(plain, weighted, batch, seed=0)
     assert "mean_end_mse" not in parts0
     scaled = weighted.scaled_batch(batch)
     prior = weighted.trajectory_prior(scaled)  # (B, 1, T, 2)

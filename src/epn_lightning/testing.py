@@ -192,3 +192,15 @@ def synthetic_batch(
         ego_hist=ego_hist,
         ego_speed=nbr_speed[ego, -1].clone(),
     )
+
+
+def losses_with_one_draw(
+    base: torch.nn.Module, changed: torch.nn.Module, batch: TrajectoryBatch, seed: int
+) -> tuple[tuple[torch.Tensor, dict[str, torch.Tensor]], tuple[torch.Tensor, dict[str, torch.Tensor]]]:
+    """`changed` takes `base`'s weights, then both modules' `compute_loss(batch)` from the same
+    torch seed (the same posterior draw): ((loss, parts) of base, (loss, parts) of changed)."""
+    changed.load_state_dict(base.state_dict())
+    torch.manual_seed(seed)
+    of_base = base.compute_loss(batch)
+    torch.manual_seed(seed)
+    return of_base, changed.compute_loss(batch)
