@@ -2,7 +2,7 @@
 # Two callbacks, because Lightning's save_last only rewrites last.ckpt when a new best is saved:
 # last.ckpt would hold the best epoch, and a resumed run would repeat every epoch after it.
 model_checkpoint:
-  _target_: lightning.pytorch.callbacks.ModelCheckpoint
+  _target_: epn_lightning.callbacks.RunCheckpoint
   dirpath: ${paths.output_dir}/checkpoints
   filename: best-epoch{epoch:02d}
   auto_insert_metric_name: false
@@ -11,7 +11,7 @@ model_checkpoint:
   save_top_k: 1
   save_last: false
 last_checkpoint:
-  _target_: lightning.pytorch.callbacks.ModelCheckpoint
+  _target_: epn_lightning.callbacks.RunCheckpoint
   dirpath: ${paths.output_dir}/checkpoints
   filename: last              # checkpoints/last.ckpt, rewritten after every epoch
   monitor: null

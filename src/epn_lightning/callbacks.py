@@ -6,6 +6,12 @@ from typing import Any
 import lightning.pytorch as pl
 import numpy as np
 import torch
+from lightning.pytorch.callbacks import ModelCheckpoint
+
+from epn_lightning.checkpoints import inside_directory
+
+CHECKPOINT_STATE_PATHS: tuple[str, ...] = ("best_model_path", "kth_best_model_path", "last_model_path")
+"""ModelCheckpoint state entries that name a file (best_k_models' keys do too)."""
 
 
 class BatchSeed(pl.Callback):
@@ -63,3 +69,26 @@ class BatchSeed(pl.Callback):
         dataloader_idx: int = 0,
     ) -> None:
         self.reseed(trainer, "test", batch_idx)
+
+
+class RunCheckpoint(ModelCheckpoint):
+    """ModelCheckpoint that restores only paths inside its own `dirpath`.
+
+    On resume Lightning restores the file names of a checkpoint's ModelCheckpoint state and later
+    loads the best one for testing and deletes superseded ones: a crafted last.ckpt could make a
+    run unpickle or remove any file. Every named path is checked first; one outside `dirpath`
+    stops the run before the first step, naming it.
+    """
+
+    def _generate_state_key(self, **kwargs: Any) -> str:
+        """ModelCheckpoint's key, so checkpoints written by either class restore each other."""
+        return f"{ModelCheckpoint.__qualname__}{kwargs!r}"
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        if self.dirpath is not None:
+            named = [state_dict.get(key) for key in CHECKPOINT_STATE_PATHS]
+            named += list((state_dict.get("best_k_models") or {}).keys())
+            for path in named:
+                if path:
+                    inside_directory(path, self.dirpath, "a checkpoint of this run")
+        super().load_state_dict(state_dict)

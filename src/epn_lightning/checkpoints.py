@@ -60,6 +60,22 @@ def resolve_checkpoint(ckpt_path: str, run_dirs: list[Path]) -> Path:
     return path
 
 
+def inside_directory(path: str | Path, directory: str | Path, what: str) -> Path:
+    """`path` resolved (symbolic links followed), if it lies inside `directory`; otherwise
+    CheckpointMismatchError naming it. A resumed run trusts no path its checkpoint names before
+    this check: a crafted state could point at any file to load or delete."""
+    resolved = Path(path).resolve()
+    if not resolved.is_relative_to(Path(directory).resolve()):
+        raise CheckpointMismatchError(
+            path,
+            f"{what} inside {directory}",
+            found="a path outside it",
+            hint="a checkpoint names only files of its own run; resume from a last.ckpt this "
+            "project wrote, in its own run directory",
+        )
+    return resolved
+
+
 def read_checkpoint(path: Path) -> dict[str, Any]:
     """The whole checkpoint, loaded with `weights_only=True` (no pickled code runs)."""
     if not path.is_file():

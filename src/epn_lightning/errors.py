@@ -34,6 +34,19 @@ class UserError(Exception):
             message += f", found {found}"
         super().__init__(message)
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickled as its class, message and attributes, whatever the subclass's __init__ takes:
+        a refused job's error crosses process boundaries (joblib, submitit) intact."""
+        return (_restore_error, (type(self), self.args, self.__dict__))
+
+
+def _restore_error(cls: type[UserError], args: tuple[Any, ...], attributes: dict[str, Any]) -> UserError:
+    """The inverse of UserError.__reduce__: the instance, without calling its __init__."""
+    error = cls.__new__(cls)
+    error.args = args
+    error.__dict__.update(attributes)
+    return error
+
 
 class ConfigValueError(UserError, ValueError):
     """A config value that cannot work; `where` is the dotted key, e.g. `data.preprocess.kinematics`."""

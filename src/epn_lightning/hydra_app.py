@@ -8,7 +8,6 @@ import lightning.pytorch as pl
 from hydra.core.hydra_config import HydraConfig
 from hydra.errors import InstantiationException
 from hydra.utils import instantiate
-from lightning.pytorch.callbacks import ModelCheckpoint
 from omegaconf import DictConfig, OmegaConf
 
 from epn_lightning.conf_path import CONFIG_DIR as CONFIG_DIR
@@ -98,9 +97,11 @@ def build_trainer(
     assert isinstance(trainer_cfg, dict)
     every = trainer_cfg.pop(STEP_CHECKPOINT_KEY, None)
     if every is not None:
+        from epn_lightning.callbacks import RunCheckpoint
+
         if isinstance(every, bool) or not isinstance(every, int) or every < 1:
             raise ConfigValueError(f"trainer.{STEP_CHECKPOINT_KEY}", "a positive integer or null", every)
-        step_checkpoint = ModelCheckpoint(
+        step_checkpoint = RunCheckpoint(
             dirpath=checkpoint_dir(str(cfg.paths.output_dir)),
             filename=Path(LAST_CHECKPOINT).stem,
             monitor=None,

@@ -198,7 +198,9 @@ def evaluate_on_test(
     collector = FigureExamples(examples_file)
     trainer.callbacks.append(collector)
     try:
-        results = trainer.test(model, datamodule=datamodule, ckpt_path=ckpt_path, verbose=False)
+        results = trainer.test(
+            model, datamodule=datamodule, ckpt_path=ckpt_path, verbose=False, weights_only=True
+        )
     finally:  # the trainer may test again (another plan): one collector per pass
         trainer.callbacks = [c for c in trainer.callbacks if c is not collector]
     values = {key: float(value) for key, value in results[0].items()}

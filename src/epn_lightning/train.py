@@ -13,7 +13,7 @@ import hydra
 import lightning.pytorch as pl
 from omegaconf import DictConfig
 
-from epn_lightning.checkpoints import read_checkpoint, resolve_checkpoint
+from epn_lightning.checkpoints import inside_directory, read_checkpoint, resolve_checkpoint
 from epn_lightning.errors import reports_user_errors
 from epn_lightning.hydra_app import (
     CONFIG_DIR,
@@ -24,7 +24,7 @@ from epn_lightning.hydra_app import (
     instantiate_config,
     resolved_config,
 )
-from epn_lightning.runs import clear_error, write_error
+from epn_lightning.runs import checkpoint_dir, clear_error, write_error
 from epn_lightning.schemas import validate_config
 from epn_lightning.testpass import evaluate_on_test
 
@@ -37,6 +37,17 @@ def resume_path(ckpt_path: str | None, output_dir: Path) -> str | None:
     if ckpt_path is None:
         return None
     path = resolve_checkpoint(str(ckpt_path), [output_dir])
+    read_checkpoint(path)
+    return str(path)
+
+
+def test_checkpoint(trainer: pl.Trainer, output_dir: Path) -> str | None:
+    """The best checkpoint to test after fit: a file of this run's checkpoints/ directory,
+    readable with weights_only=True; None when there is none (test the weights in memory)."""
+    best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
+    if not best:
+        return None
+    path = inside_directory(best, checkpoint_dir(output_dir), "the best checkpoint of this run")
     read_checkpoint(path)
     return str(path)
 
@@ -63,8 +74,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     test_ckpt: str | None = None
     if fits:
         trainer.fit(model, datamodule=datamodule, ckpt_path=resume, weights_only=True)
-        best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
-        test_ckpt = best or None
+        test_ckpt = test_checkpoint(trainer, output_dir)
     else:
         log.info("%s has no trainable parameters: skipping fit, evaluating directly", cfg.model.variant)
     if not cfg.test_after_fit:
