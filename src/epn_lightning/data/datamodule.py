@@ -26,6 +26,7 @@ from epn_lightning.data.cache import (
     save_summary,
 )
 from epn_lightning.data.config import PreprocessConfig
+from epn_lightning.data.counterfactual import factual_root
 from epn_lightning.data.dataset import TrajectoryDataset, collate_batch
 from epn_lightning.data.plausibility import total_checks
 from epn_lightning.data.resume import ResumeSampler, consumed_batches
@@ -160,9 +161,10 @@ class TrajectoryDataModule(pl.LightningDataModule):
         raise NotImplementedError
 
     def input_files(self) -> list[Path]:
-        """`raw_files(data_root)`, listed (and unusable files warned about) once."""
+        """`raw_files` of data_root (of its factual world F/ for a counterfactual root), listed
+        (and unusable files warned about) once."""
         if self._input_files is None:
-            self._input_files = self.raw_files(self.data_root)
+            self._input_files = self.raw_files(factual_root(self.data_root))
         return self._input_files
 
     def default_root(self) -> Path:
