@@ -9,7 +9,7 @@ ARGS ?=
 CKPT ?=
 
 .DEFAULT_GOAL := help
-.PHONY: help install test test-fast lint format prepare train ablation eval predict export bench simulate simulate-eval clean
+.PHONY: help install test test-fast lint format prepare train ablation eval predict export bench simulate simulate-eval simulate-counterfactual clean
 
 help: ## Show this help
 	@grep -hE '^[a-zA-Z_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  \033[36m%-14s\033[0m %s\n", $$1, $$2}'
@@ -61,9 +61,13 @@ bench: install ## Benchmarks: make bench ARGS="prepare|train|infer"
 
 simulate: install ## Regenerate the bundled SIMULATED sample data with SUMO (free-flow and interaction presets)
 	$(BIN)/python -m epn_lightning.sim.simulate --preset all
+	$(BIN)/python -m epn_lightning.sim.counterfactual --preset highd-interaction --duration 96 --out src/epn_lightning/sample_data/highd-counterfactual
 
 simulate-eval: install ## Simulate the larger highD-format evaluation recording (data=highd_sim_eval) into data/sim/
 	$(BIN)/python -m epn_lightning.sim.simulate --preset highd-eval --out data/sim
+
+simulate-counterfactual: install ## Counterfactual scenes of a preset's whole recording into data/sim/: make simulate-counterfactual PRESET=ngsim-interaction
+	$(BIN)/python -m epn_lightning.sim.counterfactual --preset $(or $(PRESET),highd-interaction) --out data/sim/$(or $(PRESET),highd-interaction)-counterfactual
 
 clean: ## Remove caches, run outputs and the virtual environment
 	rm -rf .cache outputs multirun .pytest_cache .ruff_cache wandb $(VENV)

@@ -495,25 +495,21 @@ def run_sumo(
     return time.perf_counter() - start
 
 
-def read_fcd(path: Path, types: tuple[VehicleType, ...], step_length: float, begin_s: float) -> pd.DataFrame:
-    """FCD CSV -> one row per (vehicle, step): vid (1.. by first appearance), step (0..), front x/y,
-    heading (rad, 0 = +x), speed, accel, lane, vclass, length, width; sorted by (vid, step)."""
+def read_fcd_rows(path: Path, types: tuple[VehicleType, ...]) -> pd.DataFrame:
+    """FCD CSV -> one row per (vehicle, time): sid (SUMO id), time (s), front x/y, heading (rad,
+    0 = +x), speed, accel, lane, vclass, length, width; in file order."""
     raw = pd.read_csv(path, sep=";", dtype={"vehicle_id": str, "vehicle_type": str, "vehicle_lane": str})
     raw = raw.dropna(subset=["vehicle_id"])
-    step = np.rint((raw["timestep_time"].to_numpy() - begin_s) / step_length).astype(np.int64)
-    first = pd.DataFrame({"id": raw["vehicle_id"], "step": step}).groupby("id", sort=True)["step"].min()
-    order = first.reset_index().sort_values(["step", "id"], kind="stable")
-    vid_of = pd.Series(np.arange(1, len(order) + 1, dtype=np.int64), index=order["id"].to_numpy())
     tinfo = pd.DataFrame(
         {"vclass": [t.vclass for t in types], "length": [t.length for t in types],
          "width": [t.width for t in types]},
         index=[t.name for t in types],
     )  # fmt: skip
     vtype = raw["vehicle_type"].to_numpy()
-    out = pd.DataFrame(
+    return pd.DataFrame(
         {
-            "vid": vid_of.loc[raw["vehicle_id"].to_numpy()].to_numpy(),
-            "step": step,
+            "sid": raw["vehicle_id"].to_numpy(),
+            "time": raw["timestep_time"].to_numpy(float),
             "x": raw["vehicle_x"].to_numpy(float),
             "y": raw["vehicle_y"].to_numpy(float),
             "heading": np.deg2rad(90.0 - raw["vehicle_angle"].to_numpy(float)),
@@ -525,6 +521,24 @@ def read_fcd(path: Path, types: tuple[VehicleType, ...], step_length: float, beg
             "width": tinfo.loc[vtype, "width"].to_numpy(float),
         }
     )
+
+
+FCD_COLUMNS: tuple[str, ...] = (
+    "vid", "step", "x", "y", "heading", "speed", "accel", "lane", "vclass", "length", "width",
+)  # fmt: skip
+"""The FCD table the writers take (sim/writers.py)."""
+
+
+def read_fcd(path: Path, types: tuple[VehicleType, ...], step_length: float, begin_s: float) -> pd.DataFrame:
+    """FCD CSV -> one row per (vehicle, step): vid (1.. by first appearance), step (0..), front x/y,
+    heading (rad, 0 = +x), speed, accel, lane, vclass, length, width; sorted by (vid, step)."""
+    rows = read_fcd_rows(path, types)
+    rows["step"] = np.rint((rows["time"].to_numpy() - begin_s) / step_length).astype(np.int64)
+    first = rows.groupby("sid", sort=True)["step"].min()
+    order = first.reset_index().sort_values(["step", "sid"], kind="stable")
+    vid_of = pd.Series(np.arange(1, len(order) + 1, dtype=np.int64), index=order["sid"].to_numpy())
+    rows["vid"] = vid_of.loc[rows["sid"].to_numpy()].to_numpy()
+    out = rows[list(FCD_COLUMNS)]
     return out.sort_values(["vid", "step"], kind="stable").reset_index(drop=True)
 
 

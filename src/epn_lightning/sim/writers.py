@@ -153,6 +153,16 @@ def find_neighbours(
     return Neighbours(preceding, following, lp, la, lf, rp, ra, rf)
 
 
+def vehicle_ids(fcd: pd.DataFrame, renumber: bool) -> np.ndarray:
+    """(R,) int64 written vehicle id of each row: 1.. by first appearance in the observed section
+    when `renumber`, else the table's own `vid` (ids a caller fixed, e.g. paired worlds)."""
+    if not renumber:
+        return fcd["vid"].to_numpy(np.int64)
+    first = fcd.groupby("vid")["step"].min().sort_values(kind="stable")
+    new_id = pd.Series(np.arange(1, len(first) + 1), index=first.index)
+    return new_id.loc[fcd["vid"].to_numpy()].to_numpy()
+
+
 def ids_of(index: np.ndarray, ids: np.ndarray) -> np.ndarray:
     """Vehicle ids of row indices (0 where the index is -1)."""
     return np.where(index >= 0, ids[np.clip(index, 0, None)], 0)
@@ -196,19 +206,16 @@ class HighDGeometry:
 
 
 def highd_tables(
-    fcd: pd.DataFrame, geo: HighDGeometry, frame_rate: float
+    fcd: pd.DataFrame, geo: HighDGeometry, frame_rate: float, renumber: bool = True
 ) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
-    """(tracks, tracksMeta, recordingMeta) of a two-carriageway FCD table."""
+    """(tracks, tracksMeta, recordingMeta) of a two-carriageway FCD table (ids: `vehicle_ids`)."""
     dt = 1.0 / frame_rate
     xc, yc = _centre(fcd)
     x_img, y_img = xc - geo.x0, geo.y_top - yc
     inside = (x_img >= 0) & (x_img <= geo.x1 - geo.x0)
     f = fcd.loc[inside].reset_index(drop=True)
     x_img, y_img = x_img[inside], y_img[inside]
-    # renumber 1.. by first appearance in the observed section
-    first = f.groupby("vid")["step"].min().sort_values(kind="stable")
-    new_id = pd.Series(np.arange(1, len(first) + 1), index=first.index)
-    ids = new_id.loc[f["vid"].to_numpy()].to_numpy()
+    ids = vehicle_ids(f, renumber)
     order = np.lexsort((f["step"].to_numpy(), ids))
     f, x_img, y_img, ids = f.iloc[order].reset_index(drop=True), x_img[order], y_img[order], ids[order]
 
@@ -333,10 +340,15 @@ def _highd_recording_meta(
 
 
 def write_highd(
-    fcd: pd.DataFrame, geo: HighDGeometry, out_dir: Path, frame_rate: float, prefix: str = "01"
+    fcd: pd.DataFrame,
+    geo: HighDGeometry,
+    out_dir: Path,
+    frame_rate: float,
+    prefix: str = "01",
+    renumber: bool = True,
 ) -> list[Path]:
     """Write `{prefix}_tracks.csv.gz`, `{prefix}_tracksMeta.csv`, `{prefix}_recordingMeta.csv`."""
-    tracks, meta, rec = highd_tables(fcd, geo, frame_rate)
+    tracks, meta, rec = highd_tables(fcd, geo, frame_rate, renumber)
     return [
         atomic_write_bytes(
             out_dir / f"{prefix}_tracks.csv.gz", gzip_deterministic(table_bytes(tracks, ",", True))
@@ -387,15 +399,19 @@ def correlated_noise(n: int, rng: np.random.Generator, std: float, corr_steps: f
 
 
 def ngsim_table(
-    fcd: pd.DataFrame, geo: NgsimGeometry, step_length: float, rng: np.random.Generator
+    fcd: pd.DataFrame,
+    geo: NgsimGeometry,
+    step_length: float,
+    rng: np.random.Generator,
+    renumber: bool = True,
+    noise_ft: float = NGSIM_POSITION_NOISE_FT,
 ) -> pd.DataFrame:
-    """The 18 NGSIM columns (feet, 10 Hz frames from 1), sorted by (Vehicle_ID, Frame_ID)."""
+    """The 18 NGSIM columns (feet, 10 Hz frames from 1), sorted by (Vehicle_ID, Frame_ID); ids
+    as `vehicle_ids`, positions with correlated measurement noise of std `noise_ft`."""
     local_y_true = (fcd["x"].to_numpy() - geo.x0) / FT_TO_M  # front bumper, along travel
     inside = (local_y_true >= 0) & (local_y_true <= (geo.x1 - geo.x0) / FT_TO_M)
     f = fcd.loc[inside].reset_index(drop=True)
-    first = f.groupby("vid")["step"].min().sort_values(kind="stable")
-    new_id = pd.Series(np.arange(1, len(first) + 1), index=first.index)
-    ids = new_id.loc[f["vid"].to_numpy()].to_numpy()
+    ids = vehicle_ids(f, renumber)
     order = np.lexsort((f["step"].to_numpy(), ids))
     f, ids = f.iloc[order].reset_index(drop=True), ids[order]
     n = len(f)
@@ -406,8 +422,8 @@ def ngsim_table(
     fixed = f["lane"].map(geo.fixed_lanes).to_numpy()
     lane = np.where(pd.isna(fixed), lane_geo, np.nan_to_num(fixed.astype(float))).astype(np.int64)
 
-    lx = lx_true + correlated_noise(n, rng, NGSIM_POSITION_NOISE_FT, NGSIM_NOISE_CORRELATION_STEPS)
-    ly = ly_true + correlated_noise(n, rng, NGSIM_POSITION_NOISE_FT, NGSIM_NOISE_CORRELATION_STEPS)
+    lx = lx_true + correlated_noise(n, rng, noise_ft, NGSIM_NOISE_CORRELATION_STEPS)
+    ly = ly_true + correlated_noise(n, rng, noise_ft, NGSIM_NOISE_CORRELATION_STEPS)
     lx, ly = np.round(lx, 2), np.round(ly, 2)
     vel = np.hypot(per_vehicle_gradient(lx, ids, step_length), per_vehicle_gradient(ly, ids, step_length))
     vel = np.round(vel, 2)
@@ -450,8 +466,14 @@ def ngsim_table(
 
 
 def write_ngsim(
-    fcd: pd.DataFrame, geo: NgsimGeometry, path: Path, step_length: float, rng: np.random.Generator
+    fcd: pd.DataFrame,
+    geo: NgsimGeometry,
+    path: Path,
+    step_length: float,
+    rng: np.random.Generator,
+    renumber: bool = True,
+    noise_ft: float = NGSIM_POSITION_NOISE_FT,
 ) -> Path:
     """Write the NGSIM table (whitespace-separated, no header; gzip when `path` ends in .gz)."""
-    data = table_bytes(ngsim_table(fcd, geo, step_length, rng), " ", False)
+    data = table_bytes(ngsim_table(fcd, geo, step_length, rng, renumber, noise_ft), " ", False)
     return atomic_write_bytes(path, gzip_deterministic(data) if path.suffix == ".gz" else data)

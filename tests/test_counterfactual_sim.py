@@ -1,0 +1,128 @@
+"""Counterfactual scenes from SUMO (sim/counterfactual.py): the layout of scenes in a recording,
+the bundled sample's paired worlds, and a regeneration through the CLI."""
+
+import filecmp
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from epn_lightning.data.counterfactual import FACTUAL_WORLD, read_manifest
+from epn_lightning.data.datamodule import bundled_root
+from epn_lightning.data.highd import read_highd
+from epn_lightning.sim.counterfactual import (
+    INTERVENTION_SETTINGS,
+    Scene,
+    SceneLayout,
+    replay_noise,
+    scene_rows,
+)
+
+BUNDLED = bundled_root("highd-counterfactual")
+
+
+def test_scene_layout_puts_t_on_the_sample_grid_and_scenes_apart() -> None:
+    layout = SceneLayout.of(0.04)  # highD, 25 Hz: 5 raw frames per 5 Hz sample
+    assert layout.history_steps == 105 and layout.future_steps == 135
+    assert layout.stride >= layout.history_steps + layout.future_steps + 20  # 0.8 s gap
+    for scene in range(4):
+        assert layout.frame(scene) % 5 == 0  # the readers keep frames with frame % 5 == 0
+        first = layout.t_step(scene) - layout.history_steps + 1
+        assert first == scene * layout.stride
+    assert SceneLayout.of(0.1).frame(3) % 2 == 0  # NGSIM, 10 Hz
+
+
+def test_scene_rows_take_history_from_before_and_future_from_after_t() -> None:
+    layout = SceneLayout.of(0.1)  # history 42 steps, future 54
+    times = np.round(np.arange(95.0, 106.0, 0.1), 2)
+    rows = pd.DataFrame({"sid": ["a"] * len(times) + ["b"] * len(times), "time": np.tile(times, 2)})
+    scene = Scene(100.0, Path("s.xml"), "b", "main", ("b", "a"), 1, 1)
+    before = scene_rows(rows, scene, 2, layout, after=False)
+    after = scene_rows(rows, scene, 2, layout, after=True)
+    assert set(before["vid"]) == {3001, 3002} and dict(zip(before["sid"], before["vid"], strict=True)) == {
+        "b": 3001,
+        "a": 3002,
+    }
+    assert before["time"].max() == 100.0 and before["time"].min() == pytest.approx(100.0 - 4.1)
+    assert after["time"].min() == pytest.approx(100.1) and after["time"].max() == pytest.approx(105.4)
+    assert before["step"].max() == layout.t_step(2) and after["step"].min() == layout.t_step(2) + 1
+
+
+def test_replay_noise_is_the_distance_of_the_same_vehicle_at_the_same_time() -> None:
+    a = pd.DataFrame({"sid": ["v", "v", "w"], "time": [1.0, 2.0, 1.0], "x": [0.0, 1.0, 5.0], "y": 0.0})
+    b = pd.DataFrame({"sid": ["v", "v", "w"], "time": [1.0, 2.0, 1.0], "x": [0.0, 1.3, 5.0], "y": 0.4})
+    noise = replay_noise(a, b, horizon_s=5.0)
+    assert noise["rows"] == 3 and noise["max_m"] == pytest.approx(0.5)
+
+
+def _tracks(world: str) -> pd.DataFrame:
+    return pd.read_csv(BUNDLED / world / "01_tracks.csv.gz")
+
+
+def test_bundled_worlds_share_every_history_and_differ_after_t() -> None:
+    manifest = read_manifest(BUNDLED)
+    assert set(manifest.interventions) == set(INTERVENTION_SETTINGS)
+    factual = _tracks(FACTUAL_WORLD).set_index(["id", "frame"]).sort_index()
+    shortfall: dict[str, list[float]] = {}
+    for kind in manifest.interventions:
+        world = _tracks(kind).set_index(["id", "frame"]).sort_index()
+        for row in manifest.scenes(kind).itertuples():
+            scene_ids = factual.index.get_level_values("id")
+            in_scene = (scene_ids // 1000 == row.scene + 1) & (
+                factual.index.get_level_values("frame") <= row.frame
+            )
+            past = factual[in_scene]
+            pd.testing.assert_frame_equal(
+                past[["x", "y", "laneId"]], world.loc[past.index, ["x", "y", "laneId"]]
+            )
+            ego_f, ego_w = factual.loc[row.ego_id], world.loc[row.ego_id]
+            sign = 1.0 if ego_f["xVelocity"].iloc[0] > 0 else -1.0  # drivingDirection 2 moves to +x
+            last = min(ego_f.index.max(), ego_w.index.max())
+            travelled_f = sign * (ego_f.loc[last, "x"] - ego_f.loc[row.frame, "x"])
+            travelled_w = sign * (ego_w.loc[last, "x"] - ego_w.loc[row.frame, "x"])
+            if kind in ("brake", "hard_brake"):  # never further; an ego braking anyway stays close
+                assert travelled_w <= travelled_f + 0.5, (kind, row.scene)
+                shortfall.setdefault(kind, []).append(travelled_f - travelled_w)
+            elif kind == "accelerate":  # never less far (held back by its leader at worst)
+                assert travelled_w >= travelled_f - 0.5, (kind, row.scene)
+            else:  # the commanded lane change happened: the ego's laneId moved
+                assert ego_w.loc[last, "laneId"] != ego_f.loc[row.frame, "laneId"], (kind, row.scene)
+    assert np.median(shortfall["brake"]) > 5.0 and np.median(shortfall["hard_brake"]) > np.median(
+        shortfall["brake"]
+    )
+
+
+def test_bundled_worlds_read_as_highd_with_a_sample_at_each_scene() -> None:
+    recordings = {r.name: r for r in read_highd(BUNDLED / "brake", sample_rate_hz=5.0)}
+    manifest = read_manifest(BUNDLED).scenes("brake")
+    for row in manifest.itertuples():
+        assert any(row.recording in name for name in recordings), (row.recording, list(recordings))
+    tracks = pd.concat([r.tracks for r in recordings.values()])
+    at_t = tracks.merge(manifest, left_on=["vehicle_id", "frame"], right_on=["ego_id", "frame"])
+    assert len(at_t) == len(manifest)  # every ego is in view at its scene's t
+
+
+@pytest.mark.slow
+def test_regeneration_through_the_cli_is_deterministic(tmp_path: Path) -> None:
+    """Two short runs of the CLI with the same seed write the same files."""
+    outs = [tmp_path / "a", tmp_path / "b"]
+    for out in outs:
+        command = [
+            sys.executable, "-m", "epn_lightning.sim.counterfactual", "--preset", "highd-interaction",
+            "--duration", "16", "--every", "6", "--interventions", "brake,left", "--replays", "1",
+            "--quiet", "--out", str(out),
+        ]  # fmt: skip
+        result = subprocess.run(command, capture_output=True, text=True, timeout=600)
+        assert result.returncode == 0, result.stderr[-3000:]
+        assert "Retrying" not in result.stdout
+    manifest = read_manifest(outs[0])
+    assert set(manifest.table["intervention"]) <= {"brake", "left"} and len(manifest.table) >= 2
+    for world in (FACTUAL_WORLD, "brake", "left"):
+        match, mismatch, errors = filecmp.cmpfiles(
+            outs[0] / world, outs[1] / world, ["01_tracks.csv.gz", "01_tracksMeta.csv"], shallow=False
+        )
+        assert not mismatch and not errors, (world, mismatch, errors)
+    assert not (tmp_path / "a.partial").exists()
