@@ -67,6 +67,12 @@ EXPECTED_DATA = {
         "name": "ngsim",
         "root": {"_target_": DATAMODULE + "bundled_root", "dataset": "ngsim-interaction"},
     },
+    "highd_counterfactual": {
+        "_target_": DATAMODULE + "HighDDataModule",
+        "name": "highd",
+        "root": {"_target_": DATAMODULE + "bundled_root", "dataset": "highd-counterfactual"},
+        "preprocess": {"split": [0.0, 0.5, 0.5]},
+    },
     "highd_sim_eval": {
         "_target_": DATAMODULE + "HighDDataModule",
         "name": "highd",

@@ -316,7 +316,7 @@ def test_mean_endpoint_weight_adds_the_endpoint_at_z_zero() -> None:
     scaled = weighted.scaled_batch(batch)
     prior = weighted.trajectory_prior(scaled)  # (B, 1, T, 2)
     enc, _ = weighted.encode_plan(
-        weighted.encoder.encode_targets(scaled), scaled.plan, scaled.ego_cell, prior
+        weighted.encoder.encode_targets(scaled), scaled.plan, scaled.ego_cell, prior, scaled.ego_hist
     )
     g_mean = weighted.head.cvae.decode(enc, enc.new_zeros(8, 1, 16))[:, 0] + prior[:, 0, -1]  # (B, 2)
     expected = ((g_mean - scaled.fut[:, -1]) ** 2).mean()

@@ -13,15 +13,18 @@ from epn_lightning.data.relations import FOLLOWER, SIDE
 from epn_lightning.models import TrajectoryModule
 from epn_lightning.plans import (
     LANE_WIDTH_M,
+    REACTION_GATE_M,
     accelerating_plan,
     along_path,
     apply_plan,
     braking_distance,
     braking_plan,
+    causal_plan,
     constant_velocity_plan,
     lane_change_plan,
     lane_change_profile,
     make_plan,
+    reacts_to_plan,
     read_plans_csv,
     write_plans_csv,
 )
@@ -234,3 +237,34 @@ def test_plans_csv_round_trip_and_errors(tmp_path) -> None:
         read_plans_csv(tmp_path / "c.csv", 25)
     with pytest.raises(FileNotFoundError):
         read_plans_csv(tmp_path / "none.csv", 25)
+
+
+def test_who_can_react_to_a_plan_by_hand() -> None:
+    """Target-relative: the ego ahead of the target and the plan passing within the gate of its
+    lateral position reacts; the ego behind, or a plan that stays in another lane, does not."""
+    tf = 4
+    ys = torch.arange(1, tf + 1, dtype=torch.float64)
+    ego_hist = torch.tensor(
+        [
+            [[0.0, 9.0], [0.0, 10.0]],
+            [[0.0, -11.0], [0.0, -10.0]],
+            [[3.7, 9.0], [3.7, 10.0]],
+            [[3.7, 9.0], [3.7, 10.0]],
+        ]
+    )  # (4, 2, 2): ahead in lane, behind in lane, ahead one lane aside (twice)
+    stay = torch.stack([torch.zeros(tf), 10.0 + ys], dim=-1)  # in the target's lane
+    behind = torch.stack([torch.zeros(tf), -10.0 + ys], dim=-1)
+    aside = torch.stack([torch.full((tf,), 3.7), 10.0 + ys], dim=-1)  # stays one lane over
+    merge = torch.stack([torch.tensor([3.7, 2.5, 1.5, 0.2]), 10.0 + ys], dim=-1)  # moves in ahead
+    plan = torch.stack([stay, behind, aside, merge]).float()  # (4, Tf, 2)
+    assert REACTION_GATE_M == pytest.approx(LANE_WIDTH_M / 2)
+    assert reacts_to_plan(plan, ego_hist, REACTION_GATE_M).tolist() == [True, False, False, True]
+
+
+def test_a_causal_plan_is_the_constant_velocity_extrapolation_for_those_that_cannot_react() -> None:
+    ego_hist = torch.tensor([[[0.0, 9.0], [0.0, 10.0]], [[0.0, -11.0], [0.0, -10.0]]])  # (2, 2, 2)
+    braking = torch.tensor([[[0.0, 10.8], [0.0, 11.4], [0.0, 11.8]], [[0.0, -9.2], [0.0, -8.6], [0.0, -8.2]]])
+    seen = causal_plan(braking, ego_hist, REACTION_GATE_M)  # (2, 3, 2)
+    torch.testing.assert_close(seen[0], braking[0])  # the ego ahead: the follower sees the plan
+    expected = torch.tensor([[0.0, -9.0], [0.0, -8.0], [0.0, -7.0]])  # x_t + tau (x_t - x_{t-1})
+    torch.testing.assert_close(seen[1], expected)  # the ego behind: its constant velocity only

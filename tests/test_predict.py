@@ -17,6 +17,7 @@ from epn_lightning.data.highd import read_highd
 from epn_lightning.data.relations import FOLLOWER
 from epn_lightning.errors import ConfigValueError, InputFileError
 from epn_lightning.models import TrajectoryModule
+from epn_lightning.plans import REACTION_GATE_M, reacts_to_plan
 from epn_lightning.predict import (
     PREDICTION_COLUMNS,
     Predictor,
@@ -96,6 +97,7 @@ PLAN_SWITCHES = {  # the issue 15 switches: the plan in another frame, and also 
         ("epn", PLAN_SWITCHES),
         ("pcs_lstm_va", {"plan_frame": "ego", "plan_fusion": "grid_direct"}),
         ("epn", {"plan_gain": True, "plan_frame": "ego_deviation"}),
+        ("epn", {"plan_gain": True, "plan_conditioning": "causal"}),
     ],
 )
 def test_recorded_plan_equals_the_ordinary_forward(
@@ -120,7 +122,15 @@ def test_recorded_plan_equals_the_ordinary_forward(
     assert out.target_ids == batch.target_id.tolist() and out.protocol == module.protocol
 
 
-@pytest.mark.parametrize("net", [None, {"residual_prior": "newell"}, {"plan_gain": True}])
+@pytest.mark.parametrize(
+    "net",
+    [
+        None,
+        {"residual_prior": "newell"},
+        {"plan_gain": True},
+        {"plan_gain": True, "plan_conditioning": "causal"},
+    ],
+)
 def test_plans_share_the_latent_draws_and_equal_the_naive_path(scene: Scene, net: dict | None) -> None:
     """P plans at once: plan p's trajectories equal plan p alone (same seed), and equal the
     ordinary forward on the P x U tiled samples given the same z; also with a prior that reads
@@ -159,6 +169,26 @@ def test_plans_change_predictions_only_for_plan_using_models(scene: Scene) -> No
     for variant in ("epn_no_plan", "constant_velocity"):
         same = Predictor(eval_module(variant)).predict(scene, plans, seed=1).trajectories
         assert torch.equal(same[0], same[1]), variant
+
+
+def test_causal_conditioning_moves_only_the_targets_that_can_react(scene: Scene) -> None:
+    """plan_conditioning=causal: a target that cannot react to the plans (plans.reacts_to_plan)
+    gets the same trajectories under every plan (exactly, same draws); one that can, moves. The
+    plans are moved sideways onto the scene's follower, so that it lies in their lane."""
+    module = eval_module("epn", net={"plan_gain": True, "plan_conditioning": "causal"})
+    follower = int(torch.nonzero(scene.batch.relation == FOLLOWER)[0])
+    aside = float(scene.batch.ego_hist[follower, -1, 0])
+    plans = {
+        name: plan - np.array([aside, 0.0])
+        for name, plan in scene_plans(scene, ["brake", "accelerate"]).items()
+    }
+    moved = Predictor(module).predict(scene, plans, seed=3).trajectories  # (2, U, K, Tf, 2)
+    rel = torch.as_tensor(np.stack(list(plans.values()))).unsqueeze(1) - scene.origin.view(1, -1, 1, 2)
+    reacts = [reacts_to_plan(rel[p].float(), scene.batch.ego_hist, REACTION_GATE_M) for p in range(2)]
+    can = reacts[0] | reacts[1]  # (U,)
+    assert bool(can[follower]) and bool((~can).any())
+    torch.testing.assert_close(moved[0][~can], moved[1][~can], atol=0, rtol=0)
+    assert float((moved[0][follower] - moved[1][follower]).abs().amax()) > 1e-3
 
 
 def test_a_plan_following_prior_needs_the_plan_input() -> None:

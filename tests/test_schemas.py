@@ -62,6 +62,7 @@ REFUSED_VALUES: list[tuple[str, str]] = [
     ("model.head.correction=no", "config model.head.correction"),
     ("model.net.residual_prior=cv", "config model.net.residual_prior"),
     ("model.net.plan_frame=egoo", "config model.net.plan_frame"),
+    ("model.net.plan_conditioning=acausal", "config model.net.plan_conditioning"),
     ("model.net.plan_fusion=direct", "config model.net.plan_fusion"),
     ("data.preprocess.kinematics=smooth", "config data.preprocess.kinematics"),
     ("data.preprocess.grid.kind=lanes", "config data.preprocess.grid.kind"),

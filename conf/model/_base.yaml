@@ -77,6 +77,10 @@ net:
                           # followers' RMSE at 5 s is 16-28 % lower than without it and a braking plan moves
                           # them back 9-12 m; on free flow it adds nothing (docs/results.md, "A learned plan
                           # gain"). false = the paper's model
+  plan_conditioning: paper  # who is conditioned on the plan: paper (every target) | causal (only a target the ego
+                          # is ahead of at t and whose lane the plan enters, plans.reacts_to_plan; every other
+                          # target sees the ego's constant-velocity extrapolation instead, so a what-if plan
+                          # moves only the vehicles that can react to it). Ours
   position_scale_m: 10.0  # networks see positions / 10 m, predictions are scaled back to metres
   speed_scale_mps: 10.0   # networks see speeds / 10 m/s
   accel_scale_mps2: 1.0   # networks see accelerations / 1 m/s^2

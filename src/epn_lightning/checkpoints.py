@@ -28,10 +28,11 @@ NET_SETTINGS_ADDED: dict[str, Any] = {
     "lateral_decay_s": 0.0,
     "follower_gate_lateral_m": None,
     "plan_gain": False,
+    "plan_conditioning": "paper",
 }
 """`model.net` settings added after checkpoints were first written, with the value that gives
 what a checkpoint without them was trained with (the lateral position held; every follower
-following; no plan gain), so an older checkpoint predicts as it did."""
+following; no plan gain; every target conditioned on the plan), so an older checkpoint predicts as it did."""
 
 
 class CheckpointMismatchError(UserError, ValueError):

@@ -274,9 +274,10 @@ def predict_tensors(
         prior = module.trajectory_prior(scaled.repeat(p), plan)  # (P*U, 1, Tf, 2)
     else:
         prior = module.trajectory_prior(scaled).repeat(p, 1, 1, 1)  # (P*U, 1, Tf, 2)
-    # through the module's encode_plan, so net.plan_frame, plan_fusion and plan_gain apply as in
-    # training: enc (P*U, E) and the prior with the plan gain (P*U, 1, Tf, 2)
-    enc, prior = module.encode_plan(per_plan, plan, scaled.ego_cell.repeat(p), prior)
+    # through the module's encode_plan, so net.plan_conditioning, plan_frame, plan_fusion and plan_gain
+    # apply as in training: enc (P*U, E) and the prior with the plan gain (P*U, 1, Tf, 2)
+    ego_cell, ego_hist = scaled.ego_cell.repeat(p), scaled.ego_hist.repeat(p, 1, 1)
+    enc, prior = module.encode_plan(per_plan, plan, ego_cell, prior, ego_hist)
     inputs = HeadInputs(enc=enc, prior=prior, scaled=scaled, batch=batch)  # batch: only rules read it
     pred, probs = module.head.predict(inputs, z=None if z is None else z.repeat(p, 1, 1))  # (P*U, K, Tf, 2)
     return pred.view(p, u, *pred.shape[1:]), None if probs is None else probs.view(p, u, -1)

@@ -143,7 +143,8 @@ def predict_under_plans(
     out = []
     for plan in plans:
         prior = model.trajectory_prior(scaled, plan / scale)  # (B, 1, T, 2); the newell prior reads the plan
-        enc, prior = model.encode_plan(context, plan / scale, scaled.ego_cell, prior)  # (B, E), (B, 1, T, 2)
+        # (B, E), (B, 1, T, 2)
+        enc, prior = model.encode_plan(context, plan / scale, scaled.ego_cell, prior, scaled.ego_hist)
         torch.manual_seed(seed)
         out.append(model.head.endpoint_outputs(enc, prior=prior)["pred"] * scale)  # (B, K, T, 2)
     return out
@@ -164,7 +165,8 @@ def input_reliance(
     scaled = model.scaled_batch(batch)
     prior = model.trajectory_prior(scaled)
     context = model.encoder.encode_targets(scaled)
-    enc, prior = model.encode_plan(context, scaled.plan, scaled.ego_cell, prior)  # (B, E), (B, 1, T, 2)
+    # (B, E), (B, 1, T, 2)
+    enc, prior = model.encode_plan(context, scaled.plan, scaled.ego_cell, prior, scaled.ego_hist)
     nei, dyn = context.social_nei.shape[1], context.enc_dyn.shape[1]
     parts = {
         "nei": slice(0, nei),

@@ -48,7 +48,7 @@ from epn_lightning.models.heads import LEGACY_STATE_PREFIXES, HeadInputs, HeadSe
 from epn_lightning.models.plan_gain import PlanGain, ego_deviation
 from epn_lightning.models.scaling import scale_batch
 from epn_lightning.models.variants import VARIANTS, NetConfig, VariantSpec, spec_from_config, with_switches
-from epn_lightning.plans import apply_plan, check_plan
+from epn_lightning.plans import REACTION_GATE_M, apply_plan, causal_plan, check_plan
 
 _MODEL = yaml_defaults("model/_base.yaml")
 """The model settings' defaults: conf/model/_base.yaml (the one place they are written)."""
@@ -402,12 +402,16 @@ class TrajectoryModule(LightningModule):
         return plan - prior[:, 0]
 
     def encode_plan(
-        self, context: TargetContext, plan: Tensor, ego_cell: Tensor, prior: Tensor
+        self, context: TargetContext, plan: Tensor, ego_cell: Tensor, prior: Tensor, ego_hist: Tensor
     ) -> tuple[Tensor, Tensor]:
         """(enc (B, E), prior (B, 1, Tf, 2)) of encoded targets under a plan (B, Tf, 2), scaled
-        units: enc with net.plan_frame and net.plan_fusion applied; the prior given
-        (`trajectory_prior` under the same plan) plus, with `net.plan_gain`, the learned gain on
-        the ego's deviation (models/plan_gain.py), which reads enc."""
+        units: the plan as `net.plan_conditioning` lets each target see it (with `causal`, the
+        ego's constant-velocity extrapolation from ego_hist (B, Th, 2) for a target that cannot
+        react to it, plans.causal_plan); enc with net.plan_frame and net.plan_fusion applied; the
+        prior given (`trajectory_prior` under the same plan) plus, with `net.plan_gain`, the
+        learned gain on the ego's deviation (models/plan_gain.py), which reads enc."""
+        if self.net_config.plan_conditioning == "causal":
+            plan = causal_plan(plan, ego_hist, REACTION_GATE_M / self.net_config.position_scale_m)
         plan_in = self.plan_input(plan, prior)  # (B, Tf, 2)
         # (B, E): [t_nei, t_plan branches, enc_dyn]
         enc = self.encoder.encode_plan(context, plan_in, ego_cell)
@@ -422,7 +426,8 @@ class TrajectoryModule(LightningModule):
     def encode(self, batch: TrajectoryBatch, prior: Tensor) -> tuple[Tensor, Tensor]:
         """(enc (B, E), prior (B, 1, Tf, 2)) of a scaled batch: the encoder's two parts under the
         batch's plan (see `encode_plan`)."""
-        return self.encode_plan(self.encoder.encode_targets(batch), batch.plan, batch.ego_cell, prior)
+        context = self.encoder.encode_targets(batch)
+        return self.encode_plan(context, batch.plan, batch.ego_cell, prior, batch.ego_hist)
 
     @property
     def prior_reads_plan(self) -> bool:

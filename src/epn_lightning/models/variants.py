@@ -155,11 +155,13 @@ def with_switches(spec: VariantSpec, overrides: Mapping[str, Any] | None) -> Var
 ResidualPrior = Literal["constant_velocity", "smoothed", "lane_keeping", "newell"]
 PlanFusion = Literal["grid", "grid_direct"]
 PlanFrame = Literal["target", "ego", "residual", "ego_deviation"]
+PlanConditioning = Literal["paper", "causal"]
 RESIDUAL_PRIORS: tuple[str, ...] = get_args(ResidualPrior)
 """What decoded trajectories are added to with `cv_residual` (models/baselines.py `residual_prior`)."""
 PLAN_FUSIONS: tuple[str, ...] = get_args(PlanFusion)
 """How the encoded plan enters enc: only through its grid cell (paper) or also as the plan LSTM's state."""
 PLAN_FRAMES: tuple[str, ...] = get_args(PlanFrame)
+PLAN_CONDITIONINGS: tuple[str, ...] = get_args(PlanConditioning)
 """Origin of the plan positions the plan LSTM sees: the target at t (paper), the ego at t, the
 target's trajectory prior, or the ego's own constant-velocity extrapolation
 (TrajectoryModule.plan_input)."""
@@ -211,6 +213,9 @@ class NetConfig:
     plan_gain: bool = _NET[
         "plan_gain"
     ]  # a learned gain on the ego's deviation added to the prior (plan_gain.py)
+    plan_conditioning: PlanConditioning = _NET[
+        "plan_conditioning"
+    ]  # PLAN_CONDITIONINGS: paper (every target sees the plan) | causal (only those it can reach)
     position_scale_m: float = _NET[
         "position_scale_m"
     ]  # networks see positions / this (see models/scaling.py)
@@ -224,6 +229,7 @@ class NetConfig:
             ("residual_prior", RESIDUAL_PRIORS),
             ("plan_frame", PLAN_FRAMES),
             ("plan_fusion", PLAN_FUSIONS),
+            ("plan_conditioning", PLAN_CONDITIONINGS),
         ):
             if getattr(self, key) not in allowed:
                 raise ConfigValueError(f"model.net.{key}", choice_text(allowed), getattr(self, key))
@@ -265,6 +271,7 @@ __all__ = [
     "ABLATION_VARIANTS",
     "PROTOCOLS",
     "PLAN_FRAMES",
+    "PLAN_CONDITIONINGS",
     "PLAN_FUSIONS",
     "RESIDUAL_PRIORS",
     "BASELINE_VARIANTS",
