@@ -16,6 +16,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from epn_lightning.atomic import atomic_write
+from epn_lightning.data.relations import RELATION_NAMES
+from epn_lightning.metrics.counterfactual import ShiftPoints
 
 DPI: Final[int] = 100
 PREDICTIONS_FIGSIZE_IN: Final[tuple[float, float]] = (12.0, 7.0)
@@ -24,6 +26,12 @@ PREDICTIONS_SIZE_PX: Final[tuple[int, int]] = (1200, 700)
 RMSE_FIGSIZE_IN: Final[tuple[float, float]] = (6.0, 4.0)
 RMSE_SIZE_PX: Final[tuple[int, int]] = (600, 400)
 """(width, height) of `plot_rmse_over_horizon` PNGs."""
+SHIFT_FIGSIZE_IN: Final[tuple[float, float]] = (6.0, 6.0)
+SHIFT_SIZE_PX: Final[tuple[int, int]] = (600, 600)
+"""(width, height) of `plot_counterfactual_shift` PNGs."""
+_RELATION_COLOURS: Final[tuple[str, ...]] = ("tab:red", "tab:blue", "tab:orange", "tab:gray")
+"""One colour per relation (RELATION_NAMES order: follower, leader, side, other)."""
+_INTERVENTION_MARKERS: Final[tuple[str, ...]] = ("o", "v", "^", "<", ">", "s", "D")
 
 _MODE_COLOURS: Final[tuple[str, ...]] = (
     "tab:blue",
@@ -169,4 +177,33 @@ def plot_rmse_over_horizon(
         ax.legend(loc="upper left", fontsize="small")
     else:
         ax.text(0.5, 0.5, "no successful runs", ha="center", va="center", transform=ax.transAxes)
+    return _save(fig, path)
+
+
+def plot_counterfactual_shift(path: str | os.PathLike, points: ShiftPoints, horizon: str = "5s") -> Path:
+    """Predicted against true longitudinal shift (m) of each pair's position at `horizon`, one colour
+    per relation, one marker per intervention, and the diagonal (a perfect prediction of the reaction)."""
+    fig = Figure(figsize=SHIFT_FIGSIZE_IN, dpi=DPI, layout="constrained")
+    ax = fig.subplots()
+    kinds = list(dict.fromkeys(points.intervention))
+    kind = np.asarray(points.intervention, dtype=object)
+    for r, (name, colour) in enumerate(zip(RELATION_NAMES, _RELATION_COLOURS, strict=True)):
+        for i, intervention in enumerate(kinds):
+            hit = (points.relation == r) & (kind == intervention)
+            if hit.any():
+                marker = _INTERVENTION_MARKERS[i % len(_INTERVENTION_MARKERS)]
+                x, y = points.true_m[hit], points.pred_m[hit]
+                ax.scatter(x, y, s=14, color=colour, marker=marker, label=f"{name}, {intervention}")
+    values = np.concatenate([points.true_m, points.pred_m, [0.0]])
+    low, high = float(values.min()) - 0.5, float(values.max()) + 0.5
+    ax.plot([low, high], [low, high], color="black", lw=0.8, ls="--", label="predicted = true")
+    ax.set_xlim(low, high)
+    ax.set_ylim(low, high)
+    ax.set_xlabel(f"true longitudinal shift at {horizon} (m)")
+    ax.set_ylabel(f"predicted longitudinal shift at {horizon} (m)")
+    ax.set_title("counterfactual minus factual world")
+    ax.grid(True, alpha=0.3)
+    if not points.relation.size:
+        ax.text(0.5, 0.5, "no paired samples", ha="center", va="center", transform=ax.transAxes)
+    ax.legend(loc="best", fontsize="x-small")
     return _save(fig, path)

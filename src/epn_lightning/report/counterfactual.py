@@ -1,0 +1,69 @@
+"""counterfactual.md / counterfactual.csv: the `counterfactual` block of metrics.json as a table,
+one row per intervention and relation (all pairs first)."""
+
+from collections.abc import Mapping
+from typing import Any, Final
+
+from epn_lightning.data.relations import RELATION_NAMES
+from epn_lightning.metrics.counterfactual import SHIFT_KEYS
+from epn_lightning.report.tables import DASH, _csv, _md, fmt
+
+SHIFT_HEADERS: Final[tuple[str, ...]] = ("true shift", "predicted shift", "shift RMSE", "no-reaction RMSE")
+"""Headers of SHIFT_KEYS, in that order."""
+
+
+def _rows(block: Mapping[str, Any]) -> list[tuple[str, str, Mapping[str, Any]]]:
+    rows = []
+    for intervention, values in block["interventions"].items():
+        rows.append((intervention, "all", values))
+        rows += [(intervention, name, values["by_relation"][name]) for name in RELATION_NAMES]
+    return rows
+
+
+def _text(value: float | None) -> str:
+    return DASH if value is None else fmt(value)
+
+
+def counterfactual_table(payload: Mapping[str, Any]) -> tuple[str, str]:
+    """(markdown, csv) of payload["counterfactual"]: samples, the longitudinal shifts at the last
+    horizon (counterfactual minus factual, m), the protocol RMSE there in both worlds and, for
+    lane-change interventions, the lateral shifts."""
+    block = payload["counterfactual"]
+    horizon = block["horizon"]
+    lateral_keys = [f"lateral_{key}" for key in SHIFT_KEYS]
+    header = [
+        "intervention",
+        "relation",
+        "samples",
+        *(f"{text} {horizon} (m)" for text in SHIFT_HEADERS),
+        f"RMSE@{horizon} counterfactual world",
+        f"RMSE@{horizon} factual world",
+        *(f"lateral {text} {horizon} (m)" for text in SHIFT_HEADERS),
+    ]
+    body_md, body_csv = [], []
+    for intervention, relation, group in _rows(block):
+        values = [
+            *(group[key] for key in SHIFT_KEYS),
+            group["rmse_counterfactual"][horizon],
+            group["rmse_factual"][horizon],
+            *(group.get(key) for key in lateral_keys),
+        ]
+        body_md.append([intervention, relation, str(group["samples"]), *map(_text, values)])
+        body_csv.append([intervention, relation, group["samples"], *("" if v is None else v for v in values)])
+    csv_keys = [
+        "intervention",
+        "relation",
+        "samples",
+        *SHIFT_KEYS,
+        "rmse_counterfactual_m",
+        "rmse_factual_m",
+        *lateral_keys,
+    ]
+    caption = (
+        f"Table: counterfactual evaluation of {payload.get('model', '?')} on {block['root']}; protocol: "
+        f"{payload.get('protocol', '?')}. Shifts are counterfactual minus factual position of the "
+        f"target at {horizon}, mean over pairs (longitudinal unless marked lateral; the prediction's "
+        "is the mean over its trajectories, under the same latent samples in both worlds); no-reaction "
+        "RMSE is the error of predicting no shift; RMSE is the protocol's, in each world on the same pairs."
+    )
+    return caption + "\n\n" + _md(header, body_md), _csv(csv_keys, body_csv)
