@@ -26,6 +26,7 @@ from epn_lightning.checkpoints import (
     read_checkpoint,
     resolve_checkpoint,
 )
+from epn_lightning.counterfactual_eval import counterfactual_manifest
 from epn_lightning.errors import ConfigValueError, reports_user_errors
 from epn_lightning.hydra_app import CONFIG_DIR, build_loggers, build_trainer, finish_wandb, instantiate_config
 from epn_lightning.schemas import validate_config
@@ -62,6 +63,7 @@ def main(cfg: DictConfig) -> float | None:
     checkpoint = read_checkpoint(path)
     check_compatible(path, hyperparameters(path, checkpoint), data_shape(cfg), cfg.get("expect_variant"))
     datamodule = instantiate_config(cfg.data, "data")
+    counterfactual_manifest(datamodule)  # a bad counterfactual manifest is refused before any work
     evaluated_on = datamodule.data_identity()
     trained_on = data_identity(checkpoint)
     if trained_on is None:

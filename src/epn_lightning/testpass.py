@@ -16,11 +16,23 @@ import numpy as np
 import torch
 
 from epn_lightning.atomic import atomic_write_text
+from epn_lightning.checkpoints import read_checkpoint
+from epn_lightning.counterfactual_eval import (
+    CounterfactualResult,
+    counterfactual_manifest,
+    evaluate_counterfactual,
+)
 from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.data.relations import FOLLOWER
 from epn_lightning.plans import apply_plan
 from epn_lightning.report.breakdown import breakdown_table
-from epn_lightning.report.figures import PredictionExample, plot_predictions, plot_rmse_over_horizon
+from epn_lightning.report.counterfactual import counterfactual_table
+from epn_lightning.report.figures import (
+    PredictionExample,
+    plot_counterfactual_shift,
+    plot_predictions,
+    plot_rmse_over_horizon,
+)
 from epn_lightning.report.metrics_json import build_metrics_json, write_metrics_json
 from epn_lightning.report.tables import ade_fde_table, rmse_table
 from epn_lightning.runs import examples_path, extra_values_path, metrics_path
@@ -155,13 +167,16 @@ def read_examples(path: Path) -> list[PredictionExample]:
 
 def write_report_files(payload: dict[str, Any], out_dir: Path, label: str) -> list[Path]:
     """metrics.json, rmse.md/csv (Tables 1-2 layout), ade_fde.md/csv (Table 3), breakdown.md/csv
-    (when the payload has a breakdown), RMSE figure."""
+    (when the payload has a breakdown), counterfactual.md/csv (when it has a counterfactual
+    block), RMSE figure."""
     out_dir.mkdir(parents=True, exist_ok=True)
     write_metrics_json(metrics_path(out_dir), payload)
     written = [metrics_path(out_dir)]
     tables = {"rmse": rmse_table(payload), "ade_fde": ade_fde_table(payload)}
     if "breakdown" in payload:
         tables["breakdown"] = breakdown_table(payload)
+    if "counterfactual" in payload:
+        tables["counterfactual"] = counterfactual_table(payload)
     for stem, (markdown, csv) in tables.items():
         atomic_write_text(out_dir / f"{stem}.md", markdown)
         atomic_write_text(out_dir / f"{stem}.csv", csv)
@@ -172,6 +187,21 @@ def write_report_files(payload: dict[str, Any], out_dir: Path, label: str) -> li
     )
     written.append(out_dir / "rmse_over_horizon.png")
     return written
+
+
+def tested_counterfactual(
+    trainer: pl.Trainer, model: pl.LightningModule, datamodule: Any, manifest: Any, ckpt_path: str | None
+) -> CounterfactualResult:
+    """The counterfactual evaluation of the weights the test pass tested (those of `ckpt_path`,
+    reloaded: under ddp_spawn the test ran in other processes), on the trainer's device."""
+    if ckpt_path is not None:
+        model.load_state_dict(read_checkpoint(Path(ckpt_path))["state_dict"])
+    device = model.device
+    model.to(trainer.strategy.root_device)
+    try:
+        return evaluate_counterfactual(model, datamodule, manifest, trainer.precision_plugin.forward_context)
+    finally:
+        model.to(device)
 
 
 def evaluate_on_test(
@@ -187,7 +217,10 @@ def evaluate_on_test(
     """Run the test split under the ego plan `plan` (plans.py), write every output file (on
     global rank 0; predictions.png from the samples FigureExamples picked in that test pass), log
     figures to wandb; returns metrics.json (with `provenance`'s entries, e.g. `trained_on` /
-    `evaluated_on`, added)."""
+    `evaluated_on`, added). On a counterfactual root (data/counterfactual.py) rank 0 also runs the
+    counterfactual evaluation: metrics.json's `counterfactual`, counterfactual.md/csv and
+    counterfactual_shift.png."""
+    manifest = counterfactual_manifest(datamodule)  # a bad manifest is refused before the test pass
     model.set_eval_plan(plan)
     # verbose=False: the breakdown adds hundreds of values; the tables written below hold them all.
     extra_path = extra_values_path(out_dir)  # the breakdown, written by the test pass
@@ -219,13 +252,20 @@ def evaluate_on_test(
     payload.update(provenance or {})
     if not trainer.is_global_zero:
         return payload
+    figures = [out_dir / "predictions.png", out_dir / "rmse_over_horizon.png"]
+    if manifest is not None:
+        counterfactual = tested_counterfactual(trainer, model, datamodule, manifest, ckpt_path)
+        payload["counterfactual"] = {"protocol": payload["protocol"], **counterfactual.block}
+        figures.append(out_dir / "counterfactual_shift.png")
+        out_dir.mkdir(parents=True, exist_ok=True)
+        plot_counterfactual_shift(figures[-1], counterfactual.points, counterfactual.block["horizon"])
     write_report_files(payload, out_dir, model.label)
     figure = out_dir / "predictions.png"
     examples = read_examples(examples_file) if examples_file.exists() else []
     examples_file.unlink(missing_ok=True)
     if examples:
         plot_predictions(figure, examples)
-    log_to_wandb(trainer, payload, [p for p in (figure, out_dir / "rmse_over_horizon.png") if p.exists()])
+    log_to_wandb(trainer, payload, [p for p in figures if p.exists()])
     log.info("test RMSE (m): %s; metrics written to %s", payload["rmse"], out_dir)
     return payload
 
@@ -235,7 +275,7 @@ def summary_values(payload: dict[str, Any]) -> dict[str, Any]:
     flat: dict[str, Any] = {f"test/{key}": payload[key] for key in ("protocol", "k", "miss_rate", "samples")}
     for quantity in ("rmse", "ade", "fde"):
         flat.update({f"test/{quantity}_{h}": value for h, value in payload[quantity].items()})
-    for key in ("breakdown", "plan", "plan_shift"):
+    for key in ("breakdown", "plan", "plan_shift", "counterfactual"):
         if key in payload:
             flat.update(_flatten_nested(payload[key], f"test/{key}"))
     return flat

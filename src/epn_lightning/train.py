@@ -14,6 +14,7 @@ import lightning.pytorch as pl
 from omegaconf import DictConfig
 
 from epn_lightning.checkpoints import inside_directory, read_checkpoint, resolve_checkpoint
+from epn_lightning.counterfactual_eval import counterfactual_manifest
 from epn_lightning.errors import reports_user_errors
 from epn_lightning.hydra_app import (
     CONFIG_DIR,
@@ -71,6 +72,8 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     resume = resume_path(cfg.ckpt_path, output_dir) if fits else None  # an unreadable one fails first
     needed = ["train", "val"] if fits else []
     datamodule.check_splits(needed + (["test"] if cfg.test_after_fit else []))  # before any step
+    if cfg.test_after_fit:
+        counterfactual_manifest(datamodule)  # a bad counterfactual manifest is refused before fitting
     test_ckpt: str | None = None
     if fits:
         trainer.fit(model, datamodule=datamodule, ckpt_path=resume, weights_only=True)
