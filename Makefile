@@ -66,8 +66,8 @@ simulate: install ## Regenerate the bundled SIMULATED sample data with SUMO (fre
 simulate-eval: install ## Simulate the larger highD-format evaluation recording (data=highd_sim_eval) into data/sim/
 	$(BIN)/python -m epn_lightning.sim.simulate --preset highd-eval --out data/sim
 
-simulate-counterfactual: install ## Counterfactual scenes of a preset's whole recording into data/sim/: make simulate-counterfactual PRESET=ngsim-interaction
-	$(BIN)/python -m epn_lightning.sim.counterfactual --preset $(or $(PRESET),highd-interaction) --out data/sim/$(or $(PRESET),highd-interaction)-counterfactual
+simulate-counterfactual: install ## Counterfactual scenes of a preset's whole recording into data/sim/: make simulate-counterfactual PRESET=ngsim-interaction SEED=8
+	$(BIN)/python -m epn_lightning.sim.counterfactual --preset $(or $(PRESET),highd-interaction) --seed $(or $(SEED),7) --out data/sim/$(or $(PRESET),highd-interaction)-counterfactual-$(or $(SEED),7)
 
 clean: ## Remove caches, run outputs and the virtual environment
 	rm -rf .cache outputs multirun .pytest_cache .ruff_cache wandb $(VENV)

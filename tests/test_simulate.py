@@ -44,6 +44,9 @@ def test_per_vehicle_gradient_central_inside_one_sided_at_ends() -> None:
     got = sw.per_vehicle_gradient(values, vid, dt=0.5)
     # vehicle 1: (1-0)/0.5, (4-0)/1.0, (4-1)/0.5; vehicle 2: constant; vehicle 3: one row
     np.testing.assert_allclose(got, [2.0, 4.0, 6.0, 0.0, 0.0, 0.0])
+    backward = sw.per_vehicle_gradient(values, vid, dt=0.5, backward=True)
+    # vehicle 1: first row 0, then (1-0)/0.5, (4-1)/0.5; vehicle 2: 0, 0; vehicle 3: one row
+    np.testing.assert_allclose(backward, [0.0, 2.0, 6.0, 0.0, 0.0, 0.0])
 
 
 def test_lane_changes_counts_only_within_a_vehicle() -> None:

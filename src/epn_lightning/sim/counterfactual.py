@@ -20,8 +20,9 @@ per scene, so they are the same in every world. manifest.csv (data/counterfactua
 each scene's recording, frame of t, ego id and intervention; replay.json gives the noise floor,
 the distance between two untouched replays of the same saved states. Interventions the road does
 not allow (no lane to the left) or that SUMO did not carry out (a refused lane change) are left
-out of the manifest. NGSIM-format worlds carry no measurement noise, so that histories are the
-same in every world. The same seed gives the same files.
+out of the manifest. So that histories are the same in every world up to and including t,
+speeds and accelerations are backward differences (no row reads a later one) and NGSIM-format
+worlds carry no measurement noise. The same seed gives the same files.
 """
 
 from __future__ import annotations
@@ -60,6 +61,9 @@ PARTNER_GAP_M = 50.0
 """An ego needs a same-lane leader and follower within this gap."""
 LANE_CHANGE_S = 3.0
 """Duration asked of a commanded lane change (changeLane)."""
+DEFAULT_SEED = 7
+"""SUMO seed of the counterfactual scenes by default: not the bundled recordings' 42, so a model
+trained on the bundled sample of the same road is asked about traffic it has never seen."""
 LANE_CHANGE_DONE_M = 2.0
 """A commanded lane change counts as carried out when the ego ends this far to that side."""
 
@@ -394,13 +398,12 @@ def write_world(
     lanes = sim.read_lanes(net)
     if preset.kind == "highd":
         geometry = writers.HighDGeometry.from_lanes(lanes, sim.HIGHD_OBS_M)
-        return writers.write_highd(
-            table, geometry, out_dir, frame_rate=1 / preset.step_length, prefix=recording, renumber=False
-        )
+        rate = 1 / preset.step_length
+        return writers.write_highd(table, geometry, out_dir, rate, recording, renumber=False, backward=True)
     geometry_n = writers.NgsimGeometry.from_net(lanes, sim.read_via_lanes(net), sim.NGSIM_OBS_M)
     path = out_dir / f"{recording}.txt.gz"
     rng = np.random.default_rng(0)
-    return [writers.write_ngsim(table, geometry_n, path, preset.step_length, rng, False, noise_ft=0.0)]
+    return [writers.write_ngsim(table, geometry_n, path, preset.step_length, rng, False, 0.0, backward=True)]
 
 
 def recording_name(preset: sim.Preset) -> str:
@@ -442,7 +445,7 @@ def generate(
     progress: bool = True,
 ) -> pd.DataFrame:
     """Write the counterfactual root of `preset` into `out_dir`; returns the manifest."""
-    seed = preset.seed if seed is None else seed
+    seed = DEFAULT_SEED if seed is None else seed
     road = road_of(preset)
     layout = SceneLayout.of(preset.step_length)
     recording = recording_name(preset)
@@ -523,7 +526,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, required=True, help="the counterfactual root to write")
     parser.add_argument("--every", type=float, default=6.0, help="seconds between saved times")
     parser.add_argument("--duration", type=float, default=None, help="recorded seconds (default: preset's)")
-    parser.add_argument("--seed", type=int, default=None, help="SUMO seed (default: the preset's)")
+    parser.add_argument("--seed", type=int, default=None, help=f"SUMO seed (default {DEFAULT_SEED})")
     parser.add_argument("--replays", type=int, default=3, help="saved times replayed twice (noise floor)")
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)

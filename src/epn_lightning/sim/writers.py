@@ -59,9 +59,13 @@ def table_bytes(table: pd.DataFrame, sep: str, header: bool) -> bytes:
     return clean.to_csv(sep=sep, header=header, index=False, lineterminator="\n").encode("ascii")
 
 
-def per_vehicle_gradient(values: np.ndarray, vid: np.ndarray, dt: float) -> np.ndarray:
+def per_vehicle_gradient(
+    values: np.ndarray, vid: np.ndarray, dt: float, backward: bool = False
+) -> np.ndarray:
     """d(values)/dt per vehicle (rows sorted by vehicle then time): central differences inside a
-    track, one-sided at its ends, 0 for one-row tracks."""
+    track, one-sided at its ends, 0 for one-row tracks. `backward`: (v[i] - v[i-1]) / dt, 0 at
+    a track's first row, so no row reads a later one: paired worlds then share every value up
+    to the time they part."""
     n = len(values)
     out = np.zeros(n)
     if n < 2:
@@ -70,6 +74,8 @@ def per_vehicle_gradient(values: np.ndarray, vid: np.ndarray, dt: float) -> np.n
     same_next[:-1] = vid[1:] == vid[:-1]
     same_prev = np.zeros(n, bool)
     same_prev[1:] = same_next[:-1]
+    if backward:
+        same_next[:] = False
     nxt = np.where(same_next, np.roll(values, -1), values)
     prv = np.where(same_prev, np.roll(values, 1), values)
     span = (same_next.astype(float) + same_prev.astype(float)) * dt
@@ -206,9 +212,10 @@ class HighDGeometry:
 
 
 def highd_tables(
-    fcd: pd.DataFrame, geo: HighDGeometry, frame_rate: float, renumber: bool = True
+    fcd: pd.DataFrame, geo: HighDGeometry, frame_rate: float, renumber: bool = True, backward: bool = False
 ) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
-    """(tracks, tracksMeta, recordingMeta) of a two-carriageway FCD table (ids: `vehicle_ids`)."""
+    """(tracks, tracksMeta, recordingMeta) of a two-carriageway FCD table (ids: `vehicle_ids`;
+    accelerations by `per_vehicle_gradient`, `backward` differences if asked)."""
     dt = 1.0 / frame_rate
     xc, yc = _centre(fcd)
     x_img, y_img = xc - geo.x0, geo.y_top - yc
@@ -223,7 +230,7 @@ def highd_tables(
     length, width = f["length"].to_numpy(), f["width"].to_numpy()
     speed, h = f["speed"].to_numpy(), f["heading"].to_numpy()
     vx, vy = speed * np.cos(h), -speed * np.sin(h)  # image y points down
-    ax, ay = per_vehicle_gradient(vx, ids, dt), per_vehicle_gradient(vy, ids, dt)
+    ax, ay = per_vehicle_gradient(vx, ids, dt, backward), per_vehicle_gradient(vy, ids, dt, backward)
     upper, lower = np.asarray(geo.upper_markings), np.asarray(geo.lower_markings)
     lane_up = np.clip(np.searchsorted(upper, y_img) + 1, 2, len(upper))
     lane_low = np.clip(
@@ -346,9 +353,10 @@ def write_highd(
     frame_rate: float,
     prefix: str = "01",
     renumber: bool = True,
+    backward: bool = False,
 ) -> list[Path]:
     """Write `{prefix}_tracks.csv.gz`, `{prefix}_tracksMeta.csv`, `{prefix}_recordingMeta.csv`."""
-    tracks, meta, rec = highd_tables(fcd, geo, frame_rate, renumber)
+    tracks, meta, rec = highd_tables(fcd, geo, frame_rate, renumber, backward)
     return [
         atomic_write_bytes(
             out_dir / f"{prefix}_tracks.csv.gz", gzip_deterministic(table_bytes(tracks, ",", True))
@@ -404,10 +412,13 @@ def ngsim_table(
     step_length: float,
     rng: np.random.Generator,
     renumber: bool = True,
-    noise_ft: float = NGSIM_POSITION_NOISE_FT,
+    noise_ft: float | None = None,
+    backward: bool = False,
 ) -> pd.DataFrame:
     """The 18 NGSIM columns (feet, 10 Hz frames from 1), sorted by (Vehicle_ID, Frame_ID); ids
-    as `vehicle_ids`, positions with correlated measurement noise of std `noise_ft`."""
+    as `vehicle_ids`, positions with correlated measurement noise of std `noise_ft` (None:
+    NGSIM_POSITION_NOISE_FT), v_Vel and
+    v_Acc differentiated (`backward` differences if asked)."""
     local_y_true = (fcd["x"].to_numpy() - geo.x0) / FT_TO_M  # front bumper, along travel
     inside = (local_y_true >= 0) & (local_y_true <= (geo.x1 - geo.x0) / FT_TO_M)
     f = fcd.loc[inside].reset_index(drop=True)
@@ -422,12 +433,16 @@ def ngsim_table(
     fixed = f["lane"].map(geo.fixed_lanes).to_numpy()
     lane = np.where(pd.isna(fixed), lane_geo, np.nan_to_num(fixed.astype(float))).astype(np.int64)
 
+    noise_ft = NGSIM_POSITION_NOISE_FT if noise_ft is None else noise_ft
     lx = lx_true + correlated_noise(n, rng, noise_ft, NGSIM_NOISE_CORRELATION_STEPS)
     ly = ly_true + correlated_noise(n, rng, noise_ft, NGSIM_NOISE_CORRELATION_STEPS)
     lx, ly = np.round(lx, 2), np.round(ly, 2)
-    vel = np.hypot(per_vehicle_gradient(lx, ids, step_length), per_vehicle_gradient(ly, ids, step_length))
+    vel = np.hypot(
+        per_vehicle_gradient(lx, ids, step_length, backward),
+        per_vehicle_gradient(ly, ids, step_length, backward),
+    )
     vel = np.round(vel, 2)
-    acc = np.round(per_vehicle_gradient(vel, ids, step_length), 3)
+    acc = np.round(per_vehicle_gradient(vel, ids, step_length, backward), 3)
 
     frame = f["step"].to_numpy() + 1
     length_ft, width_ft = f["length"].to_numpy() / FT_TO_M, f["width"].to_numpy() / FT_TO_M
@@ -472,8 +487,10 @@ def write_ngsim(
     step_length: float,
     rng: np.random.Generator,
     renumber: bool = True,
-    noise_ft: float = NGSIM_POSITION_NOISE_FT,
+    noise_ft: float | None = None,
+    backward: bool = False,
 ) -> Path:
     """Write the NGSIM table (whitespace-separated, no header; gzip when `path` ends in .gz)."""
-    data = table_bytes(ngsim_table(fcd, geo, step_length, rng, renumber, noise_ft), " ", False)
+    table = ngsim_table(fcd, geo, step_length, rng, renumber, noise_ft, backward)
+    data = table_bytes(table, " ", False)
     return atomic_write_bytes(path, gzip_deterministic(data) if path.suffix == ".gz" else data)
