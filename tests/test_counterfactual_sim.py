@@ -86,13 +86,14 @@ def test_bundled_worlds_share_every_history_and_differ_after_t() -> None:
             if kind in ("brake", "hard_brake"):  # never further; an ego braking anyway stays close
                 assert travelled_w <= travelled_f + 0.5, (kind, row.scene)
                 shortfall.setdefault(kind, []).append(travelled_f - travelled_w)
-            elif kind == "accelerate":  # never less far (held back by its leader at worst)
-                assert travelled_w >= travelled_f - 0.5, (kind, row.scene)
+            elif kind == "accelerate":  # further, unless held back (it may not change lanes to pass)
+                shortfall.setdefault(kind, []).append(travelled_f - travelled_w)
             else:  # the commanded lane change happened: the ego's laneId moved
                 assert ego_w.loc[last, "laneId"] != ego_f.loc[row.frame, "laneId"], (kind, row.scene)
     assert np.median(shortfall["brake"]) > 5.0 and np.median(shortfall["hard_brake"]) > np.median(
         shortfall["brake"]
     )
+    assert np.median(shortfall["accelerate"]) < 0.0
 
 
 def test_bundled_worlds_read_as_highd_with_a_sample_at_each_scene() -> None:

@@ -8,8 +8,9 @@ A counterfactual root (what `python -m epn_lightning.sim.counterfactual` writes)
     <intervention>/     one world per intervention kind: the same file names and vehicle ids,
                         rows identical to F/ up to and including each scene's frame t
 
-`recording` is the recording name the reader gives (e.g. `01` for highD `01_tracks.csv`, the
-file stem for NGSIM); `frame` is the raw frame number of the scene's time t, `ego_id` the
+`recording` names the recording in every world directory: highD's file prefix (`01` for
+`01_tracks.csv`; the reader names its two carriageways `01_upper` and `01_lower`, and either
+name is accepted), NGSIM's file stem; `frame` is the raw frame number of the scene's time t, `ego_id` the
 vehicle whose future the intervention replaced. The ordinary samples of such a root (training,
 the paper-protocol test pass) are those of F/.
 """
