@@ -15,6 +15,9 @@ defaults:
 task_name: train
 seed: 42                   # seeds python, numpy, torch (and the dataloader workers)
 ckpt_path: null            # resume: a checkpoint path, or "last" for this run dir's last.ckpt
+resume:                    # checks of ckpt_path against this run: the same variant and data, or refused
+  allow_other_data: false  # true: resume on another dataset, root, split or preprocessing, with a warning
+                           # and metrics.json's resumed_from (other sample settings stay refused)
 test_after_fit: true       # run the test split after training and write metrics.json
 plan: recorded             # ego plan of the test pass: recorded | constant_velocity | brake | accelerate | left | right (src/epn_lightning/plans.py)
 tags: []                   # extra wandb tags (dataset and variant are always added)

@@ -24,6 +24,11 @@ SAMPLE_SETTINGS: tuple[str, ...] = (
 checkpoint trained with other values (the other settings only choose which samples exist)."""
 
 
+DATA_ORIGIN: tuple[str, ...] = ("dataset", "root")
+"""Where the data come from: another origin is a note for epn-eval, a refusal for a resume
+unless `resume.allow_other_data=true`."""
+
+
 NET_SETTINGS_ADDED: dict[str, Any] = {
     "lateral_decay_s": 0.0,
     "follower_gate_lateral_m": None,
@@ -130,13 +135,16 @@ def _flat(settings: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def compare_data(trained: dict[str, Any], evaluated: dict[str, Any]) -> tuple[list[str], list[str]]:
+def compare_data(
+    trained: dict[str, Any], evaluated: dict[str, Any], now: str = "evaluating on"
+) -> tuple[list[str], list[str]]:
     """(refusals, notes) between two data identities: a refusal for each SAMPLE_SETTINGS value
-    that differs; a note for another dataset, root, split or other preprocessing setting."""
+    that differs; a note for another dataset, root, split or other preprocessing setting.
+    `now` words the other side of a dataset or root note (`resuming on`)."""
     refusals, notes = [], []
-    for key in ("dataset", "root"):
+    for key in DATA_ORIGIN:
         if trained.get(key) != evaluated.get(key):
-            notes.append(f"{key}: trained on {trained.get(key)!r}, evaluating on {evaluated.get(key)!r}")
+            notes.append(f"{key}: trained on {trained.get(key)!r}, {now} {evaluated.get(key)!r}")
     old = _flat({**trained.get("preprocess", {}), **trained.get("split", {})})
     new = _flat({**evaluated.get("preprocess", {}), **evaluated.get("split", {})})
     for key in sorted(set(old) | set(new)):
@@ -144,6 +152,68 @@ def compare_data(trained: dict[str, Any], evaluated: dict[str, Any]) -> tuple[li
             line = f"data.preprocess.{key}: trained with {old.get(key)!r}, data config {new.get(key)!r}"
             (refusals if key.split(".")[0] in SAMPLE_SETTINGS else notes).append(line)
     return refusals, notes
+
+
+def check_resume_data(
+    path: Path, trained: dict[str, Any] | None, current: dict[str, Any], allow_other_data: bool
+) -> list[str]:
+    """The notes to warn about when resuming `path` (trained on `trained`) on `current`.
+
+    Another sample setting (compare_data's refusals) is always refused; another dataset or root,
+    split or other preprocessing setting is refused unless `allow_other_data`. Each difference
+    is named. A checkpoint that does not record its data gives one note."""
+    if trained is None:
+        return [f"{path} does not record its training data (written before epn-lightning stored it)"]
+    refusals, notes = compare_data(trained, current, now="resuming on")
+    if refusals:
+        raise CheckpointMismatchError(
+            path,
+            "a checkpoint to resume trained with the data config's sample settings",
+            found="; ".join(refusals),
+            hint="set these data.preprocess values as in the run's .hydra/config.yaml",
+        )
+    if notes and not allow_other_data:
+        raise CheckpointMismatchError(
+            path,
+            "a checkpoint to resume trained on the same data",
+            found="; ".join(notes),
+            hint="resume with the run's data settings, or set resume.allow_other_data=true to "
+            "continue training on other data",
+        )
+    return notes
+
+
+def check_resume_model(path: Path, checkpoint: dict[str, Any], variant: str, state: dict[str, Any]) -> None:
+    """Refuse resuming `path` into another variant, or into a model whose parameters differ in
+    name or shape from the checkpoint's (another net setting): CheckpointMismatchError naming them."""
+    hparams = hyperparameters(path, checkpoint)
+    if hparams["variant"] != variant:
+        raise CheckpointMismatchError(
+            path,
+            f"a checkpoint of the model to resume ({variant!r})",
+            found=f"a checkpoint of {hparams['variant']!r}",
+            hint=f"resume with model={hparams['variant']}, or start a new run for {variant!r}",
+        )
+    stored = checkpoint.get("state_dict")
+    if not isinstance(stored, dict):
+        raise CheckpointMismatchError(path, "a checkpoint with a state_dict", found="none")
+    shape = {key: tuple(getattr(value, "shape", ())) for key, value in stored.items()}
+    wanted = {key: tuple(value.shape) for key, value in state.items()}
+    problems = [f"{key} missing" for key in sorted(set(wanted) - set(shape))]
+    problems += [f"{key} unexpected" for key in sorted(set(shape) - set(wanted))]
+    problems += [
+        f"{key}: checkpoint {list(shape[key])}, model {list(wanted[key])}"
+        for key in sorted(set(shape) & set(wanted))
+        if shape[key] != wanted[key]
+    ]
+    if problems:
+        shown = "; ".join(problems[:4]) + (f"; and {len(problems) - 4} more" if len(problems) > 4 else "")
+        raise CheckpointMismatchError(
+            path,
+            f"the parameters of the {variant!r} model to resume",
+            found=shown,
+            hint="resume with the model settings of the run's .hydra/config.yaml",
+        )
 
 
 def check_compatible(

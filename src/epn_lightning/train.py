@@ -5,15 +5,23 @@ epn-train --multirun experiment=ablation data=ngsim
 """
 
 import logging
+import sys
 import traceback
 from pathlib import Path
 from typing import Any
 
 import hydra
 import lightning.pytorch as pl
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
-from epn_lightning.checkpoints import inside_directory, read_checkpoint, resolve_checkpoint
+from epn_lightning.checkpoints import (
+    check_resume_data,
+    check_resume_model,
+    data_identity,
+    inside_directory,
+    read_checkpoint,
+    resolve_checkpoint,
+)
 from epn_lightning.counterfactual_eval import counterfactual_manifest
 from epn_lightning.errors import reports_user_errors
 from epn_lightning.hydra_app import (
@@ -32,14 +40,39 @@ from epn_lightning.testpass import evaluate_on_test
 log = logging.getLogger(__name__)
 
 
-def resume_path(ckpt_path: str | None, output_dir: Path) -> str | None:
-    """`last` means this run directory's checkpoints/last.ckpt; anything else is a path. The
-    checkpoint is read once here (weights_only=True), so a truncated file fails before any work."""
+def read_resume(ckpt_path: str | None, output_dir: Path) -> tuple[Path, dict[str, Any]] | None:
+    """The checkpoint to resume and its contents, or None: `last` means this run directory's
+    checkpoints/last.ckpt; anything else is a path. Read with weights_only=True, so a truncated
+    file fails before any work."""
     if ckpt_path is None:
         return None
     path = resolve_checkpoint(str(ckpt_path), [output_dir])
-    read_checkpoint(path)
-    return str(path)
+    return path, read_checkpoint(path)
+
+
+def resume_path(ckpt_path: str | None, output_dir: Path) -> str | None:
+    """The path of `read_resume`'s checkpoint, or None."""
+    resume = read_resume(ckpt_path, output_dir)
+    return None if resume is None else str(resume[0])
+
+
+def check_resume(
+    path: Path,
+    checkpoint: dict[str, Any],
+    model: pl.LightningModule,
+    identity: dict[str, Any],
+    allow_other_data: bool,
+) -> dict[str, Any] | None:
+    """Refuse resuming `checkpoint` into another model or onto other data (checkpoints.
+    check_resume_model / check_resume_data); warn about what `allow_other_data` lets through.
+    Returns the data the checkpoint was trained on, when they differ from `identity`."""
+    check_resume_model(path, checkpoint, str(getattr(model, "variant", "")), model.state_dict())
+    trained = data_identity(checkpoint)
+    notes = check_resume_data(path, trained, identity, allow_other_data)
+    for line in notes:
+        print(f"epn-train: warning: resuming on other data than trained on: {line}", file=sys.stderr)
+        log.warning("resuming on other data than trained on: %s", line)
+    return trained if trained is not None and notes else None
 
 
 def test_checkpoint(trainer: pl.Trainer, output_dir: Path) -> str | None:
@@ -69,7 +102,12 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         logger.log_hyperparams(resolved_config(cfg))
 
     fits = has_trainable_parameters(model)
-    resume = resume_path(cfg.ckpt_path, output_dir) if fits else None  # an unreadable one fails first
+    restored = read_resume(cfg.ckpt_path, output_dir) if fits else None  # an unreadable one fails first
+    resume = None if restored is None else str(restored[0])
+    resumed_from = None
+    if restored is not None:  # another model or other data are refused before any work
+        allow = bool(OmegaConf.select(cfg, "resume.allow_other_data", default=False))
+        resumed_from = check_resume(*restored, model, datamodule.data_identity(), allow)
     needed = ["train", "val"] if fits else []
     datamodule.check_splits(needed + (["test"] if cfg.test_after_fit else []))  # before any step
     if cfg.test_after_fit:
@@ -84,6 +122,8 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         return {}
     identity = datamodule.data_identity()
     provenance = {"trained_on": identity, "evaluated_on": identity}
+    if resumed_from is not None:  # resume.allow_other_data: the first part was trained elsewhere
+        provenance["resumed_from"] = resumed_from
     return evaluate_on_test(
         trainer,
         model,
