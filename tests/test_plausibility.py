@@ -93,8 +93,56 @@ def test_highd_wrong_way_and_meta_disagreement_warn_and_count(tmp_path: Path) ->
     assert f"{paths[0]}: 1 rows with xVelocity against the vehicle's drivingDirection" in messages
     assert f"{paths[1]}: 1 vehicles whose initialFrame / finalFrame / numFrames disagree" in messages
     assert "first at line 2: vehicle 1 has frames 1..3, 3 rows" in messages
-    assert upper.checks == {"wrong_way_rows": 1, "wrong_way_vehicles": 1, "meta_disagreements": 0}
-    assert lower.checks == {"wrong_way_rows": 0, "wrong_way_vehicles": 0, "meta_disagreements": 1}
+    assert upper.checks == {
+        "wrong_way_rows": 1,
+        "wrong_way_vehicles": 1,
+        "meta_disagreements": 0,
+        "position_jumps": 0,
+    }
+    assert lower.checks == {
+        "wrong_way_rows": 0,
+        "wrong_way_vehicles": 0,
+        "meta_disagreements": 1,
+        "position_jumps": 0,
+    }
+
+
+def jumping_highd(tmp_path: Path) -> tuple[Path, Path, Path]:
+    """Vehicle 1 (lower, 25 m/s) for frames 1-5 with 5,000 m added to its x at frame 3, and a
+    10-frame gap to frame 15 (10 m: no jump); truck 2 (upper) for one frame."""
+    rows = []
+    for frame in (1, 2, 3, 4, 5, 15):
+        row = track(frame, 1).split(",")
+        row[2] = str(10.0 + frame + (5000.0 if frame == 3 else 0.0))
+        rows.append(",".join(row))
+    truck = track(1, 2, lane=3).replace(",25.0,", ",-25.0,")  # upper lanes move left
+    meta = META.replace("1,4,2,1,3,3,Car,2", "1,4,2,1,15,6,Car,2")
+    return write_highd(tmp_path, [*rows, truck], meta=meta)
+
+
+def test_highd_position_jump_splits_the_track(tmp_path: Path) -> None:
+    """The issue's reproduction: before, one track with a 5,006 m step in 0.04 s."""
+    paths = jumping_highd(tmp_path)
+    with pytest.warns(PlausibilityWarning) as caught:
+        upper, lower = read_highd_recording(*paths)
+    assert [str(w.message) for w in caught] == [
+        f"{paths[0]}: 2 position jumps faster than 100 m/s within a vehicle's track (first at line 4): "
+        "split into separate tracks with the new ids 3..4"
+    ]
+    ids = lower.tracks.groupby("vehicle_id")["frame"].apply(list).to_dict()
+    assert ids == {1: [1, 2], 3: [3], 4: [4, 5, 15]}
+    assert lower.checks["position_jumps"] == 2 and upper.checks["position_jumps"] == 0
+    assert upper.tracks["vehicle_id"].tolist() == [2]
+
+
+def test_prepare_summary_counts_highd_position_jumps(tmp_path: Path) -> None:
+    (tmp_path / "raw").mkdir()
+    jumping_highd(tmp_path / "raw")
+    dm = HighDDataModule(root=str(tmp_path / "raw"), cache_dir=str(tmp_path / "cache"))
+    with pytest.warns(PlausibilityWarning), pytest.raises(EmptySplitError):
+        prepare(dm, show_progress=False)
+    saved = json.loads((tmp_path / "cache" / "prepare_summary.json").read_text())
+    assert saved["plausibility"]["position_jumps"] == 2
 
 
 def test_prepare_summary_counts_the_warnings(tmp_path: Path) -> None:

@@ -72,6 +72,10 @@ BOUNDS: dict[str, float] = {
     "yAcceleration": MAX_ACCEL_M_S2,
 }
 """Physical bounds of the tracks columns (data/plausibility.py): image x runs along the road."""
+JUMP_SLACK_M = 6.0
+"""A vehicle whose box centre moves more than MAX_SPEED_M_S allows in the elapsed frames plus
+this many metres between two of its rows has a position jump: its track is split there (as
+NGSIM's JUMP_SLACK_FT, 20 ft)."""
 CLASS_CODES: dict[str, int] = {**VEHICLE_CLASSES, "bus": VEHICLE_CLASSES["truck"]}
 FEET_LIKE_LENGTH_M = 10.0
 """A median vehicle length above this many metres suggests the file is not in metres."""
@@ -187,6 +191,7 @@ def read_highd_recording(
     direction = meta["direction"].to_numpy()[slot]
     _check_lanes(src, values, direction, lanes, recording_meta.name)
     canonical = _tracks(values, direction, meta["vclass"].to_numpy()[slot], upper_marks, lower_marks, lanes)
+    canonical, jumps = _split_position_jumps(src, values, canonical, frame_rate)
     _warn_units(tracks, canonical)
     xv = values["xVelocity"].to_numpy()
     wrong_way = ((direction == 1) & (xv > WRONG_WAY_M_S)) | ((direction == 2) & (xv < -WRONG_WAY_M_S))
@@ -201,10 +206,49 @@ def read_highd_recording(
             "wrong_way_rows": int(np.count_nonzero(wrong_way & (direction == d))),
             "wrong_way_vehicles": int(np.unique(values["id"].to_numpy()[wrong_way & (direction == d)]).size),
             "meta_disagreements": int(np.count_nonzero(disagree & (meta["direction"].to_numpy() == d))),
+            "position_jumps": int(np.count_nonzero(jumps & (direction == d))),
         }
         part = canonical_tracks(canonical[direction == d])
         recordings.append(Recording(f"{name}_{side}", frame_rate, part, source=str(tracks), checks=checks))
     return recordings
+
+
+def _split_position_jumps(
+    src: TextSource, values: pd.DataFrame, tracks: pd.DataFrame, frame_rate: float
+) -> tuple[pd.DataFrame, np.ndarray]:
+    """Split a vehicle's track where its position jumps (faster than MAX_SPEED_M_S allows, plus
+    JUMP_SLACK_M): the rows from the jump on get a new id above every id of the file, as NGSIM's
+    reused ids do, so no sample holds the jump. Returns the tracks (same rows) and (R,) True at
+    each row that starts a split-off track; warned about once, naming the first line."""
+    vid, frame = tracks["vehicle_id"].to_numpy(), tracks["frame"].to_numpy()
+    order = np.lexsort((frame, vid))  # (R,)
+    vid, frame = vid[order], frame[order]
+    x, y = tracks["x"].to_numpy()[order], tracks["y"].to_numpy()[order]
+    same = vid[1:] == vid[:-1]  # (R-1,)
+    limit = MAX_SPEED_M_S * np.diff(frame) / frame_rate + JUMP_SLACK_M
+    new = np.zeros(vid.shape[0], dtype=bool)
+    new[1:] = same & (np.hypot(np.diff(x), np.diff(y)) > limit)
+    jumps = np.zeros(vid.shape[0], dtype=bool)
+    jumps[order] = new
+    count = int(np.count_nonzero(new))
+    if count == 0:
+        return tracks, jumps
+    counter = np.cumsum(new)  # (R,) split-off tracks started so far
+    vehicle_start = np.ones(vid.shape[0], dtype=bool)
+    vehicle_start[1:] = ~same
+    base = np.maximum.accumulate(np.where(vehicle_start, counter, 0))
+    top = int(tracks["vehicle_id"].max())
+    new_id = np.where(counter > base, top + counter, vid)
+    first = src.where(int(values.index[order[int(np.flatnonzero(new)[0])]]))
+    warnings.warn(
+        f"{src.path}: {count} position jumps faster than {MAX_SPEED_M_S:g} m/s within a vehicle's "
+        f"track (first at {first}): split into separate tracks with the new ids {top + 1}..{top + count}",
+        PlausibilityWarning,
+        stacklevel=3,
+    )
+    out = tracks.copy()
+    out.iloc[order, out.columns.get_loc("vehicle_id")] = new_id
+    return out, jumps
 
 
 def _meta_disagreements(src: TextSource, meta: pd.DataFrame, values: pd.DataFrame) -> np.ndarray:
