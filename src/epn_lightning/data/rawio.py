@@ -23,6 +23,8 @@ from epn_lightning.data.errors import DataFormatError
 GZIP_MAGIC = b"\x1f\x8b"
 FLOAT32_MAX = float(np.finfo(np.float32).max)
 """Values beyond this become inf in the float32 sample cache, so the readers refuse them."""
+UTF16_MARKS: tuple[bytes, ...] = (b"\xff\xfe", b"\xfe\xff")
+"""Byte-order marks of UTF-16 text (little, big endian)."""
 _NL, _CR, _SPACE, _TAB, _COMMA, _QUOTE = 10, 13, 32, 9, 44, 34
 
 
@@ -193,11 +195,15 @@ def read_table(src: TextSource, names: Sequence[str] | None, what: str) -> pd.Da
     """
     if not src.raw.strip():
         raise DataFormatError(src.path, what, line=1, found="an empty file")
+    if src.raw.startswith(UTF16_MARKS) or b"\x00" in src.raw:
+        raise not_utf8(src, names)  # NUL bytes are valid UTF-8: UTF-16 without a byte-order mark
     sep = r"\s+" if src.sep is None else src.sep
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", pd.errors.DtypeWarning)
             frame = pd.read_csv(io.BytesIO(src.raw), sep=sep, header=0 if src.header else None)
+    except UnicodeDecodeError as err:
+        raise not_utf8(src, names) from err
     except pd.errors.ParserError as err:
         check_field_counts(src, names if names is not None else _header_names(src))
         raise DataFormatError(src.path, what, found=str(err).strip()) from err
@@ -211,6 +217,40 @@ def read_table(src: TextSource, names: Sequence[str] | None, what: str) -> pd.Da
     frame.columns = [str(c).lstrip("\ufeff").strip() for c in header]
     src.rows = len(frame)
     return frame
+
+
+def not_utf8(src: TextSource, names: Sequence[str] | None = None) -> DataFormatError:
+    """The error for a file that is not UTF-8 text: UTF-16 (a byte-order mark) on line 1, else
+    the line and column (`names`, or the header's) of the first NUL byte or byte that is not
+    UTF-8. Only called on the error path: it decodes the whole file."""
+    raw = src.raw
+    hint = "save the file as UTF-8 (or ASCII) text; bytes that are not text mean a damaged copy"
+    if raw.startswith(UTF16_MARKS):
+        mark = raw[:2].hex(" ").upper()
+        return DataFormatError(
+            src.path, "UTF-8 text", line=1, found=f"UTF-16 text (byte-order mark {mark})", hint=hint
+        )
+    offsets = [raw.find(b"\x00")] if b"\x00" in raw else []
+    try:
+        raw.decode("utf-8")
+    except UnicodeDecodeError as err:
+        offsets.append(err.start)
+    if not offsets:
+        return DataFormatError(src.path, "UTF-8 text", found="bytes pandas could not decode", hint=hint)
+    offset = min(offsets)
+    line_start = raw.rfind(b"\n", 0, offset) + 1
+    line = raw.count(b"\n", 0, offset) + 1
+    prefix = raw[line_start:offset]
+    if src.sep is None:
+        field_index = len(prefix.split()) - (1 if prefix[-1:] and not prefix[-1:].isspace() else 0)
+    else:
+        field_index = prefix.count(src.sep.encode())
+    header = list(names) if names is not None else (_header_names(src) if src.header and line > 1 else [])
+    column: str | int = header[field_index] if field_index < len(header) else field_index + 1
+    found = f"byte 0x{raw[offset]:02X} at byte offset {offset}, not UTF-8 text"
+    if raw[:4096].count(b"\x00") * 4 > len(raw[:4096]):
+        found += " (NUL bytes throughout: UTF-16 text?)"
+    return DataFormatError(src.path, "UTF-8 text", line=line, column=column, found=found, hint=hint)
 
 
 def _header_names(src: TextSource) -> list[str]:
