@@ -12,7 +12,7 @@ ckpt_path: ???             # required: path to a .ckpt written by epn-train
 device: null               # cpu (default) | cuda
 precision: 32-true         # 32-true (float32) | bf16-mixed (bfloat16 matrix products: faster on CPUs with AMX; docs/results.md)
 seed: 42                   # latent draws of the CVAE variants (shared by all plans)
-k: null                    # CVAE variants: latent samples per target (null: as trained)
+k: null                    # CVAE variants: latent samples per target, 1..1000 (null: as trained); plans x targets x k is bounded by the memory it needs
 scene:
   recording: null          # recording name (e.g. 01_upper); null with frame/ego null: auto-pick
   frame: null              # raw frame number of t; null (with ego null): the scene with the most targets

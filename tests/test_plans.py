@@ -9,7 +9,9 @@ import pytest
 import torch
 from torch.utils.data import DataLoader
 
+from epn_lightning.data.errors import DataFormatError
 from epn_lightning.data.relations import FOLLOWER, SIDE
+from epn_lightning.errors import InputFileError
 from epn_lightning.models import TrajectoryModule
 from epn_lightning.plans import (
     LANE_WIDTH_M,
@@ -223,19 +225,22 @@ def test_plans_csv_round_trip_and_errors(tmp_path) -> None:
         read_plans_csv(tmp_path / "shuffled.csv", 25)["slow"], plans["slow"], atol=1e-6
     )
     table.drop(columns="y_m").to_csv(tmp_path / "a.csv", index=False)
-    with pytest.raises(ValueError, match=r"missing columns \['y_m'\]"):
+    with pytest.raises(DataFormatError, match=r"a.csv, line 1, column y_m: expected a column named 'y_m'"):
         read_plans_csv(tmp_path / "a.csv", 25)
     bad = table.astype({"x_m": object})
     bad.loc[3, "x_m"] = "abc"
     bad.to_csv(tmp_path / "b.csv", index=False)
-    with pytest.raises(ValueError, match=r"b.csv, row 5: column 'x_m' must be a finite number, got 'abc'"):
+    with pytest.raises(
+        DataFormatError, match=r"b.csv, line 5, column x_m: expected a number finite in float32"
+    ):
         read_plans_csv(tmp_path / "b.csv", 25)
     table.drop(index=7).to_csv(tmp_path / "c.csv", index=False)
     with pytest.raises(
-        ValueError, match="plan 'slow' must have each step 1..25 exactly once; it has 24 rows"
+        DataFormatError,
+        match=r"c.csv: expected each step 1..25 exactly once in plan 'slow' \(T_f = 25\), found '24 rows",
     ):
         read_plans_csv(tmp_path / "c.csv", 25)
-    with pytest.raises(FileNotFoundError):
+    with pytest.raises(InputFileError, match="none.csv: expected a plans CSV file"):
         read_plans_csv(tmp_path / "none.csv", 25)
 
 

@@ -116,7 +116,7 @@ def test_an_unknown_scene_is_a_clear_error(tmp_path: Path, checkpoint: Path, sha
         )
     with pytest.raises(SceneError, match="give both scene.frame and scene.ego"):
         run(config(checkpoint, shared_cache_dir, "scene.frame=5"), tmp_path)
-    with pytest.raises(ValueError, match="unknown plan 'zigzag'"):
+    with pytest.raises(ValueError, match=r"config plans: expected plan rules, one of .*, found 'zigzag'"):
         run(config(checkpoint, shared_cache_dir, "plans=[zigzag]"), tmp_path)
     command = [
         sys.executable,
@@ -130,5 +130,7 @@ def test_an_unknown_scene_is_a_clear_error(tmp_path: Path, checkpoint: Path, sha
         "scene.ego=1",
     ]
     result = subprocess.run(command, capture_output=True, text=True, timeout=600)
-    assert result.returncode != 0 and "epn-predict: no vehicle 1 in recording '01_upper'" in result.stderr
+    assert (
+        result.returncode == 2 and "epn-predict: error: no vehicle 1 in recording '01_upper'" in result.stderr
+    )
     assert "Traceback" not in result.stderr

@@ -30,6 +30,9 @@ import torch
 from torch import Tensor
 
 from epn_lightning.data.batch import TrajectoryBatch
+from epn_lightning.data.errors import DataFormatError
+from epn_lightning.data.rawio import FLOAT32_MAX
+from epn_lightning.errors import InputFileError
 from epn_lightning.extrapolation import constant_velocity
 
 PLANS: Final[tuple[str, ...]] = ("recorded", "constant_velocity", "brake", "accelerate", "left", "right")
@@ -210,37 +213,69 @@ def write_plans_csv(path: Path, plans: Mapping[str, np.ndarray | Tensor]) -> Pat
 def read_plans_csv(path: Path, future_steps: int) -> dict[str, np.ndarray]:
     """Named plans (Tf, 2) float64 from a CSV with PLAN_CSV_COLUMNS, in the order they appear.
 
-    Every plan needs each step 1..future_steps exactly once, with finite x_m, y_m; anything
-    else is a ValueError naming the file, the plan and the row."""
+    Every plan needs a non-empty name and each step 1..future_steps exactly once, with x_m, y_m
+    finite in float32 (the dtype the models compute in); anything else is a DataFormatError
+    naming the file, the line and the column (InputFileError for a missing file)."""
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"plans file {path} does not exist")
-    table = pd.read_csv(path, dtype={"plan": str})
+        raise InputFileError(path, "a plans CSV file (plans_csv)", found="no such file")
+    try:
+        table = pd.read_csv(path, dtype=str, keep_default_na=False)
+    except pd.errors.EmptyDataError:
+        raise DataFormatError(
+            path, f"a plans CSV ({', '.join(PLAN_CSV_COLUMNS)})", line=1, found="an empty file"
+        ) from None
+    except UnicodeDecodeError as error:
+        raise DataFormatError(path, "UTF-8 text", found=f"byte offset {error.start} is not UTF-8") from None
+    except pd.errors.ParserError as error:
+        raise DataFormatError(path, "a plans CSV", found=str(error).strip()) from None
     missing = [c for c in PLAN_CSV_COLUMNS if c not in table.columns]
     if missing:
-        raise ValueError(f"{path}: missing columns {missing}; expected {list(PLAN_CSV_COLUMNS)}")
+        raise DataFormatError(
+            path,
+            f"a column named {missing[0]!r} in the header ({', '.join(PLAN_CSV_COLUMNS)})",
+            line=1,
+            column=missing[0],
+            found="header " + ",".join(map(str, table.columns)),
+        )
+    if table.empty:
+        raise DataFormatError(path, "plan rows after the header", line=2, found="no rows")
+    names = table["plan"].astype(str).str.strip()
+    empty = np.flatnonzero((names == "").to_numpy())
+    if empty.size:
+        raise DataFormatError(path, "a plan name", line=int(empty[0]) + 2, column="plan", found="")
+    table["plan"] = names
     for column in ("step", "x_m", "y_m"):
-        values = pd.to_numeric(table[column], errors="coerce")
-        bad = np.flatnonzero(~np.isfinite(values.to_numpy(dtype=np.float64)))
+        raw = table[column]
+        values = pd.to_numeric(raw, errors="coerce").to_numpy(dtype=np.float64)
+        bound = FLOAT32_MAX if column != "step" else np.inf
+        with np.errstate(invalid="ignore"):
+            bad = np.flatnonzero(~(np.abs(values) <= bound))
         if bad.size:
             row = int(bad[0])
-            raise ValueError(
-                f"{path}, row {row + 2}: column {column!r} must be a finite number, "
-                f"got {table[column][row]!r}"
+            expected = (
+                "a step number"
+                if column == "step"
+                else f"a number finite in float32 (|x| <= {FLOAT32_MAX:.3g})"
             )
+            raise DataFormatError(path, expected, line=row + 2, column=column, found=str(raw.iloc[row]))
         table[column] = values
     plans: dict[str, np.ndarray] = {}
+    expected = np.arange(1, future_steps + 1)
     for name, group in table.groupby("plan", sort=False):
         steps = group["step"].to_numpy()
-        expected = np.arange(1, future_steps + 1)
         if steps.shape[0] != future_steps or not np.array_equal(np.sort(steps), expected):
-            have = sorted(set(int(s) for s in steps))
-            raise ValueError(
-                f"{path}: plan {name!r} must have each step 1..{future_steps} exactly once; "
-                f"it has {steps.shape[0]} rows, steps {have[:3]}..{have[-3:]}"
+            wrong = np.flatnonzero(~np.isin(steps, expected) | pd.Series(steps).duplicated().to_numpy())
+            line = int(group.index[wrong[0]]) + 2 if wrong.size else None
+            have = sorted(set(float(s) for s in steps))
+            shown = ", ".join(f"{s:g}" for s in have[:3]) + (f" .. {have[-1]:g}" if len(have) > 3 else "")
+            raise DataFormatError(
+                path,
+                f"each step 1..{future_steps} exactly once in plan {name!r} (T_f = {future_steps})",
+                line=line,
+                column="step" if line is not None else None,
+                found=f"{steps.shape[0]} rows, steps {shown}",
             )
         ordered = group.sort_values("step")
         plans[str(name)] = ordered[["x_m", "y_m"]].to_numpy(dtype=np.float64)  # (Tf, 2)
-    if not plans:
-        raise ValueError(f"{path}: no plans (no rows)")
     return plans

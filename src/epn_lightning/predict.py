@@ -14,6 +14,7 @@ along travel). Predictions come back in it, in float64.
 """
 
 import json
+import os
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
@@ -35,6 +36,7 @@ from epn_lightning.data.kinematics import downsample_step
 from epn_lightning.data.samples import build_arrays
 from epn_lightning.data.schema import Recording, canonical_tracks
 from epn_lightning.data.split import SPLIT_NAMES
+from epn_lightning.errors import UserError
 from epn_lightning.extrapolation import constant_velocity
 from epn_lightning.models.encoder import TargetContext
 from epn_lightning.models.heads import HeadInputs
@@ -46,8 +48,58 @@ TABLE_COLUMNS: tuple[str, ...] = ("vehicle_id", "frame", "x", "y", "speed", "acc
 PREDICTION_COLUMNS: tuple[str, ...] = ("plan", "target_id", "mode", "prob", "step", "t_s", "x_m", "y_m")
 
 
-class SceneError(ValueError):
-    """A scene that cannot be built: unknown recording, frame or ego, or no targets."""
+class SceneError(UserError, ValueError):
+    """A scene that cannot be built: unknown recording, frame or ego, or no targets. Its message
+    is one sentence (`epn-predict: error: <message>`)."""
+
+    def __init__(self, message: str, hint: str | None = None) -> None:
+        self.where, self.expected, self.found, self.hint = "scene", message, None, hint
+        Exception.__init__(self, message)
+
+
+class QueryError(UserError, ValueError):
+    """A plan query the model cannot answer: plans, plan names, k, the scene's data shape, or a
+    size beyond the memory it would need. `where` names the setting (`plans`, `k`, `scene`)."""
+
+
+MAX_K = 1000
+"""The most latent samples per target `Predictor.predict` draws (the paper uses k = 6)."""
+BYTES_PER_PREDICTED_STEP = 512
+"""Memory a query needs per predicted point (plan x target x mode x step), an upper estimate:
+the network's activations, the float64 trajectories, predictions.csv's table and text."""
+MEMORY_FRACTION = 0.5
+"""A query may use at most this fraction of the available memory (`check_query_size`)."""
+
+
+def available_memory_bytes() -> int:
+    """MemAvailable of /proc/meminfo, else the physical memory (bytes)."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+
+
+def check_query_size(
+    plans: int, targets: int, k: int, future_steps: int, available: int | None = None
+) -> int:
+    """The bytes a query of P plans x U targets x k modes x T_f steps needs (estimate); a
+    QueryError when that exceeds MEMORY_FRACTION of `available` (default: the memory free now)."""
+    needed = plans * targets * k * future_steps * BYTES_PER_PREDICTED_STEP
+    budget = int(MEMORY_FRACTION * (available_memory_bytes() if available is None else available))
+    if needed > budget:
+        rows = plans * targets * k
+        largest = max(1, budget // (targets * k * future_steps * BYTES_PER_PREDICTED_STEP))
+        raise QueryError(
+            "plans",
+            f"a query that fits in memory ({budget / 2**30:.2f} GiB, half of the memory available)",
+            found=f"{plans} plans x {targets} targets x k={k} = {rows} trajectories, about "
+            f"{needed / 2**30:.2f} GiB",
+            hint=f"ask for fewer plans (at most {largest} at k={k}) or a smaller k",
+        )
+    return needed
 
 
 def _nearby(values: np.ndarray, wanted: int, count: int = 5) -> list[int]:
@@ -390,15 +442,23 @@ class Predictor:
         return int(self.module.hparams.future_steps)
 
     def check_scene(self, scene: Scene) -> None:
-        """ValueError when the scene's data shape is not the model's."""
+        """QueryError when the scene's data shape (T_h, T_f, rate, grid) is not the model's."""
         cfg = scene.preprocess
-        self.module.check_compatible(
-            history_steps=cfg.history_steps,
-            future_steps=cfg.future_steps,
-            sample_rate_hz=cfg.sample_rate_hz,
-            grid_rows=cfg.grid.rows,
-            grid_cols=cfg.grid.cols,
-        )
+        try:
+            self.module.check_compatible(
+                history_steps=cfg.history_steps,
+                future_steps=cfg.future_steps,
+                sample_rate_hz=cfg.sample_rate_hz,
+                grid_rows=cfg.grid.rows,
+                grid_cols=cfg.grid.cols,
+            )
+        except ValueError as error:
+            raise QueryError(
+                "scene",
+                "a scene of the data shape the model was trained on",
+                found=str(error),
+                hint="set data.preprocess as in the checkpoint's training run (its .hydra/config.yaml)",
+            ) from None
 
     def latent_samples(
         self, num_targets: int, k: int | None = None, seed: int | None = None
@@ -408,10 +468,14 @@ class Predictor:
         module = self.module
         if not module.head.samples_endpoints:
             if k is not None:
-                raise ValueError(f"k: only the CVAE (EPN) variants sample endpoints, not {module.variant!r}")
+                raise QueryError(
+                    "k",
+                    f"null: only the CVAE (EPN) variants sample endpoints, not {module.variant!r}",
+                    str(k),
+                )
             return None
-        if k is not None and k < 1:
-            raise ValueError(f"k must be >= 1, got {k}")
+        if k is not None and (isinstance(k, bool) or not isinstance(k, int) or not 1 <= k <= MAX_K):
+            raise QueryError("k", f"null or an integer in 1..{MAX_K} (latent samples per target)", repr(k))
         generator = torch.Generator().manual_seed(int(seed)) if seed is not None else None
         return module.head.latent_samples(num_targets, k, torch.empty(0), generator)
 
@@ -429,19 +493,42 @@ class Predictor:
         self.check_scene(scene)
         if isinstance(plans, Mapping):
             names = list(plans) if names is None else list(names)
-            plans = np.stack([np.asarray(v, dtype=np.float64) for v in plans.values()])
+            plans = (
+                np.stack([np.asarray(v, dtype=np.float64) for v in plans.values()]) if plans else np.zeros(0)
+            )
         plans64 = torch.as_tensor(np.asarray(plans, dtype=np.float64))  # (P, Tf, 2)
         tf = self.future_steps
         if plans64.dim() != 3 or plans64.shape[1:] != (tf, 2) or plans64.shape[0] < 1:
-            raise ValueError(f"plans must be (P, {tf}, 2) with P >= 1, got {tuple(plans64.shape)}")
+            raise QueryError(
+                "plans", f"plans must be (P, {tf}, 2) with P >= 1 (T_f = {tf})", str(tuple(plans64.shape))
+            )
         if not torch.isfinite(plans64).all():
-            raise ValueError("plans contain NaN or infinite positions")
-        names = [f"plan_{i}" for i in range(plans64.shape[0])] if names is None else list(names)
+            raise QueryError("plans", "finite positions", "NaN or infinite positions")
+        names = [f"plan_{i}" for i in range(plans64.shape[0])] if names is None else [str(n) for n in names]
         if len(names) != plans64.shape[0]:
-            raise ValueError(f"{len(names)} plan names for {plans64.shape[0]} plans")
+            raise QueryError("plans", f"one name per plan ({plans64.shape[0]})", f"{len(names)} names")
+        empty = [i for i, name in enumerate(names) if not name.strip()]
+        if empty:
+            raise QueryError("plans", "a non-empty name for each plan", f"an empty name for plan {empty[0]}")
+        if len(set(names)) != len(names):
+            twice = sorted({n for n in names if names.count(n) > 1})
+            raise QueryError("plans", "distinct plan names", f"{twice} more than once")
+        rel64 = plans64.unsqueeze(1) - scene.origin.view(1, -1, 1, 2)  # (P, U, Tf, 2)
+        for values, what in ((plans64, "position"), (rel64, "offset from a target")):
+            bad = torch.nonzero(~torch.isfinite(values.float())).tolist()  # the dtype the model computes in
+            if bad:
+                index = bad[0]
+                axis = "x_m" if index[-1] == 0 else "y_m"
+                value = float(values[tuple(index)])
+                raise QueryError(
+                    "plans",
+                    f"every {what} finite in float32 (|x| <= {torch.finfo(torch.float32).max:.3g} m)",
+                    f"{value:.6g} in plan {names[index[0]]!r}, step {index[-2] + 1}, {axis}",
+                )
+        z = self.latent_samples(scene.num_targets, k, seed)  # (U, K, L): k is checked here
+        check_query_size(plans64.shape[0], scene.num_targets, 1 if z is None else int(z.shape[1]), tf)
         warn_plans_leaving(scene, plans64, names)
-        rel = (plans64.unsqueeze(1) - scene.origin.view(1, -1, 1, 2)).float()  # (P, U, Tf, 2)
-        z = self.latent_samples(scene.num_targets, k, seed)
+        rel = rel64.float()  # (P, U, Tf, 2)
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.precision == "bf16-mixed"):
             pred, probs = predict_tensors(
                 self.module,
@@ -450,6 +537,14 @@ class Predictor:
                 None if z is None else z.to(self.device),
             )  # (P, U, K, Tf, 2)
         trajectories = pred.float().cpu().double() + scene.origin.view(1, -1, 1, 1, 2)  # (P, U, K, Tf, 2)
+        if not torch.isfinite(trajectories).all():
+            plan = int(torch.nonzero(~torch.isfinite(trajectories))[0, 0])
+            raise QueryError(
+                "plans",
+                "a plan the model predicts finite trajectories for",
+                f"NaN or infinite predictions under plan {names[plan]!r}",
+                hint="a plan far from every target (thousands of metres) is outside what the model saw",
+            )
         return Prediction(
             trajectories=trajectories,
             probs=None if probs is None else probs.float().cpu(),

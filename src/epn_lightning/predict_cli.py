@@ -18,10 +18,11 @@ from omegaconf import DictConfig
 
 from epn_lightning.atomic import atomic_write_text
 from epn_lightning.data.relations import RELATION_NAMES
-from epn_lightning.errors import ConfigValueError, reports_user_errors
+from epn_lightning.errors import ConfigValueError, choice_text, reports_user_errors
 from epn_lightning.hydra_app import CONFIG_DIR
-from epn_lightning.plans import read_plans_csv, write_plans_csv
+from epn_lightning.plans import PLANS, read_plans_csv, write_plans_csv
 from epn_lightning.predict import (
+    MAX_K,
     PRECISIONS,
     Prediction,
     Predictor,
@@ -110,28 +111,51 @@ def choose_scene(cfg: DictConfig, arrays: dict[str, np.ndarray]) -> tuple[Scene,
     return Scene.from_arrays(arrays, recording, int(s.frame), int(s.ego)), False
 
 
+def check_k(k: Any) -> int | None:
+    """`k`: null or an integer in 1..MAX_K, else ConfigValueError (before any work)."""
+    if k is None:
+        return None
+    if isinstance(k, bool) or not isinstance(k, int) or not 1 <= k <= MAX_K:
+        raise ConfigValueError(
+            "k",
+            f"null (as trained) or an integer in 1..{MAX_K}",
+            k,
+            hint="k latent samples per target; the memory needed grows with plans x targets x k",
+        )
+    return k
+
+
 def run(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
     """Everything `epn-predict` does; returns summary.json's content."""
     precision = str(cfg.get("precision", "32-true"))
     if precision not in PRECISIONS:
         raise ConfigValueError("precision", " or ".join(map(repr, PRECISIONS)), precision)
+    k = check_k(cfg.get("k"))
+    names = [str(n) for n in cfg.plans]
+    unknown = [n for n in names if n not in PLANS]
+    if unknown:
+        raise ConfigValueError("plans", "plan rules, " + choice_text(PLANS), unknown[0])
     predictor = Predictor.from_checkpoint(Path(cfg.ckpt_path), cfg.device, precision)
     datamodule = instantiate(cfg.data)
     datamodule.setup()
     scene, picked = choose_scene(cfg, datamodule.arrays)
-    names = [str(n) for n in cfg.plans]
-    plans = scene_plans(scene, names, float(cfg.lane_width_m))
+    try:
+        plans = scene_plans(scene, names, float(cfg.lane_width_m))
+    except ValueError as error:  # plan 'recorded' on a scene without a recorded future
+        raise ConfigValueError("plans", "plan rules this scene can follow", names, hint=str(error)) from None
     sources = {name: "rule" for name in names}
     if cfg.plans_csv is not None:
-        own = read_plans_csv(Path(cfg.plans_csv), scene.future_steps)
+        own = read_plans_csv(Path(cfg.plans_csv), predictor.future_steps)
         clash = sorted(set(own) & set(plans))
         if clash:
-            raise ValueError(f"{cfg.plans_csv}: plan names {clash} are also in `plans`; rename them")
+            raise ConfigValueError(
+                "plans_csv", f"plan names other than those in `plans` ({names})", clash, hint="rename them"
+            )
         plans.update(own)
         sources.update({name: str(cfg.plans_csv) for name in own})
     if not plans:
-        raise ValueError("no plans: give plans=[...] and/or plans_csv=FILE")
-    prediction = predictor.predict(scene, plans, k=cfg.k, seed=cfg.seed)
+        raise ConfigValueError("plans", "at least one plan: plans=[...] and/or plans_csv=FILE", names)
+    prediction = predictor.predict(scene, plans, k=k, seed=cfg.seed)
     out_dir.mkdir(parents=True, exist_ok=True)
     table = prediction.to_frame()
     atomic_write_text(out_dir / "predictions.csv", table.to_csv(index=False, float_format="%.4f", na_rep=""))
@@ -159,10 +183,7 @@ def main(cfg: DictConfig) -> None:
     validate_config(cfg)
 
     out_dir = Path(HydraConfig.get().runtime.output_dir)
-    try:
-        summary = run(cfg, out_dir)
-    except (SceneError, FileNotFoundError) as error:
-        raise SystemExit(f"epn-predict: {error}") from None
+    summary = run(cfg, out_dir)  # a SceneError, QueryError or bad file: one `epn-predict: error:` line
     print(json.dumps(summary["scene"], indent=2))
 
 
