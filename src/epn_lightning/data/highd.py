@@ -34,6 +34,7 @@ from epn_lightning.data.rawio import (
     check_frame_order,
     drop_identical_duplicates,
     file_stem,
+    files_under,
     numeric_columns,
     read_bytes,
     read_table,
@@ -109,7 +110,7 @@ def highd_raw_files(root: Path) -> list[Path]:
         return sorted(p for p in root.parent.iterdir() if (m := _FILE_RE.match(p.name)) and m[1] == match[1])
     if not root.is_dir():
         raise InputFileError(root, "a highD file or directory (data.root)", found="no such file or directory")
-    files = sorted(p for p in root.rglob("*") if p.is_file())
+    files = files_under(root)
     groups = _groups(files)
     complete = {p for g in groups.values() if len(g) == len(_KINDS) for p in g.values()}
     skipped = []

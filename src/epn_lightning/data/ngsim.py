@@ -28,6 +28,7 @@ from epn_lightning.data.rawio import (
     check_frame_order,
     drop_identical_duplicates,
     file_stem,
+    files_under,
     first_line,
     head_bytes,
     numeric_columns,
@@ -120,7 +121,7 @@ def ngsim_raw_files(root: Path) -> list[Path]:
             root, "an NGSIM file or directory (data.root)", found="no such file or directory"
         )
     usable, skipped = [], []
-    for path in sorted(p for p in root.rglob("*") if p.is_file()):
+    for path in files_under(root):
         reason = ngsim_shape(path)
         if reason is None:
             usable.append(path)

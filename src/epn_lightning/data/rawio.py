@@ -9,6 +9,7 @@ was expected.
 
 import gzip
 import io
+import os
 import warnings
 import zlib
 from collections.abc import Collection, Sequence
@@ -18,7 +19,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from epn_lightning.data.errors import DataFormatError
+from epn_lightning.data.errors import DataFormatError, SkippedFileWarning
+from epn_lightning.errors import InputFileError
 
 GZIP_MAGIC = b"\x1f\x8b"
 FLOAT32_MAX = float(np.finfo(np.float32).max)
@@ -39,6 +41,49 @@ def read_bytes(path: Path) -> bytes:
         raise DataFormatError(
             path, "a complete gzip stream", found=f"a damaged or truncated file ({err})"
         ) from err
+
+
+def files_under(root: Path) -> list[Path]:
+    """Every file under the directory `root`, sorted, following symbolic links. Nothing is left
+    out silently: an unreadable directory, or a link back to a directory above it (a loop), is
+    an InputFileError naming it; a dangling link is skipped with a SkippedFileWarning."""
+    root = Path(root)
+    visited: dict[tuple[int, int], Path] = {}
+    files: list[Path] = []
+    pending = [root]
+    while pending:
+        folder = pending.pop()
+        try:
+            info = folder.stat()
+            entries = sorted(os.scandir(folder), key=lambda e: e.name)
+        except OSError as error:
+            reason = (error.strerror or type(error).__name__).lower()
+            raise InputFileError(folder, "a readable directory under data.root", found=reason) from None
+        key = (info.st_dev, info.st_ino)
+        if key in visited:
+            raise InputFileError(
+                folder,
+                "each directory under data.root once (no symbolic-link loops)",
+                found=f"the directory {visited[key]} again",
+                hint="remove the link, or point data.root at the recordings themselves",
+            )
+        visited[key] = folder
+        for entry in entries:
+            path = Path(entry.path)
+            try:
+                is_dir, is_file = entry.is_dir(), entry.is_file()
+            except OSError as error:  # a link to itself (ELOOP), an unreadable target
+                reason = (error.strerror or type(error).__name__).lower()
+                raise InputFileError(
+                    path, "a readable file or directory under data.root", found=reason
+                ) from None
+            if is_dir:
+                pending.append(path)
+            elif is_file:
+                files.append(path)
+            elif entry.is_symlink():
+                warnings.warn(f"{path}: skipped, a symbolic link to nothing", SkippedFileWarning, 2)
+    return sorted(files)
 
 
 def head_bytes(path: Path, size: int = 65536) -> bytes | None:
