@@ -17,7 +17,7 @@ from epn_lightning.atomic import atomic_write_bytes
 from epn_lightning.data.config import PreprocessConfig
 from epn_lightning.data.errors import DataFormatError
 
-CACHE_VERSION = 2
+CACHE_VERSION = 3
 """Bump whenever the sample construction changes, so older caches are never reused."""
 DIGEST = "sha256"
 """Hash of the raw files' content (streamed; see README for its cost next to parsing)."""
