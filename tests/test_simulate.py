@@ -145,6 +145,15 @@ def test_ngsim_table_feet_front_bumper_and_lane(monkeypatch: pytest.MonkeyPatch)
     assert (ramp["Lane_ID"], ramp["v_Class"], ramp["v_Length"]) == (7, 3, round(12.0 / FT_TO_M, 2))
     # in frame 3 vehicle 2 (ramp, lane 7) is not in vehicle 1's lane: no preceding
     assert (v1["Preceding"] == 0).all() and (v1["Time_Headway"] == sw.NGSIM_NO_HEADWAY_S).all()
+    # paired counterfactual worlds: kept ids, SUMO's own speed (10 m/s) and acceleration (0.5 m/s^2)
+    fcd["accel"] = 0.5
+    causal = sw.ngsim_table(
+        fcd, geo, 0.1, np.random.default_rng(0), renumber=False, noise_ft=0.0, backward=True
+    )
+    c1 = causal[causal["Vehicle_ID"] == 1]
+    np.testing.assert_allclose(c1["v_Vel"], round(10.0 / FT_TO_M, 2))
+    np.testing.assert_allclose(c1["v_Acc"], round(0.5 / FT_TO_M, 3))
+    assert set(causal["Vehicle_ID"]) == {1, 2}
 
 
 # --------------------------------------------------------------------------- bundled files

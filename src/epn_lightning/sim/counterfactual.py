@@ -21,8 +21,8 @@ each scene's recording, frame of t, ego id and intervention; replay.json gives t
 the distance between two untouched replays of the same saved states. Interventions the road does
 not allow (no lane to the left) or that SUMO did not carry out (a refused lane change) are left
 out of the manifest. So that histories are the same in every world up to and including t,
-speeds and accelerations are backward differences (no row reads a later one) and NGSIM-format
-worlds carry no measurement noise. The same seed gives the same files.
+no speed or acceleration reads a later row (highD: backward differences of the velocity;
+NGSIM: SUMO's own speed and acceleration) and NGSIM-format worlds carry no measurement noise. The same seed gives the same files.
 """
 
 from __future__ import annotations

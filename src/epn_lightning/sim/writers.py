@@ -417,8 +417,8 @@ def ngsim_table(
 ) -> pd.DataFrame:
     """The 18 NGSIM columns (feet, 10 Hz frames from 1), sorted by (Vehicle_ID, Frame_ID); ids
     as `vehicle_ids`, positions with correlated measurement noise of std `noise_ft` (None:
-    NGSIM_POSITION_NOISE_FT), v_Vel and
-    v_Acc differentiated (`backward` differences if asked)."""
+    NGSIM_POSITION_NOISE_FT), v_Vel and v_Acc differentiated from them, or with `backward` the
+    simulator's own speed and acceleration (which read no later row)."""
     local_y_true = (fcd["x"].to_numpy() - geo.x0) / FT_TO_M  # front bumper, along travel
     inside = (local_y_true >= 0) & (local_y_true <= (geo.x1 - geo.x0) / FT_TO_M)
     f = fcd.loc[inside].reset_index(drop=True)
@@ -437,12 +437,13 @@ def ngsim_table(
     lx = lx_true + correlated_noise(n, rng, noise_ft, NGSIM_NOISE_CORRELATION_STEPS)
     ly = ly_true + correlated_noise(n, rng, noise_ft, NGSIM_NOISE_CORRELATION_STEPS)
     lx, ly = np.round(lx, 2), np.round(ly, 2)
-    vel = np.hypot(
-        per_vehicle_gradient(lx, ids, step_length, backward),
-        per_vehicle_gradient(ly, ids, step_length, backward),
-    )
-    vel = np.round(vel, 2)
-    acc = np.round(per_vehicle_gradient(vel, ids, step_length, backward), 3)
+    if backward:  # the simulator's own speed and acceleration: no row reads a later one
+        vel = np.round(f["speed"].to_numpy() / FT_TO_M, 2)
+        acc = np.round(f["accel"].to_numpy() / FT_TO_M, 3)
+    else:
+        vel = np.hypot(per_vehicle_gradient(lx, ids, step_length), per_vehicle_gradient(ly, ids, step_length))
+        vel = np.round(vel, 2)
+        acc = np.round(per_vehicle_gradient(vel, ids, step_length), 3)
 
     frame = f["step"].to_numpy() + 1
     length_ft, width_ft = f["length"].to_numpy() / FT_TO_M, f["width"].to_numpy() / FT_TO_M
