@@ -89,22 +89,38 @@ def test_table4_matches_every_job(sweep: Path) -> None:
     assert png_size(sweep / "rmse_over_horizon.png")[0] > 0
 
 
+FAILING_SWEEPS = {
+    # a zero-width decoder LSTM: EPN's job crashes when it builds it; the rule has no decoder
+    "crash": (["model.net.decoder_hidden=0"], "constant_velocity,epn", "EPN", "Constant velocity"),
+    # a refused value (a ConfigValueError) in one job of a joblib sweep: the error crosses the
+    # worker's process boundary pickled, so the parent records it and the other job runs
+    "refused_joblib": (
+        ["hydra/launcher=joblib", "hydra.launcher.n_jobs=2", "model.sigma_t=-1.0,1.0"],
+        "constant_velocity",
+        "Constant velocity (model.sigma_t=-1.0)",
+        "Constant velocity (model.sigma_t=1.0)",
+    ),
+}
+
+
 @pytest.mark.slow
-def test_failed_job_is_a_failed_row(tmp_path: Path, shared_cache_dir: Path) -> None:
-    """A job that crashes shows as FAILED in table4.md; the sweep still exits non-zero."""
+@pytest.mark.parametrize("case", sorted(FAILING_SWEEPS))
+def test_failed_job_is_a_failed_row(tmp_path: Path, shared_cache_dir: Path, case: str) -> None:
+    """A job that crashes or is refused shows as FAILED in table4.md, the other job runs and has
+    its row, no running.json stays behind; the sweep still exits non-zero."""
+    overrides, models, failed, ok = FAILING_SWEEPS[case]
     sweep_dir = tmp_path / "broken"
-    # a zero-width decoder LSTM: EPN's job fails when it builds it; the rule has no decoder
-    result = run_sweep(
-        sweep_dir,
-        shared_cache_dir,
-        "logger=csv",
-        "model.net.decoder_hidden=0",
-        models="constant_velocity,epn",
-    )
+    result = run_sweep(sweep_dir, shared_cache_dir, "logger=csv", *overrides, models=models)
     assert result.returncode != 0
     rows = table_rows((sweep_dir / "table4.md").read_text())
-    assert "FAILED" in " ".join(rows["EPN"])
-    assert "FAILED" not in " ".join(rows["Constant velocity"])
+    assert set(rows) == {failed, ok}
+    assert "FAILED" in " ".join(rows[failed])
+    assert "FAILED" not in " ".join(rows[ok])
+    assert not list(sweep_dir.glob(f"*/{RUNNING_FILE}"))
+    if case == "refused_joblib":
+        assert "epn-train: error: config model.sigma_t: expected a latent std >= 0" in result.stderr
+        assert "config model.sigma_t" in " ".join(rows[failed])
+        assert "TypeError" not in result.stderr  # the refused job's error was unpickled in the parent
 
 
 @pytest.mark.slow
