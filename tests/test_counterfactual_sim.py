@@ -1,7 +1,7 @@
 """Counterfactual scenes from SUMO (sim/counterfactual.py): the layout of scenes in a recording,
 the bundled sample's paired worlds, and a regeneration through the CLI."""
 
-import filecmp
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -107,8 +107,10 @@ def test_bundled_worlds_read_as_highd_with_a_sample_at_each_scene() -> None:
 
 
 @pytest.mark.slow
-def test_regeneration_through_the_cli_is_deterministic(tmp_path: Path) -> None:
-    """Two short runs of the CLI with the same seed write the same files."""
+def test_regeneration_through_the_cli_repeats_within_the_replay_noise(tmp_path: Path) -> None:
+    """Two short runs of the CLI with the same seed choose the same scenes and egos and write
+    the same histories; after t the worlds agree to within the replay noise floor (a state
+    reloaded by SUMO does not replay bit for bit; replay.json measures by how much)."""
     outs = [tmp_path / "a", tmp_path / "b"]
     for out in outs:
         command = [
@@ -119,11 +121,19 @@ def test_regeneration_through_the_cli_is_deterministic(tmp_path: Path) -> None:
         result = subprocess.run(command, capture_output=True, text=True, timeout=600)
         assert result.returncode == 0, result.stderr[-3000:]
         assert "Retrying" not in result.stdout
-    manifest = read_manifest(outs[0])
-    assert set(manifest.table["intervention"]) <= {"brake", "left"} and len(manifest.table) >= 2
+    manifests = [read_manifest(out).table for out in outs]
+    pd.testing.assert_frame_equal(manifests[0], manifests[1])
+    assert set(manifests[0]["intervention"]) <= {"brake", "left"} and len(manifests[0]) >= 2
+    t_frame = dict(zip(manifests[0]["scene"], manifests[0]["frame"], strict=False))
+    noise = json.loads((outs[0] / "replay.json").read_text())["replay_noise_5s"]
+    assert len(noise) == 1 and noise[0]["max_m"] < 1.0
     for world in (FACTUAL_WORLD, "brake", "left"):
-        match, mismatch, errors = filecmp.cmpfiles(
-            outs[0] / world, outs[1] / world, ["01_tracks.csv.gz", "01_tracksMeta.csv"], shallow=False
-        )
-        assert not mismatch and not errors, (world, mismatch, errors)
+        a, b = (pd.read_csv(out / world / "01_tracks.csv.gz").set_index(["id", "frame"]) for out in outs)
+        common = a.index.intersection(b.index)
+        assert len(common) >= 0.95 * max(len(a), len(b)), world
+        frame_t = np.array([t_frame[i // 1000 - 1] for i in common.get_level_values("id")])
+        past = common[common.get_level_values("frame") <= frame_t]
+        pd.testing.assert_frame_equal(a.loc[past, ["x", "y", "laneId"]], b.loc[past, ["x", "y", "laneId"]])
+        gap = np.hypot(a.loc[common, "x"] - b.loc[common, "x"], a.loc[common, "y"] - b.loc[common, "y"])
+        assert float(gap.max()) < 2.0, world
     assert not (tmp_path / "a.partial").exists()

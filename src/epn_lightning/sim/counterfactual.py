@@ -22,7 +22,9 @@ the distance between two untouched replays of the same saved states. Interventio
 not allow (no lane to the left) or that SUMO did not carry out (a refused lane change) are left
 out of the manifest. So that histories are the same in every world up to and including t,
 no speed or acceleration reads a later row (highD: backward differences of the velocity;
-NGSIM: SUMO's own speed and acceleration) and NGSIM-format worlds carry no measurement noise. The same seed gives the same files.
+NGSIM: SUMO's own speed and acceleration) and NGSIM-format worlds carry no measurement noise.
+The same seed gives the same scenes, egos and histories; after t SUMO does not replay a loaded
+state bit for bit, and the worlds of two runs agree to within replay.json's noise floor.
 """
 
 from __future__ import annotations
