@@ -18,6 +18,14 @@ ckpt_path: null            # resume: a checkpoint path, or "last" for this run d
 resume:                    # checks of ckpt_path against this run: the same variant and data, or refused
   allow_other_data: false  # true: resume on another dataset, root, split or preprocessing, with a warning
                            # and metrics.json's resumed_from (other sample settings stay refused)
+overwrite_run_dir: false   # true: a fresh run (no ckpt_path) may replace another run's files in hydra.run.dir
+                           # (or hydra.sweep.dir); false refuses such a directory (run_claim.py)
 test_after_fit: true       # run the test split after training and write metrics.json
 plan: recorded             # ego plan of the test pass: recorded | constant_velocity | brake | accelerate | left | right (src/epn_lightning/plans.py)
 tags: []                   # extra wandb tags (dataset and variant are always added)
+
+hydra:
+  callbacks:
+    run_claim:             # lock hydra.run.dir / hydra.sweep.dir; refuse one that holds another run's files
+      _target_: epn_lightning.run_claim.RunClaimCallback
+      prog: epn-train

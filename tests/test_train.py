@@ -70,8 +70,10 @@ def test_a_fresh_run_in_a_reused_directory_replaces_the_earlier_records(
     tmp_path: Path, shared_cache_dir: Path
 ) -> None:
     """A failed attempt (ckpt_path=last without a checkpoint: a clear error, kept in error.txt),
-    then two fresh runs in one hydra.run.dir: the first success clears the failure (epn-report
-    sees a finished job), and metrics.csv holds the last run's test pass only."""
+    then fresh runs in one hydra.run.dir: the first success replaces the failed attempt (epn-report
+    sees a finished job); a second fresh run is refused in one line and leaves the finished run's
+    records as they were; with overwrite_run_dir=true it replaces them and metrics.csv holds its
+    test pass only."""
     run_dir = tmp_path / "reused"
     with pytest.raises(
         AssertionError,
@@ -83,8 +85,19 @@ def test_a_fresh_run_in_a_reused_directory_replaces_the_earlier_records(
     fresh = [*FAST, "logger=csv", "model=constant_velocity"]
     run_train(run_dir, shared_cache_dir, *fresh, "seed=1")
     assert failure_reason(run_dir) is None and (run_dir / "metrics.json").is_file()
-    result = run_train(run_dir, shared_cache_dir, *fresh, "seed=2")
+    metrics = (run_dir / "metrics.json").read_bytes()
+    with pytest.raises(AssertionError) as refused:
+        run_train(run_dir, shared_cache_dir, *fresh, "seed=2")
+    assert (
+        f"epn-train: error: {run_dir}: expected a new or empty run directory, "
+        "found the files of another run (metrics.json, .hydra/" in str(refused.value)
+    )
+    assert "Traceback" not in str(refused.value)
+    assert "- seed=1" in (run_dir / ".hydra" / "overrides.yaml").read_text()
+    assert (run_dir / "metrics.json").read_bytes() == metrics and failure_reason(run_dir) is None
+    result = run_train(run_dir, shared_cache_dir, *fresh, "seed=2", "overwrite_run_dir=true")
     assert "removed the metrics of the earlier run" in result.stderr + result.stdout
+    assert "- seed=2" in (run_dir / ".hydra" / "overrides.yaml").read_text()
     test_rows = [row for row in read_csv(run_dir / "csv" / "metrics.csv")[1] if row.get("test/rmse_5s")]
     assert len(test_rows) == 1
 

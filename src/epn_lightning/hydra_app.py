@@ -12,6 +12,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from epn_lightning.conf_path import CONFIG_DIR as CONFIG_DIR
 from epn_lightning.errors import ConfigValueError, UserError
+from epn_lightning.run_claim import run_id
 from epn_lightning.runs import LAST_CHECKPOINT, checkpoint_dir, in_multirun
 from epn_lightning.schemas import register_schemas
 
@@ -36,6 +37,7 @@ def launch_dir() -> str:
 
 OmegaConf.register_new_resolver("epn_cpu_precision", cpu_default_precision, replace=True)
 OmegaConf.register_new_resolver("epn_launch_dir", launch_dir, replace=True)
+OmegaConf.register_new_resolver("epn_run_id", run_id, use_cache=True, replace=True)
 register_schemas()
 
 
