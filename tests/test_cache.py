@@ -1,19 +1,25 @@
+import errno
 import os
 import pickle
 import threading
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from epn_lightning.atomic import atomic_write_bytes
+from epn_lightning import atomic
+from epn_lightning.atomic import _temporary_sibling, atomic_write_bytes, atomic_write_text
 from epn_lightning.data import datamodule as datamodule_module
 from epn_lightning.data.cache import (
     CACHE_VERSION,
+    ENTRY_DATASET,
+    ENTRY_KEY,
     CacheWarning,
     CorruptCacheError,
     cache_key,
     cache_path,
+    entry_identity,
     load_arrays,
     save_arrays,
 )
@@ -21,6 +27,8 @@ from epn_lightning.data.config import GridConfig, PreprocessConfig
 from epn_lightning.data.datamodule import InMemoryDataModule, NGSIMDataModule
 from epn_lightning.data.errors import DataFormatError
 from epn_lightning.data.samples import verify_arrays
+from epn_lightning.errors import as_user_error
+from epn_lightning.prepare import prepare
 from epn_lightning.testing import scene_recording, synthetic_recording
 from tests.test_bad_input import ngsim_line
 
@@ -106,14 +114,14 @@ def test_changed_setting_is_a_miss(tmp_path: Path) -> None:
 
 
 def test_failing_build_leaves_no_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    def broken_save(path: Path, arrays) -> None:
+    def broken_save(path: Path, arrays, key: str, dataset: str) -> None:
         def write(handle) -> None:
             handle.write(b"half")
             raise OSError("no space left")
 
         atomic_write_bytes(path, write)
 
-    monkeypatch.setattr(datamodule_module, "save_arrays", broken_save)
+    monkeypatch.setattr(datamodule_module, "save_entry", broken_save)
     with pytest.raises(OSError, match="no space"):
         scene_module(tmp_path / "cache").build_cache()
     cache = tmp_path / "cache"
@@ -216,3 +224,96 @@ def test_a_prepared_datamodule_pickles_without_its_arrays(tmp_path: Path) -> Non
     assert len(pickle.dumps(dm)) - unbuilt < 10_000 < entry.stat().st_size
     dm.setup()
     assert dm.arrays is not None and len(dm.datasets["train"]) > 0
+
+
+def other_scene_module(cache_dir: Path) -> InMemoryDataModule:
+    rec = scene_recording(
+        [(1, 2, 0.0, 0.0), (2, 2, 0.0, 30.0), (3, 3, 3.6, 10.0), (4, 1, -3.6, 40.0)], 1, 120
+    )
+    return InMemoryDataModule([rec], cache_dir=str(cache_dir))
+
+
+def test_an_entry_copied_over_another_keys_name_is_rebuilt(tmp_path: Path) -> None:
+    """The issue's reproduction: one entry's file (and summary) under another entry's name was a
+    cache hit on the wrong samples; the key inside the file tells them apart."""
+    first, second = scene_module(tmp_path).build_cache(), other_scene_module(tmp_path).build_cache()
+    entry, impostor = Path(second["cache_file"]), Path(first["cache_file"])
+    assert first["samples"] != second["samples"]
+    entry.write_bytes(impostor.read_bytes())
+    entry.with_suffix(".json").write_bytes(impostor.with_suffix(".json").read_bytes())
+    expected = f"{entry}: corrupt cache entry .*holds the entry of {impostor.stem}, not of {entry.stem}"
+    with pytest.warns(CacheWarning, match=expected):
+        again = other_scene_module(tmp_path).build_cache()
+    assert again["cache_hit"] is False and again["samples"] == second["samples"]
+    dm = other_scene_module(tmp_path)
+    dm.setup()
+    assert dm.summary["samples"] == second["samples"] == sum(len(d) for d in dm.datasets.values())
+
+
+def test_an_entry_without_its_key_or_of_another_dataset_is_refused(tmp_path: Path) -> None:
+    dm = scene_module(tmp_path)
+    entry = Path(dm.build_cache()["cache_file"])
+    arrays = load_arrays(entry)
+    key = dm.cache_entry_key()
+    entry_identity(entry, dict(arrays), key, "memory")  # its own: accepted
+    with pytest.raises(CorruptCacheError, match=f"holds the entry of ngsim-{key[:16]}, not of memory-"):
+        entry_identity(entry, {**arrays, ENTRY_DATASET: np.array("ngsim")}, key, "memory")
+    save_arrays(entry, {k: v for k, v in arrays.items() if k not in (ENTRY_KEY, ENTRY_DATASET)})
+    with pytest.warns(CacheWarning, match="no cache key and dataset inside the entry"):
+        assert scene_module(tmp_path).build_cache()["cache_hit"] is False
+
+
+def test_a_crashed_writers_temporary_files_are_removed_under_the_lock(tmp_path: Path) -> None:
+    dm = scene_module(tmp_path)
+    dm.build_cache()
+    stale = [_temporary_sibling(dm.cache_file()), _temporary_sibling(tmp_path / "prepare_summary.json")]
+    (tmp_path / "notes.tmp").write_text("not ours")
+    assert scene_module(tmp_path).build_cache()["cache_hit"] is True
+    assert not any(p.exists() for p in stale) and (tmp_path / "notes.tmp").exists()
+
+
+@pytest.fixture
+def read_only(monkeypatch: pytest.MonkeyPatch) -> Iterator[Callable[[Path], None]]:
+    """Make a directory read-only (chmod; as root, which chmod does not stop, its writes fail as
+    they would)."""
+    made: list[Path] = []
+    real = atomic._temporary_sibling
+
+    def unwritable(target: Path) -> Path:
+        if target.parent in made:
+            raise PermissionError(errno.EACCES, "Permission denied", str(target.with_name("." + target.name)))
+        return real(target)
+
+    def make(directory: Path) -> None:
+        directory.chmod(0o555)
+        made.append(directory)
+        if os.geteuid() == 0:
+            monkeypatch.setattr(atomic, "_temporary_sibling", unwritable)
+
+    yield make
+    for directory in made:
+        directory.chmod(0o755)
+
+
+def test_a_read_only_cache_is_read_and_prepare_only_warns(tmp_path: Path, read_only) -> None:
+    cache = tmp_path / "cache"
+    rec = synthetic_recording(num_vehicles=60, duration_s=60.0, seed=1)
+
+    def module() -> InMemoryDataModule:
+        return InMemoryDataModule([rec], cache_dir=str(cache))
+
+    built = prepare(module(), show_progress=False)
+    assert built["cache_hit"] is False and built["summary_file"] == str(cache / "prepare_summary.json")
+    read_only(cache)
+    with pytest.warns(CacheWarning, match=r"prepare_summary.json: not written \(permission denied\)"):
+        summary = prepare(module(), show_progress=False)
+    assert summary["cache_hit"] is True and summary["summary_file"] is None
+    assert summary["samples"] == built["samples"]
+    dm = module()
+    dm.setup()
+    assert sum(len(d) for d in dm.datasets.values()) == built["samples"]
+    with pytest.raises(OSError) as unwritable:  # a write that must happen names the target
+        atomic_write_text(cache / "other.json", "{}")
+    message = str(as_user_error(unwritable.value))
+    expected = "expected a location this process can write, found permission denied"
+    assert message == f"{cache / 'other.json'}: {expected}" and ".tmp" not in message

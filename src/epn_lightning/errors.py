@@ -10,6 +10,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
 
+from epn_lightning.atomic import WriteError
 from epn_lightning.runs import in_multirun
 
 USAGE_EXIT_STATUS = 2
@@ -66,6 +67,10 @@ class InputFileError(UserError, OSError):
     """A file that is missing or cannot be read."""
 
 
+class OutputFileError(UserError, OSError):
+    """A file that cannot be written (an unwritable or read-only directory, a full disk)."""
+
+
 class EmptySplitError(UserError, ValueError):
     """A split without samples where the command needs some."""
 
@@ -76,9 +81,13 @@ def debug_requested() -> bool:
 
 
 def as_user_error(error: BaseException) -> UserError | None:
-    """`error` as a UserError: itself, or an OSError naming a file (missing, unreadable); else None."""
+    """`error` as a UserError: itself, or an OSError naming a file (missing, unreadable, or one
+    that cannot be written); else None."""
     if isinstance(error, UserError):
         return error
+    if isinstance(error, WriteError):
+        reason = (error.strerror or type(error).__name__).lower()
+        return OutputFileError(error.filename, "a location this process can write", found=reason)
     if isinstance(error, OSError) and error.filename is not None:
         reason = error.strerror or type(error).__name__
         return InputFileError(error.filename, "a readable file", found=reason.lower())

@@ -2,10 +2,12 @@
 
 Prints a summary and writes `prepare_summary.json` into the cache directory: recordings,
 vehicles, samples per split, lane changes, samples per manoeuvre class, seconds, cache file,
-and whether the cache was already there.
+and whether the cache was already there. A populated cache directory that cannot be written is
+read: the summary is then printed only, with a warning.
 """
 
 import json
+import warnings
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -14,7 +16,8 @@ import hydra
 from omegaconf import DictConfig
 from tqdm import tqdm
 
-from epn_lightning.data.cache import save_summary
+from epn_lightning.atomic import WriteError
+from epn_lightning.data.cache import CacheWarning, cache_lock, save_summary
 from epn_lightning.data.datamodule import TrajectoryDataModule
 from epn_lightning.data.schema import Recording
 from epn_lightning.errors import reports_user_errors
@@ -33,8 +36,18 @@ def prepare(datamodule: TrajectoryDataModule, show_progress: bool = True) -> dic
 
     summary = datamodule.build_cache(progress)
     summary_path = Path(datamodule.cache_dir) / "prepare_summary.json"
-    save_summary(summary_path, summary)
-    summary["summary_file"] = str(summary_path)
+    try:
+        with cache_lock(datamodule.cache_dir):  # every write into the cache directory holds its lock
+            save_summary(summary_path, summary)
+        summary["summary_file"] = str(summary_path)
+    except WriteError as error:
+        reason = (error.strerror or type(error).__name__).lower()
+        warnings.warn(
+            f"{summary_path}: not written ({reason}); the cache was read, the summary is printed only",
+            CacheWarning,
+            stacklevel=2,
+        )
+        summary["summary_file"] = None
     datamodule.check_splits()  # after the summary is written: it shows what was found
     return summary
 

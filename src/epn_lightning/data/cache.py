@@ -1,5 +1,10 @@
 """Preprocessed-array cache: a key over the raw files' content and every setting, atomic npz
-write, verified read, and a lock so that concurrent prepares build once."""
+write, verified read, and a lock so that concurrent prepares build once.
+
+An entry carries its key and dataset inside the file (`ENTRY_KEY`, `ENTRY_DATASET`); a file whose
+identity is not the one its name stands for is rebuilt. Every write into the cache directory
+happens under its lock, so the temporary files found there while holding it are a crashed
+writer's, and are removed. A populated cache directory that cannot be written is read."""
 
 import fcntl
 import hashlib
@@ -13,12 +18,13 @@ from typing import Any
 
 import numpy as np
 
-from epn_lightning.atomic import atomic_write_bytes
+from epn_lightning.atomic import atomic_write_bytes, temporary_files
 from epn_lightning.data.config import PreprocessConfig
 from epn_lightning.data.errors import DataFormatError
 
-CACHE_VERSION = 3
-"""Bump whenever the sample construction changes, so older caches are never reused."""
+CACHE_VERSION = 4
+"""Bump whenever the sample construction changes, so older caches are never reused (4: an entry
+carries its key and dataset)."""
 DIGEST = "sha256"
 """Hash of the raw files' content (streamed; see README for its cost next to parsing)."""
 
@@ -28,7 +34,12 @@ class CorruptCacheError(ValueError):
 
 
 class CacheWarning(UserWarning):
-    """A corrupt cache entry, removed and rebuilt."""
+    """A corrupt cache entry or one of another key, removed and rebuilt; a summary not written."""
+
+
+ENTRY_KEY = "cache_key"
+ENTRY_DATASET = "cache_dataset"
+"""The arrays of an entry holding its cache key and dataset name (0-d strings)."""
 
 
 def file_digest(path: Path) -> str:
@@ -82,6 +93,24 @@ def save_arrays(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
     atomic_write_bytes(path, lambda handle: np.savez(handle, **arrays))
 
 
+def save_entry(path: Path, arrays: Mapping[str, np.ndarray], key: str, dataset: str) -> None:
+    """Write a cache entry: `arrays` and the key and dataset it was built for."""
+    save_arrays(path, {**arrays, ENTRY_KEY: np.array(key), ENTRY_DATASET: np.array(dataset)})
+
+
+def entry_identity(path: Path, arrays: dict[str, np.ndarray], key: str, dataset: str) -> None:
+    """Remove the identity arrays from an entry's `arrays`; CorruptCacheError when they are
+    missing or name another key or dataset (e.g. a file copied over another entry's name)."""
+    stored = {name: arrays.pop(name, None) for name in (ENTRY_KEY, ENTRY_DATASET)}
+    if any(value is None or value.shape != () for value in stored.values()):
+        raise CorruptCacheError(f"{path}: no cache key and dataset inside the entry")
+    found_key, found_dataset = str(stored[ENTRY_KEY]), str(stored[ENTRY_DATASET])
+    if (found_key, found_dataset) != (key, dataset):
+        raise CorruptCacheError(
+            f"{path}: holds the entry of {found_dataset}-{found_key[:16]}, not of {dataset}-{key[:16]}"
+        )
+
+
 def load_arrays(path: Path) -> dict[str, np.ndarray]:
     """Every array of an npz written by `save_arrays` (no pickles allowed); CorruptCacheError
     when the file cannot be read back (truncated, overwritten, not an npz)."""
@@ -97,14 +126,32 @@ def load_arrays(path: Path) -> dict[str, np.ndarray]:
 @contextmanager
 def cache_lock(cache_dir: Path) -> Iterator[None]:
     """An exclusive lock (fcntl.flock) on the cache directory: a second prepare of the same
-    cache waits here until the first has written its entry, then finds it."""
+    cache waits here until the first has written its entry, then finds it. Every cache write
+    happens under it, so the temporary files there are a crashed writer's: they are removed
+    (where the directory can be written)."""
     cache_dir.mkdir(parents=True, exist_ok=True)
     fd = os.open(cache_dir, os.O_RDONLY)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX)
+        remove_stale_temporaries(cache_dir)
         yield
     finally:
         os.close(fd)  # closing releases the lock
+
+
+def remove_stale_temporaries(cache_dir: Path) -> list[Path]:
+    """Remove the atomic writes' temporary files of `cache_dir` (call with its lock held);
+    returns those removed (none in a directory that cannot be written)."""
+    removed = []
+    for tmp in temporary_files(cache_dir):
+        try:
+            tmp.unlink()
+        except FileNotFoundError:
+            continue
+        except OSError:
+            break  # a read-only directory: nothing can be removed, nor written
+        removed.append(tmp)
+    return removed
 
 
 def save_summary(path: Path, summary: Mapping[str, Any]) -> None:

@@ -1,5 +1,6 @@
 """Lightning DataModules: raw recordings -> cached sample arrays -> TrajectoryBatch loaders."""
 
+import contextlib
 import importlib.resources
 import json
 import time
@@ -21,8 +22,9 @@ from epn_lightning.data.cache import (
     cache_key,
     cache_lock,
     cache_path,
+    entry_identity,
     load_arrays,
-    save_arrays,
+    save_entry,
     save_summary,
 )
 from epn_lightning.data.config import PreprocessConfig
@@ -148,6 +150,7 @@ class TrajectoryDataModule(pl.LightningDataModule):
         self.recording_names: list[str] = []
         self.summary: dict[str, Any] = {}
         self._cache_file: Path | None = None
+        self._cache_key: str | None = None
         self._input_files: list[Path] | None = None
         self._loaded: dict[str, np.ndarray] | None = None  # arrays build_cache(keep=True) verified or built
         self._summary: dict[str, Any] | None = None  # what build_cache last returned
@@ -182,9 +185,15 @@ class TrajectoryDataModule(pl.LightningDataModule):
         """The cache entry of this data and these settings (the key is computed once)."""
         if self._cache_file is None:
             extra = f"{SAMPLE_FORMAT};{self.input_fingerprint()}"
-            key = cache_key(self.input_files(), self.preprocess, self.dataset_name, extra)
-            self._cache_file = cache_path(self.cache_dir, self.dataset_name, key)
+            self._cache_key = cache_key(self.input_files(), self.preprocess, self.dataset_name, extra)
+            self._cache_file = cache_path(self.cache_dir, self.dataset_name, self._cache_key)
         return self._cache_file
+
+    def cache_entry_key(self) -> str:
+        """The full cache key of `cache_file` (stored inside the entry and its summary)."""
+        self.cache_file()
+        assert self._cache_key is not None
+        return self._cache_key
 
     def data_identity(self) -> dict[str, Any]:
         """What a model trained or evaluated on: dataset, root, preprocessing and split settings,
@@ -209,7 +218,8 @@ class TrajectoryDataModule(pl.LightningDataModule):
     def build_cache(self, progress: Progress | None = None, keep: bool = False) -> dict[str, Any]:
         """Build the cache unless a verified entry is there; return the summary (with
         `cache_hit`, `seconds`). Holds the cache directory's lock throughout, so a concurrent
-        prepare waits and then hits. A corrupt entry is rebuilt with a CacheWarning. `keep`
+        prepare waits and then hits. A corrupt entry, or one that holds another key or dataset
+        than its name stands for, is rebuilt with a CacheWarning. `keep`
         holds the arrays for `setup` (otherwise they are dropped: a datamodule that ddp_spawn
         pickles into its workers must not carry them)."""
         started = time.perf_counter()
@@ -219,7 +229,7 @@ class TrajectoryDataModule(pl.LightningDataModule):
                 arrays = self._verified_entry(path)
                 if arrays is not None:
                     self._loaded = arrays if keep else None
-                    summary = self._entry_summary(path, arrays)
+                    summary = self._entry_summary(path, arrays, self.cache_entry_key())
                     summary.update(
                         cache_hit=True, seconds=time.perf_counter() - started, cache_file=str(path)
                     )
@@ -229,24 +239,29 @@ class TrajectoryDataModule(pl.LightningDataModule):
             return self._summary
 
     def _verified_entry(self, path: Path) -> dict[str, np.ndarray] | None:
-        """The entry's arrays, verified; None (entry removed, warned) when it is corrupt."""
+        """The entry's arrays, verified (its key and dataset too); None (entry removed, warned)
+        when it is corrupt or another entry's."""
         try:
             arrays = load_arrays(path)
+            entry_identity(path, arrays, self.cache_entry_key(), self.dataset_name)
             verify_arrays(arrays)
         except CorruptCacheError as error:
             warnings.warn(f"{path}: corrupt cache entry ({error}); rebuilding it", CacheWarning, stacklevel=3)
-            path.unlink(missing_ok=True)
-            path.with_suffix(".json").unlink(missing_ok=True)
+            with contextlib.suppress(OSError):  # a read-only cache: the rebuild's write names it
+                path.unlink(missing_ok=True)
+                path.with_suffix(".json").unlink(missing_ok=True)
             return None
         return arrays
 
     @staticmethod
-    def _entry_summary(path: Path, arrays: dict[str, np.ndarray]) -> dict[str, Any]:
+    def _entry_summary(path: Path, arrays: dict[str, np.ndarray], key: str) -> dict[str, Any]:
+        """The summary written beside the entry, if it is this entry's; else one from the arrays."""
         summary_path = path.with_suffix(".json")
         try:
-            return json.loads(summary_path.read_text())
+            summary = json.loads(summary_path.read_text())
         except (OSError, ValueError):
             return summarize(arrays)
+        return summary if isinstance(summary, dict) and summary.get("cache_key") == key else summarize(arrays)
 
     def _build_entry(
         self, path: Path, started: float, progress: Progress | None, keep: bool
@@ -254,12 +269,14 @@ class TrajectoryDataModule(pl.LightningDataModule):
         summary_path = path.with_suffix(".json")
         recordings = self.read_recordings(self.input_files())
         arrays = build_arrays(recordings, self.preprocess, progress)
-        save_arrays(path, arrays)
+        save_entry(path, arrays, self.cache_entry_key(), self.dataset_name)
         self._loaded = arrays if keep else None
         summary = {"dataset": self.dataset_name, "root": str(self.data_root), **summarize(arrays)}
         summary["raw_rows"] = int(sum(len(r.tracks) for r in recordings))
         summary["plausibility"] = total_checks(r.checks for r in recordings)
-        summary.update(cache_file=str(path), seconds=time.perf_counter() - started)
+        summary.update(
+            cache_file=str(path), cache_key=self.cache_entry_key(), seconds=time.perf_counter() - started
+        )
         save_summary(summary_path, summary)
         summary["cache_hit"] = False
         return summary
@@ -306,7 +323,7 @@ class TrajectoryDataModule(pl.LightningDataModule):
         path = self.cache_file()
         self.arrays, self._loaded = self._loaded, None
         self.recording_names = [str(n) for n in self.arrays["recording_names"]]
-        self.summary = self._entry_summary(path, self.arrays)
+        self.summary = self._entry_summary(path, self.arrays, self.cache_entry_key())
         self.summary["cache_file"] = str(path)
         self.datasets = {split: self._dataset(split) for split in SPLIT_NAMES}
 
