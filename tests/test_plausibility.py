@@ -163,3 +163,13 @@ def test_bundled_samples_pass_every_check() -> None:
         assert all(
             np.isfinite(r.tracks[["x", "y", "speed", "accel"]].to_numpy(np.float32)).all() for r in recordings
         )
+
+
+def test_ngsim_lane_zero_on_every_row_is_refused(tmp_path: Path) -> None:
+    """A few Lane_ID 0 rows are warned about (above); on every row the file has no lanes, and
+    every sample would be a follower or leader without lane changes: refused, naming it."""
+    path = write_ngsim(tmp_path, [ngsim_line(v, f, Lane_ID="0") for v in (1, 2) for f in range(1, 4)])
+    with pytest.raises(DataFormatError) as err:
+        read_ngsim_file(path)
+    assert_message(err, path, 1, "column Lane_ID", "expected lane numbers from 1", "every one of its 6 rows")
+    assert "no lanes" in (err.value.hint or "")

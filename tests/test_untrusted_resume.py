@@ -147,3 +147,25 @@ def test_the_best_checkpoint_to_test_must_be_in_the_run(tmp_path: Path) -> None:
     assert test_checkpoint(trainer, tmp_path / "run") == str(inside.resolve())
     trainer.checkpoint_callback.best_model_path = ""
     assert test_checkpoint(trainer, tmp_path / "run") is None
+
+
+def test_a_malicious_pickle_is_named_as_such_without_torchs_advice(tmp_path: Path) -> None:
+    """torch's refusal suggests weights_only=False, which would run the payload; the hint of a
+    pickled object is not the truncated file's."""
+    from epn_lightning.checkpoints import read_checkpoint
+
+    evil = tmp_path / "evil.ckpt"
+    torch.save({"state_dict": {}, "x": _Payload(tmp_path / "ran")}, evil)
+    with pytest.raises(CheckpointMismatchError) as refused:
+        read_checkpoint(evil)
+    text = f"{refused.value}\n{refused.value.hint}"
+    assert "found a pickled object that is not tensors and plain values (GLOBAL " in text
+    assert "weights_only" not in text and "truncated" not in text and "\x1b" not in text
+    assert "never unpickled" in (refused.value.hint or "")
+    truncated = tmp_path / "truncated.ckpt"
+    torch.save({"state_dict": {"w": torch.zeros(1000)}}, truncated)
+    truncated.write_bytes(truncated.read_bytes()[:300])
+    with pytest.raises(CheckpointMismatchError) as cut:
+        read_checkpoint(truncated)
+    assert (cut.value.hint or "").startswith("a truncated file")
+    assert not (tmp_path / "ran").exists()

@@ -1,6 +1,7 @@
 """Checkpoints: finding them (`ckpt_path=last`), safe loading (`weights_only=True`), and clear
 errors for checkpoints that are unreadable or belong to another model or other data."""
 
+import re
 from pathlib import Path
 from typing import Any
 
@@ -82,6 +83,30 @@ def inside_directory(path: str | Path, directory: str | Path, what: str) -> Path
     return resolved
 
 
+UNSAFE_PICKLE = re.compile(r"Unsupported global: (GLOBAL \S+)")
+"""What torch's weights-only unpickler says of an object it will not build (a class, a function)."""
+ANSI_ESCAPE = re.compile(r"\x1b\[[0-9;]*m")
+
+
+def load_failure(error: Exception) -> tuple[str, str]:
+    """(found, hint) of a checkpoint torch.load(weights_only=True) refused: a pickled object that
+    is not tensors and plain values (code is never run: torch's advice to load it with
+    weights_only=False is left out), or a file that is not a whole checkpoint."""
+    text = ANSI_ESCAPE.sub("", str(error))
+    unsafe = UNSAFE_PICKLE.search(text)
+    if unsafe is not None:
+        return (
+            f"a pickled object that is not tensors and plain values ({unsafe.group(1).rstrip('.')})",
+            "epn-lightning checkpoints hold only those; this file was written by other code or "
+            "crafted, and is never unpickled: use a checkpoint written by epn-train",
+        )
+    found = f"{type(error).__name__}: {text}".splitlines()[0][:200]
+    return (
+        found,
+        "a truncated file (a run killed while writing, a partial copy) or another format cannot be loaded",
+    )
+
+
 def read_checkpoint(path: Path) -> dict[str, Any]:
     """The whole checkpoint, loaded with `weights_only=True` (no pickled code runs)."""
     if not path.is_file():
@@ -89,11 +114,9 @@ def read_checkpoint(path: Path) -> dict[str, Any]:
     try:
         checkpoint = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as error:
+        found, hint = load_failure(error)
         raise CheckpointMismatchError(
-            path,
-            "a loadable epn-lightning checkpoint",
-            found=f"{type(error).__name__}: {error}".splitlines()[0][:200],
-            hint="a truncated file (a run killed while writing, a partial copy) cannot be loaded",
+            path, "a loadable epn-lightning checkpoint", found=found, hint=hint
         ) from error
     if not isinstance(checkpoint, dict):
         raise CheckpointMismatchError(path, "a checkpoint dictionary", found=type(checkpoint).__name__)

@@ -266,7 +266,23 @@ def _checked_values(src: TextSource, frame: pd.DataFrame) -> pd.DataFrame:
     require_within(src, values, "Local_Y", MAX_LONGITUDINAL_M / FT_TO_M, "ft")
     require_within(src, values, "v_Vel", MAX_SPEED_M_S / FT_TO_M, "ft/s")
     require_within(src, values, "v_Acc", MAX_ACCEL_M_S2 / FT_TO_M, "ft/s^2")
+    _require_some_lane(src, values)
     return values
+
+
+def _require_some_lane(src: TextSource, values: pd.DataFrame) -> None:
+    """Refuse a file whose Lane_ID is <= 0 on every row: without lanes every sample would be a
+    follower or leader with no lane change (a few such rows are only warned about)."""
+    lanes = values["Lane_ID"].to_numpy()
+    if lanes.size and bool(np.all(lanes <= 0)):
+        error = src.error(
+            int(values.index[0]),
+            "Lane_ID",
+            "lane numbers from 1 (Lane_ID <= 0 on some rows at most)",
+            found=f"Lane_ID <= 0 on every one of its {lanes.size} rows (this one: {lanes[0]})",
+        )
+        error.hint = "the file carries no lanes: lane changes and neighbour relations cannot be derived"
+        raise error
 
 
 def _suspicious(src: TextSource, values: pd.DataFrame) -> dict[str, int]:
