@@ -62,6 +62,7 @@ bench: install ## Benchmarks: make bench ARGS="prepare|train|infer"
 simulate: install ## Regenerate the bundled SIMULATED sample data with SUMO (free-flow and interaction presets)
 	$(BIN)/python -m epn_lightning.sim.simulate --preset all
 	$(BIN)/python -m epn_lightning.sim.counterfactual --preset highd-interaction --seed 7 --duration 96 --out src/epn_lightning/sample_data/highd-counterfactual
+	$(BIN)/python -m epn_lightning.sim.counterfactual --preset ngsim-interaction --seed 7 --duration 96 --out src/epn_lightning/sample_data/ngsim-counterfactual
 
 simulate-eval: install ## Simulate the larger highD-format evaluation recording (data=highd_sim_eval) into data/sim/
 	$(BIN)/python -m epn_lightning.sim.simulate --preset highd-eval --out data/sim

@@ -73,6 +73,12 @@ EXPECTED_DATA = {
         "root": {"_target_": DATAMODULE + "bundled_root", "dataset": "highd-counterfactual"},
         "preprocess": {"split": [0.0, 0.5, 0.5]},
     },
+    "ngsim_counterfactual": {
+        "_target_": DATAMODULE + "NGSIMDataModule",
+        "name": "ngsim",
+        "root": {"_target_": DATAMODULE + "bundled_root", "dataset": "ngsim-counterfactual"},
+        "preprocess": {"split": [0.0, 0.5, 0.5]},
+    },
     "highd_sim_eval": {
         "_target_": DATAMODULE + "HighDDataModule",
         "name": "highd",

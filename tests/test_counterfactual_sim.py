@@ -15,8 +15,10 @@ from epn_lightning.data.datamodule import bundled_root
 from epn_lightning.data.highd import read_highd
 from epn_lightning.sim.counterfactual import (
     INTERVENTION_SETTINGS,
+    PARTNER_GAP_M,
     Scene,
     SceneLayout,
+    close_partner,
     replay_noise,
     scene_rows,
 )
@@ -49,6 +51,13 @@ def test_scene_rows_take_history_from_before_and_future_from_after_t() -> None:
     assert before["time"].max() == 100.0 and before["time"].min() == pytest.approx(100.0 - 4.1)
     assert after["time"].min() == pytest.approx(100.1) and after["time"].max() == pytest.approx(105.4)
     assert before["step"].max() == layout.t_step(2) and after["step"].min() == layout.t_step(2) + 1
+
+
+def test_a_partner_must_exist_and_be_close() -> None:
+    """TraCI's getFollower may name a vehicle beyond the distance asked for: its gap decides."""
+    assert close_partner(("v", 12.0)) and close_partner(("v", PARTNER_GAP_M))
+    assert not close_partner(("v", PARTNER_GAP_M + 0.1)) and not close_partner(("", -1.0))
+    assert not close_partner(None) and not close_partner(("v", -1.0))
 
 
 def test_replay_noise_is_the_distance_of_the_same_vehicle_at_the_same_time() -> None:

@@ -59,8 +59,9 @@ have a history in view behind it and a future in view ahead of it."""
 KEEP_BEHIND_M, KEEP_AHEAD_M = 80.0, 80.0
 """Vehicles kept in a scene: in view at t, this far behind / ahead of the ego along travel (the
 targets lie within 30.5 m of the ego, their neighbour grids within 30.5 m of them)."""
-PARTNER_GAP_M = 50.0
-"""An ego needs a same-lane leader and follower within this gap."""
+PARTNER_GAP_M = 30.0
+"""An ego needs a same-lane leader and follower within this gap, so that both are its targets
+(the target area A_tar reaches 100 ft = 30.5 m ahead and behind)."""
 LANE_CHANGE_S = 3.0
 """Duration asked of a commanded lane change (changeLane)."""
 DEFAULT_SEED = 7
@@ -208,6 +209,11 @@ class Scene:
     lanes_right: int
 
 
+def close_partner(partner: tuple[str, float] | None) -> bool:
+    """A TraCI (id, gap) leader or follower that exists and is within PARTNER_GAP_M."""
+    return bool(partner) and bool(partner[0]) and 0.0 <= partner[1] <= PARTNER_GAP_M
+
+
 def choose_egos(conn, road: Road, time: float, state: Path) -> list[Scene]:  # noqa: ANN001
     """At most one ego per carriageway (the candidate nearest the middle of EGO_WINDOW_M)."""
     ids = list(conn.vehicle.getIDList())
@@ -226,8 +232,8 @@ def choose_egos(conn, road: Road, time: float, state: Path) -> list[Scene]:  # n
             if not EGO_WINDOW_M[0] <= s <= EGO_WINDOW_M[1]:
                 continue
             leader = conn.vehicle.getLeader(v, PARTNER_GAP_M)
-            follower = conn.vehicle.getFollower(v, PARTNER_GAP_M)
-            if not leader or not leader[0] or not follower or not follower[0]:
+            follower = conn.vehicle.getFollower(v, PARTNER_GAP_M)  # may name one further back
+            if not close_partner(leader) or not close_partner(follower):
                 continue
             score = abs(s - 0.5 * sum(EGO_WINDOW_M))
             if best is None or score < best[0]:
