@@ -28,6 +28,7 @@ from epn_lightning.data.plausibility import (
     MAX_SPEED_M_S,
     count_and_warn,
     require_within,
+    split_track_ids,
 )
 from epn_lightning.data.rawio import (
     TextSource,
@@ -234,12 +235,8 @@ def _split_position_jumps(
     count = int(np.count_nonzero(new))
     if count == 0:
         return tracks, jumps
-    counter = np.cumsum(new)  # (R,) split-off tracks started so far
-    vehicle_start = np.ones(vid.shape[0], dtype=bool)
-    vehicle_start[1:] = ~same
-    base = np.maximum.accumulate(np.where(vehicle_start, counter, 0))
     top = int(tracks["vehicle_id"].max())
-    new_id = np.where(counter > base, top + counter, vid)
+    new_id = split_track_ids(vid, same, new, top)
     first = src.where(int(values.index[order[int(np.flatnonzero(new)[0])]]))
     warnings.warn(
         f"{src.path}: {count} position jumps faster than {MAX_SPEED_M_S:g} m/s within a vehicle's "

@@ -22,6 +22,7 @@ from epn_lightning.data.plausibility import (
     MAX_SPEED_M_S,
     count_and_warn,
     require_within,
+    split_track_ids,
 )
 from epn_lightning.data.rawio import (
     TextSource,
@@ -311,12 +312,8 @@ def _split_reused_ids(src: TextSource, values: pd.DataFrame) -> tuple[pd.DataFra
     reused = int(np.count_nonzero(new))
     if reused == 0:
         return values, 0
-    counter = np.cumsum(new)  # (R,) reuse tracks started so far
-    vehicle_start = np.ones(vid.shape[0], dtype=bool)
-    vehicle_start[1:] = ~same
-    base = np.maximum.accumulate(np.where(vehicle_start, counter, 0))
     top = int(values["Vehicle_ID"].max())
-    new_id = np.where(counter > base, top + counter, vid)
+    new_id = split_track_ids(vid, same, new, top)
     first = src.where(int(values.index[order[int(np.flatnonzero(new)[0])]]))
     warnings.warn(
         f"{src.path}: {reused} Vehicle_IDs reused for another vehicle (a frame gap, or a position "

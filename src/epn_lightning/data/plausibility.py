@@ -51,3 +51,14 @@ def total_checks(checks: Iterable[Mapping[str, int]]) -> dict[str, int]:
         for key, value in entry.items():
             out[key] = out.get(key, 0) + int(value)
     return dict(sorted(out.items()))
+
+
+def split_track_ids(vid: np.ndarray, same: np.ndarray, new: np.ndarray, top: int) -> np.ndarray:
+    """(R,) vehicle ids after splitting tracks: rows sorted by (vehicle, time), `same` (R-1,)
+    whether row i+1 continues row i's vehicle, `new` (R,) where a split-off track starts. Each
+    split-off track gets the next id above `top` (the largest id in use), in row order."""
+    counter = np.cumsum(new)  # (R,) split-off tracks started so far
+    vehicle_start = np.ones(vid.shape[0], dtype=bool)
+    vehicle_start[1:] = ~same
+    base = np.maximum.accumulate(np.where(vehicle_start, counter, 0))
+    return np.where(counter > base, top + counter, vid)
