@@ -100,6 +100,13 @@ FAILING_SWEEPS = {
         "Constant velocity (model.sigma_t=-1.0)",
         "Constant velocity (model.sigma_t=1.0)",
     ),
+    # the same under submitit's local executor, which pickles each job's result (and error) too
+    "refused_submitit": (
+        ["hydra/launcher=submitit_local", "model.sigma_t=-1.0,1.0"],
+        "constant_velocity",
+        "Constant velocity (model.sigma_t=-1.0)",
+        "Constant velocity (model.sigma_t=1.0)",
+    ),
 }
 
 
@@ -117,10 +124,11 @@ def test_failed_job_is_a_failed_row(tmp_path: Path, shared_cache_dir: Path, case
     assert "FAILED" in " ".join(rows[failed])
     assert "FAILED" not in " ".join(rows[ok])
     assert not list(sweep_dir.glob(f"*/{RUNNING_FILE}"))
-    if case == "refused_joblib":
-        assert "epn-train: error: config model.sigma_t: expected a latent std >= 0" in result.stderr
+    if case.startswith("refused"):
         assert "config model.sigma_t" in " ".join(rows[failed])
         assert "TypeError" not in result.stderr  # the refused job's error was unpickled in the parent
+    if case == "refused_joblib":  # submitit writes a job's own stderr to its log folder
+        assert "epn-train: error: config model.sigma_t: expected a latent std >= 0" in result.stderr
 
 
 @pytest.mark.slow
