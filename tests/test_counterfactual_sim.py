@@ -124,7 +124,7 @@ def test_regeneration_through_the_cli_repeats_within_the_replay_noise(tmp_path: 
     for out in outs:
         command = [
             sys.executable, "-m", "epn_lightning.sim.counterfactual", "--preset", "highd-interaction",
-            "--duration", "16", "--every", "6", "--interventions", "brake,left", "--replays", "1",
+            "--duration", "30", "--every", "6", "--interventions", "brake,left", "--replays", "1",
             "--quiet", "--out", str(out),
         ]  # fmt: skip
         result = subprocess.run(command, capture_output=True, text=True, timeout=600)
@@ -136,6 +136,7 @@ def test_regeneration_through_the_cli_repeats_within_the_replay_noise(tmp_path: 
     t_frame = dict(zip(manifests[0]["scene"], manifests[0]["frame"], strict=False))
     noise = json.loads((outs[0] / "replay.json").read_text())["replay_noise_5s"]
     assert len(noise) == 1 and noise[0]["max_m"] < 1.0
+
     for world in (FACTUAL_WORLD, "brake", "left"):
         a, b = (pd.read_csv(out / world / "01_tracks.csv.gz").set_index(["id", "frame"]) for out in outs)
         common = a.index.intersection(b.index)
@@ -146,3 +147,15 @@ def test_regeneration_through_the_cli_repeats_within_the_replay_noise(tmp_path: 
         gap = np.hypot(a.loc[common, "x"] - b.loc[common, "x"], a.loc[common, "y"] - b.loc[common, "y"])
         assert float(gap.max()) < 2.0, world
     assert not (tmp_path / "a.partial").exists()
+
+
+def test_no_scene_is_one_error_line_and_writes_nothing(tmp_path: Path) -> None:
+    """A recording shorter than history + future has no saved time, so no ego: one line, exit 2."""
+    out = tmp_path / "none"
+    command = [
+        sys.executable, "-m", "epn_lightning.sim.counterfactual", "--preset", "highd-interaction",
+        "--duration", "5", "--every", "6", "--quiet", "--out", str(out),
+    ]  # fmt: skip
+    result = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr[-2000:]
+    assert "error: no ego at the 0 saved times" in result.stderr and not out.exists()

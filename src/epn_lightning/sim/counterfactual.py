@@ -71,6 +71,10 @@ LANE_CHANGE_DONE_M = 2.0
 """A commanded lane change counts as carried out when the ego ends this far to that side."""
 
 
+class NoSceneError(RuntimeError):
+    """The simulation offered no scene to intervene on (nothing is written)."""
+
+
 @dataclass(frozen=True)
 class Intervention:
     """What the ego is made to do after t: accelerate at `accel_mps2` (speed held in [0, max]),
@@ -464,7 +468,12 @@ def generate(
         setup = prepare_setup(preset, seed, work)
         main_fcd = work / "main.csv"
         times = scene_times(preset, every_s)
-        scenes = main_run(setup, road, times, work, main_fcd)
+        scenes = main_run(setup, road, times, work, main_fcd) if times else []
+        if not scenes:
+            raise NoSceneError(
+                f"no ego at the {len(times)} saved times of {preset.name} has a same-lane leader and "
+                f"follower within {PARTNER_GAP_M:g} m: simulate longer (--duration) or more often (--every)"
+            )
         history = sim.read_fcd_rows(main_fcd, setup.types)
         by_time: dict[float, list[Scene]] = {}
         for scene in scenes:
@@ -547,7 +556,10 @@ def main(argv: list[str] | None = None) -> None:
     preset = sim.PRESETS[args.preset]
     if args.duration is not None:
         preset = replace(preset, duration_s=args.duration)
-    manifest = generate(preset, args.out, kinds, args.every, args.seed, args.replays, not args.quiet)
+    try:
+        manifest = generate(preset, args.out, kinds, args.every, args.seed, args.replays, not args.quiet)
+    except NoSceneError as error:
+        parser.exit(2, f"{parser.prog}: error: {error}\n")
     print(f"{args.out}: {manifest['scene'].nunique()} scenes, {len(manifest)} interventions")
 
 
