@@ -10,6 +10,7 @@ defaults:
   - paths: default
   - hydra: default
   - experiment: null       # e.g. experiment=ablation (sweep over the Table 4 variants)
+  - hparams_search: null   # e.g. hparams_search=optuna (a search that minimises optimized_metric)
   - debug: null            # debug=fast: a few batches per stage
 
 task_name: train
@@ -20,12 +21,18 @@ resume:                    # checks of ckpt_path against this run: the same vari
                            # and metrics.json's resumed_from (other sample settings stay refused)
 overwrite_run_dir: false   # true: a fresh run (no ckpt_path) may replace another run's files in hydra.run.dir
                            # (or hydra.sweep.dir); false refuses such a directory (run_claim.py)
+optimized_metric: null     # a validation metric (e.g. val/ade_5s) the run returns to a sweeper: the best
+                           # epoch's value when it is the checkpoint's monitor, else the last epoch's;
+                           # null = return nothing. Never a test metric (hparams_search=optuna sets it)
 test_after_fit: true       # run the test split after training and write metrics.json
 plan: recorded             # ego plan of the test pass: recorded | constant_velocity | brake | accelerate | left | right (src/epn_lightning/plans.py)
 tags: []                   # extra wandb tags (dataset and variant are always added)
 
 hydra:
   callbacks:
+    search_objective:      # a multirun whose optimized_metric is not a validation metric is refused
+      _target_: epn_lightning.search.SearchObjectiveCallback
+      prog: epn-train
     run_claim:             # lock hydra.run.dir / hydra.sweep.dir; refuse one that holds another run's files
       _target_: epn_lightning.run_claim.RunClaimCallback
       prog: epn-train

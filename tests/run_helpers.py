@@ -62,3 +62,21 @@ def png_size(path: Path) -> tuple[int, int]:
     header = path.read_bytes()[:24]
     assert header[:8] == PNG_SIGNATURE, f"{path} is not a PNG"
     return struct.unpack(">II", header[16:24])
+
+
+HEAVY_PACKAGES = frozenset({"torch", "lightning", "torchmetrics", "wandb"})
+"""What a console script's `--help` (and epn-report) must not import."""
+
+
+def imported_modules(importtime_stderr: str) -> set[str]:
+    """Module names of `python -X importtime` output: the last `|`-separated field of each line."""
+    return {
+        line.rsplit("|", 1)[-1].strip()
+        for line in importtime_stderr.splitlines()
+        if line.startswith("import time:") and "|" in line
+    }
+
+
+def heavy_imports(importtime_stderr: str) -> set[str]:
+    """The modules of HEAVY_PACKAGES that `python -X importtime` output shows imported."""
+    return {name for name in imported_modules(importtime_stderr) if name.split(".")[0] in HEAVY_PACKAGES}

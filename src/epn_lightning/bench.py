@@ -1,16 +1,18 @@
-"""`epn-bench prepare|train|infer|fit|profile|whatif|all`: speed and memory figures, printed (never asserted).
+"""`epn-bench prepare|train|infer|fit|profile|whatif|startup|all`: speed and memory figures,
+printed (never asserted).
 
 train / infer: float32 and bfloat16 autocast, on a synthetic 15-neighbour batch and on a real
 batch of the bundled NGSIM-format sample. fit: a real `trainer.fit` on the bundled highD-format
 sample. profile: the top operators of one training step and one inference call. whatif: one
 scene under P = 1, 16, 64 candidate plans, the shared Predictor path against the naive forward.
+startup: every console script's `--help` and `epn-report SWEEP`, wall time (not part of `all`).
 """
 
 import argparse
 import json
 from pathlib import Path
 
-from epn_lightning.benchmarks.model import PRECISIONS
+from epn_lightning.benchmarks import PRECISIONS
 from epn_lightning.errors import reports_user_errors
 
 
@@ -19,7 +21,7 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="epn-bench", description=__doc__)
     parser.add_argument(
         "what",
-        choices=["prepare", "train", "infer", "fit", "profile", "whatif", "all"],
+        choices=["prepare", "train", "infer", "fit", "profile", "whatif", "startup", "all"],
         nargs="?",
         default="all",
     )
@@ -42,6 +44,13 @@ def main(argv: list[str] | None = None) -> None:
         choices=["highd", "ngsim"],
         default=None,
         help="fit: highd (default); profile: ngsim (default)",
+    )
+    parser.add_argument("--repeats", type=int, default=5, help="startup: runs of each command (default 5)")
+    parser.add_argument(
+        "--sweep",
+        type=Path,
+        default=None,
+        help="startup: a sweep directory for epn-report (default: build a two-job sweep of rules)",
     )
     parser.add_argument("--device", default=None, help="cpu or cuda (default: cuda if available)")
     parser.add_argument("--json", type=Path, default=None, help="also write the figures to this JSON file")
@@ -91,6 +100,10 @@ def main(argv: list[str] | None = None) -> None:
         from epn_lightning.benchmarks.whatif import run_whatif_benchmark
 
         figures["whatif"] = run_whatif_benchmark(args.variant, device=args.device)
+    if args.what == "startup":
+        from epn_lightning.benchmarks.startup import run_startup_benchmark
+
+        figures["startup"] = run_startup_benchmark(args.repeats, args.sweep)
     if args.what == "profile":
         from epn_lightning.benchmarks.profile import run_profile
 

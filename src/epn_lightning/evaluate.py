@@ -4,6 +4,9 @@
 directory), else of the Hydra run directory. A checkpoint trained with other sample settings
 (horizons, rate, grid, kinematics) is refused; another dataset, root or split is evaluated, with
 a warning, and `trained_on` / `evaluated_on` in metrics.json say what each was.
+
+Lightning, torch and wandb are imported inside `main`, after Hydra has composed the config, so
+`--help` answers without them.
 """
 
 import logging
@@ -11,26 +14,12 @@ import sys
 from pathlib import Path
 
 import hydra
-import lightning.pytorch as pl
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from epn_lightning.callbacks import BatchSeed
-from epn_lightning.checkpoints import (
-    CheckpointMismatchError,
-    check_compatible,
-    compare_data,
-    data_identity,
-    hyperparameters,
-    load_module,
-    read_checkpoint,
-    resolve_checkpoint,
-)
-from epn_lightning.counterfactual_eval import counterfactual_manifest
 from epn_lightning.errors import ConfigValueError, reports_user_errors
-from epn_lightning.hydra_app import CONFIG_DIR, build_loggers, build_trainer, finish_wandb, instantiate_config
+from epn_lightning.hydra_app import CONFIG_DIR, finish_wandb
 from epn_lightning.schemas import validate_config
-from epn_lightning.testpass import evaluate_on_test
 
 log = logging.getLogger(__name__)
 
@@ -55,8 +44,27 @@ def announce(lines: list[str]) -> None:
 
 @hydra.main(config_path=CONFIG_DIR, config_name="eval", version_base="1.3")
 @reports_user_errors("epn-eval")
-def main(cfg: DictConfig) -> float | None:
+def main(cfg: DictConfig) -> None:
+    """Evaluate `cfg.ckpt_path` on the test split. Returns nothing: a sweeper over epn-eval must
+    not select settings by a test metric."""
     validate_config(cfg)
+    import lightning.pytorch as pl
+
+    from epn_lightning.callbacks import BatchSeed
+    from epn_lightning.checkpoints import (
+        CheckpointMismatchError,
+        check_compatible,
+        compare_data,
+        data_identity,
+        hyperparameters,
+        load_module,
+        read_checkpoint,
+        resolve_checkpoint,
+    )
+    from epn_lightning.counterfactual_eval import counterfactual_manifest
+    from epn_lightning.hydra_app import build_loggers, build_trainer, instantiate_config
+    from epn_lightning.testpass import evaluate_on_test
+
     pl.seed_everything(int(cfg.seed), workers=True)
     output_dir = Path(cfg.paths.output_dir)
     path = resolve_checkpoint(str(cfg.ckpt_path), [Path(HydraConfig.get().runtime.cwd), output_dir])
@@ -102,7 +110,6 @@ def main(cfg: DictConfig) -> float | None:
     finally:
         finish_wandb()
     log.info("%s", payload)
-    return payload["rmse"]["5s"]
 
 
 if __name__ == "__main__":

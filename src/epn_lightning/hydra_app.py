@@ -1,10 +1,16 @@
-"""Shared plumbing of the Hydra entry points: where conf/ is, and building objects from config."""
+"""Shared plumbing of the Hydra entry points: where conf/ is, and building objects from config.
+
+Importing it registers the resolvers and schemas the configs use; it imports no torch, Lightning
+or wandb (the console scripts' `--help` stays fast).
+"""
+
+from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import lightning.pytorch as pl
 from hydra.core.hydra_config import HydraConfig
 from hydra.errors import InstantiationException
 from hydra.utils import instantiate
@@ -15,6 +21,9 @@ from epn_lightning.errors import ConfigValueError, UserError
 from epn_lightning.run_claim import run_id
 from epn_lightning.runs import LAST_CHECKPOINT, checkpoint_dir, in_multirun
 from epn_lightning.schemas import register_schemas
+
+if TYPE_CHECKING:
+    import lightning.pytorch as pl
 
 
 def cpu_default_precision() -> str:
@@ -126,8 +135,8 @@ def resolved_config(cfg: DictConfig) -> dict[str, Any]:
 
 
 def finish_wandb() -> None:
-    """Close the wandb run of this job (each multirun job must get its own run)."""
-    import wandb
-
-    if wandb.run is not None:
+    """Close the wandb run of this job (each multirun job must get its own run); nothing to do
+    when this process never imported wandb."""
+    wandb = sys.modules.get("wandb")
+    if wandb is not None and wandb.run is not None:
         wandb.finish()

@@ -3,35 +3,30 @@
 Predicts every target of one scene under each plan (epn_lightning.predict) and writes, into
 the run directory: predictions.csv (PREDICTION_COLUMNS), plans.csv (plans.py's CSV format, the
 scene's frame), summary.json (the scene, its targets, the plans, and per target and plan the
-shift of the predicted 5 s endpoints against the first plan) and scene.png.
+shift of the predicted 5 s endpoints against the first plan) and scene.png. torch is imported
+inside the functions that need it, so `--help` answers without it.
 """
+
+from __future__ import annotations
 
 import json
 import logging
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import hydra
-import numpy as np
-from hydra.utils import instantiate
 from omegaconf import DictConfig
 
 from epn_lightning.atomic import atomic_write_text
 from epn_lightning.data.relations import RELATION_NAMES
 from epn_lightning.errors import ConfigValueError, choice_text, reports_user_errors
 from epn_lightning.hydra_app import CONFIG_DIR
-from epn_lightning.plans import PLANS, read_plans_csv, write_plans_csv
-from epn_lightning.predict import (
-    MAX_K,
-    PRECISIONS,
-    Prediction,
-    Predictor,
-    Scene,
-    SceneError,
-    pick_scene,
-    scene_plans,
-)
 from epn_lightning.schemas import validate_config
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from epn_lightning.predict import Prediction, Scene
 
 log = logging.getLogger(__name__)
 
@@ -87,6 +82,8 @@ def build_summary(
 
 def choose_scene(cfg: DictConfig, arrays: dict[str, np.ndarray]) -> tuple[Scene, bool]:
     """The configured scene, or the auto-picked one when scene.frame and scene.ego are both null."""
+    from epn_lightning.predict import Scene, SceneError, pick_scene
+
     s = cfg.scene
     if (s.frame is None) != (s.ego is None):
         raise SceneError("give both scene.frame and scene.ego, or neither (auto-pick)")
@@ -113,6 +110,8 @@ def choose_scene(cfg: DictConfig, arrays: dict[str, np.ndarray]) -> tuple[Scene,
 
 def check_k(k: Any) -> int | None:
     """`k`: null or an integer in 1..MAX_K, else ConfigValueError (before any work)."""
+    from epn_lightning.predict import MAX_K
+
     if k is None:
         return None
     if isinstance(k, bool) or not isinstance(k, int) or not 1 <= k <= MAX_K:
@@ -127,6 +126,11 @@ def check_k(k: Any) -> int | None:
 
 def run(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
     """Everything `epn-predict` does; returns summary.json's content."""
+    from hydra.utils import instantiate
+
+    from epn_lightning.plans import PLANS, read_plans_csv, write_plans_csv
+    from epn_lightning.predict import PRECISIONS, Predictor, scene_plans
+
     precision = str(cfg.get("precision", "32-true"))
     if precision not in PRECISIONS:
         raise ConfigValueError("precision", " or ".join(map(repr, PRECISIONS)), precision)

@@ -3,26 +3,29 @@
 Prints a summary and writes `prepare_summary.json` into the cache directory: recordings,
 vehicles, samples per split, lane changes, samples per manoeuvre class, seconds, cache file,
 and whether the cache was already there. A populated cache directory that cannot be written is
-read: the summary is then printed only, with a warning.
+read: the summary is then printed only, with a warning. The data stack (torch, Lightning) is
+imported when the datamodule is built, so `--help` answers without it.
 """
+
+from __future__ import annotations
 
 import json
 import warnings
 from collections.abc import Iterable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import hydra
 from omegaconf import DictConfig
-from tqdm import tqdm
 
 from epn_lightning.atomic import WriteError
-from epn_lightning.data.cache import CacheWarning, cache_lock, save_summary
-from epn_lightning.data.datamodule import TrajectoryDataModule
-from epn_lightning.data.schema import Recording
 from epn_lightning.errors import reports_user_errors
 from epn_lightning.hydra_app import CONFIG_DIR, instantiate_config
 from epn_lightning.schemas import validate_config
+
+if TYPE_CHECKING:
+    from epn_lightning.data.datamodule import TrajectoryDataModule
+    from epn_lightning.data.schema import Recording
 
 __all__ = ["CONFIG_DIR", "main", "prepare"]
 
@@ -30,6 +33,9 @@ __all__ = ["CONFIG_DIR", "main", "prepare"]
 def prepare(datamodule: TrajectoryDataModule, show_progress: bool = True) -> dict[str, Any]:
     """Build the datamodule's cache with a progress bar over recordings; write the summary;
     refuse (EmptySplitError) a split with a share but no sample."""
+    from tqdm import tqdm
+
+    from epn_lightning.data.cache import CacheWarning, cache_lock, save_summary
 
     def progress(recordings: Iterable[Recording]) -> Iterable[Recording]:
         return tqdm(list(recordings), desc="recordings", unit="rec", disable=not show_progress)

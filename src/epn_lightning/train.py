@@ -2,40 +2,30 @@
 
 epn-train data=highd model=epn
 epn-train --multirun experiment=ablation data=ngsim
+
+Lightning, torch and wandb are imported inside the functions that use them, so `--help` and a
+setting refused at the door answer without them.
 """
+
+from __future__ import annotations
 
 import logging
 import sys
 import traceback
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import hydra
-import lightning.pytorch as pl
 from omegaconf import DictConfig, OmegaConf
 
-from epn_lightning.checkpoints import (
-    check_resume_data,
-    check_resume_model,
-    data_identity,
-    inside_directory,
-    read_checkpoint,
-    resolve_checkpoint,
-)
-from epn_lightning.counterfactual_eval import counterfactual_manifest
-from epn_lightning.errors import reports_user_errors
-from epn_lightning.hydra_app import (
-    CONFIG_DIR,
-    build_callbacks,
-    build_loggers,
-    build_trainer,
-    finish_wandb,
-    instantiate_config,
-    resolved_config,
-)
+from epn_lightning.errors import ConfigValueError, reports_user_errors
+from epn_lightning.hydra_app import CONFIG_DIR, finish_wandb
 from epn_lightning.runs import checkpoint_dir, clear_error, write_error
 from epn_lightning.schemas import validate_config
-from epn_lightning.testpass import evaluate_on_test
+from epn_lightning.search import check_objective
+
+if TYPE_CHECKING:
+    import lightning.pytorch as pl
 
 log = logging.getLogger(__name__)
 
@@ -44,6 +34,8 @@ def read_resume(ckpt_path: str | None, output_dir: Path) -> tuple[Path, dict[str
     """The checkpoint to resume and its contents, or None: `last` means this run directory's
     checkpoints/last.ckpt; anything else is a path. Read with weights_only=True, so a truncated
     file fails before any work."""
+    from epn_lightning.checkpoints import read_checkpoint, resolve_checkpoint
+
     if ckpt_path is None:
         return None
     path = resolve_checkpoint(str(ckpt_path), [output_dir])
@@ -66,6 +58,8 @@ def check_resume(
     """Refuse resuming `checkpoint` into another model or onto other data (checkpoints.
     check_resume_model / check_resume_data); warn about what `allow_other_data` lets through.
     Returns the data the checkpoint was trained on, when they differ from `identity`."""
+    from epn_lightning.checkpoints import check_resume_data, check_resume_model, data_identity
+
     check_resume_model(path, checkpoint, str(getattr(model, "variant", "")), model.state_dict())
     trained = data_identity(checkpoint)
     notes = check_resume_data(path, trained, identity, allow_other_data)
@@ -78,6 +72,8 @@ def check_resume(
 def test_checkpoint(trainer: pl.Trainer, output_dir: Path) -> str | None:
     """The best checkpoint to test after fit: a file of this run's checkpoints/ directory,
     readable with weights_only=True; None when there is none (test the weights in memory)."""
+    from epn_lightning.checkpoints import inside_directory, read_checkpoint
+
     best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
     if not best:
         return None
@@ -90,8 +86,43 @@ def has_trainable_parameters(model: pl.LightningModule) -> bool:
     return any(p.requires_grad for p in model.parameters())
 
 
-def train(cfg: DictConfig) -> dict[str, Any]:
-    """Fit (unless the model has no parameters), then test; returns the metrics.json payload."""
+def sweeper_target() -> str:
+    """The `_target_` of this job's Hydra sweeper ('' outside Hydra)."""
+    from hydra.core.hydra_config import HydraConfig
+
+    return str(HydraConfig.get().sweeper.get("_target_", "")) if HydraConfig.initialized() else ""
+
+
+def objective_value(trainer: pl.Trainer, name: str) -> float:
+    """The value of validation metric `name` that this run returns to a sweeper: the best epoch's
+    when `name` is what the best checkpoint monitors (the weights the test pass uses), else the
+    last validation epoch's."""
+    best = trainer.checkpoint_callback
+    if best is not None and getattr(best, "monitor", None) == name and best.best_model_score is not None:
+        return float(best.best_model_score)
+    if name not in trainer.callback_metrics:
+        logged = sorted(k for k in trainer.callback_metrics if k.startswith("val/"))
+        raise ConfigValueError(
+            "optimized_metric", "a validation metric the model logs: " + ", ".join(logged), name
+        )
+    return float(trainer.callback_metrics[name])
+
+
+def train(cfg: DictConfig) -> tuple[dict[str, Any], float | None]:
+    """Fit (unless the model has no parameters), then test; returns the metrics.json payload and
+    the value of `cfg.optimized_metric` (None when it is null)."""
+    import lightning.pytorch as pl
+
+    from epn_lightning.counterfactual_eval import counterfactual_manifest
+    from epn_lightning.hydra_app import (
+        build_callbacks,
+        build_loggers,
+        build_trainer,
+        instantiate_config,
+        resolved_config,
+    )
+    from epn_lightning.testpass import evaluate_on_test
+
     output_dir = Path(cfg.paths.output_dir)
     pl.seed_everything(int(cfg.seed), workers=True)
     datamodule = instantiate_config(cfg.data, "data")
@@ -118,13 +149,19 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         test_ckpt = test_checkpoint(trainer, output_dir)
     else:
         log.info("%s has no trainable parameters: skipping fit, evaluating directly", cfg.model.variant)
+    objective: float | None = None
+    if cfg.optimized_metric is not None:
+        if not fits:  # no fit, so no validation epoch yet
+            trainer.validate(model, datamodule=datamodule, verbose=False)
+        objective = objective_value(trainer, str(cfg.optimized_metric))
+        log.info("optimized_metric %s = %.6g", cfg.optimized_metric, objective)
     if not cfg.test_after_fit:
-        return {}
+        return {}, objective
     identity = datamodule.data_identity()
     provenance = {"trained_on": identity, "evaluated_on": identity}
     if resumed_from is not None:  # resume.allow_other_data: the first part was trained elsewhere
         provenance["resumed_from"] = resumed_from
-    return evaluate_on_test(
+    payload = evaluate_on_test(
         trainer,
         model,
         datamodule,
@@ -134,24 +171,27 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         provenance=provenance,
         plan=str(cfg.plan),
     )
+    return payload, objective
 
 
 @hydra.main(config_path=CONFIG_DIR, config_name="train", version_base="1.3")
 @reports_user_errors("epn-train")
 def main(cfg: DictConfig) -> float | None:
-    """Hydra entry point; returns the test RMSE at 5 s (for sweepers that optimise it). A failure,
-    a refused setting included, is recorded in the run directory's error.txt (runs.write_error)."""
+    """Hydra entry point; returns the validation metric `optimized_metric` (for sweepers such as
+    Optuna), never a test metric; None when it is null. A failure, a refused setting included,
+    is recorded in the run directory's error.txt (runs.write_error)."""
     output_dir = Path(cfg.paths.output_dir)
     clear_error(output_dir)  # an earlier attempt's failure no longer applies
     try:
         validate_config(cfg)
-        payload = train(cfg)
+        check_objective(cfg.optimized_metric, sweeper_target())
+        _, objective = train(cfg)
     except BaseException:
         write_error(output_dir, traceback.format_exc())
         raise
     finally:
         finish_wandb()
-    return payload.get("rmse", {}).get("5s")
+    return objective
 
 
 if __name__ == "__main__":

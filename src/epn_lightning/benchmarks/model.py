@@ -12,6 +12,7 @@ from typing import Any
 
 import torch
 
+from epn_lightning.benchmarks import PRECISIONS
 from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.data.config import GridConfig
 from epn_lightning.models.module import TrajectoryModule
@@ -52,10 +53,6 @@ def _timed(
 
 def _module(variant: str, k: int, device: torch.device, grid: GridConfig) -> TrajectoryModule:
     return TrajectoryModule(variant, grid_rows=grid.rows, grid_cols=grid.cols, k=k).to(device)
-
-
-PRECISIONS: tuple[str, ...] = ("32", "bf16")
-"""Benchmarked precisions: float32, and bfloat16 autocast (what `trainer.precision=bf16-mixed` runs)."""
 
 
 def autocast(precision: str, device: torch.device) -> contextlib.AbstractContextManager[Any]:
