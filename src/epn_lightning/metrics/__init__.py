@@ -1,39 +1,36 @@
-"""Trajectory metrics: selection protocols and torchmetrics RMSE / ADE / FDE / miss rate."""
+"""Trajectory metrics: selection protocols and torchmetrics RMSE / ADE / FDE / miss rate.
 
-from epn_lightning.metrics.displacement import (
-    ADE,
-    FDE,
-    RMSE,
-    EndpointSpread,
-    MissRate,
-    SampleCount,
-    TrajectoryMetrics,
-    horizon_key,
-    trajectory_metrics,
-)
-from epn_lightning.metrics.selection import (
-    PROTOCOLS,
-    Selection,
-    pointwise_errors,
-    protocol_label,
-    select_batch,
-    select_trajectory,
-)
+The names below load their submodule on first use, so importing the torch-free
+`epn_lightning.metrics.names` does not import torch.
+"""
 
-__all__ = [
-    "ADE",
-    "EndpointSpread",
-    "FDE",
-    "PROTOCOLS",
-    "RMSE",
-    "MissRate",
-    "SampleCount",
-    "Selection",
-    "TrajectoryMetrics",
-    "horizon_key",
-    "pointwise_errors",
-    "protocol_label",
-    "select_batch",
-    "select_trajectory",
-    "trajectory_metrics",
-]
+import importlib
+from typing import Any
+
+_EXPORTS: dict[str, str] = {
+    "ADE": "displacement",
+    "EndpointSpread": "displacement",
+    "FDE": "displacement",
+    "PROTOCOLS": "names",
+    "RMSE": "displacement",
+    "MissRate": "displacement",
+    "SampleCount": "displacement",
+    "Selection": "selection",
+    "TrajectoryMetrics": "displacement",
+    "horizon_key": "names",
+    "pointwise_errors": "selection",
+    "protocol_label": "names",
+    "select_batch": "selection",
+    "select_trajectory": "selection",
+    "trajectory_metrics": "displacement",
+}
+"""Public name -> the submodule that defines it."""
+
+__all__ = list(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    """Import the submodule defining `name` on first access."""
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)

@@ -7,7 +7,7 @@ with the lowest lateral ADE over the full horizon, whatever the protocol chose.
 """
 
 from collections.abc import Mapping
-from typing import Any, Final
+from typing import Any
 
 import torch
 from torch import Tensor
@@ -15,23 +15,10 @@ from torchmetrics import Metric
 
 from epn_lightning.data.maneuvers import LATERAL_NAMES, LONGITUDINAL_NAMES
 from epn_lightning.data.relations import RELATION_NAMES
+from epn_lightning.metrics.names import AXES, GROUPS
+from epn_lightning.metrics.names import LATERAL_ORACLE_LABEL as LATERAL_ORACLE_LABEL
+from epn_lightning.metrics.names import QUANTITIES as QUANTITIES
 from epn_lightning.metrics.selection import Selection, ade_upto, fde_at
-
-GROUPS: Final[tuple[str, ...]] = (
-    "all",
-    *(f"by_maneuver/{name}" for name in (*LATERAL_NAMES, *LONGITUDINAL_NAMES)),
-    "by_maneuver/lane_change",
-    *(f"by_relation/{name}" for name in RELATION_NAMES),
-)
-"""Sample groups, in the column order of `breakdown_groups`; lane_change = left or right."""
-
-AXES: Final[tuple[str, ...]] = ("2d", "lateral", "longitudinal", "lateral_oracle")
-"""Errors split per group: Euclidean, |dx|, |dy| of the selected trajectory; |dx| of the lateral best-of-k."""
-
-LATERAL_ORACLE_LABEL: Final[str] = (
-    "oracle: per sample, the mode with the lowest lateral ADE over the full horizon"
-)
-QUANTITIES: Final[tuple[str, ...]] = ("rmse", "ade", "fde")
 
 
 def breakdown_groups(lat_label: Tensor, lon_label: Tensor, relation: Tensor) -> Tensor:

@@ -19,11 +19,10 @@ from torchmetrics import Metric
 from epn_lightning.data.relations import RELATION_NAMES
 from epn_lightning.metrics.breakdown import DisplacementBreakdown, breakdown_groups
 from epn_lightning.metrics.displacement import TrajectoryMetrics
-from epn_lightning.metrics.selection import Protocol, Rule
+from epn_lightning.metrics.names import SHIFT_KEYS, Protocol, Rule
 
 AXIS_PREFIXES: Final[tuple[str, str]] = ("lateral_", "")
 """Key prefix per canonical axis (x lateral, y longitudinal): `lateral_true_shift_m`, `true_shift_m`."""
-SHIFT_KEYS: Final[tuple[str, ...]] = ("true_shift_m", "pred_shift_m", "shift_rmse_m", "no_reaction_rmse_m")
 ALL: Final[str] = "all"
 """The group of every pair, beside the relations."""
 

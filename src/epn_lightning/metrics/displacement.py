@@ -14,6 +14,7 @@ from torchmetrics import Metric, MetricCollection
 
 from epn_lightning import units
 from epn_lightning.metrics.breakdown import DisplacementBreakdown
+from epn_lightning.metrics.names import horizon_key as horizon_key
 from epn_lightning.metrics.selection import (
     Protocol,
     Rule,
@@ -22,11 +23,6 @@ from epn_lightning.metrics.selection import (
     fde_at,
     select_batch,
 )
-
-
-def horizon_key(horizon_s: float) -> str:
-    """Key of a horizon in metric names and metrics.json: 1 -> "1s", 0.5 -> "0.5s"."""
-    return f"{horizon_s:g}s"
 
 
 class _TrajectoryMetric(Metric):

@@ -1,22 +1,13 @@
 """Per-step displacement errors and the choice of one trajectory per sample (best-of-k, most likely)."""
 
 from dataclasses import dataclass
-from typing import Final, Literal
 
 import torch
 from torch import Tensor
 
-Protocol = Literal["best_of_k", "most_likely"]
-Rule = Literal["ade", "fde"]
-
-PROTOCOLS: Final[dict[str, str]] = {
-    "best_of_k": "oracle: per sample, the mode closest to the ground truth (lowest full-horizon ADE or FDE)",
-    "most_likely": "the mode with the highest predicted probability",
-    "unimodal": "the model predicts a single trajectory",
-}
-"""What each evaluation protocol means; best-of-k and most-likely numbers are not comparable."""
-
-RULES: Final[tuple[str, ...]] = ("ade", "fde")
+from epn_lightning.metrics.names import PROTOCOLS as PROTOCOLS
+from epn_lightning.metrics.names import RULES, Protocol, Rule
+from epn_lightning.metrics.names import protocol_label as protocol_label
 
 
 def pointwise_errors(pred: Tensor, target: Tensor) -> Tensor:
@@ -32,24 +23,6 @@ def ade_upto(errors: Tensor, step: int) -> Tensor:
 def fde_at(errors: Tensor, step: int) -> Tensor:
     """Error at one step: (..., T) -> (...)."""
     return errors[..., step]
-
-
-def protocol_label(protocol: str, k: int, rule: str | None = None) -> str:
-    """Human-readable protocol, the one spelling used by tables and metrics.json.
-
-    `k == 1` is "unimodal" whatever the protocol; best-of-k reads "best-of-6 (min ADE)".
-    """
-    if protocol not in PROTOCOLS:
-        raise ValueError(f"unknown protocol {protocol!r}; expected one of {sorted(PROTOCOLS)}")
-    if k < 1:
-        raise ValueError(f"k must be >= 1, got {k}")
-    if k == 1 or protocol == "unimodal":
-        return "unimodal"
-    if protocol == "most_likely":
-        return "most likely"
-    if rule not in RULES:
-        raise ValueError(f"best_of_k needs a selection rule in {RULES}, got {rule!r}")
-    return f"best-of-{k} (min {rule.upper()})"
 
 
 def _check_shapes(pred: Tensor, target: Tensor) -> None:

@@ -1,42 +1,42 @@
-"""Models: feature-fusion encoder, endpoint CVAE + correction, decoders, baselines, the LightningModule."""
+"""Models: feature-fusion encoder, endpoint CVAE + correction, decoders, baselines, the LightningModule.
 
-from epn_lightning.models.baselines import ConstantVelocity
-from epn_lightning.models.correction import EndpointCorrection
-from epn_lightning.models.cvae import EndpointCVAE, kl_to_standard_normal, mlp
-from epn_lightning.models.decoders import ManeuverDecoder, TrajectoryDecoder
-from epn_lightning.models.encoder import FeatureFusionEncoder
-from epn_lightning.models.history_encoder import HistoryEncoder, StreamEncoder
-from epn_lightning.models.module import SHAPE_HPARAMS, TrajectoryModule
-from epn_lightning.models.social import SocialConv, SocialPooling, scatter_to_grid
-from epn_lightning.models.variants import (
-    ABLATION_VARIANTS,
-    BASELINE_VARIANTS,
-    VARIANTS,
-    NetConfig,
-    VariantSpec,
-    get_variant,
-)
+The names below load their submodule on first use, so importing a torch-free submodule such as
+`epn_lightning.models.variants` does not import torch or Lightning.
+"""
 
-__all__ = [
-    "ABLATION_VARIANTS",
-    "BASELINE_VARIANTS",
-    "SHAPE_HPARAMS",
-    "VARIANTS",
-    "ConstantVelocity",
-    "EndpointCVAE",
-    "EndpointCorrection",
-    "FeatureFusionEncoder",
-    "HistoryEncoder",
-    "ManeuverDecoder",
-    "NetConfig",
-    "SocialConv",
-    "SocialPooling",
-    "StreamEncoder",
-    "TrajectoryDecoder",
-    "TrajectoryModule",
-    "VariantSpec",
-    "get_variant",
-    "kl_to_standard_normal",
-    "mlp",
-    "scatter_to_grid",
-]
+import importlib
+from typing import Any
+
+_EXPORTS: dict[str, str] = {
+    "ABLATION_VARIANTS": "variants",
+    "BASELINE_VARIANTS": "variants",
+    "SHAPE_HPARAMS": "module",
+    "VARIANTS": "variants",
+    "ConstantVelocity": "baselines",
+    "EndpointCVAE": "cvae",
+    "EndpointCorrection": "correction",
+    "FeatureFusionEncoder": "encoder",
+    "HistoryEncoder": "history_encoder",
+    "ManeuverDecoder": "decoders",
+    "NetConfig": "variants",
+    "SocialConv": "social",
+    "SocialPooling": "social",
+    "StreamEncoder": "history_encoder",
+    "TrajectoryDecoder": "decoders",
+    "TrajectoryModule": "module",
+    "VariantSpec": "variants",
+    "get_variant": "variants",
+    "kl_to_standard_normal": "cvae",
+    "mlp": "cvae",
+    "scatter_to_grid": "social",
+}
+"""Public name -> the submodule that defines it."""
+
+__all__ = list(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    """Import the submodule defining `name` on first access."""
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)

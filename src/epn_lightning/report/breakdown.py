@@ -15,7 +15,7 @@ import statistics
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from epn_lightning.metrics.breakdown import AXES, GROUPS, LATERAL_ORACLE_LABEL, QUANTITIES
+from epn_lightning.metrics.names import AXES, GROUPS, LATERAL_ORACLE_LABEL, QUANTITIES
 
 PREFIX = "breakdown/"
 

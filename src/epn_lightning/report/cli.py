@@ -12,7 +12,6 @@ from omegaconf import OmegaConf
 from epn_lightning.atomic import atomic_write_text
 from epn_lightning.errors import UserError, reports_user_errors
 from epn_lightning.report.breakdown import sweep_breakdown_table
-from epn_lightning.report.figures import plot_rmse_over_horizon
 from epn_lightning.report.metrics_json import MetricsFileError, read_metrics_json
 from epn_lightning.report.tables import (
     SweepRow,
@@ -173,6 +172,8 @@ def _write_or_remove(sweep_dir: Path, names: Sequence[str], texts: Sequence[str]
 def write_report(sweep_dir: Path, rows: Sequence[SweepRow]) -> str:
     """Write every output into `sweep_dir`; returns what to print: table4's Markdown, then the
     seeds and paired summaries when there are any."""
+    from epn_lightning.report.figures import plot_rmse_over_horizon  # matplotlib: not for --help
+
     md4, csv4 = table4(rows)
     atomic_write_text(sweep_dir / "table4.md", md4)
     atomic_write_text(sweep_dir / "table4.csv", csv4)

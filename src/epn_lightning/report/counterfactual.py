@@ -5,7 +5,7 @@ from collections.abc import Mapping
 from typing import Any, Final
 
 from epn_lightning.data.relations import RELATION_NAMES
-from epn_lightning.metrics.counterfactual import SHIFT_KEYS
+from epn_lightning.metrics.names import SHIFT_KEYS
 from epn_lightning.report.tables import DASH, _csv, _md, fmt
 
 SHIFT_HEADERS: Final[tuple[str, ...]] = ("true shift", "predicted shift", "shift RMSE", "no-reaction RMSE")

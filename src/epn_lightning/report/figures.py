@@ -8,7 +8,7 @@ import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Final
+from typing import TYPE_CHECKING, Final
 
 import numpy as np
 from matplotlib import colormaps
@@ -17,7 +17,9 @@ from matplotlib.figure import Figure
 
 from epn_lightning.atomic import atomic_write
 from epn_lightning.data.relations import RELATION_NAMES
-from epn_lightning.metrics.counterfactual import ShiftPoints
+
+if TYPE_CHECKING:
+    from epn_lightning.metrics.counterfactual import ShiftPoints
 
 DPI: Final[int] = 100
 PREDICTIONS_FIGSIZE_IN: Final[tuple[float, float]] = (12.0, 7.0)
@@ -180,7 +182,7 @@ def plot_rmse_over_horizon(
     return _save(fig, path)
 
 
-def plot_counterfactual_shift(path: str | os.PathLike, points: ShiftPoints, horizon: str = "5s") -> Path:
+def plot_counterfactual_shift(path: str | os.PathLike, points: "ShiftPoints", horizon: str = "5s") -> Path:
     """Predicted against true longitudinal shift (m) of each pair's position at `horizon`, one colour
     per relation, one marker per intervention, and the diagonal (a perfect prediction of the reaction)."""
     fig = Figure(figsize=SHIFT_FIGSIZE_IN, dpi=DPI, layout="constrained")

@@ -9,12 +9,8 @@ from pathlib import Path
 from typing import Any
 
 from epn_lightning.atomic import atomic_write_text
-from epn_lightning.metrics.displacement import horizon_key
-from epn_lightning.metrics.selection import protocol_label
+from epn_lightning.metrics.names import QUANTITIES, horizon_key, protocol_label
 from epn_lightning.report.breakdown import breakdown_block
-
-QUANTITIES: tuple[str, ...] = ("rmse", "ade", "fde")
-"""Per-horizon quantities, each a {"1s": ..., "5s": ...} mapping in metrics.json."""
 
 REQUIRED_KEYS: tuple[str, ...] = ("protocol", "k", *QUANTITIES, "miss_rate", "samples")
 

@@ -11,12 +11,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final, Literal
 
-from scipy import stats as scipy_stats
-
 from epn_lightning import units
-from epn_lightning.metrics.displacement import horizon_key
+from epn_lightning.metrics.names import QUANTITIES, horizon_key
 from epn_lightning.models.variants import VARIANTS as MODEL_VARIANTS
-from epn_lightning.report.metrics_json import QUANTITIES
 
 VARIANTS: Final[tuple[tuple[str, str], ...]] = tuple(
     (key, spec.label) for key, spec in MODEL_VARIANTS.items()
@@ -361,6 +358,8 @@ def _by_seed(group: Sequence[SweepRow]) -> dict[int, SweepRow]:
 
 def mean_interval(values: Sequence[float], confidence: float = 0.95) -> tuple[float, float, float]:
     """(mean, low, high): the Student-t confidence interval of the mean of >= 2 values."""
+    from scipy import stats as scipy_stats  # slow to import: only where an interval is drawn
+
     if len(values) < 2:
         raise ValueError(f"a confidence interval needs at least 2 values, got {len(values)}")
     mean, std = _mean_std(values)
