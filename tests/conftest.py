@@ -4,8 +4,13 @@ import os
 from collections.abc import Iterator
 from pathlib import Path
 
+import lightning as L
 import pytest
 import torch
+from torch.utils.data import DataLoader
+
+from epn_lightning.data.dataset import collate_batch
+from epn_lightning.models import TrajectoryModule
 
 os.environ.setdefault("WANDB_MODE", "offline")
 os.environ.setdefault("WANDB_SILENT", "true")
@@ -25,3 +30,27 @@ def _seed_and_one_thread() -> Iterator[None]:
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="session")
+def checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """An EPN checkpoint after one training step on a synthetic batch (epn-predict, epn-export)."""
+    from epn_lightning.testing import synthetic_batch
+
+    torch.manual_seed(0)
+    module = TrajectoryModule("epn")
+    trainer = L.Trainer(
+        max_steps=1,
+        limit_val_batches=0,
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        accelerator="cpu",
+    )
+    trainer.fit(
+        module, DataLoader([synthetic_batch(8, 4, seed=0)], batch_size=None, collate_fn=collate_batch)
+    )
+    path = tmp_path_factory.mktemp("ckpt") / "epn.ckpt"
+    trainer.save_checkpoint(path)
+    return path

@@ -15,6 +15,7 @@ HYDRA_APPS = {
     "epn-train": "epn_lightning.train",
     "epn-eval": "epn_lightning.evaluate",
     "epn-predict": "epn_lightning.predict_cli",
+    "epn-export": "epn_lightning.export_cli",
 }
 ARGPARSE_APPS = {"epn-bench": "epn_lightning.bench"}
 

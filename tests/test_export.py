@@ -61,3 +61,46 @@ def test_a_prior_that_reads_the_plan_is_refused() -> None:
     module = TrajectoryModule("epn", net={"residual_prior": "newell"}).eval()
     with pytest.raises(ExportError, match="model.net.residual_prior: expected a prior that reads only"):
         ScenePrediction(module)
+
+
+def test_epn_export_writes_a_program_that_loads(tmp_path: Path, checkpoint: Path) -> None:
+    """The console script as a user runs it, from an empty directory: one line naming the file,
+    nothing else written, and a program whose inputs are the 13 documented tensors."""
+    out = tmp_path / "programs" / "epn.pt2"
+    work = tmp_path / "work"
+    work.mkdir()
+    command = [
+        sys.executable,
+        "-m",
+        "epn_lightning.export_cli",
+        f"ckpt_path={checkpoint}",
+        f"out={out}",
+        "plans=3",
+    ]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=300, cwd=work)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert result.stdout.strip() == f"wrote {out}"
+    assert "Warning" not in result.stderr, result.stderr[-2000:]
+    assert list(work.iterdir()) == [] and sorted(p.name for p in out.parent.iterdir()) == ["epn.pt2"]
+    program = torch.export.load(out)
+    assert len(program.graph_signature.user_inputs) == 13
+
+
+@pytest.mark.parametrize(
+    ("override", "expected"),
+    [
+        ("plans=0", "epn-export: error: config plans: expected an integer >= 1"),
+        ("ckpt_path=missing.ckpt", "epn-export: error: missing.ckpt"),
+    ],
+)
+def test_epn_export_refuses_in_one_line(
+    tmp_path: Path, checkpoint: Path, override: str, expected: str
+) -> None:
+    args = {"ckpt_path": str(checkpoint), "out": str(tmp_path / "x.pt2"), "plans": "2"}
+    key, value = override.split("=", 1)
+    args[key] = value
+    command = [sys.executable, "-m", "epn_lightning.export_cli", *(f"{k}={v}" for k, v in args.items())]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert result.returncode == 2, result.stderr[-3000:]
+    assert result.stderr.startswith(expected) and "Traceback" not in result.stderr
+    assert not (tmp_path / "x.pt2").exists()

@@ -5,45 +5,16 @@ import subprocess
 import sys
 from pathlib import Path
 
-import lightning as L
 import numpy as np
 import pandas as pd
 import pytest
-import torch
 from hydra import compose, initialize_config_dir
-from torch.utils.data import DataLoader
 
-from epn_lightning.data.dataset import collate_batch
 from epn_lightning.hydra_app import CONFIG_DIR
-from epn_lightning.models import TrajectoryModule
 from epn_lightning.plans import read_plans_csv, write_plans_csv
 from epn_lightning.predict import PREDICTION_COLUMNS, SceneError
 from epn_lightning.predict_cli import run
 from tests.run_helpers import PNG_SIGNATURE
-
-
-@pytest.fixture(scope="module")
-def checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """An EPN checkpoint after one training step on a synthetic batch."""
-    from epn_lightning.testing import synthetic_batch
-
-    torch.manual_seed(0)
-    module = TrajectoryModule("epn")
-    trainer = L.Trainer(
-        max_steps=1,
-        limit_val_batches=0,
-        logger=False,
-        enable_checkpointing=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
-        accelerator="cpu",
-    )
-    trainer.fit(
-        module, DataLoader([synthetic_batch(8, 4, seed=0)], batch_size=None, collate_fn=collate_batch)
-    )
-    path = tmp_path_factory.mktemp("ckpt") / "epn.ckpt"
-    trainer.save_checkpoint(path)
-    return path
 
 
 def config(checkpoint: Path, cache: Path, *overrides: str):

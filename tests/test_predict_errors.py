@@ -16,7 +16,6 @@ from epn_lightning.predict import MAX_K, Predictor, QueryError, Scene, check_que
 from epn_lightning.predict_cli import check_k
 from tests.test_cli_errors import assert_refused
 from tests.test_predict import eval_module
-from tests.test_predict_cli import checkpoint  # noqa: F401 - the module-scoped fixture
 
 HEADER = "plan,step,x_m,y_m\n"
 
@@ -170,7 +169,7 @@ def test_user_errors_of_the_predictor_pickle() -> None:
 
 def test_epn_predict_refuses_a_nan_plan_in_one_line(
     tmp_path: Path,
-    checkpoint: Path,  # noqa: F811
+    checkpoint: Path,
     shared_cache_dir: Path,
 ) -> None:
     own = tmp_path / "own.csv"

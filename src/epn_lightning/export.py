@@ -1,4 +1,4 @@
-"""`epn-export ckpt_path=CKPT out=FILE.pt2`: a torch.export program of the tensor-level prediction.
+"""A torch.export program of the tensor-level prediction (`epn-export`, export_cli.py).
 
 Inputs (U targets, N neighbours, P plans; target-relative metres as TrajectoryBatch, see
 data/batch.py): hist (U, Th, 2), hist_speed, hist_accel (U, Th), nbr_hist (N, Th, 2), nbr_speed,
@@ -9,16 +9,17 @@ Output: trajectories (P, U, K, Tf, 2) float32 in the scene's frame (`Predictor.p
 the same in float64). `torch.export.load(FILE)` runs it without epn_lightning.
 """
 
-import argparse
 import copy
+import warnings
 from pathlib import Path
 
 import torch
 from torch import Tensor, nn
 
+from epn_lightning.atomic import atomic_write
 from epn_lightning.checkpoints import load_module
 from epn_lightning.data.batch import TrajectoryBatch
-from epn_lightning.errors import UserError, reports_user_errors
+from epn_lightning.errors import UserError
 from epn_lightning.models.decoders import TrajectoryDecoder
 from epn_lightning.models.module import TrajectoryModule
 from epn_lightning.predict import Scene, predict_tensors
@@ -91,6 +92,10 @@ class ScenePrediction(nn.Module):
         return pred + origin.view(1, -1, 1, 1, 2)  # (P, U, K, Tf, 2)
 
 
+EXPORT_LSTM_WARNING = r"The tensor attributes .*lstm\._flat_weights.* were assigned during export"
+"""torch.export's warning about nn.LSTM's weight list (a known, harmless message), filtered by name."""
+
+
 def export_program(module: TrajectoryModule, example: tuple[Tensor, ...]) -> torch.export.ExportedProgram:
     """torch.export of ScenePrediction with dynamic sizes: targets U, neighbours N, plans P and
     latent samples K (z's second dim) may differ from the example's; T_h, T_f and the latent
@@ -105,7 +110,9 @@ def export_program(module: TrajectoryModule, example: tuple[Tensor, ...]) -> tor
         "nbr_cell": {0: n}, "ego_cell": {0: u}, "origin": {0: u}, "plans": {0: p},
         "z": {0: u, 1: k} if module.head.samples_endpoints else {0: u},  # others ignore z
     }  # fmt: skip
-    with torch.no_grad():
+    with torch.no_grad(), warnings.catch_warnings():
+        # nn.LSTM re-assigns its _flat_weights list while tracing; the program holds the weights
+        warnings.filterwarnings("ignore", EXPORT_LSTM_WARNING, UserWarning)
         return torch.export.export(ScenePrediction(module), example, dynamic_shapes=shapes, strict=False)
 
 
@@ -124,30 +131,21 @@ def example_inputs(
     )  # fmt: skip
 
 
-@reports_user_errors("epn-export")
-def main(argv: list[str] | None = None) -> None:
-    """epn-export ckpt_path=CKPT out=FILE.pt2 [plans=16]: export on a synthetic 8-target scene."""
+def write_program(ckpt_path: Path, out: Path, plans: int = 16) -> Path:
+    """Export `ckpt_path`'s prediction, traced on a synthetic 8-target scene under `plans`
+    candidate plans, to `out` (written atomically); returns `out`."""
     from epn_lightning.benchmarks.whatif import candidate_plans, synthetic_scene
     from epn_lightning.predict import Predictor
 
-    parser = argparse.ArgumentParser(prog="epn-export", description=__doc__)
-    parser.add_argument("overrides", nargs="+", help="ckpt_path=CKPT out=FILE.pt2 [plans=P]")
-    pairs = [item.split("=", 1) for item in parser.parse_args(argv).overrides]
-    args = {key: value for key, value in pairs}
-    unknown = sorted(set(args) - {"ckpt_path", "out", "plans"})
-    if unknown or "ckpt_path" not in args or "out" not in args:
-        parser.error(f"need ckpt_path=... and out=...; unknown keys {unknown}")
-    module = load_module(Path(args["ckpt_path"]), {})
+    module = load_module(ckpt_path, {})
     predictor = Predictor(module)
     scene = synthetic_scene()
-    plans = candidate_plans(scene, int(args.get("plans", 16)))
     z = predictor.latent_samples(scene.num_targets, seed=0)
-    program = export_program(module, example_inputs(scene, plans, z, module))
-    out = Path(args["out"])
-    out.parent.mkdir(parents=True, exist_ok=True)
-    torch.export.save(program, out)
-    print(f"wrote {out}")
+    program = export_program(module, example_inputs(scene, candidate_plans(scene, plans), z, module))
+    return atomic_write(out, lambda tmp: torch.export.save(program, tmp))
 
 
 if __name__ == "__main__":
+    from epn_lightning.export_cli import main
+
     main()
