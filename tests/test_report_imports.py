@@ -5,18 +5,9 @@ import sys
 from pathlib import Path
 
 from epn_lightning.report.metrics_json import write_metrics_json
+from tests.run_helpers import heavy_imports, imported_modules
 
-FORBIDDEN = frozenset({"torch", "lightning", "torchmetrics", "wandb"})
 H = ("1s", "2s", "3s", "4s", "5s")
-
-
-def imported_modules(importtime_stderr: str) -> set[str]:
-    """Module names of `python -X importtime` output: the last `|`-separated field of each line."""
-    return {
-        line.rsplit("|", 1)[-1].strip()
-        for line in importtime_stderr.splitlines()
-        if line.startswith("import time:") and "|" in line
-    }
 
 
 def run_report(*args: str) -> subprocess.CompletedProcess[str]:
@@ -29,9 +20,8 @@ def run_report(*args: str) -> subprocess.CompletedProcess[str]:
 
 
 def forbidden_imports(result: subprocess.CompletedProcess[str]) -> set[str]:
-    modules = imported_modules(result.stderr)
-    assert "epn_lightning.report.tables" in modules  # the parse found the importtime lines
-    return {name for name in modules if name.split(".")[0] in FORBIDDEN}
+    assert "epn_lightning.report.tables" in imported_modules(result.stderr)  # the parse found the lines
+    return heavy_imports(result.stderr)
 
 
 def test_help_imports_no_torch() -> None:
