@@ -40,6 +40,9 @@ NOMINAL_FRAME_RATE_HZ: dict[str, float] = {"ngsim": 10.0, "highd": 25.0}
 
 Check = Callable[[dict[str, Any]], None]
 
+GPU_ACCELERATORS: tuple[str, ...] = ("gpu", "cuda")
+"""Trainer accelerators that need a visible CUDA device (checked at the door)."""
+
 STORED_FIELDS_PATH = Path(__file__).with_name("_schema_fields.py")
 
 
@@ -266,6 +269,17 @@ def _check_trainer(values: dict[str, Any]) -> None:
     epochs = values.get("max_epochs")
     if epochs is not None and epochs < -1:
         raise ConfigValueError("trainer.max_epochs", "an integer >= -1 (-1: no limit)", epochs)
+    accelerator = str(values.get("accelerator", "auto"))
+    if accelerator in GPU_ACCELERATORS:
+        import torch
+
+        if not torch.cuda.is_available():
+            raise ConfigValueError(
+                "trainer.accelerator",
+                "an accelerator this machine has (no CUDA GPU is visible here)",
+                accelerator,
+                hint="use trainer=cpu here, or run where torch.cuda.is_available() is True",
+            )
 
 
 def build_schemas(stored: Mapping[str, Sequence[FieldSpec]] | None = None) -> dict[str, type]:

@@ -16,10 +16,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import hydra
+from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from epn_lightning.errors import ConfigValueError, reports_user_errors
+from epn_lightning.errors import ConfigValueError, as_user_error, reports_user_errors
 from epn_lightning.hydra_app import CONFIG_DIR, finish_wandb
+from epn_lightning.refused import hydra_chose_run_dir, set_aside
 from epn_lightning.runs import checkpoint_dir, clear_error, write_error
 from epn_lightning.schemas import validate_config
 from epn_lightning.search import check_objective
@@ -88,8 +90,6 @@ def has_trainable_parameters(model: pl.LightningModule) -> bool:
 
 def sweeper_target() -> str:
     """The `_target_` of this job's Hydra sweeper ('' outside Hydra)."""
-    from hydra.core.hydra_config import HydraConfig
-
     return str(HydraConfig.get().sweeper.get("_target_", "")) if HydraConfig.initialized() else ""
 
 
@@ -127,11 +127,8 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], float | None]:
     pl.seed_everything(int(cfg.seed), workers=True)
     datamodule = instantiate_config(cfg.data, "data")
     model = instantiate_config(cfg.model, "model")
-    loggers = build_loggers(cfg, resuming=cfg.ckpt_path is not None)
+    loggers = build_loggers(cfg, resuming=cfg.ckpt_path is not None)  # no run starts before log_hyperparams
     trainer = build_trainer(cfg, loggers, build_callbacks(cfg))
-    for logger in loggers:
-        logger.log_hyperparams(resolved_config(cfg))
-
     fits = has_trainable_parameters(model)
     restored = read_resume(cfg.ckpt_path, output_dir) if fits else None  # an unreadable one fails first
     resume = None if restored is None else str(restored[0])
@@ -143,6 +140,8 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], float | None]:
     datamodule.check_splits(needed + (["test"] if cfg.test_after_fit else []))  # before any step
     if cfg.test_after_fit:
         counterfactual_manifest(datamodule)  # a bad counterfactual manifest is refused before fitting
+    for logger in loggers:  # after every check: a refused run starts no wandb run
+        logger.log_hyperparams(resolved_config(cfg))
     test_ckpt: str | None = None
     if fits:
         trainer.fit(model, datamodule=datamodule, ckpt_path=resume, weights_only=True)
@@ -186,8 +185,10 @@ def main(cfg: DictConfig) -> float | None:
         validate_config(cfg)
         check_objective(cfg.optimized_metric, sweeper_target())
         _, objective = train(cfg)
-    except BaseException:
+    except BaseException as error:
         write_error(output_dir, traceback.format_exc())
+        if as_user_error(error) is not None and cfg.ckpt_path is None and hydra_chose_run_dir():
+            set_aside(output_dir, Path(cfg.paths.log_dir), str(cfg.task_name), HydraConfig.get().job.name)
         raise
     finally:
         finish_wandb()

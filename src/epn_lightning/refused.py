@@ -1,0 +1,55 @@
+"""A refused run leaves no dated run directory behind: the one Hydra made for it is moved to
+`<paths.log_dir>/refused/<task>_<name>`, with its error.txt and composed config.
+
+Only a run directory Hydra chose (the default `hydra.run.dir`) that holds nothing but this
+attempt's records is moved; a directory the user named, a resumed run's, and a multirun job's
+(a FAILED row of its sweep) keep their error.txt where they are.
+"""
+
+import os
+import shutil
+from pathlib import Path
+
+from epn_lightning.runs import ERROR_FILE, HYDRA_DIR
+
+REFUSED_DIR = "refused"
+
+
+def attempt_only(run_dir: Path, job_name: str) -> bool:
+    """True when `run_dir` holds only what a refused attempt writes: Hydra's `.hydra/`, the job
+    log `<job_name>.log`, error.txt and empty directories (a logger's, made before it logged)."""
+    allowed = {HYDRA_DIR, f"{job_name}.log", ERROR_FILE}
+
+    def empty_tree(path: Path) -> bool:
+        return path.is_dir() and not path.is_symlink() and all(empty_tree(p) for p in path.iterdir())
+
+    return run_dir.is_dir() and all(e.name in allowed or empty_tree(e) for e in run_dir.iterdir())
+
+
+def set_aside(run_dir: Path, log_dir: Path, task: str, job_name: str) -> Path | None:
+    """Move a refused attempt's `run_dir` to `<log_dir>/refused/<task>_<name>` (a free name);
+    returns where it went, or None when it holds more than the attempt's records."""
+    if not attempt_only(run_dir, job_name):
+        return None
+    target_dir = log_dir / REFUSED_DIR
+    target_dir.mkdir(parents=True, exist_ok=True)
+    target = target_dir / f"{task}_{run_dir.name}"
+    suffix = 1
+    while target.exists():
+        target = target_dir / f"{task}_{run_dir.name}_{suffix}"
+        suffix += 1
+    shutil.move(os.fspath(run_dir), os.fspath(target))
+    return target
+
+
+def hydra_chose_run_dir() -> bool:
+    """True in a single Hydra run whose `hydra.run.dir` is the config's default (not overridden)."""
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    if not HydraConfig.initialized():
+        return False
+    hydra_cfg = HydraConfig.get()
+    if hydra_cfg.mode == RunMode.MULTIRUN:
+        return False
+    return not any(str(o).split("=", 1)[0].lstrip("+~") == "hydra.run.dir" for o in hydra_cfg.overrides.hydra)

@@ -1,0 +1,59 @@
+"""A refused `epn-train`, run as a user runs it (default run directory, wandb on), leaves no dated
+run directory and starts no wandb run: its records are set aside in `<log_dir>/refused/`."""
+
+from pathlib import Path
+
+import pytest
+import torch
+
+from epn_lightning.refused import REFUSED_DIR, attempt_only, set_aside
+from tests.test_cli_errors import assert_refused, run_script
+
+REFUSALS = {
+    "gpu_without_gpu": (
+        ["trainer=gpu"],
+        "config trainer.accelerator: expected an accelerator this machine has",
+    ),
+    "missing_root": (["data.root=/nonexistent/highd"], "/nonexistent/highd"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(REFUSALS))
+def test_a_refused_run_leaves_no_run_directory_and_no_wandb_run(tmp_path: Path, case: str) -> None:
+    if case == "gpu_without_gpu" and torch.cuda.is_available():
+        pytest.skip("this machine has a GPU")
+    overrides, expected = REFUSALS[case]
+    logs = tmp_path / "outputs"
+    result = run_script(
+        "epn-train",
+        f"paths.log_dir={logs}",
+        f"paths.cache_dir={tmp_path / 'cache'}",
+        *overrides,
+        cwd=tmp_path,
+    )
+    assert_refused(result, "epn-train", expected)
+    assert not (logs / "train").exists() or not any((logs / "train").rglob(".hydra"))
+    assert not list(tmp_path.rglob("offline-run-*")) and not list(tmp_path.rglob("wandb"))
+    (refused,) = (logs / REFUSED_DIR).iterdir()
+    assert refused.name.startswith("train_")
+    assert expected.split(": expected")[0].removeprefix("config ") in (refused / "error.txt").read_text()
+    assert (refused / ".hydra" / "config.yaml").is_file()
+
+
+def test_only_an_attempts_records_are_set_aside(tmp_path: Path) -> None:
+    attempt = tmp_path / "2026-12-20_01-00-00_7"
+    (attempt / ".hydra").mkdir(parents=True)
+    (attempt / "csv").mkdir()
+    (attempt / "error.txt").write_text("refused")
+    (attempt / "train.log").write_text("")
+    assert attempt_only(attempt, "train")
+    moved = set_aside(attempt, tmp_path / "logs", "train", "train")
+    assert moved == tmp_path / "logs" / REFUSED_DIR / "train_2026-12-20_01-00-00_7"
+    assert (moved / "error.txt").read_text() == "refused" and not attempt.exists()
+    finished = tmp_path / "finished"
+    (finished / "checkpoints").mkdir(parents=True)
+    (finished / "checkpoints" / "last.ckpt").write_bytes(b"x")
+    assert not attempt_only(finished, "train")
+    assert set_aside(finished, tmp_path / "logs", "train", "train") is None and finished.is_dir()
+    (attempt / ".hydra").mkdir(parents=True)  # the same name again: a free name beside the first
+    assert set_aside(attempt, tmp_path / "logs", "train", "train").name.endswith("_7_1")
