@@ -1,4 +1,4 @@
-"""Issue 15 item 5: the analysis script's formulas (hand-computed values) and the new model switches."""
+"""The plan-sensitivity script's formulas (hand-computed values) and the model switches it studies."""
 
 import math
 
@@ -7,12 +7,9 @@ import pytest
 import torch
 
 from epn_lightning.analysis.plan_sensitivity import (
-    FOLLOWER,
-    LEADER,
-    OTHER,
-    SIDE,
     Collected,
     braking_plan,
+    collect,
     hold_lateral,
     input_reliance,
     predict_under_plans,
@@ -21,6 +18,8 @@ from epn_lightning.analysis.plan_sensitivity import (
     summarise,
 )
 from epn_lightning.benchmarks.model import synthetic_batch
+from epn_lightning.data.batch import TrajectoryBatch
+from epn_lightning.data.relations import FOLLOWER, LEADER, OTHER, SIDE
 from epn_lightning.models import TrajectoryModule
 from epn_lightning.models.baselines import SmoothedVelocity, least_squares_step, residual_prior
 from epn_lightning.models.cvae import kl_free_bits, kl_to_standard_normal
@@ -28,18 +27,62 @@ from epn_lightning.models.variants import NetConfig
 from epn_lightning.testing import losses_with_one_draw
 
 
-def test_braking_plan_on_a_straight_path() -> None:
-    """10 m/s, -3 m/s^2, dt 0.2: s(tau) = 10 tau - 1.5 tau^2 up to tau = 10/3 s (s = 16.67 m)."""
-    path = (torch.arange(1, 26, dtype=torch.float32) * 5.0).view(1, 25, 1) * torch.tensor([0.0, 1.0])
-    plan = braking_plan(torch.zeros(1, 2), path, torch.tensor([10.0]), 3.0, 0.2)  # (1, 25, 2)
-    assert plan[0, 0, 1].item() == pytest.approx(1.94, abs=1e-5)  # tau 0.2: 2 - 0.06
-    assert plan[0, 4, 1].item() == pytest.approx(8.5, abs=1e-5)  # tau 1: 10 - 1.5
-    assert plan[0, -1, 1].item() == pytest.approx(100.0 / 6.0, abs=1e-4)  # stopped at 16.67 m
-    assert torch.all(plan[..., 0] == 0)
+class OneBatch:
+    """A dataset of one hand-made batch: `collect` reads only its length and `__getitems__`."""
+
+    def __init__(self, batch: TrajectoryBatch) -> None:
+        self.batch = batch
+
+    def __len__(self) -> int:
+        return self.batch.batch_size
+
+    def __getitems__(self, indices: list[int]) -> TrajectoryBatch:
+        return self.batch.select(torch.tensor(indices))
 
 
-def test_braking_plan_follows_a_bent_path_and_stops_at_its_end() -> None:
-    """Start (0, 0), path (3, 0), (3, 4), (3, 8); dt 1, v 4, a 2: s = 3, 4, 4 m -> (3, 0), (3, 1), (3, 1)."""
+def test_collect_groups_by_the_samples_relation_and_brakes_by_the_plans_rule() -> None:
+    """Four targets, one per relation (batch.relation), samples 1 and 3 changing lanes. Each ego
+    is at (0, 20) at t, recorded along +y at 4 m per 0.2 s step, told it is at 15 m/s: plans.py's
+    brake (3 m/s^2) puts it 13.5 m down its path at 1 s, 37.5 m from 5 s on. The shift is the
+    model's under that hand-computed plan, per chunk of 2 with the latent seed 7 + chunk start."""
+    batch = synthetic_batch(4, 3, seed=6)
+    k, tau = torch.arange(-14, 1, dtype=torch.float32), torch.arange(1, 26, dtype=torch.float32)
+    batch.ego_hist = torch.stack([torch.zeros(15), 20.0 + 4.0 * k], -1).expand(4, 15, 2).clone()
+    batch.plan = torch.stack([torch.zeros(25), 20.0 + 4.0 * tau], -1).expand(4, 25, 2).clone()
+    batch.ego_speed = torch.full((4,), 15.0)
+    batch.relation = torch.tensor([FOLLOWER, LEADER, SIDE, OTHER])
+    batch.lat_label = torch.tensor([0, 1, 0, 2])
+    t = tau / 5.0  # (Tf,) s
+    ahead = torch.where(t < 5.0, 15.0 * t - 1.5 * t.square(), torch.tensor(37.5))  # (Tf,) m
+    brake = torch.stack([torch.zeros(25), 20.0 + ahead], -1).expand(4, 25, 2)  # (B, Tf, 2)
+    assert brake[0, 4, 1].item() == pytest.approx(33.5) and brake[0, 24, 1].item() == pytest.approx(57.5)
+    model = TrajectoryModule("epn").eval()
+    c = collect(model, OneBatch(batch), 5.0, batch_size=2, seed=7)
+    expected = []
+    for start in (0, 2):
+        chunk = batch.select(torch.tensor([start, start + 1]))
+        recorded, braked = predict_under_plans(model, chunk, [chunk.plan, brake[:2]], 7 + start)
+        expected.append((braked[:, :, -1, 1] - recorded[:, :, -1, 1]).mean(dim=1))  # (2,)
+    shift = torch.cat(expected).numpy()  # (B,)
+    np.testing.assert_allclose(c.shift, shift, atol=1e-4)
+    assert c.relation.tolist() == [FOLLOWER, LEADER, SIDE, OTHER]
+    s = summarise(c)
+    for i, name in enumerate(("follower", "leader", "side", "other")):
+        assert s[name]["samples"] == 1 and s[name]["brake_shift"] == pytest.approx(float(shift[i]), abs=1e-4)
+        assert s[name]["model_rmse"] == pytest.approx(float(np.linalg.norm(c.model_err[i])))
+    assert s["lane_change"]["samples"] == 2
+    assert s["lane_change"]["brake_shift"] == pytest.approx(float(shift[[1, 3]].mean()), abs=1e-4)
+    assert s["all"]["brake_shift"] == pytest.approx(float(shift.mean()), abs=1e-4)
+
+
+def test_relations_are_the_caches() -> None:
+    arrays = {"smp_relation": np.array([OTHER, FOLLOWER, SIDE, LEADER], np.int8)}
+    assert sample_relations(arrays, np.array([1, 3, 2])).tolist() == [FOLLOWER, LEADER, SIDE]
+
+
+def test_braking_plan_from_a_position_and_a_step_follows_a_bent_path_and_stops_at_its_end() -> None:
+    """plans.braking_plan as linear_probe calls it. Start (0, 0), path (3, 0), (3, 4), (3, 8);
+    dt 1, v 4, a 2: s = 3, 4, 4 m -> (3, 0), (3, 1), (3, 1)."""
     start = torch.zeros(1, 2)
     path = torch.tensor([[[3.0, 0.0], [3.0, 4.0], [3.0, 8.0]]])
     plan = braking_plan(start, path, torch.tensor([4.0]), 2.0, 1.0)
@@ -47,30 +90,6 @@ def test_braking_plan_follows_a_bent_path_and_stops_at_its_end() -> None:
     # 30 m/s, barely braking: s exceeds the path's 11 m, so the ego stays at its end
     far = braking_plan(start, path, torch.tensor([30.0]), 0.1, 1.0)
     assert torch.allclose(far[0, -1], torch.tensor([3.0, 8.0]), atol=1e-5)
-
-
-def _arrays() -> dict[str, np.ndarray]:
-    """Rows 0-5 at one time; lane 1: y = 0 (row 0), 10 (row 1), 20 (row 2); lane 2: row 3 at y 5."""
-    pos = np.array([[0, 0], [0, 10], [0, 20], [3.5, 5], [0, 30], [0, 40]], np.float32)
-    lane = np.array([1, 1, 1, 2, 1, 1], np.int16)
-    # neighbours of row 0 (in its grid): rows 1, 2, 3; of row 4: row 5; of row 2: row 1
-    nbr_ptr = np.array([0, 3, 3, 4, 4, 5, 5], np.int64)
-    nbr_row = np.array([1, 2, 3, 1, 5], np.int32)
-    # samples: (target, ego) = (0, 1) follower, (2, 1) leader, (3, 1) side, (0, 2) other (row 1 between)
-    return {
-        "row_pos": pos,
-        "row_lane": lane,
-        "row_speed": np.array([20, 15, 25, 22, 0, 0], np.float32),
-        "nbr_ptr": nbr_ptr,
-        "nbr_row": nbr_row,
-        "smp_target": np.array([0, 2, 3, 0], np.int32),
-        "smp_ego": np.array([1, 1, 1, 2], np.int32),
-    }
-
-
-def test_relations_from_lane_ids() -> None:
-    relation = sample_relations(_arrays(), np.arange(4))
-    assert relation.tolist() == [FOLLOWER, LEADER, SIDE, OTHER]
 
 
 def test_hold_lateral_keeps_x_and_extrapolates_y() -> None:

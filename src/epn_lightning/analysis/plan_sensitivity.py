@@ -1,7 +1,7 @@
-"""Does a trained EPN use the ego's plan, and does it learn lateral motion? (issue 15, item 5)
+"""Does a trained EPN use the ego's plan, and does it learn lateral motion?
 
 For one checkpoint and one split of a data preset it reports, per sample group (all, lane
-changes, followers, leaders, side targets):
+changes, and each relation of the target to its ego: follower, leader, side, other):
 
 - RMSE at the last horizon (5 s) of the best-of-k trajectory (selected by full 2-D ADE, as the
   project's metrics do), in 2-D and per axis (the components of that selected trajectory);
@@ -10,14 +10,20 @@ changes, followers, leaders, side targets):
 - the lateral error of the mean over the k modes (does the model know the lateral position
   but lose it in the best-of-k choice, which the longitudinal error decides?);
 - the plan sensitivity: the mean over samples of the mean over modes of the longitudinal shift
-  of the predicted last-step endpoint when the recorded plan is replaced by a braking plan
-  (constant deceleration from the ego's speed at t to standstill, along its recorded path).
-  The same latent samples are drawn under both plans, so the shift is the plan's effect only.
+  of the predicted last-step endpoint when the recorded plan is replaced by the braking plan of
+  `plans.py` (`plan=brake`: BRAKE_DECEL_MPS2 from the ego's speed at t to standstill, along its
+  recorded path). The same latent samples are drawn under both plans, so the shift is the
+  plan's effect only.
 
-Relation of a target to its ego at t (lane ids as in data/samples.py): follower = same lane,
-ego ahead and no vehicle of the target's neighbour list between them in that lane; leader =
-same lane, ego behind, none between; other = same lane with a vehicle between; side = another
-lane.
+The relation is the one every sample carries (`batch.relation`, data/relations.py): follower /
+leader = the ego directly ahead of / behind the target in its lane, no vehicle between them;
+side = the target in a lane next to the ego's; other = the rest (the same lane with a vehicle
+between, or two or more lanes away). Results written before this script read that relation
+grouped differently: "side" was any other lane, and "between" looked only at the target's grid
+neighbours; compare them with newer ones in the "all" and "lane_change" groups only.
+
+The split is the data preset's datamodule as configured (conf/data/<data>.yaml; its cache under
+`paths.cache_dir`); trailing key=value overrides change it, e.g. paths.cache_dir=/scratch/epn.
 
     python -m epn_lightning.analysis.plan_sensitivity --run /path/to/run --split val
     python -m epn_lightning.analysis.plan_sensitivity --ckpt X.ckpt --data highd_interaction
@@ -37,68 +43,31 @@ from torch import Tensor
 
 from epn_lightning.conf_path import group_options
 from epn_lightning.data.batch import TrajectoryBatch
-from epn_lightning.data.dataset import TrajectoryDataset, expand_csr
+from epn_lightning.data.dataset import TrajectoryDataset
+from epn_lightning.data.relations import RELATION_NAMES
 from epn_lightning.metrics.selection import select_trajectory
 from epn_lightning.models.baselines import ConstantVelocity
+from epn_lightning.plans import BRAKE_DECEL_MPS2 as BRAKE_DECEL_MPS2
+from epn_lightning.plans import apply_plan
+from epn_lightning.plans import braking_plan as path_braking_plan
 from epn_lightning.runs import best_checkpoints, saved_overrides
 
-RELATIONS: tuple[str, ...] = ("follower", "leader", "side", "other")
-FOLLOWER, LEADER, SIDE, OTHER = range(4)
-GROUPS: tuple[str, ...] = ("all", "lane_change", *RELATIONS)
-BRAKE_DECEL_MPS2 = 3.0
+GROUPS: tuple[str, ...] = ("all", "lane_change", *RELATION_NAMES)
+
+# The shared relation and braking rule under the names linear_probe.py imports from here
+# (with BRAKE_DECEL_MPS2 above).
+RELATIONS: tuple[str, ...] = RELATION_NAMES
 
 
 def sample_relations(arrays: dict[str, np.ndarray], sample_ids: np.ndarray) -> np.ndarray:
-    """(S,) int8 relation of each sample's target to its ego at t (FOLLOWER .. OTHER)."""
-    target = arrays["smp_target"][sample_ids].astype(np.int64)  # (S,)
-    ego = arrays["smp_ego"][sample_ids].astype(np.int64)  # (S,)
-    lane, pos = arrays["row_lane"], arrays["row_pos"]
-    same = lane[target] == lane[ego]  # (S,)
-    dy = pos[ego, 1] - pos[target, 1]  # (S,) > 0: ego ahead
-    relation = np.where(same, np.where(dy > 0, FOLLOWER, LEADER), SIDE).astype(np.int8)
-    owner, entry = expand_csr(arrays["nbr_ptr"], target)  # (N,), (N,)
-    nbr = arrays["nbr_row"][entry].astype(np.int64)  # (N,)
-    ny = pos[nbr, 1] - pos[target[owner], 1]  # (N,)
-    between = (
-        (lane[nbr] == lane[target[owner]])
-        & (nbr != ego[owner])
-        & (ny * dy[owner] > 0)
-        & (np.abs(ny) < np.abs(dy[owner]))
-    )
-    blocked = np.bincount(owner[between], minlength=target.shape[0]) > 0  # (S,)
-    relation[same & blocked] = OTHER
-    return relation
-
-
-def ego_state(arrays: dict[str, np.ndarray], sample_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(position (S, 2) of the ego at t relative to the target at t, speed (S,) of the ego at t)."""
-    target = arrays["smp_target"][sample_ids].astype(np.int64)
-    ego = arrays["smp_ego"][sample_ids].astype(np.int64)
-    pos = arrays["row_pos"]
-    return (pos[ego] - pos[target]).astype(np.float32), arrays["row_speed"][ego].astype(np.float32)
+    """(S,) int8 relation (RELATION_NAMES index) of samples `sample_ids`: the cache's smp_relation."""
+    return arrays["smp_relation"][sample_ids]
 
 
 def braking_plan(start: Tensor, path: Tensor, speed: Tensor, decel: float, dt: float) -> Tensor:
-    """The ego braking at `decel` from `speed` to standstill along its recorded path.
-
-    start (B, 2) ego at t, path (B, T, 2) its recorded plan t+dt .. t+T*dt, speed (B,) m/s ->
-    (B, T, 2): the points at arc length s(tau) = v tau - decel tau^2 / 2 (tau <= v / decel, then
-    constant) along the polyline start, path[0], ..., capped at the path's end.
-    """
-    points = torch.cat([start.unsqueeze(1), path], dim=1)  # (B, T+1, 2)
-    seg = torch.linalg.vector_norm(points[:, 1:] - points[:, :-1], dim=-1)  # (B, T)
-    cum = torch.cat([seg.new_zeros(seg.shape[0], 1), seg.cumsum(dim=1)], dim=1)  # (B, T+1)
-    steps = path.shape[1]
-    tau = dt * torch.arange(1, steps + 1, dtype=path.dtype, device=path.device)  # (T,)
-    t_move = torch.minimum(tau.unsqueeze(0), (speed / decel).unsqueeze(1))  # (B, T)
-    s = speed.unsqueeze(1) * t_move - 0.5 * decel * t_move.square()  # (B, T)
-    s = torch.minimum(s, cum[:, -1:])
-    index = (torch.searchsorted(cum.contiguous(), s.contiguous(), right=True) - 1).clamp(0, steps - 1)
-    seg_len = seg.gather(1, index)  # (B, T)
-    frac = torch.where(seg_len > 0, (s - cum.gather(1, index)) / seg_len.clamp_min(1e-9), 0.0)  # (B, T)
-    lo = points.gather(1, index.unsqueeze(-1).expand(-1, -1, 2))  # (B, T, 2)
-    hi = points.gather(1, (index + 1).unsqueeze(-1).expand(-1, -1, 2))  # (B, T, 2)
-    return lo + frac.unsqueeze(-1) * (hi - lo)
+    """plans.braking_plan from the ego's position start (B, 2) at t and the step dt (s): path
+    (B, T, 2) its recorded plan, speed (B,) -> (B, T, 2)."""
+    return path_braking_plan(start.unsqueeze(1), path, speed, 1.0 / dt, decel)
 
 
 def hold_lateral(hist: Tensor, future_steps: int) -> Tensor:
@@ -127,7 +96,7 @@ class Collected:
     hold_err: np.ndarray  # (S, 2) hold lateral + constant-velocity longitudinal
     shift: np.ndarray  # (S,) mean over modes of the longitudinal endpoint shift, braking - recorded
     lat_label: np.ndarray  # (S,)
-    relation: np.ndarray  # (S,)
+    relation: np.ndarray  # (S,) RELATION_NAMES index (batch.relation)
     mode_mean_lat_err: np.ndarray | None = None  # (S,) lateral error of the mean over the k modes
 
 
@@ -192,23 +161,19 @@ def input_reliance(
 def collect(
     model: Any,
     dataset: TrajectoryDataset,
+    rate_hz: float,
     batch_size: int = 512,
     seed: int = 0,
     limit: int | None = None,
-    decel: float = BRAKE_DECEL_MPS2,
-    dt: float = 0.2,
 ) -> Collected:
-    """Run the model on `dataset` (first `limit` samples) under the recorded and the braking plan."""
-    arrays = dataset.arrays
+    """Run the model on `dataset` (first `limit` samples, `rate_hz` samples per second) under the
+    recorded plan and under `plans.apply_plan(batch, "brake", rate_hz)`."""
     n = len(dataset) if limit is None else min(limit, len(dataset))
     parts: dict[str, list[np.ndarray]] = {name: [] for name in Collected.__dataclass_fields__}
     model.eval()
     for start in range(0, n, batch_size):
-        indices = list(range(start, min(start + batch_size, n)))
-        ids = dataset.sample_ids[indices]
-        batch = dataset.__getitems__(indices)
-        ego_pos, ego_speed = ego_state(arrays, ids)
-        brake = braking_plan(torch.from_numpy(ego_pos), batch.plan, torch.from_numpy(ego_speed), decel, dt)
+        batch = dataset.__getitems__(list(range(start, min(start + batch_size, n))))
+        brake = apply_plan(batch, "brake", rate_hz).plan  # (B, T, 2)
         recorded, braked = predict_under_plans(model, batch, [batch.plan, brake], seed + start)
         chosen = select_trajectory(recorded, batch.fut, protocol="best_of_k", rule="ade")  # (B, T, 2)
         cv = ConstantVelocity(batch.fut.shape[1])(batch.hist)[:, 0]
@@ -219,14 +184,14 @@ def collect(
         )
         parts["shift"].append((braked[:, :, -1, 1] - recorded[:, :, -1, 1]).mean(dim=1).numpy())
         parts["lat_label"].append(batch.lat_label.numpy())
-        parts["relation"].append(sample_relations(arrays, ids))
+        parts["relation"].append(batch.relation.numpy())
         parts["mode_mean_lat_err"].append((recorded[:, :, -1, 0].mean(dim=1) - batch.fut[:, -1, 0]).numpy())
     return Collected(**{name: np.concatenate(values) for name, values in parts.items()})
 
 
 def group_masks(c: Collected) -> dict[str, np.ndarray]:
     masks = {"all": np.ones_like(c.lat_label, dtype=bool), "lane_change": c.lat_label != 0}
-    masks.update({name: c.relation == i for i, name in enumerate(RELATIONS)})
+    masks.update({name: c.relation == i for i, name in enumerate(RELATION_NAMES)})
     return masks
 
 
@@ -298,17 +263,15 @@ def run_data_preset(run: Path) -> str:
 
 
 def load_dataset(data: str, split: str, overrides: Sequence[str] = ()) -> TrajectoryDataset:
-    """The `split` of data preset `data` (conf/data/<data>.yaml with `overrides`)."""
-    import os
-
+    """The `split` of data preset `data`: its datamodule from conf/data/<data>.yaml with `overrides`
+    (the cache under `paths.cache_dir`, as for epn-train)."""
     from hydra import compose, initialize_config_dir
     from hydra.utils import instantiate
 
     from epn_lightning.hydra_app import CONFIG_DIR
 
-    cache = os.environ.get("EPN_CACHE_DIR", str(Path.cwd() / ".cache" / "epn"))
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        cfg = compose(config_name="train", overrides=[f"data={data}", f"data.cache_dir={cache}", *overrides])
+        cfg = compose(config_name="train", overrides=[f"data={data}", *overrides])
     datamodule = instantiate(cfg.data)
     datamodule.setup()
     return datamodule.datasets[split]
@@ -330,6 +293,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="latent std at test (default: the model's; 0 = the prior mean)",
     )
     parser.add_argument("--out", type=Path, help="write <out>.json and <out>.md")
+    parser.add_argument(
+        "overrides",
+        nargs="*",
+        help="key=value config overrides, e.g. data.root=/data/highD paths.cache_dir=/scratch/epn",
+    )
     args = parser.parse_args(argv)
     from epn_lightning.checkpoints import load_module
 
@@ -346,10 +314,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         model.head.set_sampling(args.k, args.sigma_t, None, owner=str(ckpt))
     except ValueError as error:
         parser.error(str(error))
-    dataset = load_dataset(data, args.split)
-    dt = 1.0 / float(model.hparams.sample_rate_hz)
-    summary = summarise(collect(model, dataset, seed=args.seed, limit=args.limit, dt=dt))
-    title = f"{ckpt} on {data}/{args.split} (RMSE at {model.hparams.future_steps * dt:g} s, m)"
+    dataset = load_dataset(data, args.split, args.overrides)
+    rate_hz = float(model.hparams.sample_rate_hz)
+    summary = summarise(collect(model, dataset, rate_hz, seed=args.seed, limit=args.limit))
+    title = f"{ckpt} on {data}/{args.split} (RMSE at {model.hparams.future_steps / rate_hz:g} s, m)"
     reliance = input_reliance(model, dataset.__getitems__(list(range(min(2048, len(dataset))))), args.seed)
     text = to_markdown(summary, title) + (
         "\nendpoint movement (m) when a part of enc is swapped between samples (first 2,048): "
