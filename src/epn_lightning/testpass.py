@@ -292,12 +292,17 @@ def _flatten_nested(value: Any, prefix: str) -> dict[str, Any]:
 
 
 def log_to_wandb(trainer: pl.Trainer, payload: dict[str, Any], figures: list[Path]) -> None:
-    """Prediction figures as wandb images and the test metrics as the run summary (rank zero)."""
+    """Prediction figures as wandb images, one key each (`test/figures/<name>`: the figures differ
+    in size, and one panel shows a list of images at the first one's size), and the test metrics
+    as the run summary (rank zero)."""
     from lightning.pytorch.loggers import WandbLogger
 
     for logger in trainer.loggers:
         if isinstance(logger, WandbLogger):
             logger.experiment.summary.update(summary_values(payload))
             if figures:
-                captions = [p.stem for p in figures]
-                logger.log_image(key="test/figures", images=[str(p) for p in figures], caption=captions)
+                import wandb
+
+                logger.log_metrics(
+                    {f"test/figures/{p.stem}": wandb.Image(str(p), caption=p.stem) for p in figures}
+                )
