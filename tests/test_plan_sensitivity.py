@@ -8,13 +8,11 @@ import torch
 
 from epn_lightning.analysis.plan_sensitivity import (
     Collected,
-    braking_plan,
     collect,
     hold_lateral,
     input_reliance,
     predict_under_plans,
     rmse,
-    sample_relations,
     summarise,
 )
 from epn_lightning.benchmarks.model import synthetic_batch
@@ -24,6 +22,7 @@ from epn_lightning.models import TrajectoryModule
 from epn_lightning.models.baselines import SmoothedVelocity, least_squares_step, residual_prior
 from epn_lightning.models.cvae import kl_free_bits, kl_to_standard_normal
 from epn_lightning.models.variants import NetConfig
+from epn_lightning.plans import braking_plan
 from epn_lightning.testing import losses_with_one_draw
 
 
@@ -75,20 +74,15 @@ def test_collect_groups_by_the_samples_relation_and_brakes_by_the_plans_rule() -
     assert s["all"]["brake_shift"] == pytest.approx(float(shift.mean()), abs=1e-4)
 
 
-def test_relations_are_the_caches() -> None:
-    arrays = {"smp_relation": np.array([OTHER, FOLLOWER, SIDE, LEADER], np.int8)}
-    assert sample_relations(arrays, np.array([1, 3, 2])).tolist() == [FOLLOWER, LEADER, SIDE]
-
-
 def test_braking_plan_from_a_position_and_a_step_follows_a_bent_path_and_stops_at_its_end() -> None:
     """plans.braking_plan as linear_probe calls it. Start (0, 0), path (3, 0), (3, 4), (3, 8);
     dt 1, v 4, a 2: s = 3, 4, 4 m -> (3, 0), (3, 1), (3, 1)."""
-    start = torch.zeros(1, 2)
+    start = torch.zeros(1, 1, 2)  # (B, 1, 2): the ego at t, as the last step of its history
     path = torch.tensor([[[3.0, 0.0], [3.0, 4.0], [3.0, 8.0]]])
-    plan = braking_plan(start, path, torch.tensor([4.0]), 2.0, 1.0)
+    plan = braking_plan(start, path, torch.tensor([4.0]), 1.0, decel=2.0)
     assert torch.allclose(plan[0], torch.tensor([[3.0, 0.0], [3.0, 1.0], [3.0, 1.0]]), atol=1e-5)
     # 30 m/s, barely braking: s exceeds the path's 11 m, so the ego stays at its end
-    far = braking_plan(start, path, torch.tensor([30.0]), 0.1, 1.0)
+    far = braking_plan(start, path, torch.tensor([30.0]), 1.0, decel=0.1)
     assert torch.allclose(far[0, -1], torch.tensor([3.0, 8.0]), atol=1e-5)
 
 

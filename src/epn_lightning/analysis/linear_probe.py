@@ -8,9 +8,9 @@ y(t + T) - y(t) - v(t) * T. Features per sample, from the dataset arrays:
 - plus the plan: the ego's own deviation from its constant speed at the horizon and at its
   middle (what only the plan tells).
 
-Fitted per relation (follower / leader / side, analysis/plan_sensitivity.py) on the train split,
+Fitted per relation (follower / leader / side, data/relations.py) on the train split,
 evaluated on another split: RMS of y, residual RMS with histories only and with the plan too, and
-the probe's mean shift of y under the braking plan (plan_sensitivity.braking_plan).
+the probe's mean shift of y under the braking plan (plans.braking_plan).
 
     python -m epn_lightning.analysis.linear_probe --data highd_interaction --split test
 """
@@ -21,16 +21,11 @@ from collections.abc import Iterator, Sequence
 import numpy as np
 import torch
 
-from epn_lightning.analysis.plan_sensitivity import (
-    BRAKE_DECEL_MPS2,
-    RELATIONS,
-    braking_plan,
-    load_dataset,
-    rmse,
-    sample_relations,
-)
+from epn_lightning.analysis.plan_sensitivity import load_dataset, rmse
 from epn_lightning.conf_path import group_options
 from epn_lightning.data.dataset import TrajectoryDataset
+from epn_lightning.data.relations import RELATION_NAMES
+from epn_lightning.plans import braking_plan
 
 
 def speed_deviation(start_y: np.ndarray, end_y: np.ndarray, speed: np.ndarray, seconds: float) -> np.ndarray:
@@ -66,11 +61,7 @@ def probe_features(dataset: TrajectoryDataset, rate_hz: float = 5.0) -> dict[str
     start = pos[ego]  # (S, 2)
     path = pos[ego[:, None] + np.arange(1, steps + 1)]  # (S, T, 2)
     brake = braking_plan(
-        torch.from_numpy(start),
-        torch.from_numpy(path),
-        torch.from_numpy(sp[ego]),
-        BRAKE_DECEL_MPS2,
-        1.0 / rate_hz,
+        torch.from_numpy(start).unsqueeze(1), torch.from_numpy(path), torch.from_numpy(sp[ego]), rate_hz
     ).numpy()  # (S, T, 2)
 
     def plan_feats(p: np.ndarray) -> np.ndarray:
@@ -83,7 +74,7 @@ def probe_features(dataset: TrajectoryDataset, rate_hz: float = 5.0) -> dict[str
         )  # (S, 2)
 
     return {
-        "relation": sample_relations(a, ids),
+        "relation": a["smp_relation"][ids],
         "y": speed_deviation(pos[tgt, 1], pos[tgt + steps, 1], sp[tgt], horizon),
         "hist": hist,
         "plan": plan_feats(path),
@@ -112,7 +103,7 @@ def relation_probes(
     """Per relation (follower, leader, side) with >= MIN_TRAIN_SAMPLES training samples and any in
     `other`: its name, its mask over `other`, and the least-squares coefficients of train_y on
     the histories features and on the histories and plan features, fitted on train."""
-    for index, name in enumerate(RELATIONS[:3]):
+    for index, name in enumerate(RELATION_NAMES[:3]):
         mt, mv = train["relation"] == index, other["relation"] == index
         if mt.sum() < MIN_TRAIN_SAMPLES or mv.sum() == 0:
             continue

@@ -47,27 +47,10 @@ from epn_lightning.data.dataset import TrajectoryDataset
 from epn_lightning.data.relations import RELATION_NAMES
 from epn_lightning.metrics.selection import select_trajectory
 from epn_lightning.models.baselines import ConstantVelocity
-from epn_lightning.plans import BRAKE_DECEL_MPS2 as BRAKE_DECEL_MPS2
 from epn_lightning.plans import apply_plan
-from epn_lightning.plans import braking_plan as path_braking_plan
 from epn_lightning.runs import best_checkpoints, saved_overrides
 
 GROUPS: tuple[str, ...] = ("all", "lane_change", *RELATION_NAMES)
-
-# The shared relation and braking rule under the names linear_probe.py imports from here
-# (with BRAKE_DECEL_MPS2 above).
-RELATIONS: tuple[str, ...] = RELATION_NAMES
-
-
-def sample_relations(arrays: dict[str, np.ndarray], sample_ids: np.ndarray) -> np.ndarray:
-    """(S,) int8 relation (RELATION_NAMES index) of samples `sample_ids`: the cache's smp_relation."""
-    return arrays["smp_relation"][sample_ids]
-
-
-def braking_plan(start: Tensor, path: Tensor, speed: Tensor, decel: float, dt: float) -> Tensor:
-    """plans.braking_plan from the ego's position start (B, 2) at t and the step dt (s): path
-    (B, T, 2) its recorded plan, speed (B,) -> (B, T, 2)."""
-    return path_braking_plan(start.unsqueeze(1), path, speed, 1.0 / dt, decel)
 
 
 def hold_lateral(hist: Tensor, future_steps: int) -> Tensor:
