@@ -1,7 +1,11 @@
 import errno
 import os
 import pickle
+import shutil
+import subprocess
+import sys
 import threading
+import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -15,9 +19,11 @@ from epn_lightning.data.cache import (
     CACHE_VERSION,
     ENTRY_DATASET,
     ENTRY_KEY,
+    LOCK_FILE,
     CacheWarning,
     CorruptCacheError,
     cache_key,
+    cache_lock,
     cache_path,
     entry_identity,
     load_arrays,
@@ -125,7 +131,7 @@ def test_failing_build_leaves_no_cache(tmp_path: Path, monkeypatch: pytest.Monke
     with pytest.raises(OSError, match="no space"):
         scene_module(tmp_path / "cache").build_cache()
     cache = tmp_path / "cache"
-    assert not cache.exists() or list(cache.iterdir()) == []
+    assert [p.name for p in cache.iterdir()] == [LOCK_FILE]  # the lock's file, no entry
 
 
 def test_bad_raw_input_raises_before_writing(tmp_path: Path) -> None:
@@ -135,7 +141,8 @@ def test_bad_raw_input_raises_before_writing(tmp_path: Path) -> None:
     dm = NGSIMDataModule(root=str(raw), cache_dir=str(tmp_path / "cache"))
     with pytest.raises(DataFormatError, match="trajectories.txt, line 2"):
         dm.prepare_data()
-    assert not (tmp_path / "cache").exists() or list((tmp_path / "cache").iterdir()) == []
+    cache = tmp_path / "cache"
+    assert not cache.exists() or [p.name for p in cache.iterdir()] == [LOCK_FILE]  # no entry
 
 
 def test_the_sample_format_is_part_of_the_cache_file_name(
@@ -317,3 +324,68 @@ def test_a_read_only_cache_is_read_and_prepare_only_warns(tmp_path: Path, read_o
     message = str(as_user_error(unwritable.value))
     expected = "expected a location this process can write, found permission denied"
     assert message == f"{cache / 'other.json'}: {expected}" and ".tmp" not in message
+
+
+HOLDER = """
+import sys, time
+from filelock import FileLock
+lock = FileLock(sys.argv[1])
+lock.acquire()
+print("held", flush=True)
+time.sleep(1.0)
+lock.release()
+"""
+
+
+def test_the_cache_lock_is_a_lock_file_other_processes_wait_on(tmp_path: Path) -> None:
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    holder = subprocess.Popen(
+        [sys.executable, "-c", HOLDER, str(cache / LOCK_FILE)], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
+        started = time.monotonic()
+        with cache_lock(cache):
+            waited = time.monotonic() - started
+    finally:
+        holder.wait(timeout=30)
+    assert waited > 0.7 and (cache / LOCK_FILE).is_file()
+
+
+READER = """
+import os, sys
+from pathlib import Path
+from epn_lightning.data.cache import LOCK_FILE, cache_lock, load_arrays
+cache = Path(sys.argv[1])
+with cache_lock(cache):
+    arrays = load_arrays(cache / "entry.npz")
+print(sorted(arrays), (cache / LOCK_FILE).exists())
+"""
+
+
+def test_a_cache_where_no_lock_file_can_be_made_is_read_without_a_lock(tmp_path: Path) -> None:
+    """A read-only cache directory without a lock file yet (another user's) is read. As root,
+    whom chmod does not stop, the reader runs without the capability that overrides it."""
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    save_arrays(cache / "entry.npz", {"a": np.arange(3)})
+    command = [sys.executable, "-c", READER, str(cache)]
+    if os.geteuid() == 0:
+        setpriv = shutil.which("setpriv")
+        if setpriv is None:
+            pytest.skip("root without setpriv: no directory is read-only to this process")
+        command = [
+            setpriv,
+            "--inh-caps=-all",
+            "--bounding-set=-dac_override,-dac_read_search",
+            "--",
+            *command,
+        ]
+    cache.chmod(0o555)
+    try:
+        result = subprocess.run(command, capture_output=True, text=True, timeout=120)
+    finally:
+        cache.chmod(0o755)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert result.stdout.split() == ["['a']", "False"]

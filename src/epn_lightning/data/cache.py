@@ -1,15 +1,15 @@
 """Preprocessed-array cache: a key over the raw files' content and every setting, atomic npz
-write, verified read, and a lock so that concurrent prepares build once.
+write, verified read, and a lock so that concurrent prepares build once (`filelock` on
+`.cache.lock` inside the cache directory: a file opened for writing, so it locks on NFS too).
 
 An entry carries its key and dataset inside the file (`ENTRY_KEY`, `ENTRY_DATASET`); a file whose
 identity is not the one its name stands for is rebuilt. Every write into the cache directory
 happens under its lock, so the temporary files found there while holding it are a crashed
 writer's, and are removed. A populated cache directory that cannot be written is read."""
 
-import fcntl
+import errno
 import hashlib
 import json
-import os
 import zipfile
 from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager
@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from filelock import FileLock
 
 from epn_lightning.atomic import atomic_write_bytes, temporary_files
 from epn_lightning.data.config import PreprocessConfig
@@ -36,6 +37,11 @@ class CorruptCacheError(ValueError):
 class CacheWarning(UserWarning):
     """A corrupt cache entry or one of another key, removed and rebuilt; a summary not written."""
 
+
+LOCK_FILE = ".cache.lock"
+"""The lock file of a cache directory (`cache_lock`); it stays between locks."""
+UNWRITABLE = frozenset({errno.EACCES, errno.EPERM, errno.EROFS})
+"""Why a lock file cannot be made: a cache directory this process cannot write."""
 
 ENTRY_KEY = "cache_key"
 ENTRY_DATASET = "cache_dataset"
@@ -125,18 +131,27 @@ def load_arrays(path: Path) -> dict[str, np.ndarray]:
 
 @contextmanager
 def cache_lock(cache_dir: Path) -> Iterator[None]:
-    """An exclusive lock (fcntl.flock) on the cache directory: a second prepare of the same
-    cache waits here until the first has written its entry, then finds it. Every cache write
-    happens under it, so the temporary files there are a crashed writer's: they are removed
-    (where the directory can be written)."""
+    """An exclusive lock on the cache directory (a `filelock.FileLock` on its LOCK_FILE): a
+    second prepare of the same cache, on this host or another sharing the file system, waits here
+    until the first has written its entry, then finds it. Every cache write happens under it, so
+    the temporary files there are a crashed writer's: they are removed. A directory where the
+    lock file cannot be made is one nothing can be written to: it is read without a lock."""
     cache_dir.mkdir(parents=True, exist_ok=True)
-    fd = os.open(cache_dir, os.O_RDONLY)
+    lock: FileLock | None = FileLock(cache_dir / LOCK_FILE)
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
+        lock.acquire()
+    except OSError as error:
+        if error.errno not in UNWRITABLE:
+            raise
+        lock = None
+    if lock is None:
+        yield  # a read-only cache: no writer can change it
+        return
+    try:
         remove_stale_temporaries(cache_dir)
         yield
     finally:
-        os.close(fd)  # closing releases the lock
+        lock.release()
 
 
 def remove_stale_temporaries(cache_dir: Path) -> list[Path]:
