@@ -1,7 +1,12 @@
 """The run-directory protocol (epn_lightning.runs): names, markers, failure reasons, multirun check."""
 
+import json
+import os
+import socket
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
 
 from omegaconf import OmegaConf
@@ -74,3 +79,41 @@ def test_runs_and_errors_import_without_hydra_or_torch() -> None:
         [sys.executable, "-c", code], capture_output=True, text=True, env={"PYTHONPATH": str(ROOT / "src")}
     )
     assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_a_marker_without_heartbeat_expires(tmp_path: Path) -> None:
+    """Another host's job: running while its marker is fresh, stopped once older than the bound."""
+    marker = tmp_path / runs.RUNNING_FILE
+    marker.write_text(json.dumps({"pid": 1, "host": "node-17", "started": "2026-01-01T00:00:00"}))
+    assert runs.running_since(tmp_path) == ("since 2026-01-01T00:00:00 (process 1 on node-17)", None)
+    old = time.time() - runs.STALE_AFTER_S - 60
+    os.utime(marker, (old, old))
+    running, stopped = runs.running_since(tmp_path)
+    assert running is None and stopped is not None
+    assert stopped.startswith("stopped without a result (process 1 on node-17 started 2026-01-01T00:00:00;")
+    assert f"over {runs.STALE_AFTER_S:.0f} s)" in stopped
+    info = json.loads(marker.read_text())
+    marker.write_text(json.dumps({**info, "host": socket.gethostname(), "pid": os.getpid()}))
+    os.utime(marker, (old, old))  # this host, a live process: the heartbeat still decides
+    assert runs.running_since(tmp_path)[0] is None
+
+
+def heartbeat_threads() -> set[threading.Thread]:
+    return {t for t in threading.enumerate() if t.name == "running-heartbeat"}
+
+
+def test_a_running_job_refreshes_its_marker_until_it_ends(tmp_path: Path) -> None:
+    before = heartbeat_threads()
+    runs.write_running_marker(tmp_path, heartbeat_s=0.05)
+    (beat,) = heartbeat_threads() - before
+    marker = tmp_path / runs.RUNNING_FILE
+    old = time.time() - runs.STALE_AFTER_S - 60
+    os.utime(marker, (old, old))
+    deadline = time.monotonic() + 5
+    while marker.stat().st_mtime == old and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert marker.stat().st_mtime > time.time() - 5
+    assert runs.running_since(tmp_path)[0] is not None
+    runs.remove_running_marker(tmp_path)
+    beat.join(timeout=5)
+    assert not beat.is_alive() and not marker.exists()

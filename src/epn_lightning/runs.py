@@ -9,7 +9,8 @@ job of a multirun. Writers and readers (train.py, evaluate.py, report/) take the
       .hydra/                  config.yaml and overrides.yaml, written by Hydra
       error.txt                why the job failed: epn-train's traceback, or the SweepReportCallback's
       FAILED                   a failure marker another tool may leave (its first line: the reason)
-      running.json             while a multirun job runs: {"pid", "host", "started"}
+      running.json             while a multirun job runs: {"pid", "host", "started"}; its mtime is the
+                               job's heartbeat (refreshed every HEARTBEAT_S while the process lives)
 
 Imports nothing heavy (errors.py uses `in_multirun`); Hydra is imported when asked.
 """
@@ -17,6 +18,8 @@ Imports nothing heavy (errors.py uses `in_multirun`); Hydra is imported when ask
 import json
 import os
 import socket
+import threading
+import time
 from datetime import datetime
 from pathlib import Path
 
@@ -38,7 +41,13 @@ ERROR_FILE = "error.txt"
 FAILED_MARKER = "FAILED"
 RUNNING_FILE = "running.json"
 """Written into a job's directory when the job starts (SweepReportCallback), removed when it ends:
-{"pid": ..., "host": ..., "started": ISO time}."""
+{"pid": ..., "host": ..., "started": ISO time}; a thread of the job's process touches it every
+HEARTBEAT_S, so its modification time says when the job was last known to be alive."""
+HEARTBEAT_S = 60.0
+"""How often a running job refreshes its marker's modification time."""
+STALE_AFTER_S = 600.0
+"""A marker not refreshed for this long is a job that stopped (killed with its node, cancelled by
+SLURM): the bound for jobs of another host, whose process cannot be looked up."""
 
 
 def metrics_path(run_dir: str | os.PathLike) -> Path:
@@ -114,18 +123,46 @@ def failure_reason(job: Path) -> str | None:
     return None
 
 
-def write_running_marker(job: Path) -> None:
-    """Mark `job` as started by this process (read back by `running_since`)."""
+_heartbeats: dict[Path, threading.Event] = {}
+"""Marker -> the event that stops its heartbeat thread (set by `remove_running_marker`)."""
+
+
+def write_running_marker(job: Path, heartbeat_s: float = HEARTBEAT_S) -> None:
+    """Mark `job` as started by this process (read back by `running_since`) and keep the
+    marker's modification time fresh from a daemon thread until `remove_running_marker` or the
+    process's end."""
     info = {
         "pid": os.getpid(),
         "host": socket.gethostname(),
         "started": datetime.now().isoformat(timespec="seconds"),
     }
-    atomic_write_text(job / RUNNING_FILE, json.dumps(info) + "\n")
+    marker = job / RUNNING_FILE
+    atomic_write_text(marker, json.dumps(info) + "\n")
+    stop = threading.Event()
+    previous = _heartbeats.pop(marker, None)
+    if previous is not None:
+        previous.set()
+    _heartbeats[marker] = stop
+    beat = threading.Thread(target=_beat, args=(marker, stop, heartbeat_s), name="running-heartbeat")
+    beat.daemon = True
+    beat.start()
+
+
+def _beat(marker: Path, stop: threading.Event, every_s: float) -> None:
+    """Touch `marker` every `every_s` until `stop` is set or the marker is gone."""
+    while not stop.wait(every_s):
+        try:
+            os.utime(marker)
+        except OSError:
+            return
 
 
 def remove_running_marker(job: Path) -> None:
-    (job / RUNNING_FILE).unlink(missing_ok=True)
+    marker = job / RUNNING_FILE
+    stop = _heartbeats.pop(marker, None)
+    if stop is not None:
+        stop.set()
+    marker.unlink(missing_ok=True)
 
 
 def _process_alive(pid: int) -> bool:
@@ -138,22 +175,29 @@ def _process_alive(pid: int) -> bool:
     return True
 
 
-def running_since(job: Path) -> tuple[str | None, str | None]:
+def running_since(job: Path, stale_after_s: float = STALE_AFTER_S) -> tuple[str | None, str | None]:
     """(status text of a job still running, reason it stopped) from its running marker.
 
-    (None, None) without a marker. A marker left by a process of this host that no longer
-    exists means the job was killed: (None, reason). Other hosts' jobs are trusted to run.
-    """
+    (None, None) without a marker. The job stopped, (None, reason), when the marker's process is
+    gone (this host), or when its heartbeat (the marker's modification time) is older than
+    `stale_after_s` (any host: a job killed with its node or by the scheduler)."""
     marker = job / RUNNING_FILE
     if not marker.is_file():
         return None, None
     try:
         info = json.loads(marker.read_text(encoding="utf-8"))
         pid, host, started = int(info["pid"]), str(info["host"]), str(info["started"])
+        silent_s = time.time() - marker.stat().st_mtime
     except (OSError, ValueError, KeyError, TypeError):
         return f"since an unknown time ({RUNNING_FILE} unreadable)", None
     if host == socket.gethostname() and not _process_alive(pid):
         return None, f"stopped without a result (process {pid} started {started} is gone)"
+    if silent_s > stale_after_s:
+        beat = datetime.fromtimestamp(marker.stat().st_mtime).isoformat(timespec="seconds")
+        return None, (
+            f"stopped without a result (process {pid} on {host} started {started}; "
+            f"no heartbeat since {beat}, over {stale_after_s:.0f} s)"
+        )
     return f"since {started} (process {pid} on {host})", None
 
 
