@@ -15,7 +15,9 @@ defaults:
 
 task_name: train
 seed: 42                   # seeds python, numpy, torch (and the dataloader workers)
-ckpt_path: null            # resume: a checkpoint path, or "last" for this run dir's last.ckpt
+ckpt_path: null            # resume: a checkpoint path, "last" for this run dir's last.ckpt, or "auto":
+                           # last.ckpt if the run dir has one, else a fresh start (requeued / rerun cluster
+                           # jobs and sweeps: docs/clusters.md); null = a fresh run
 resume:                    # checks of ckpt_path against this run: the same variant and data, or refused
   allow_other_data: false  # true: resume on another dataset, root, split or preprocessing, with a warning
                            # and metrics.json's resumed_from (other sample settings stay refused)

@@ -5,8 +5,9 @@ callback takes an exclusive lock on the directory for the lifetime of the proces
 in one `epn-train: error:` line with exit status 2, a directory that
 
 - another process holds (a concurrent run or sweep given the same directory), or
-- already holds another run's files, unless this run resumes (`ckpt_path=...`) or
-  `overwrite_run_dir=true` lets the fresh run replace them. A failed attempt (error.txt, neither
+- already holds another run's files, unless this run resumes (`ckpt_path=...`; `ckpt_path=auto`
+  only where there is a last.ckpt to resume) or `overwrite_run_dir=true` lets the fresh run
+  replace them. A failed attempt (error.txt, neither
   metrics.json nor a checkpoint) is no such run: the next attempt replaces its records.
 
 The default directories end in `<date_time>_<process id>` (the `epn_run_id` resolver), so runs
@@ -23,7 +24,16 @@ from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
 from epn_lightning.errors import USAGE_EXIT_STATUS, UserError, format_error
-from epn_lightning.runs import CHECKPOINT_DIR, ERROR_FILE, HYDRA_DIR, METRICS_FILE, RUNNING_FILE
+from epn_lightning.runs import (
+    AUTO_CHECKPOINT,
+    CHECKPOINT_DIR,
+    ERROR_FILE,
+    HYDRA_DIR,
+    LAST_CHECKPOINT,
+    METRICS_FILE,
+    RUNNING_FILE,
+    last_checkpoint,
+)
 
 RANK_VARIABLES: tuple[str, ...] = ("LOCAL_RANK", "RANK", "NODE_RANK", "SLURM_PROCID")
 """A process with one of these set to a non-zero value is another rank of a run (e.g. a DDP
@@ -62,6 +72,19 @@ def earlier_records(directory: Path) -> list[str]:
         names,
         key=lambda n: (n not in TELLING_RECORDS, TELLING_RECORDS.index(n) if n in TELLING_RECORDS else 0),
     )
+
+
+def resumes(ckpt_path: object, directory: Path, what: str) -> bool:
+    """Whether a run (`what` "run") or sweep ("sweep") with this `ckpt_path` continues what
+    `directory` holds: any checkpoint path does; `auto` only where a last.ckpt exists (the run's
+    own, or one of the sweep's jobs')."""
+    if ckpt_path is None:
+        return False
+    if str(ckpt_path) != AUTO_CHECKPOINT:
+        return True
+    if what == "run":
+        return last_checkpoint(directory).is_file()
+    return any(directory.glob(f"*/{CHECKPOINT_DIR}/{LAST_CHECKPOINT}"))
 
 
 def _lock(directory: Path, what: str) -> None:
@@ -132,10 +155,10 @@ class RunClaimCallback(Callback):
         if any(os.environ.get(name, "0") not in ("", "0") for name in RANK_VARIABLES):
             return  # rank 0 holds the directory for every rank
         directory = Path(str(OmegaConf.select(config, f"hydra.{what}.dir")))
-        resuming = OmegaConf.select(config, "ckpt_path", default=None) is not None
+        ckpt_path = OmegaConf.select(config, "ckpt_path", default=None)
         overwrite = bool(OmegaConf.select(config, "overwrite_run_dir", default=False))
         try:
-            claim_directory(directory, what, resuming, overwrite)
+            claim_directory(directory, what, resumes(ckpt_path, directory, what), overwrite)
         except RunDirectoryError as error:
             # Hydra turns a callback's exception into a warning and goes on: exit here instead
             print(format_error(self.prog, error), file=sys.stderr, flush=True)

@@ -48,6 +48,9 @@ HEARTBEAT_S = 60.0
 STALE_AFTER_S = 600.0
 """A marker not refreshed for this long is a job that stopped (killed with its node, cancelled by
 SLURM): the bound for jobs of another host, whose process cannot be looked up."""
+AUTO_CHECKPOINT = "auto"
+"""`ckpt_path=auto`: resume from the run directory's checkpoints/last.ckpt if it has one, else
+start fresh (epn-train; a requeued cluster job passes it again)."""
 
 
 def metrics_path(run_dir: str | os.PathLike) -> Path:

@@ -22,7 +22,7 @@ from omegaconf import DictConfig, OmegaConf
 from epn_lightning.errors import ConfigValueError, as_user_error, reports_user_errors
 from epn_lightning.hydra_app import CONFIG_DIR, finish_wandb
 from epn_lightning.refused import hydra_chose_run_dir, set_aside
-from epn_lightning.runs import checkpoint_dir, clear_error, write_error
+from epn_lightning.runs import AUTO_CHECKPOINT, checkpoint_dir, clear_error, last_checkpoint, write_error
 from epn_lightning.schemas import validate_config
 from epn_lightning.search import check_objective
 
@@ -32,12 +32,21 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 
+def decided_checkpoint(ckpt_path: str | None, output_dir: Path) -> str | None:
+    """`ckpt_path` with `auto` decided: `last` when `output_dir` has checkpoints/last.ckpt,
+    else None (a fresh start); any other value as it is."""
+    if ckpt_path is None or str(ckpt_path) != AUTO_CHECKPOINT:
+        return ckpt_path
+    return "last" if last_checkpoint(output_dir).is_file() else None
+
+
 def read_resume(ckpt_path: str | None, output_dir: Path) -> tuple[Path, dict[str, Any]] | None:
     """The checkpoint to resume and its contents, or None: `last` means this run directory's
-    checkpoints/last.ckpt; anything else is a path. Read with weights_only=True, so a truncated
-    file fails before any work."""
+    checkpoints/last.ckpt, `auto` the same if it exists (None otherwise); anything else is a
+    path. Read with weights_only=True, so a truncated file fails before any work."""
     from epn_lightning.checkpoints import read_checkpoint, resolve_checkpoint
 
+    ckpt_path = decided_checkpoint(ckpt_path, output_dir)
     if ckpt_path is None:
         return None
     path = resolve_checkpoint(str(ckpt_path), [output_dir])
@@ -127,10 +136,14 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], float | None]:
     pl.seed_everything(int(cfg.seed), workers=True)
     datamodule = instantiate_config(cfg.data, "data")
     model = instantiate_config(cfg.model, "model")
-    loggers = build_loggers(cfg, resuming=cfg.ckpt_path is not None)  # no run starts before log_hyperparams
+    ckpt_path = decided_checkpoint(cfg.ckpt_path, output_dir)
+    if cfg.ckpt_path is not None and str(cfg.ckpt_path) == AUTO_CHECKPOINT:
+        last = last_checkpoint(output_dir)
+        log.info("ckpt_path=auto: %s", f"resuming from {last}" if ckpt_path else f"no {last}, starting fresh")
+    loggers = build_loggers(cfg, resuming=ckpt_path is not None)  # no run starts before log_hyperparams
     trainer = build_trainer(cfg, loggers, build_callbacks(cfg))
     fits = has_trainable_parameters(model)
-    restored = read_resume(cfg.ckpt_path, output_dir) if fits else None  # an unreadable one fails first
+    restored = read_resume(ckpt_path, output_dir) if fits else None  # an unreadable one fails first
     resume = None if restored is None else str(restored[0])
     resumed_from = None
     if restored is not None:  # another model or other data are refused before any work
@@ -187,7 +200,8 @@ def main(cfg: DictConfig) -> float | None:
         _, objective = train(cfg)
     except BaseException as error:
         write_error(output_dir, traceback.format_exc())
-        if as_user_error(error) is not None and cfg.ckpt_path is None and hydra_chose_run_dir():
+        fresh = decided_checkpoint(cfg.ckpt_path, output_dir) is None
+        if as_user_error(error) is not None and fresh and hydra_chose_run_dir():
             set_aside(output_dir, Path(cfg.paths.log_dir), str(cfg.task_name), HydraConfig.get().job.name)
         raise
     finally:
