@@ -1,7 +1,13 @@
-"""ckpt_path=auto: resume from the run directory's last.ckpt if there is one, else start fresh;
-a directory holding another run's files but no last.ckpt is still refused."""
+"""Cluster-safe runs and sweeps: ckpt_path=auto, run directories under SLURM, the claim of a
+directory (a lock file beside it) by rank 0 of an srun step. The cache lock: test_cache.py; running
+markers that expire: test_runs.py."""
 
+import json
+import os
 import shutil
+import threading
+import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -9,8 +15,17 @@ from omegaconf import OmegaConf
 
 from epn_lightning import runs
 from epn_lightning.checkpoints import CheckpointMismatchError
-from epn_lightning.run_claim import RunClaimCallback
+from epn_lightning.run_claim import (
+    RunClaimCallback,
+    RunDirectoryError,
+    claim_directory,
+    claim_file,
+    release,
+    run_id,
+    wait_for_claim,
+)
 from epn_lightning.train import read_resume
+from tests.test_configs import compose_train
 
 SLURM_VARIABLES = (
     "SLURM_JOB_ID",
@@ -30,6 +45,41 @@ def no_slurm(monkeypatch: pytest.MonkeyPatch) -> pytest.MonkeyPatch:
     for name in SLURM_VARIABLES:
         monkeypatch.delenv(name, raising=False)
     return monkeypatch
+
+
+@pytest.fixture
+def run_dir(tmp_path: Path) -> Iterator[Path]:
+    path = tmp_path / "run"
+    yield path
+    release(path)
+
+
+def test_run_id_is_the_slurm_job_and_step(no_slurm: pytest.MonkeyPatch) -> None:
+    stamp = "2026-01-02_03-04-05"
+    assert run_id(stamp) == f"{stamp}_{os.getpid()}" and run_id() == str(os.getpid())
+    no_slurm.setenv("SLURM_JOB_ID", "4242")
+    assert run_id(stamp) == "slurm-4242"  # the batch script: no srun step
+    no_slurm.setenv("SLURM_STEP_ID", "0")
+    assert run_id(stamp) == run_id("2026-01-02_03-04-06") == "slurm-4242.0"
+    no_slurm.setenv("SLURM_ARRAY_JOB_ID", "4200")
+    no_slurm.setenv("SLURM_ARRAY_TASK_ID", "7")
+    assert run_id(stamp) == "slurm-4200_7.0"
+
+
+def test_every_rank_of_an_srun_step_composes_the_same_run_directory(no_slurm: pytest.MonkeyPatch) -> None:
+    from hydra.core.hydra_config import HydraConfig
+
+    no_slurm.setenv("SLURM_JOB_ID", "4242")
+    no_slurm.setenv("SLURM_STEP_ID", "1")
+    dirs = []
+    for rank in ("0", "1"):
+        no_slurm.setenv("SLURM_PROCID", rank)
+        cfg = compose_train([])
+        HydraConfig.instance().set_config(cfg)
+        dirs.append((str(cfg.hydra.run.dir), str(cfg.hydra.sweep.dir)))
+        time.sleep(1.05)  # the ranks start in different seconds: Hydra's `now` differs
+    assert dirs[0] == dirs[1]
+    assert dirs[0][0].endswith("/train/highd/epn/slurm-4242.1") and dirs[0][1].endswith("/slurm-4242.1")
 
 
 def finished_run(path: Path, last: bool) -> Path:
@@ -72,6 +122,40 @@ def test_auto_resumes_a_directory_with_a_last_ckpt_and_refuses_one_without(
     (sweep / "0_epn" / "checkpoints" / "last.ckpt").write_bytes(b"x")
     callback.on_multirun_start(claim_config(sweep, "sweep", "auto"))  # a job resumes: the sweep does
     callback.on_multirun_end(claim_config(sweep, "sweep", "auto"))
+
+
+def test_the_claim_is_a_lock_file_beside_the_directory(run_dir: Path, no_slurm: pytest.MonkeyPatch) -> None:
+    """A file opened for writing (NFS locks no directory opened read-only), outside the run
+    directory, naming the claimant, and removed on release."""
+    claim_directory(run_dir, "run", resuming=False, overwrite=False)
+    lock = claim_file(run_dir)
+    assert lock == run_dir.parent / ".run.claim" and list(run_dir.iterdir()) == []
+    assert json.loads(lock.read_text())["pid"] == os.getpid()
+    release(run_dir)
+    assert not lock.exists()
+
+
+def test_ranks_of_an_srun_step_wait_for_rank_zeros_claim(run_dir: Path, no_slurm: pytest.MonkeyPatch) -> None:
+    no_slurm.setenv("SLURM_JOB_ID", "77")
+    no_slurm.setenv("SLURM_STEP_ID", "0")
+    no_slurm.setenv("SLURM_PROCID", "1")
+    no_slurm.setenv("SLURM_RESTART_COUNT", "1")
+    run_dir.parent.mkdir(parents=True, exist_ok=True)
+    stale = {"pid": 1, "host": "node-1", "slurm_step": "77.0", "attempt": "0"}  # before the requeue
+    claim_file(run_dir).write_text(json.dumps(stale))
+    with pytest.raises(RunDirectoryError, match="expected a directory rank 0 of SLURM step 77.0 claims"):
+        wait_for_claim(run_dir, timeout_s=0.3, poll_s=0.05)
+    claim_file(run_dir).unlink()
+    rank0 = threading.Timer(0.4, claim_directory, (run_dir, "run", False, False))
+    started = time.monotonic()
+    rank0.start()
+    try:
+        RunClaimCallback().on_run_start(claim_config(run_dir, "run", None))  # rank 1: waits
+        waited = time.monotonic() - started
+    finally:
+        rank0.join()
+    assert 0.35 < waited < 5.0
+    assert json.loads(claim_file(run_dir).read_text())["slurm_step"] == "77.0"
 
 
 def test_auto_reads_last_ckpt_through_the_resume_checks(tmp_path: Path, checkpoint: Path) -> None:

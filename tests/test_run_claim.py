@@ -1,5 +1,5 @@
 """Run and sweep directories two processes cannot share (run_claim.py), checked in-process: an
-flock taken through another open file stands in for another process."""
+flock taken through another open file of the claim stands in for another process."""
 
 import fcntl
 import os
@@ -13,6 +13,7 @@ from epn_lightning.run_claim import (
     RunClaimCallback,
     RunDirectoryError,
     claim_directory,
+    claim_file,
     earlier_records,
     release,
 )
@@ -65,7 +66,7 @@ def test_a_directory_with_another_runs_files_is_refused_unless_resumed_or_overwr
 
 def test_a_directory_another_process_holds_is_refused(run_dir: Path) -> None:
     run_dir.mkdir()
-    other = os.open(run_dir, os.O_RDONLY)  # another process's claim
+    other = os.open(claim_file(run_dir), os.O_RDWR | os.O_CREAT)  # another process's claim
     fcntl.flock(other, fcntl.LOCK_EX | fcntl.LOCK_NB)
     try:
         for resuming in (False, True):  # not even a resume may share it
@@ -74,7 +75,7 @@ def test_a_directory_another_process_holds_is_refused(run_dir: Path) -> None:
     finally:
         os.close(other)
     claim_directory(run_dir, "run", resuming=False, overwrite=False)  # free again, and empty
-    second = os.open(run_dir, os.O_RDONLY)
+    second = os.open(claim_file(run_dir), os.O_RDWR)
     try:
         with pytest.raises(BlockingIOError):  # held until release (or the process's end)
             fcntl.flock(second, fcntl.LOCK_EX | fcntl.LOCK_NB)
