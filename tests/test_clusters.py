@@ -1,16 +1,21 @@
 """Cluster-safe runs and sweeps: ckpt_path=auto, run directories under SLURM, the claim of a
-directory (a lock file beside it) by rank 0 of an srun step. The cache lock: test_cache.py; running
+directory (a lock file beside it) by rank 0 of an srun step, and a submitit job requeued after a
+pre-emption signal that resumes from its last.ckpt. The cache lock: test_cache.py; running
 markers that expire: test_runs.py."""
 
 import json
 import os
 import shutil
+import signal
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+import torch
 from omegaconf import OmegaConf
 
 from epn_lightning import runs
@@ -25,7 +30,10 @@ from epn_lightning.run_claim import (
     wait_for_claim,
 )
 from epn_lightning.train import read_resume
+from tests.run_helpers import assert_same_metrics, read_metrics
 from tests.test_configs import compose_train
+from tests.test_sweep import TINY
+from tests.test_train import val_ade_by_epoch
 
 SLURM_VARIABLES = (
     "SLURM_JOB_ID",
@@ -168,3 +176,67 @@ def test_auto_reads_last_ckpt_through_the_resume_checks(tmp_path: Path, checkpoi
     last.write_bytes(checkpoint.read_bytes()[:100])  # a truncated last.ckpt is refused, as with `last`
     with pytest.raises(CheckpointMismatchError, match="expected a loadable epn-lightning checkpoint"):
         read_resume("auto", tmp_path)
+
+
+@pytest.mark.slow
+def test_a_preempted_sweep_job_is_requeued_and_resumes_from_its_last_ckpt(
+    tmp_path: Path, shared_cache_dir: Path
+) -> None:
+    """submitit's local executor runs two identical jobs (they differ in wandb tags only) with
+    ckpt_path=auto. At the start of its second epoch one job gets submitit's pre-emption signal
+    (USR2), is requeued with the same overrides, resumes from its last.ckpt and ends with the
+    weights, metrics.json and metrics.csv of the other, uninterrupted job."""
+    flag = tmp_path / "hold"
+    flag.touch()
+    sweep = tmp_path / "sweep"
+    command = [sys.executable, "-m", "epn_lightning.train", "--multirun", "hydra/launcher=submitit_local"]
+    command += [
+        f"hydra.sweep.dir={sweep}",
+        f"paths.cache_dir={shared_cache_dir}",
+        f"paths.log_dir={tmp_path}",
+    ]
+    command += [*TINY, "logger=csv", "model=epn_r", "seed=5", "trainer.max_epochs=2", "ckpt_path=auto"]
+    command += ["tags=[a],[b]", "+callbacks.hold._target_=tests.cluster_probe.HoldAtSecondEpoch"]
+    process = subprocess.Popen(
+        [*command, f"+callbacks.hold.flag={flag}"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    held = flag.with_suffix(".held")
+    try:
+        deadline = time.monotonic() + 300
+        while not (held.exists() and held.read_text()) and process.poll() is None:
+            assert time.monotonic() < deadline, "no job reached its second epoch"
+            time.sleep(0.05)
+        pid, job_dir = held.read_text().split(" ", 1)
+        job = Path(job_dir)
+        first = torch.load(runs.last_checkpoint(job), map_location="cpu", weights_only=True)
+        assert first["epoch"] == 0 and not runs.metrics_path(job).exists()
+        os.kill(int(pid), signal.SIGUSR2)
+        time.sleep(0.5)
+        flag.unlink()
+        output, _ = process.communicate(timeout=300)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert process.returncode == 0, output[-6000:]
+    (other,) = {sweep / "0_epn_r", sweep / "1_epn_r"} - {job}
+    log = (job / "train.log").read_text()
+    assert "ckpt_path=auto: no " in log
+    assert f"ckpt_path=auto: resuming from {runs.last_checkpoint(job)}" in log
+    assert "resuming" not in (other / "train.log").read_text()
+    submitit_logs = " ".join(p.read_text() for p in (sweep / ".submitit").rglob("*_log.*"))
+    assert "this job is preempted" in submitit_logs and "Requeued job" in submitit_logs
+    assert_same_metrics(read_metrics(job), read_metrics(other))
+    resumed_val, uninterrupted_val = val_ade_by_epoch(job), val_ade_by_epoch(other)
+    assert resumed_val.keys() == uninterrupted_val.keys() == {0, 1}  # the first attempt's row is kept
+    for epoch, value in uninterrupted_val.items():
+        assert resumed_val[epoch] == pytest.approx(value, rel=1e-5), epoch
+    resumed, uninterrupted = (
+        torch.load(runs.last_checkpoint(d), map_location="cpu", weights_only=True)["state_dict"]
+        for d in (job, other)
+    )
+    assert resumed.keys() == uninterrupted.keys()
+    for name, tensor in uninterrupted.items():
+        assert torch.equal(resumed[name], tensor), name
