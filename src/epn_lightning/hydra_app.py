@@ -61,20 +61,28 @@ def sweep_name() -> str | None:
 
 
 def build_loggers(cfg: DictConfig, resuming: bool = False) -> list[pl.loggers.Logger]:
-    """Instantiate every entry of `cfg.logger`, filling wandb's group and tags. The CSV logger
-    continues the directory's metrics.csv only when `resuming`; otherwise it starts a new one."""
+    """Instantiate every entry of `cfg.logger`, filling wandb's group, tags and run id. When
+    `resuming`, the CSV logger continues the directory's metrics.csv and wandb the run named in
+    `<run dir>/wandb_run_id`; otherwise both start new ones (loggers.wandb_run_id)."""
     loggers: list[pl.loggers.Logger] = []
     for name, logger_cfg in (cfg.get("logger") or {}).items():
         overrides: dict[str, Any] = {}
         if logger_cfg.get("_target_") == CSV_LOGGER_TARGET:
             overrides["continue_existing"] = resuming
         if name == "wandb":
+            from epn_lightning.loggers import wandb_run_id
+
             variant, dataset = str(cfg.model.variant), str(cfg.data.name)
             if logger_cfg.get("group") is None:
                 overrides["group"] = sweep_name() or f"{dataset}-single"
             if logger_cfg.get("tags") is None:
                 overrides["tags"] = [dataset, variant, *[str(t) for t in cfg.get("tags", [])]]
-            Path(str(logger_cfg.save_dir)).mkdir(parents=True, exist_ok=True)
+            save_dir = Path(str(logger_cfg.save_dir))
+            save_dir.mkdir(parents=True, exist_ok=True)
+            run_dir, requested = Path(str(cfg.paths.output_dir)), logger_cfg.get("id")
+            requested_id = None if requested is None else str(requested)
+            overrides["id"] = wandb_run_id(run_dir, save_dir, resuming, requested_id)
+            overrides["resume"] = "allow"
         loggers.append(instantiate(logger_cfg, **overrides))
     return loggers
 
