@@ -8,6 +8,7 @@ defaults:
   - logger: csv            # logger=default adds a wandb run (offline)
   - paths: default
   - hydra: default
+  - debug: null            # debug=fast: a few test batches, a small data subset, under outputs/debug/
 
 task_name: eval
 seed: 42
@@ -15,7 +16,8 @@ ckpt_path: ???             # required: path to a .ckpt written by epn-train
 plan: recorded             # ego plan shown to the model: recorded | constant_velocity | brake | accelerate | left | right (plans.py);
                            # another than recorded also writes plan_shift into metrics.json
 model:
-  variant: from_checkpoint # informative only (run dir name); the checkpoint decides the model
+  variant: ${epn_ckpt_variant:}   # the run dir's name: the checkpoint's variant (from_checkpoint when it
+                                  # cannot be read); informative only, the checkpoint decides the model
 expect_variant: null       # set to a variant name to fail unless the checkpoint is that variant
 sampling:                  # CVAE (EPN) variants only; null = as trained
   k: null                  # endpoint samples per target (trained: 6)

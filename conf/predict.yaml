@@ -22,4 +22,5 @@ plans: [recorded, brake, left]   # plan rules (plans.py): recorded constant_velo
 plans_csv: null            # optional CSV of own plans (plan, step, x_m, y_m; steps 1..T_f, scene frame), added after `plans`
 lane_width_m: 3.6576       # lane width of the left / right plans (12 ft)
 model:
-  variant: from_checkpoint # informative only (run dir name); the checkpoint decides the model
+  variant: ${epn_ckpt_variant:}   # the run dir's name: the checkpoint's variant (from_checkpoint when it
+                                  # cannot be read); informative only, the checkpoint decides the model

@@ -183,7 +183,8 @@ def test_swept_setting_labels_the_rows(tmp_path: Path, shared_cache_dir: Path) -
 def test_default_sweep_directory_from_a_fresh_directory(tmp_path: Path, shared_cache_dir: Path) -> None:
     """`epn-train --multirun` as a user starts it: no hydra.sweep.dir, no EPN_ROOT. Hydra resolves
     the sweep directory before it sets its config, so paths.root_dir must not need that config; the
-    sweep lands under ./outputs/train/multirun/<data>/<date_time>/ of the directory it starts from."""
+    sweep (debug=fast) lands under ./outputs/debug/train/multirun/<data>/<date_time>/ of the
+    directory it starts from, apart from real sweeps."""
     import os
 
     env = {k: v for k, v in os.environ.items() if k != "EPN_ROOT"}
@@ -197,7 +198,8 @@ def test_default_sweep_directory_from_a_fresh_directory(tmp_path: Path, shared_c
     command += [f"paths.cache_dir={shared_cache_dir}", "logger=csv", *TINY]
     result = subprocess.run(command, capture_output=True, text=True, timeout=900, cwd=tmp_path, env=env)
     assert result.returncode == 0, result.stderr[-6000:]
-    (sweep_dir,) = (tmp_path / "outputs" / "train" / "multirun" / "highd").iterdir()
+    assert not (tmp_path / "outputs" / "train").exists()
+    (sweep_dir,) = (tmp_path / "outputs" / "debug" / "train" / "multirun" / "highd").iterdir()
     assert sorted(p.name for p in sweep_dir.iterdir() if p.is_dir()) == [
         "0_constant_velocity",
         "1_lane_keeping",

@@ -3,25 +3,35 @@
 `ckpt_path=last` is `checkpoints/last.ckpt` of the directory the command starts in (a run
 directory), else of the Hydra run directory. A checkpoint trained with other sample settings
 (horizons, rate, grid, kinematics) is refused; another dataset, root or split is evaluated, with
-a warning, and `trained_on` / `evaluated_on` in metrics.json say what each was.
+a warning, and `trained_on` / `evaluated_on` in metrics.json say what each was. The run
+directory is `outputs/eval/<data>/<variant>/<date_time>_<pid>`, the variant read from the
+checkpoint (`model.variant` in conf/eval.yaml); `debug=fast` runs go under `outputs/debug/`.
 
 Lightning, torch and wandb are imported inside `main`, after Hydra has composed the config, so
 `--help` answers without them.
 """
 
 import logging
-import sys
+import warnings
 from pathlib import Path
+from typing import Any
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
+from epn_lightning.ckpt_variant import register_resolver
 from epn_lightning.errors import ConfigValueError, reports_user_errors
 from epn_lightning.hydra_app import CONFIG_DIR, finish_wandb
+from epn_lightning.quiet import lightning_logs_once, setup_console
 from epn_lightning.schemas import validate_config
 
 log = logging.getLogger(__name__)
+register_resolver()  # ${epn_ckpt_variant:}: the run directory is named by the checkpoint's variant
+
+
+class OtherDataWarning(UserWarning):
+    """The evaluation data differ from the checkpoint's training data (evaluated anyway)."""
 
 
 def data_shape(cfg: DictConfig) -> dict[str, float | int]:
@@ -36,10 +46,17 @@ def data_shape(cfg: DictConfig) -> dict[str, float | int]:
 
 
 def announce(lines: list[str]) -> None:
-    """Warn on stderr and in the log, one line each: the evaluation data differ from training."""
+    """One `epn-eval: warning:` line each (quiet.setup_console): the evaluation data differ from
+    training."""
     for line in lines:
-        print(f"epn-eval: warning: evaluating on other data than trained on: {line}", file=sys.stderr)
-        log.warning("evaluating on other data than trained on: %s", line)
+        warnings.warn(f"evaluating on other data than trained on: {line}", OtherDataWarning, stacklevel=2)
+
+
+def metrics_tables(payload: dict[str, Any]) -> str:
+    """The RMSE and ADE/FDE tables of a metrics.json payload (report/tables.py), for the log."""
+    from epn_lightning.report.tables import ade_fde_table, rmse_table
+
+    return rmse_table(payload)[0] + "\n" + ade_fde_table(payload)[0]
 
 
 @hydra.main(config_path=CONFIG_DIR, config_name="eval", version_base="1.3")
@@ -47,8 +64,11 @@ def announce(lines: list[str]) -> None:
 def main(cfg: DictConfig) -> None:
     """Evaluate `cfg.ckpt_path` on the test split. Returns nothing: a sweeper over epn-eval must
     not select settings by a test metric."""
+    setup_console("epn-eval")
     validate_config(cfg)
     import lightning.pytorch as pl
+
+    lightning_logs_once()
 
     from epn_lightning.callbacks import BatchSeed
     from epn_lightning.checkpoints import (
@@ -109,7 +129,7 @@ def main(cfg: DictConfig) -> None:
         )
     finally:
         finish_wandb()
-    log.info("%s", payload)
+    log.info("test metrics (all of them in %s):\n%s", output_dir / "metrics.json", metrics_tables(payload))
 
 
 if __name__ == "__main__":

@@ -3,8 +3,9 @@
 Predicts every target of one scene under each plan (epn_lightning.predict) and writes, into
 the run directory: predictions.csv (PREDICTION_COLUMNS), plans.csv (plans.py's CSV format, the
 scene's frame), summary.json (the scene, its targets, the plans, and per target and plan the
-shift of the predicted 5 s endpoints against the first plan) and scene.png. torch is imported
-inside the functions that need it, so `--help` answers without it.
+shift of the predicted 5 s endpoints against the first plan) and scene.png, in
+`outputs/predict/<data>/<the checkpoint's variant>/<date_time>_<pid>`. torch is imported inside
+the functions that need it, so `--help` answers without it.
 """
 
 from __future__ import annotations
@@ -18,9 +19,11 @@ import hydra
 from omegaconf import DictConfig
 
 from epn_lightning.atomic import atomic_write_text
+from epn_lightning.ckpt_variant import register_resolver
 from epn_lightning.data.relations import RELATION_NAMES
 from epn_lightning.errors import ConfigValueError, choice_text, reports_user_errors
 from epn_lightning.hydra_app import CONFIG_DIR
+from epn_lightning.quiet import setup_console
 from epn_lightning.schemas import validate_config
 
 if TYPE_CHECKING:
@@ -29,6 +32,7 @@ if TYPE_CHECKING:
     from epn_lightning.predict import Prediction, Scene
 
 log = logging.getLogger(__name__)
+register_resolver()  # ${epn_ckpt_variant:}: the run directory is named by the checkpoint's variant
 
 
 def endpoint_shifts(prediction: Prediction) -> dict[str, dict[str, dict[str, float]]]:
@@ -184,6 +188,7 @@ def run(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
 def main(cfg: DictConfig) -> None:
     from hydra.core.hydra_config import HydraConfig
 
+    setup_console("epn-predict")  # warnings as `epn-predict: warning: ...` lines
     validate_config(cfg)
 
     out_dir = Path(HydraConfig.get().runtime.output_dir)
