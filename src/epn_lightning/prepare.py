@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 import warnings
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -21,6 +21,7 @@ from omegaconf import DictConfig
 from epn_lightning.atomic import WriteError
 from epn_lightning.errors import reports_user_errors
 from epn_lightning.hydra_app import CONFIG_DIR, instantiate_config
+from epn_lightning.quiet import setup_console
 from epn_lightning.schemas import validate_config
 
 if TYPE_CHECKING:
@@ -31,16 +32,47 @@ __all__ = ["CONFIG_DIR", "main", "prepare"]
 
 
 def prepare(datamodule: TrajectoryDataModule, show_progress: bool = True) -> dict[str, Any]:
-    """Build the datamodule's cache with a progress bar over recordings; write the summary;
-    refuse (EmptySplitError) a split with a share but no sample."""
+    """Build the datamodule's cache, with progress bars over the raw files read (bytes, with the
+    rows they held) and over the rows turned into samples; write the summary; refuse
+    (EmptySplitError) a split with a share but no sample."""
     from tqdm import tqdm
 
     from epn_lightning.data.cache import CacheWarning, cache_lock, save_summary
+    from epn_lightning.data.rawio import reporting_files
 
-    def progress(recordings: Iterable[Recording]) -> Iterable[Recording]:
-        return tqdm(list(recordings), desc="recordings", unit="rec", disable=not show_progress)
+    files = [] if datamodule.cache_file().exists() else datamodule.input_files()
+    reading = tqdm(
+        total=sum(path.stat().st_size for path in files),
+        desc="reading",
+        unit="B",
+        unit_scale=True,
+        unit_divisor=1024,
+        disable=not show_progress or not files,
+    )
+    rows_read = 0
 
-    summary = datamodule.build_cache(progress)
+    def file_done(paths: Sequence[Path], rows: int) -> None:
+        nonlocal rows_read
+        rows_read += rows
+        reading.set_postfix_str(f"{rows_read:,} rows", refresh=False)
+        reading.update(sum(path.stat().st_size for path in paths))
+
+    def progress(recordings: Iterable[Recording]) -> Iterator[Recording]:
+        reading.close()
+        items = list(recordings)
+        total = sum(len(recording.tracks) for recording in items)
+        with tqdm(
+            total=total, desc="samples", unit="rows", unit_scale=True, disable=not show_progress
+        ) as bar:
+            for recording in items:
+                yield recording
+                bar.update(len(recording.tracks))
+
+    try:
+        with reporting_files(file_done):
+            summary = datamodule.build_cache(progress)
+    finally:
+        reading.close()
     summary_path = Path(datamodule.cache_dir) / "prepare_summary.json"
     try:
         with cache_lock(datamodule.cache_dir):  # every write into the cache directory holds its lock
@@ -61,6 +93,7 @@ def prepare(datamodule: TrajectoryDataModule, show_progress: bool = True) -> dic
 @hydra.main(config_path=CONFIG_DIR, config_name="prepare", version_base="1.3")
 @reports_user_errors("epn-prepare")
 def main(cfg: DictConfig) -> None:
+    setup_console("epn-prepare")
     validate_config(cfg)
     datamodule = instantiate_config(cfg.data, "data")
     summary = prepare(datamodule)

@@ -35,6 +35,7 @@ from epn_lightning.data.rawio import (
     check_frame_order,
     drop_identical_duplicates,
     file_stem,
+    files_read,
     files_under,
     numeric_columns,
     read_bytes,
@@ -157,9 +158,11 @@ def read_highd_files(paths: list[Path], sample_rate_hz: float | None = None) -> 
                 files["tracks"], f"one recording {prefix} under the root", found=str(seen[prefix])
             )
         seen[prefix] = files["tracks"]
-        recordings += read_highd_recording(
+        read = read_highd_recording(
             files["tracks"], files["tracksMeta"], files["recordingMeta"], sample_rate_hz
         )
+        files_read([files[kind] for kind in _KINDS], sum(len(rec.tracks) for rec in read))
+        recordings += read
     return recordings
 
 

@@ -29,6 +29,7 @@ from epn_lightning.data.rawio import (
     check_frame_order,
     drop_identical_duplicates,
     file_stem,
+    files_read,
     files_under,
     first_line,
     head_bytes,
@@ -175,7 +176,11 @@ def read_ngsim(root: Path) -> list[Recording]:
 
 def read_ngsim_files(files: list[Path]) -> list[Recording]:
     """Every recording of the given NGSIM files (recording names must not clash)."""
-    recordings = [rec for path in files for rec in read_ngsim_file(path)]
+    recordings: list[Recording] = []
+    for path in files:
+        read = read_ngsim_file(path)
+        files_read([path], sum(len(rec.tracks) for rec in read))
+        recordings += read
     names = pd.Series([rec.name for rec in recordings])
     clash = names.duplicated().to_numpy()
     if clash.any():

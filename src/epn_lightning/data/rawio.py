@@ -7,12 +7,14 @@ in Python and the slow diagnosis only runs when something is wrong. Every proble
 was expected.
 """
 
+import contextlib
 import gzip
 import io
 import os
 import warnings
 import zlib
-from collections.abc import Collection, Sequence
+from collections.abc import Callable, Collection, Iterator, Sequence
+from contextvars import ContextVar
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -28,6 +30,28 @@ FLOAT32_MAX = float(np.finfo(np.float32).max)
 UTF16_MARKS: tuple[bytes, ...] = (b"\xff\xfe", b"\xfe\xff")
 """Byte-order marks of UTF-16 text (little, big endian)."""
 _NL, _CR, _SPACE, _TAB, _COMMA, _QUOTE = 10, 13, 32, 9, 44, 34
+
+FileProgress = Callable[[Sequence[Path], int], None]
+"""Told by a reader after it has read and checked raw files: those files and the rows they held."""
+_file_progress: ContextVar[FileProgress | None] = ContextVar("file_progress", default=None)
+
+
+@contextlib.contextmanager
+def reporting_files(callback: FileProgress) -> Iterator[None]:
+    """Within the block, every reader calls `callback` after each file (a highD recording: its
+    three files) it has read and checked (`epn-prepare`'s progress bar)."""
+    token = _file_progress.set(callback)
+    try:
+        yield
+    finally:
+        _file_progress.reset(token)
+
+
+def files_read(paths: Sequence[Path], rows: int) -> None:
+    """What a reader reports after `paths` (`rows` rows) are read; nothing outside `reporting_files`."""
+    callback = _file_progress.get()
+    if callback is not None:
+        callback(paths, rows)
 
 
 def read_bytes(path: Path) -> bytes:
