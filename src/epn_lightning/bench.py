@@ -6,6 +6,9 @@ batch of the bundled NGSIM-format sample. fit: a real `trainer.fit` on the bundl
 sample. profile: the top operators of one training step and one inference call. whatif: one
 scene under P = 1, 16, 64 candidate plans, the shared Predictor path against the naive forward.
 startup: every console script's `--help` and `epn-report SWEEP`, wall time (not part of `all`).
+prepare: cold preprocessing, cached load and loader throughput on NGSIM-format files (--raw-root),
+else on an NGSIM-size recording that SUMO simulates first (about 3 minutes); `all` runs it on
+--raw-root when given, else on a synthetic in-memory table, never the simulation.
 """
 
 import argparse
@@ -14,22 +17,35 @@ from pathlib import Path
 
 from epn_lightning.benchmarks import PRECISIONS
 from epn_lightning.errors import reports_user_errors
+from epn_lightning.quiet import setup_console
+
+
+def positive(text: str) -> int:
+    """An argparse type: an integer >= 1."""
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, found {value}")
+    return value
 
 
 @reports_user_errors("epn-bench")
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="epn-bench", description=__doc__)
+    parser = argparse.ArgumentParser(
+        prog="epn-bench", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument(
         "what",
         choices=["prepare", "train", "infer", "fit", "profile", "whatif", "startup", "all"],
         nargs="?",
         default="all",
+        help="what to measure (default all: prepare without the SUMO simulation, train, infer, fit, whatif)",
     )
     parser.add_argument(
         "--raw-root",
         type=Path,
         default=None,
-        help="prepare: an NGSIM-format directory (default: simulate an NGSIM-size recording with SUMO)",
+        help="prepare: an NGSIM-format directory (default: `prepare` simulates an NGSIM-size recording "
+        "with SUMO, about 3 min; `all` uses a synthetic in-memory table instead)",
     )
     parser.add_argument("--variant", default="epn", help="model variant (default: epn)")
     parser.add_argument(
@@ -39,6 +55,12 @@ def main(argv: list[str] | None = None) -> None:
         help="train/infer/fit/profile: float32 (32), bfloat16 autocast (bf16) or both (default; profile: 32)",
     )
     parser.add_argument("--batches", type=int, default=60, help="fit: training batches per run (default 60)")
+    parser.add_argument(
+        "--iterations",
+        type=positive,
+        default=30,
+        help="whatif, infer: timed calls per measurement (default 30)",
+    )
     parser.add_argument(
         "--dataset",
         choices=["highd", "ngsim"],
@@ -55,12 +77,13 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--device", default=None, help="cpu or cuda (default: cuda if available)")
     parser.add_argument("--json", type=Path, default=None, help="also write the figures to this JSON file")
     args = parser.parse_args(argv)
+    setup_console("epn-bench")
     precisions = PRECISIONS if args.precision == "both" else (args.precision,)
     figures: dict[str, object] = {}
     if args.what in ("prepare", "all"):
         from epn_lightning.benchmarks.prepare_speed import run_prepare_benchmark
 
-        figures["prepare"] = run_prepare_benchmark(args.raw_root)
+        figures["prepare"] = run_prepare_benchmark(args.raw_root, simulate=args.what == "prepare")
     if args.what in ("train", "infer", "all"):
         from epn_lightning.benchmarks.model import bundled_batch
 
@@ -75,7 +98,11 @@ def main(argv: list[str] | None = None) -> None:
         from epn_lightning.benchmarks.model import run_infer_benchmark
 
         figures["infer"] = run_infer_benchmark(
-            args.variant, device=args.device, precisions=precisions, real_batch=real
+            args.variant,
+            device=args.device,
+            precisions=precisions,
+            real_batch=real,
+            iterations=args.iterations,
         )
     if args.what in ("fit", "all"):
         from epn_lightning.benchmarks.fit import run_fit_benchmark
@@ -99,7 +126,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.what in ("whatif", "all"):
         from epn_lightning.benchmarks.whatif import run_whatif_benchmark
 
-        figures["whatif"] = run_whatif_benchmark(args.variant, device=args.device)
+        figures["whatif"] = run_whatif_benchmark(args.variant, device=args.device, iterations=args.iterations)
     if args.what == "startup":
         from epn_lightning.benchmarks.startup import run_startup_benchmark
 

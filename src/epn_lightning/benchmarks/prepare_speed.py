@@ -7,6 +7,7 @@ DataLoader >= 50,000 samples/s (batch 64).
 import argparse
 import json
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -22,7 +23,7 @@ def _simulated_ngsim(out: Path) -> Path | None:
 
         simulate(PRESETS["ngsim-large"], out, quiet=True)
     except (ImportError, FileNotFoundError, OSError, RuntimeError) as err:
-        print(f"SUMO simulation unavailable ({err}); using a synthetic in-memory table")
+        print(f"SUMO simulation unavailable ({err}); using a synthetic in-memory table", file=sys.stderr)
         return None
     return out
 
@@ -98,7 +99,6 @@ def run_prepare_benchmark(
     }
     if raw_rows is not None:
         figures["raw_rows_per_s"] = round(raw_rows / cold_s)
-    print(json.dumps(figures, indent=2))
     return figures
 
 
@@ -108,7 +108,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--no-simulate", action="store_true", help="use the synthetic table, not SUMO")
     parser.add_argument("--batches", type=int, default=2000)
     args = parser.parse_args(argv)
-    run_prepare_benchmark(args.raw_root, simulate=not args.no_simulate, batches=args.batches)
+    figures = run_prepare_benchmark(args.raw_root, simulate=not args.no_simulate, batches=args.batches)
+    print(json.dumps(figures, indent=2))
 
 
 if __name__ == "__main__":

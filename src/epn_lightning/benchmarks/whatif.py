@@ -1,13 +1,18 @@
 """`epn-bench whatif`: P candidate plans for one scene, the shared Predictor path against the
 naive one (the same P x U samples through the module's ordinary batched forward).
 
-Workload (issue 16): one synthetic scene of 8 targets with 15 neighbours each, k = 6, P = 1,
+Workload: one synthetic scene of 8 targets with 15 neighbours each, k = 6, P = 1,
 16, 64 plans (the ego's plan shifted sideways by up to 2 m). `naive_unshared` gives each
 tiled sample its own target id, so the forward cannot share the target encoding between plans
-either (what every sample pair costs without the encoder split).
+either (what every sample pair costs without the encoder split). Each measurement announces
+itself on stderr (`whatif 3/12: ...`), so a long run shows where it is.
 """
 
+import sys
+import time
 import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import replace
 from typing import Any
 
@@ -20,6 +25,23 @@ from epn_lightning.predict import Predictor, Scene, tile_plans
 from epn_lightning.testing import synthetic_batch
 
 PLAN_COUNTS: tuple[int, ...] = (1, 16, 64)
+PATHS: tuple[str, ...] = ("shared", "shared_bf16", "naive", "naive_unshared")
+PLAN_WARNINGS = r"plan '.*' (leaves the road|is outside every target's grid)"
+"""The Predictor's warnings about unusual plans: the shifted synthetic plans draw them on purpose."""
+
+
+@contextmanager
+def plans_unchecked() -> Iterator[None]:
+    """Silence the Predictor's plan warnings (PLAN_WARNINGS) only."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", PLAN_WARNINGS, UserWarning)
+        yield
+
+
+def announce(step: int, steps: int, text: str, started: float) -> None:
+    """One progress line on stderr: `whatif <step>/<steps>: <text> (<elapsed> s so far)`."""
+    elapsed = time.perf_counter() - started
+    print(f"whatif {step}/{steps}: {text} ({elapsed:.0f} s so far)", file=sys.stderr, flush=True)
 
 
 def synthetic_scene(targets: int = 8, neighbours: int = 15, seed: int = 0) -> Scene:
@@ -57,27 +79,28 @@ def run_whatif_benchmark(
     k: int = 6,
     plan_counts: tuple[int, ...] = PLAN_COUNTS,
 ) -> dict[str, Any]:
-    """p50 / p95 (ms) of the shared and the naive path per plan count, and their ratio."""
+    """p50 / p95 (ms) of the shared and the naive path per plan count, and their ratio, over
+    `iterations` timed calls after `warmup` untimed ones."""
+    started = time.perf_counter()
+    steps = len(plan_counts) * len(PATHS)
     dev = _device(device)
     torch.manual_seed(0)
     predictor = Predictor(_module(variant, k, dev, GridConfig()), dev)
     low = Predictor(predictor.module, dev, precision="bf16-mixed")  # the same weights, bf16 autocast
     scene = synthetic_scene()
     figures: dict[str, Any] = {"variant": variant, "device": str(dev), "targets": scene.num_targets, "k": k}
-    for count in plan_counts:
+    for index, count in enumerate(plan_counts):
         plans = candidate_plans(scene, count)
         rel = (plans.unsqueeze(1) - scene.origin.view(1, -1, 1, 2)).float()  # (P, U, Tf, 2)
         tiled = tile_plans(scene.batch, rel).to(dev)
         unshared = replace(tiled, target_id=torch.arange(tiled.batch_size, device=dev))
 
         def shared(plans: torch.Tensor = plans) -> None:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
+            with plans_unchecked():
                 predictor.predict(scene, plans, seed=0)
 
         def shared_bf16(plans: torch.Tensor = plans) -> None:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
+            with plans_unchecked():
                 low.predict(scene, plans, seed=0)
 
         def naive(batch: Any = tiled) -> None:
@@ -89,18 +112,19 @@ def run_whatif_benchmark(
         def naive_unshared(batch: Any = unshared) -> None:
             naive(batch)
 
-        paths = (
-            ("shared", shared),
-            ("shared_bf16", shared_bf16),
-            ("naive", naive),
-            ("naive_unshared", naive_unshared),
-        )
-        for name, work in paths:
-            times = torch.tensor([s * 1e3 for s in _timed(work, dev, warmup, iterations)])
+        works = {
+            "shared": shared,
+            "shared_bf16": shared_bf16,
+            "naive": naive,
+            "naive_unshared": naive_unshared,
+        }
+        for offset, name in enumerate(PATHS):
+            step = index * len(PATHS) + offset + 1
+            announce(step, steps, f"{count} plans, {name}, {warmup} + {iterations} calls", started)
+            times = torch.tensor([s * 1e3 for s in _timed(works[name], dev, warmup, iterations)])
             p50, p95 = times.quantile(torch.tensor([0.5, 0.95])).tolist()
             row[f"{name}_p50_ms"], row[f"{name}_p95_ms"] = p50, p95
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
+        with plans_unchecked():
             exact = predictor.predict(scene, plans, seed=0).trajectories
             rounded = low.predict(scene, plans, seed=0).trajectories
         row["bf16_max_abs_diff_m"] = float((exact - rounded).abs().max())  # bf16 against float32
