@@ -9,7 +9,7 @@ ARGS ?=
 CKPT ?=
 
 .DEFAULT_GOAL := help
-.PHONY: help install test test-fast lint format prepare train ablation eval predict export bench simulate simulate-eval simulate-counterfactual clean
+.PHONY: help install test test-fast lint format prepare train ablation eval predict export bench simulate simulate-eval simulate-counterfactual clean clean-outputs
 
 help: ## Show this help
 	@grep -hE '^[a-zA-Z_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  \033[36m%-14s\033[0m %s\n", $$1, $$2}'
@@ -70,6 +70,14 @@ simulate-eval: install ## Simulate the larger highD-format evaluation recording 
 simulate-counterfactual: install ## Counterfactual scenes of a preset's whole recording into data/sim/: make simulate-counterfactual PRESET=ngsim-interaction SEED=8
 	$(BIN)/python -m epn_lightning.sim.counterfactual --preset $(or $(PRESET),highd-interaction) --seed $(or $(SEED),7) --out data/sim/$(or $(PRESET),highd-interaction)-counterfactual-$(or $(SEED),7)
 
-clean: ## Remove caches, run outputs and the virtual environment
-	rm -rf .cache outputs multirun .pytest_cache .ruff_cache wandb $(VENV)
+clean: ## Remove caches and the virtual environment; keeps outputs/ (see clean-outputs)
+	rm -rf .cache .pytest_cache .ruff_cache $(VENV)
 	find . -name __pycache__ -type d -prune -exec rm -rf {} +
+
+clean-outputs: ## Remove outputs/, multirun/, wandb/ (every run and checkpoint): asks, or CONFIRM=yes
+	@echo "clean-outputs: this deletes outputs/, multirun/ and wandb/: every run directory, trained checkpoints included."
+	@if [ "$(CONFIRM)" = yes ]; then :; \
+	elif [ -t 0 ]; then printf 'Type yes to delete them: '; read answer; \
+		[ "$$answer" = yes ] || { echo "clean-outputs: nothing deleted"; exit 1; }; \
+	else echo "clean-outputs: nothing deleted: not a terminal; run make clean-outputs CONFIRM=yes"; exit 1; fi
+	rm -rf outputs multirun wandb
