@@ -17,6 +17,7 @@ from lightning.pytorch.utilities import rank_zero_only, rank_zero_warn
 from torch import Tensor
 
 from epn_lightning.atomic import atomic_write_text
+from epn_lightning.runs import WANDB_RUN_ID_FILE
 
 
 class ContinuingExperimentWriter(ExperimentWriter):
@@ -72,10 +73,6 @@ class CSVLogger(LightningCSVLogger):
             self._experiment = ContinuingExperimentWriter(log_dir=self.log_dir)
         return self._experiment
 
-
-WANDB_RUN_ID_FILE = "wandb_run_id"
-"""`<run dir>/wandb_run_id`: the id of the run's wandb run, written when the run starts; a resumed
-run (`ckpt_path=...`) continues the wandb run it names."""
 
 WANDB_RUN_DIR = re.compile(r"^run-\d{8}_\d{6}-(?P<id>[a-z0-9]+)$")
 """The directories wandb writes under `<save dir>/wandb/`, less `offline-`: `run-<date>_<time>-<id>`."""

@@ -10,15 +10,16 @@ import os
 import shutil
 from pathlib import Path
 
-from epn_lightning.runs import ERROR_FILE, HYDRA_DIR
+from epn_lightning.runs import ERROR_FILE, HYDRA_DIR, WANDB_RUN_ID_FILE
 
 REFUSED_DIR = "refused"
 
 
 def attempt_only(run_dir: Path, job_name: str) -> bool:
     """True when `run_dir` holds only what a refused attempt writes: Hydra's `.hydra/`, the job
-    log `<job_name>.log`, error.txt and empty directories (a logger's, made before it logged)."""
-    allowed = {HYDRA_DIR, f"{job_name}.log", ERROR_FILE}
+    log `<job_name>.log`, error.txt, the wandb run id chosen for it and empty directories (a
+    logger's, made before it logged)."""
+    allowed = {HYDRA_DIR, f"{job_name}.log", ERROR_FILE, WANDB_RUN_ID_FILE}
 
     def empty_tree(path: Path) -> bool:
         return path.is_dir() and not path.is_symlink() and all(empty_tree(p) for p in path.iterdir())

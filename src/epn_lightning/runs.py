@@ -40,6 +40,9 @@ ERROR_FILE = "error.txt"
 """Written into a job's directory by epn-train when the job fails; read by epn-report for the reason."""
 FAILED_MARKER = "FAILED"
 RUNNING_FILE = "running.json"
+WANDB_RUN_ID_FILE = "wandb_run_id"
+"""`<run dir>/wandb_run_id`: the id of the run's wandb run, written when the run starts; a resumed
+run (`ckpt_path=...`) continues the wandb run it names."""
 """Written into a job's directory when the job starts (SweepReportCallback), removed when it ends:
 {"pid": ..., "host": ..., "started": ISO time}; a thread of the job's process touches it every
 HEARTBEAT_S, so its modification time says when the job was last known to be alive."""
