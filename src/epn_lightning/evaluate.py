@@ -11,10 +11,8 @@ Lightning, torch and wandb are imported inside `main`, after Hydra has composed 
 `--help` answers without them.
 """
 
-import logging
 import warnings
 from pathlib import Path
-from typing import Any
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
@@ -26,7 +24,6 @@ from epn_lightning.hydra_app import CONFIG_DIR, finish_wandb
 from epn_lightning.quiet import lightning_logs_once, setup_console
 from epn_lightning.schemas import validate_config
 
-log = logging.getLogger(__name__)
 register_resolver()  # ${epn_ckpt_variant:}: the run directory is named by the checkpoint's variant
 
 
@@ -50,13 +47,6 @@ def announce(lines: list[str]) -> None:
     training."""
     for line in lines:
         warnings.warn(f"evaluating on other data than trained on: {line}", OtherDataWarning, stacklevel=2)
-
-
-def metrics_tables(payload: dict[str, Any]) -> str:
-    """The RMSE and ADE/FDE tables of a metrics.json payload (report/tables.py), for the log."""
-    from epn_lightning.report.tables import ade_fde_table, rmse_table
-
-    return rmse_table(payload)[0] + "\n" + ade_fde_table(payload)[0]
 
 
 @hydra.main(config_path=CONFIG_DIR, config_name="eval", version_base="1.3")
@@ -118,7 +108,7 @@ def main(cfg: DictConfig) -> None:
     trainer = build_trainer(cfg, build_loggers(cfg), callbacks)
     provenance = {"trained_on": trained_on, "evaluated_on": evaluated_on}
     try:
-        payload = evaluate_on_test(
+        evaluate_on_test(  # logs the RMSE and ADE/FDE tables (testpass.metrics_tables)
             trainer,
             model,
             datamodule,
@@ -129,7 +119,6 @@ def main(cfg: DictConfig) -> None:
         )
     finally:
         finish_wandb()
-    log.info("test metrics (all of them in %s):\n%s", output_dir / "metrics.json", metrics_tables(payload))
 
 
 if __name__ == "__main__":

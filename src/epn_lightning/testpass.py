@@ -266,8 +266,14 @@ def evaluate_on_test(
     if examples:
         plot_predictions(figure, examples)
     log_to_wandb(trainer, payload, [p for p in figures if p.exists()])
-    log.info("test RMSE (m): %s; metrics written to %s", payload["rmse"], out_dir)
+    log.info("test metrics (all of them in %s):\n%s", metrics_path(out_dir), metrics_tables(payload))
     return payload
+
+
+def metrics_tables(payload: dict[str, Any]) -> str:
+    """The RMSE and ADE/FDE tables of a metrics.json payload (report/tables.py): what a test pass
+    logs, instead of the payload."""
+    return rmse_table(payload)[0] + "\n" + ade_fde_table(payload)[0]
 
 
 def summary_values(payload: dict[str, Any]) -> dict[str, Any]:
