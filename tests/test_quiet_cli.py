@@ -182,3 +182,14 @@ def test_make_clean_keeps_outputs_and_clean_outputs_asks(tmp_path: Path) -> None
     assert (tmp_path / "outputs" / "train").is_dir()
     assert make("clean-outputs", "CONFIRM=yes").returncode == 0
     assert not (tmp_path / "outputs").exists()
+
+
+def test_a_default_epn_train_prints_no_third_party_warning(tmp_path: Path, shared_cache_dir: Path) -> None:
+    """`epn-train debug=fast` from a fresh directory, wandb on: no warning in Python's or
+    Lightning's format, no Lightning tip, no wandb image warning, no line printed twice by
+    Lightning's own handler."""
+    result = console("epn-train", "debug=fast", f"paths.cache_dir={shared_cache_dir}", cwd=tmp_path)
+    said = result.stdout + result.stderr
+    assert result.returncode == 0, said[-4000:]
+    assert not PYTHON_WARNING.search(said) and "Tip:" not in said and "Images sizes" not in said, said[-4000:]
+    assert not re.search(r"^INFO: ", result.stderr, re.MULTILINE)

@@ -9,6 +9,7 @@ from omegaconf import DictConfig
 
 from epn_lightning.errors import ConfigValueError, reports_user_errors
 from epn_lightning.hydra_app import CONFIG_DIR
+from epn_lightning.quiet import setup_console
 
 
 def check_plans(plans: object) -> int:
@@ -21,6 +22,7 @@ def check_plans(plans: object) -> int:
 @hydra.main(config_path=CONFIG_DIR, config_name="export", version_base="1.3")
 @reports_user_errors("epn-export")
 def main(cfg: DictConfig) -> None:
+    setup_console("epn-export")
     plans = check_plans(cfg.plans)
     from epn_lightning.export import write_program
 

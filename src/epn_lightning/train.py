@@ -21,6 +21,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from epn_lightning.errors import ConfigValueError, as_user_error, reports_user_errors
 from epn_lightning.hydra_app import CONFIG_DIR, finish_wandb
+from epn_lightning.quiet import lightning_logs_once, setup_console
 from epn_lightning.refused import hydra_chose_run_dir, set_aside
 from epn_lightning.runs import AUTO_CHECKPOINT, checkpoint_dir, clear_error, last_checkpoint, write_error
 from epn_lightning.schemas import validate_config
@@ -122,6 +123,8 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], float | None]:
     the value of `cfg.optimized_metric` (None when it is null)."""
     import lightning.pytorch as pl
 
+    lightning_logs_once()
+
     from epn_lightning.counterfactual_eval import counterfactual_manifest
     from epn_lightning.hydra_app import (
         build_callbacks,
@@ -192,6 +195,7 @@ def main(cfg: DictConfig) -> float | None:
     """Hydra entry point; returns the validation metric `optimized_metric` (for sweepers such as
     Optuna), never a test metric; None when it is null. A failure, a refused setting included,
     is recorded in the run directory's error.txt (runs.write_error)."""
+    setup_console("epn-train")
     output_dir = Path(cfg.paths.output_dir)
     clear_error(output_dir)  # an earlier attempt's failure no longer applies
     try:

@@ -11,6 +11,7 @@ from omegaconf import OmegaConf
 
 from epn_lightning.atomic import atomic_write_text
 from epn_lightning.errors import UserError, reports_user_errors
+from epn_lightning.quiet import setup_console
 from epn_lightning.report.breakdown import sweep_breakdown_table
 from epn_lightning.report.metrics_json import MetricsFileError, read_metrics_json
 from epn_lightning.report.tables import (
@@ -237,6 +238,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("sweep_dir", metavar="SWEEP_DIR", type=Path, help="the Hydra multirun directory")
     parser.add_argument("--strict", action="store_true", help="exit with status 1 when any job failed")
     args = parser.parse_args(argv)
+    setup_console("epn-report")
     rows, md = aggregate_sweep(args.sweep_dir)
     print(md, end="")
     failed = [row for row in rows if row.status == "failed"]
