@@ -29,7 +29,7 @@ def test_train_writes_run_directory(tmp_path: Path, shared_cache_dir: Path) -> N
     assert {"epoch", "train/loss", "val/ade_5s", "test/rmse_5s"} <= set(csv_header)
     offline_runs = list((run_dir / "wandb").glob("offline-run-*"))
     assert len(offline_runs) == 1
-    logged_images = list((offline_runs[0] / "files" / "media" / "images").rglob("figures_*.png"))
+    logged_images = list((offline_runs[0] / "files" / "media" / "images").rglob("test/figures/*.png"))
     assert len(logged_images) == 2  # predictions.png and rmse_over_horizon.png
     for name in (
         "rmse.md",
