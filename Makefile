@@ -9,7 +9,7 @@ ARGS ?=
 CKPT ?=
 
 .DEFAULT_GOAL := help
-.PHONY: help install test test-fast lint format prepare train ablation eval predict export bench simulate simulate-eval simulate-counterfactual clean clean-outputs
+.PHONY: help install test test-slow test-all lint format prepare train ablation eval predict export bench simulate simulate-eval simulate-counterfactual clean clean-outputs
 
 help: ## Show this help
 	@grep -hE '^[a-zA-Z_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  \033[36m%-14s\033[0m %s\n", $$1, $$2}'
@@ -25,11 +25,14 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP) ## Create .venv and install pinned dependencies (no-op when up to date)
 
-test: install ## Run the whole test suite (what CI runs; about 10 minutes on 2 cores)
-	$(BIN)/python -m pytest -q
-
-test-fast: install ## The suite without the tests marked slow (DDP, failing sweeps, SUMO regeneration)
+test: install ## The default test suite: every test not marked slow (about 10 minutes on 2 cores)
 	$(BIN)/python -m pytest -q -m "not slow"
+
+test-slow: install ## The tests marked slow (DDP, sweeps, resume after a kill, SUMO regeneration); CI runs them after `test`
+	$(BIN)/python -m pytest -q -m slow
+
+test-all: install ## Both: every test
+	$(BIN)/python -m pytest -q
 
 lint: install ## Lint and check formatting with ruff
 	$(BIN)/ruff check src tests
