@@ -6,6 +6,7 @@ defaults:
   - data: highd            # the checkpoint's data shape (T_h, T_f, rate, grid); highd_sim_eval = larger simulated test set
   - trainer: cpu
   - logger: csv            # logger=default adds a wandb run (offline)
+  - callbacks: progress_bar  # the TQDM bar of epn-train (callbacks/progress_bar.yaml)
   - paths: default
   - hydra: default
   - debug: null            # debug=fast: a few test batches, a small data subset, under outputs/debug/

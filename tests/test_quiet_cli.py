@@ -66,7 +66,7 @@ def test_epn_eval_names_its_run_by_the_checkpoint_and_logs_tables(
 ) -> None:
     """A default `epn-eval ... debug=fast` from a fresh directory: the run lands in
     outputs/debug/eval/highd/epn/<date_time>_<pid>, the log shows the RMSE and ADE/FDE tables, not
-    the payload, and nothing but the project's own one-line warnings."""
+    the payload, epn-train's TQDM progress bar, and nothing but the project's own one-line warnings."""
     result = console(
         "epn-eval",
         f"ckpt_path={checkpoint}",
@@ -86,6 +86,7 @@ def test_epn_eval_names_its_run_by_the_checkpoint_and_logs_tables(
     assert "epn-eval: warning: evaluating on other data than trained on: " in result.stderr
     assert not PYTHON_WARNING.search(said), PYTHON_WARNING.findall(said)
     assert "Tip:" not in said and "LeafSpec" not in said
+    assert "Testing DataLoader 0: 100%|" in said and "━" not in said  # epn-train's TQDM bar, not Rich
 
 
 def test_epn_predict_warns_in_one_line_and_names_its_run(

@@ -1,3 +1,7 @@
+defaults:
+  - progress_bar          # TQDM, shared with epn-eval (callbacks/progress_bar.yaml)
+  - _self_
+
 # Checkpoints: the best by validation ADE at 5 s, and last.ckpt (resume with ckpt_path=last).
 # Two callbacks, because Lightning's save_last only rewrites last.ckpt when a new best is saved:
 # last.ckpt would hold the best epoch, and a resumed run would repeat every epoch after it.
@@ -17,9 +21,6 @@ last_checkpoint:
   monitor: null
   save_top_k: 1
   enable_version_counter: false
-progress_bar:
-  _target_: lightning.pytorch.callbacks.TQDMProgressBar
-  refresh_rate: 20
 batch_seed:
   _target_: epn_lightning.callbacks.BatchSeed
   seed: ${seed}

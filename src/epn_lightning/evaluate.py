@@ -72,7 +72,7 @@ def main(cfg: DictConfig) -> None:
         resolve_checkpoint,
     )
     from epn_lightning.counterfactual_eval import counterfactual_manifest
-    from epn_lightning.hydra_app import build_loggers, build_trainer, instantiate_config
+    from epn_lightning.hydra_app import build_callbacks, build_loggers, build_trainer, instantiate_config
     from epn_lightning.testpass import evaluate_on_test
 
     pl.seed_everything(int(cfg.seed), workers=True)
@@ -104,7 +104,8 @@ def main(cfg: DictConfig) -> None:
         raise ConfigValueError(
             "sampling", f"sampling settings {model.variant!r} accepts", str(error)
         ) from error
-    callbacks = [BatchSeed(int(cfg.seed))]  # the same k latent samples on every evaluation
+    # the same k latent samples on every evaluation; conf/eval.yaml's callbacks: epn-train's progress bar
+    callbacks = [BatchSeed(int(cfg.seed)), *build_callbacks(cfg)]
     trainer = build_trainer(cfg, build_loggers(cfg), callbacks)
     provenance = {"trained_on": trained_on, "evaluated_on": evaluated_on}
     try:
