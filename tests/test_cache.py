@@ -28,6 +28,7 @@ from epn_lightning.data.cache import (
     entry_identity,
     load_arrays,
     save_arrays,
+    summary_path,
 )
 from epn_lightning.data.config import GridConfig, PreprocessConfig
 from epn_lightning.data.datamodule import InMemoryDataModule, NGSIMDataModule
@@ -310,7 +311,8 @@ def test_a_read_only_cache_is_read_and_prepare_only_warns(tmp_path: Path, read_o
         return InMemoryDataModule([rec], cache_dir=str(cache))
 
     built = prepare(module(), show_progress=False)
-    assert built["cache_hit"] is False and built["summary_file"] == str(cache / "prepare_summary.json")
+    assert built["cache_hit"] is False
+    assert built["summary_file"] == str(summary_path(Path(built["cache_file"])))
     read_only(cache)
     with pytest.warns(CacheWarning, match=r"prepare_summary.json: not written \(permission denied\)"):
         summary = prepare(module(), show_progress=False)

@@ -1,10 +1,12 @@
 """`epn-prepare data=highd|ngsim [data.root=DIR]`: build (or find) the preprocessed sample cache.
 
-Prints a summary and writes `prepare_summary.json` into the cache directory: recordings,
-vehicles, samples per split, lane changes, samples per manoeuvre class, seconds, cache file,
-and whether the cache was already there. A populated cache directory that cannot be written is
-read: the summary is then printed only, with a warning. The data stack (torch, Lightning) is
-imported when the datamodule is built, so `--help` answers without it.
+Prints a summary: recordings, vehicles, samples per split, lane changes, samples per manoeuvre
+class, seconds, cache file, and whether the cache was already there. Each cache entry has its own
+summary beside it (`<dataset>-<key>.json` next to `<dataset>-<key>.npz`, written when the entry is
+built); `prepare_summary.json` in the cache directory is a copy of the latest prepare's summary,
+hit or build, whose `summary_file` names that entry's own one. A populated cache directory that
+cannot be written is read: the summary is then printed only, with a warning. The data stack
+(torch, Lightning) is imported when the datamodule is built, so `--help` answers without it.
 """
 
 from __future__ import annotations
@@ -37,7 +39,6 @@ def prepare(datamodule: TrajectoryDataModule, show_progress: bool = True) -> dic
     (EmptySplitError) a split with a share but no sample."""
     from tqdm import tqdm
 
-    from epn_lightning.data.cache import CacheWarning, cache_lock, save_summary
     from epn_lightning.data.rawio import reporting_files
 
     files = [] if datamodule.cache_file().exists() else datamodule.input_files()
@@ -73,21 +74,43 @@ def prepare(datamodule: TrajectoryDataModule, show_progress: bool = True) -> dic
             summary = datamodule.build_cache(progress)
     finally:
         reading.close()
-    summary_path = Path(datamodule.cache_dir) / "prepare_summary.json"
-    try:
-        with cache_lock(datamodule.cache_dir):  # every write into the cache directory holds its lock
-            save_summary(summary_path, summary)
-        summary["summary_file"] = str(summary_path)
-    except WriteError as error:
-        reason = (error.strerror or type(error).__name__).lower()
-        warnings.warn(
-            f"{summary_path}: not written ({reason}); the cache was read, the summary is printed only",
-            CacheWarning,
-            stacklevel=2,
-        )
-        summary["summary_file"] = None
+    summary["summary_file"] = save_summaries(datamodule, summary)
     datamodule.check_splits()  # after the summary is written: it shows what was found
     return summary
+
+
+def save_summaries(datamodule: TrajectoryDataModule, summary: dict[str, Any]) -> str | None:
+    """Under the cache lock: give the entry its own summary where it has none (one removed: the
+    datamodule's summary of the entry then has no `cache_key`, which this adds), and point the
+    cache directory's LATEST_SUMMARY at it. Returns the entry's summary file; None, with a
+    CacheWarning, where the cache cannot be written (it was read)."""
+    from epn_lightning.data.cache import (
+        LATEST_SUMMARY,
+        CacheWarning,
+        cache_lock,
+        save_latest_summary,
+        save_summary,
+        summary_path,
+    )
+
+    cache_dir = Path(datamodule.cache_dir)
+    try:
+        with cache_lock(cache_dir):
+            if "cache_key" not in summary:
+                summary.update(cache_key=datamodule.cache_entry_key(), dataset=datamodule.dataset_name)
+                summary.setdefault("root", str(datamodule.data_root))
+                own = {k: v for k, v in summary.items() if k not in ("cache_hit", "seconds")}
+                save_summary(summary_path(Path(summary["cache_file"])), own)
+            return str(save_latest_summary(cache_dir, summary))
+    except WriteError as error:
+        reason = (error.strerror or type(error).__name__).lower()
+        target = Path(error.filename) if error.filename else cache_dir / LATEST_SUMMARY
+        warnings.warn(
+            f"{target}: not written ({reason}); the cache was read, the summary is printed only",
+            CacheWarning,
+            stacklevel=3,
+        )
+        return None
 
 
 @hydra.main(config_path=CONFIG_DIR, config_name="prepare", version_base="1.3")

@@ -169,7 +169,26 @@ def remove_stale_temporaries(cache_dir: Path) -> list[Path]:
     return removed
 
 
+LATEST_SUMMARY = "prepare_summary.json"
+"""The cache directory's pointer to its latest prepare: a copy of that prepare's summary, with
+`summary_file` naming the entry's own summary (`summary_path`)."""
+
+
+def summary_path(entry: Path) -> Path:
+    """The summary of a cache entry, beside it: `<dataset>-<key[:16]>.json`."""
+    return entry.with_suffix(".json")
+
+
 def save_summary(path: Path, summary: Mapping[str, Any]) -> None:
     """Write a JSON summary atomically."""
     text = json.dumps(summary, indent=2, sort_keys=False).encode()
     atomic_write_bytes(path, text)
+
+
+def save_latest_summary(cache_dir: Path, summary: Mapping[str, Any]) -> Path:
+    """Point the cache directory's LATEST_SUMMARY at the entry `summary` describes (`cache_file`)
+    and return that entry's own summary file, named in the pointer as `summary_file`. Call with
+    the cache lock held; WriteError where the directory cannot be written."""
+    own = summary_path(Path(summary["cache_file"]))
+    save_summary(cache_dir / LATEST_SUMMARY, {**summary, "summary_file": str(own)})
+    return own
