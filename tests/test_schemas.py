@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from hydra.core.hydra_config import HydraConfig
@@ -20,7 +21,7 @@ from epn_lightning.hydra_app import CONFIG_DIR
 from epn_lightning.models.baselines import BaselineConfig
 from epn_lightning.models.module import TrajectoryModule
 from epn_lightning.models.variants import VARIANTS, NetConfig, load_variants
-from epn_lightning.schemas import validate_config
+from epn_lightning.schemas import GPU_ACCELERATORS, validate_config
 
 CONF = Path(CONFIG_DIR)
 MODELS = group_options("model")
@@ -47,7 +48,16 @@ def test_every_model_config_composes_and_validates(model: str) -> None:
 @pytest.mark.parametrize("data", DATASETS)
 @pytest.mark.parametrize("trainer", TRAINERS)
 def test_every_data_and_trainer_config_composes_and_validates(data: str, trainer: str) -> None:
-    validate_config(composed(f"data={data}", f"trainer={trainer}"))
+    """Every combination validates; one that needs a GPU is refused, naming the accelerator, on a
+    machine without one."""
+    cfg = composed(f"data={data}", f"trainer={trainer}")
+    if str(cfg.trainer.accelerator) in GPU_ACCELERATORS and not torch.cuda.is_available():
+        with pytest.raises(
+            ConfigValueError, match="config trainer.accelerator: expected an accelerator this"
+        ):
+            validate_config(cfg)
+        return
+    validate_config(cfg)
 
 
 REFUSED_VALUES: list[tuple[str, str]] = [
