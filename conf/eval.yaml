@@ -24,3 +24,11 @@ sampling:                  # CVAE (EPN) variants only; null = as trained
   k: null                  # endpoint samples per target (trained: 6)
   sigma_t: null            # std of the latent prior N(0, sigma_T^2 I) (trained: 1.3)
   correction: null         # false: skip the endpoint correction (EPN with G_hat = G_bar)
+overwrite_run_dir: false   # true: may replace another run's files in hydra.run.dir; false refuses such a directory
+
+hydra:
+  callbacks:
+    run_claim:             # lock hydra.run.dir; refuse one that another process holds or that holds another run's files
+      _target_: epn_lightning.run_claim.RunClaimCallback
+      prog: epn-eval
+      resumable: false     # ckpt_path is the checkpoint this command reads, not a run it continues

@@ -24,3 +24,11 @@ lane_width_m: 3.6576       # lane width of the left / right plans (12 ft)
 model:
   variant: ${epn_ckpt_variant:}   # the run dir's name: the checkpoint's variant (from_checkpoint when it
                                   # cannot be read); informative only, the checkpoint decides the model
+overwrite_run_dir: false   # true: may replace another run's files in hydra.run.dir; false refuses such a directory
+
+hydra:
+  callbacks:
+    run_claim:             # lock hydra.run.dir; refuse one that another process holds or that holds another run's files
+      _target_: epn_lightning.run_claim.RunClaimCallback
+      prog: epn-predict
+      resumable: false     # ckpt_path is the checkpoint this command reads, not a run it continues

@@ -64,6 +64,12 @@ def test_eval_writes_every_output(tmp_path: Path, shared_cache_dir: Path, traine
     assert (out / "rmse.csv").read_text().count("\n") >= 6
     assert png_size(out / "predictions.png") == PREDICTIONS_SIZE_PX
     assert png_size(out / "rmse_over_horizon.png") == RMSE_SIZE_PX
+    # the same directory again: refused in one line before any work, the first results kept
+    written = (out / "metrics.json").read_bytes()
+    again = run_eval(out, shared_cache_dir, f"ckpt_path={trained_checkpoint}")
+    assert again.returncode == 2 and "Traceback" not in again.stderr, again.stderr[-3000:]
+    assert f"epn-eval: error: {out}: expected a new or empty run directory" in again.stderr
+    assert (out / "metrics.json").read_bytes() == written
 
 
 def test_eval_rejects_other_data_shape(

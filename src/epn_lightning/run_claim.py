@@ -264,10 +264,13 @@ def wait_for_claim(directory: Path, timeout_s: float = CLAIM_WAIT_S, poll_s: flo
 
 class RunClaimCallback(Callback):
     """Claims `hydra.run.dir` (a run) or `hydra.sweep.dir` (a multirun) before Hydra writes into
-    it; a refusal is printed as `<prog>: error: ...` and the process exits with status 2."""
+    it; a refusal is printed as `<prog>: error: ...` and the process exits with status 2. With
+    `resumable=False` a `ckpt_path` never makes a used directory acceptable: only
+    `overwrite_run_dir=true` does."""
 
-    def __init__(self, prog: str = "epn-train") -> None:
+    def __init__(self, prog: str = "epn-train", resumable: bool = True) -> None:
         self.prog = prog
+        self.resumable = resumable  # False: ckpt_path is what the command reads (epn-eval, epn-predict)
 
     def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
         self._claim(config, "run")
@@ -290,7 +293,8 @@ class RunClaimCallback(Callback):
                 return  # rank 0 holds the directory for every rank
             ckpt_path = OmegaConf.select(config, "ckpt_path", default=None)
             overwrite = bool(OmegaConf.select(config, "overwrite_run_dir", default=False))
-            warning = claim_directory(directory, what, resumes(ckpt_path, directory, what), overwrite)
+            resuming = self.resumable and resumes(ckpt_path, directory, what)
+            warning = claim_directory(directory, what, resuming, overwrite)
         except RunDirectoryError as error:
             # Hydra turns a callback's exception into a warning and goes on: exit here instead
             print(format_error(self.prog, error), file=sys.stderr, flush=True)
