@@ -26,6 +26,7 @@ from epn_lightning.data.cache import (
     load_arrays,
     save_entry,
     save_summary,
+    summary_path,
 )
 from epn_lightning.data.config import PreprocessConfig
 from epn_lightning.data.counterfactual import factual_root
@@ -249,16 +250,15 @@ class TrajectoryDataModule(pl.LightningDataModule):
             warnings.warn(f"{path}: corrupt cache entry ({error}); rebuilding it", CacheWarning, stacklevel=3)
             with contextlib.suppress(OSError):  # a read-only cache: the rebuild's write names it
                 path.unlink(missing_ok=True)
-                path.with_suffix(".json").unlink(missing_ok=True)
+                summary_path(path).unlink(missing_ok=True)
             return None
         return arrays
 
     @staticmethod
     def _entry_summary(path: Path, arrays: dict[str, np.ndarray], key: str) -> dict[str, Any]:
         """The summary written beside the entry, if it is this entry's; else one from the arrays."""
-        summary_path = path.with_suffix(".json")
         try:
-            summary = json.loads(summary_path.read_text())
+            summary = json.loads(summary_path(path).read_text())
         except (OSError, ValueError):
             return summarize(arrays)
         return summary if isinstance(summary, dict) and summary.get("cache_key") == key else summarize(arrays)
@@ -266,7 +266,7 @@ class TrajectoryDataModule(pl.LightningDataModule):
     def _build_entry(
         self, path: Path, started: float, progress: Progress | None, keep: bool
     ) -> dict[str, Any]:
-        summary_path = path.with_suffix(".json")
+        entry_summary = summary_path(path)
         recordings = self.read_recordings(self.input_files())
         arrays = build_arrays(recordings, self.preprocess, progress)
         save_entry(path, arrays, self.cache_entry_key(), self.dataset_name)
@@ -277,7 +277,7 @@ class TrajectoryDataModule(pl.LightningDataModule):
         summary.update(
             cache_file=str(path), cache_key=self.cache_entry_key(), seconds=time.perf_counter() - started
         )
-        save_summary(summary_path, summary)
+        save_summary(entry_summary, summary)
         summary["cache_hit"] = False
         return summary
 
