@@ -28,7 +28,7 @@ install: $(STAMP) ## Create .venv and install pinned dependencies (no-op when up
 test: install ## The default test suite: every test not marked slow (about 10 minutes on 2 cores)
 	$(BIN)/python -m pytest -q -m "not slow"
 
-test-slow: install ## The tests marked slow (DDP, sweeps, resume after a kill, SUMO regeneration); CI runs them after `test`
+test-slow: install ## The tests marked slow (sweeps, DDP, repeated or resumed runs, SUMO regeneration); CI runs them after `test`
 	$(BIN)/python -m pytest -q -m slow
 
 test-all: install ## Both: every test

@@ -14,7 +14,7 @@ from epn_lightning.models import TrajectoryModule
 from epn_lightning.predict import Predictor
 
 
-@pytest.mark.parametrize("variant", ["epn", "pcs_lstm_vam"])
+@pytest.mark.parametrize("variant", ["epn", pytest.param("pcs_lstm_vam", marks=pytest.mark.slow)])
 def test_exported_program_gives_the_eager_outputs(tmp_path: Path, variant: str) -> None:
     module = TrajectoryModule(variant).eval()
     predictor = Predictor(module)

@@ -59,6 +59,7 @@ def optuna_sweep(tmp_path_factory: pytest.TempPathFactory, shared_cache_dir: Pat
     return sweep_dir
 
 
+@pytest.mark.slow
 def test_the_objective_is_the_best_validation_value_of_each_trial(optuna_sweep: Path) -> None:
     results = yaml.safe_load((optuna_sweep / "optimization_results.yaml").read_text())
     jobs = sorted(p for p in optuna_sweep.iterdir() if (p / ".hydra").is_dir())
@@ -69,6 +70,7 @@ def test_the_objective_is_the_best_validation_value_of_each_trial(optuna_sweep: 
     assert all(abs(results["best_value"] - value) > 1e-9 for value in tested)  # not a test figure
 
 
+@pytest.mark.slow
 def test_each_trial_runs_the_sampled_settings(optuna_sweep: Path) -> None:
     results = yaml.safe_load((optuna_sweep / "optimization_results.yaml").read_text())
     assert set(results["best_params"]) == {"model.lr", "model.kl_weight", "model.sigma_t"}

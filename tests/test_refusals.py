@@ -1,5 +1,6 @@
-"""A refused `epn-train`, run as a user runs it (default run directory, wandb on), leaves no dated
-run directory and starts no wandb run: its records are set aside in `<log_dir>/refused/`."""
+"""A refused `epn-train`, `epn-eval` or `epn-prepare`, run as a user runs it (default run
+directory, wandb on), leaves no dated run directory and starts no wandb run: its records are set
+aside in `<log_dir>/refused/`."""
 
 from pathlib import Path
 
@@ -38,6 +39,29 @@ def test_a_refused_run_leaves_no_run_directory_and_no_wandb_run(tmp_path: Path, 
     assert refused.name.startswith("train_")
     assert expected.split(": expected")[0].removeprefix("config ") in (refused / "error.txt").read_text()
     assert (refused / ".hydra" / "config.yaml").is_file()
+
+
+@pytest.mark.parametrize(
+    ("prog", "task", "overrides", "expected"),
+    [
+        ("epn-eval", "eval", ["ckpt_path=missing.ckpt", "logger=default"], "missing.ckpt"),
+        ("epn-prepare", "prepare", ["data.root=/nonexistent/ngsim", "data=ngsim"], "/nonexistent/ngsim"),
+    ],
+    ids=["eval", "prepare"],
+)
+def test_other_commands_set_a_refused_run_aside(
+    tmp_path: Path, prog: str, task: str, overrides: list[str], expected: str
+) -> None:
+    logs = tmp_path / "outputs"
+    result = run_script(
+        prog, f"paths.log_dir={logs}", f"paths.cache_dir={tmp_path / 'cache'}", *overrides, cwd=tmp_path
+    )
+    assert_refused(result, prog, expected)
+    assert not (logs / task).exists() or not any((logs / task).rglob(".hydra"))
+    assert not list(tmp_path.rglob("offline-run-*"))
+    (refused,) = (logs / REFUSED_DIR).iterdir()
+    assert refused.name.startswith(f"{task}_")
+    assert f"{prog}: error: " in (refused / "error.txt").read_text()
 
 
 def test_only_an_attempts_records_are_set_aside(tmp_path: Path) -> None:

@@ -61,6 +61,7 @@ def sweep(tmp_path_factory: pytest.TempPathFactory, shared_cache_dir: Path) -> P
     return sweep_dir
 
 
+@pytest.mark.slow
 def test_sweep_runs_every_variant_with_its_own_wandb_run(sweep: Path) -> None:
     jobs = sorted(
         (p for p in sweep.iterdir() if (p / ".hydra").is_dir()), key=lambda p: int(p.name.split("_")[0])
@@ -75,6 +76,7 @@ def test_sweep_runs_every_variant_with_its_own_wandb_run(sweep: Path) -> None:
     assert len(run_ids) == len(jobs)
 
 
+@pytest.mark.slow
 def test_table4_matches_every_job(sweep: Path) -> None:
     rows = table_rows((sweep / "table4.md").read_text())
     for job in (p for p in sweep.iterdir() if (p / "metrics.json").is_file()):
@@ -142,6 +144,7 @@ def test_ddp_sim_inside_a_sweep(tmp_path: Path, shared_cache_dir: Path) -> None:
     assert {"Constant velocity", "PCS-LSTM"} <= set(rows)
 
 
+@pytest.mark.slow
 def test_seeds_sweep_summarises_mean_and_spread(tmp_path: Path, shared_cache_dir: Path) -> None:
     """model × seed: table4 has one row per job, seeds.md one per variant. Constant velocity does
     not depend on the seed (spread exactly 0); EPN's two runs are listed by seed."""
@@ -165,6 +168,7 @@ def test_seeds_sweep_summarises_mean_and_spread(tmp_path: Path, shared_cache_dir
     )
 
 
+@pytest.mark.slow
 def test_swept_setting_labels_the_rows(tmp_path: Path, shared_cache_dir: Path) -> None:
     """A real `model.sigma_t=1.0,1.3` multirun: Hydra's overrides.yaml gives each row its setting;
     the shared overrides (logger, data limits) and hydra.* do not appear in the labels."""

@@ -66,6 +66,7 @@ def test_resume_equals_uninterrupted(tmp_path: Path, shared_cache_dir: Path) -> 
         assert resumed_val[epoch] == pytest.approx(value, rel=1e-5), epoch
 
 
+@pytest.mark.slow
 def test_a_fresh_run_in_a_reused_directory_replaces_the_earlier_records(
     tmp_path: Path, shared_cache_dir: Path
 ) -> None:
@@ -227,6 +228,7 @@ def test_step_checkpoint_setting_is_checked(tmp_path: Path, shared_cache_dir: Pa
         )
 
 
+@pytest.mark.slow
 def test_last_checkpoint_is_the_last_epoch_not_the_best(tmp_path: Path, shared_cache_dir: Path) -> None:
     """lr = 0 and a deterministic (most-likely) model: validation never improves after epoch 0, so
     the best checkpoint is epoch 0 while last.ckpt must hold epoch 2 (resume continues from there)."""

@@ -77,6 +77,7 @@ def resumed(tmp_path_factory: pytest.TempPathFactory, shared_cache_dir: Path) ->
     return Attempts(run_dir, outputs, [wandb_records(p) for p in offline_runs])
 
 
+@pytest.mark.slow
 def test_a_resumed_run_continues_its_wandb_run(resumed: Attempts) -> None:
     """Both attempts wrote offline-run-<date>-<id> under the id stored in the run directory."""
     stored = (resumed.run_dir / WANDB_RUN_ID_FILE).read_text().strip()
@@ -90,6 +91,7 @@ def test_a_resumed_run_continues_its_wandb_run(resumed: Attempts) -> None:
     assert epochs == [{0}, {1}]  # each attempt logs its own epochs
 
 
+@pytest.mark.slow
 def test_log_model_records_the_best_and_the_last_checkpoint(resumed: Attempts) -> None:
     """Each attempt's offline run holds model-<run id> artifacts: the best checkpoint under
     `best`, last.ckpt under `last` (the resumed attempt logs the best it restored or saved)."""
@@ -123,6 +125,7 @@ def test_the_logger_keeps_every_checkpoint_callback_of_the_trainer(tmp_path: Pat
     assert not unlogged._checkpoint_callbacks
 
 
+@pytest.mark.slow
 def test_console_has_no_wandb_noise(resumed: Attempts) -> None:
     """No warning about the `anonymous` setting and no end-of-run summary table; wandb still says
     where the run is and how to sync it."""

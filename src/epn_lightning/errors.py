@@ -111,7 +111,8 @@ def reports_user_errors(prog: str) -> Callable[[F], F]:
     keeps its traceback. Under HYDRA_FULL_ERROR=1 / EPN_DEBUG=1 user errors are re-raised too.
 
     Applied beneath `@hydra.main`, so Hydra never wraps the error in its own report. In a
-    Hydra multirun the block is printed and the error re-raised, so the job counts as failed.
+    Hydra multirun the block is printed and the error re-raised, so the job counts as failed; a
+    single run's directory that Hydra chose is set aside under `refused/` (refused.py).
     """
 
     def decorate(function: F) -> F:
@@ -123,9 +124,13 @@ def reports_user_errors(prog: str) -> Callable[[F], F]:
                 user_error = as_user_error(error)
                 if user_error is None or debug_requested():
                     raise
-                print(format_error(prog, user_error), file=sys.stderr, flush=True)
+                message = format_error(prog, user_error)
+                print(message, file=sys.stderr, flush=True)
                 if in_multirun():
                     raise  # Hydra records the failed job and the sweep goes on with the others
+                from epn_lightning.refused import set_aside_refused_run
+
+                set_aside_refused_run(args[0] if args else None, message)  # no dated run dir stays
                 raise SystemExit(USAGE_EXIT_STATUS) from None
 
         return run  # type: ignore[return-value]

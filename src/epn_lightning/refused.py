@@ -1,5 +1,6 @@
 """A refused run leaves no dated run directory behind: the one Hydra made for it is moved to
-`<paths.log_dir>/refused/<task>_<name>`, with its error.txt and composed config.
+`<paths.log_dir>/refused/<task>_<name>`, with its error.txt and composed config. Every Hydra
+console script does this through `errors.reports_user_errors` (`set_aside_refused_run`).
 
 Only a run directory Hydra chose (the default `hydra.run.dir`) that holds nothing but this
 attempt's records is moved; a directory the user named, a resumed run's, and a multirun job's
@@ -9,8 +10,9 @@ attempt's records is moved; a directory the user named, a resumed run's, and a m
 import os
 import shutil
 from pathlib import Path
+from typing import Any
 
-from epn_lightning.runs import ERROR_FILE, HYDRA_DIR, WANDB_RUN_ID_FILE
+from epn_lightning.runs import ERROR_FILE, HYDRA_DIR, WANDB_RUN_ID_FILE, write_error
 
 REFUSED_DIR = "refused"
 
@@ -54,3 +56,23 @@ def hydra_chose_run_dir() -> bool:
     if hydra_cfg.mode == RunMode.MULTIRUN:
         return False
     return not any(str(o).split("=", 1)[0].lstrip("+~") == "hydra.run.dir" for o in hydra_cfg.overrides.hydra)
+
+
+def set_aside_refused_run(cfg: Any, message: str) -> Path | None:
+    """For a refused single Hydra run in the directory Hydra chose: write error.txt if the
+    command did not, and move the directory under `<paths.log_dir>/refused/`; returns where it
+    went, or None (not such a run, or a directory holding more than this attempt's records)."""
+    from hydra.core.hydra_config import HydraConfig
+    from omegaconf import DictConfig, OmegaConf
+
+    if not isinstance(cfg, DictConfig) or not hydra_chose_run_dir():
+        return None
+    log_dir = OmegaConf.select(cfg, "paths.log_dir", default=None)
+    if log_dir is None:
+        return None
+    hydra_cfg = HydraConfig.get()
+    run_dir = Path(str(hydra_cfg.runtime.output_dir))
+    task = str(OmegaConf.select(cfg, "task_name", default=None) or hydra_cfg.job.name)
+    if run_dir.is_dir() and not (run_dir / ERROR_FILE).exists():
+        write_error(run_dir, message + "\n")
+    return set_aside(run_dir, Path(str(log_dir)), task, str(hydra_cfg.job.name))

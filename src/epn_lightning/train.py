@@ -19,10 +19,9 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from epn_lightning.errors import ConfigValueError, as_user_error, reports_user_errors
+from epn_lightning.errors import ConfigValueError, reports_user_errors
 from epn_lightning.hydra_app import CONFIG_DIR, finish_wandb
 from epn_lightning.quiet import lightning_logs_once, setup_console
-from epn_lightning.refused import hydra_chose_run_dir, set_aside
 from epn_lightning.runs import AUTO_CHECKPOINT, checkpoint_dir, clear_error, last_checkpoint, write_error
 from epn_lightning.schemas import validate_config
 from epn_lightning.search import check_objective
@@ -202,11 +201,8 @@ def main(cfg: DictConfig) -> float | None:
         validate_config(cfg)
         check_objective(cfg.optimized_metric, sweeper_target())
         _, objective = train(cfg)
-    except BaseException as error:
-        write_error(output_dir, traceback.format_exc())
-        fresh = decided_checkpoint(cfg.ckpt_path, output_dir) is None
-        if as_user_error(error) is not None and fresh and hydra_chose_run_dir():
-            set_aside(output_dir, Path(cfg.paths.log_dir), str(cfg.task_name), HydraConfig.get().job.name)
+    except BaseException:
+        write_error(output_dir, traceback.format_exc())  # a refusal's is set aside with its directory
         raise
     finally:
         finish_wandb()
