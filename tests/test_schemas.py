@@ -52,9 +52,7 @@ def test_every_data_and_trainer_config_composes_and_validates(data: str, trainer
     machine without one."""
     cfg = composed(f"data={data}", f"trainer={trainer}")
     if str(cfg.trainer.accelerator) in GPU_ACCELERATORS and not torch.cuda.is_available():
-        with pytest.raises(
-            ConfigValueError, match="config trainer.accelerator: expected an accelerator"
-        ):
+        with pytest.raises(ConfigValueError, match="config trainer.accelerator: expected an accelerator"):
             validate_config(cfg)
         return
     validate_config(cfg)
