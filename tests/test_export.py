@@ -63,6 +63,7 @@ def test_a_prior_that_reads_the_plan_is_refused() -> None:
         ScenePrediction(module)
 
 
+@pytest.mark.slow
 def test_epn_export_writes_a_program_that_loads(tmp_path: Path, checkpoint: Path) -> None:
     """The console script as a user runs it, from an empty directory: one line naming the file,
     nothing else written, and a program whose inputs are the 13 documented tensors."""

@@ -79,7 +79,7 @@ def test_scene_equals_the_dataset_samples(highd: HighDDataModule, scene: Scene) 
     torch.testing.assert_close(scene.ego_hist.float() - scene.origin[0].float(), batch.ego_hist[0])
 
 
-PLAN_SWITCHES = {  # the issue 15 switches: the plan in another frame, and also fused directly
+PLAN_SWITCHES = {  # the plan switches: the plan in another frame, and also fused directly
     "plan_frame": "residual",
     "plan_fusion": "grid_direct",
     "residual_prior": "lane_keeping",

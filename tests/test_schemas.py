@@ -1,4 +1,4 @@
-"""Issue 13 items 2-3: variants are their conf/model files; the model, data and trainer groups
+"""Variants are their conf/model files; the model, data and trainer groups
 have schemas, so a wrong value is refused, with its key, before any data is read."""
 
 import os

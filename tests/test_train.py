@@ -50,6 +50,7 @@ def test_constant_velocity_evaluates_without_training(tmp_path: Path, shared_cac
     assert not (run_dir / "checkpoints" / "last.ckpt").exists()
 
 
+@pytest.mark.slow
 def test_resume_equals_uninterrupted(tmp_path: Path, shared_cache_dir: Path) -> None:
     common = [*FAST, "logger=csv", "model=epn_r", "seed=7"]
     full = tmp_path / "full"

@@ -39,7 +39,7 @@ net:
   residual_prior: lane_keeping  # what cv_residual adds the decoded output to: lane_keeping (default: the least-squares
                           # velocity of the last residual_fit_steps points longitudinally; laterally that
                           # velocity decaying with lateral_decay_s) | constant_velocity (x_t plus the last step,
-                          # repeated; the default before issue 15) | smoothed (the least-squares velocity, both
+                          # repeated; the earlier default) | smoothed (the least-squares velocity, both
                           # axes) | newell (lane keeping, but a follower, the ego directly ahead in its lane,
                           # repeats the ego's plan newell_delay_s later: Newell's car-following model;
                           # recomputed under every plan). All ours; cv_residual=false is the paper's form

@@ -3,8 +3,9 @@
 console script does this through `errors.reports_user_errors` (`set_aside_refused_run`).
 
 Only a run directory Hydra chose (the default `hydra.run.dir`) that holds nothing but this
-attempt's records is moved; a directory the user named, a resumed run's, and a multirun job's
-(a FAILED row of its sweep) keep their error.txt where they are.
+attempt's records is moved; a directory the user named and a resumed run's keep their error.txt
+where they are (so the next attempt may reuse them), and a multirun job's is a FAILED row of its
+sweep.
 """
 
 import os
@@ -59,20 +60,24 @@ def hydra_chose_run_dir() -> bool:
 
 
 def set_aside_refused_run(cfg: Any, message: str) -> Path | None:
-    """For a refused single Hydra run in the directory Hydra chose: write error.txt if the
-    command did not, and move the directory under `<paths.log_dir>/refused/`; returns where it
-    went, or None (not such a run, or a directory holding more than this attempt's records)."""
+    """For a refused single Hydra run: record `message` in its directory's error.txt if the
+    command did not (a later attempt may then reuse the directory: run_claim.earlier_records),
+    and, where Hydra chose the directory, move it under `<paths.log_dir>/refused/`. Returns where
+    it went, or None (not moved)."""
     from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
     from omegaconf import DictConfig, OmegaConf
 
-    if not isinstance(cfg, DictConfig) or not hydra_chose_run_dir():
-        return None
-    log_dir = OmegaConf.select(cfg, "paths.log_dir", default=None)
-    if log_dir is None:
+    if not isinstance(cfg, DictConfig) or not HydraConfig.initialized():
         return None
     hydra_cfg = HydraConfig.get()
+    if hydra_cfg.mode == RunMode.MULTIRUN:
+        return None
     run_dir = Path(str(hydra_cfg.runtime.output_dir))
-    task = str(OmegaConf.select(cfg, "task_name", default=None) or hydra_cfg.job.name)
     if run_dir.is_dir() and not (run_dir / ERROR_FILE).exists():
         write_error(run_dir, message + "\n")
+    log_dir = OmegaConf.select(cfg, "paths.log_dir", default=None)
+    if log_dir is None or not hydra_chose_run_dir():
+        return None
+    task = str(OmegaConf.select(cfg, "task_name", default=None) or hydra_cfg.job.name)
     return set_aside(run_dir, Path(str(log_dir)), task, str(hydra_cfg.job.name))

@@ -175,7 +175,7 @@ PRESETS: dict[str, Preset] = {
     "highd-eval": replace(
         _HIGHD_PRESET, name="highd-eval", duration_s=540.0, out_subdir="highd-eval", seed=7
     ),
-    # Interaction-rich (issue 15): queues from a downstream bottleneck, and hard brakers in the view.
+    # Interaction-rich: queues from a downstream bottleneck, and hard brakers in the view.
     "highd-interaction": Preset(
         "highd-interaction",
         "highd",
