@@ -4,13 +4,13 @@ import os
 from collections.abc import Iterator
 from pathlib import Path
 
-import lightning as L
 import pytest
 import torch
 from torch.utils.data import DataLoader
 
 from epn_lightning.data.dataset import collate_batch
 from epn_lightning.models import TrajectoryModule
+from tests.run_helpers import one_step_trainer
 
 os.environ.setdefault("WANDB_MODE", "offline")
 os.environ.setdefault("WANDB_SILENT", "true")
@@ -39,15 +39,7 @@ def checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
     torch.manual_seed(0)
     module = TrajectoryModule("epn")
-    trainer = L.Trainer(
-        max_steps=1,
-        limit_val_batches=0,
-        logger=False,
-        enable_checkpointing=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
-        accelerator="cpu",
-    )
+    trainer = one_step_trainer()
     trainer.fit(
         module, DataLoader([synthetic_batch(8, 4, seed=0)], batch_size=None, collate_fn=collate_batch)
     )

@@ -6,8 +6,12 @@ import struct
 import subprocess
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pytest
+
+if TYPE_CHECKING:
+    import lightning as L
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -80,3 +84,19 @@ def imported_modules(importtime_stderr: str) -> set[str]:
 def heavy_imports(importtime_stderr: str) -> set[str]:
     """The modules of HEAVY_PACKAGES that `python -X importtime` output shows imported."""
     return {name for name in imported_modules(importtime_stderr) if name.split(".")[0] in HEAVY_PACKAGES}
+
+
+def one_step_trainer() -> "L.Trainer":
+    """A CPU Trainer for one training step, without logger, checkpoints, bar or summary
+    (Lightning imported here: the subprocess helpers above do not need it)."""
+    import lightning as L
+
+    return L.Trainer(
+        max_steps=1,
+        limit_val_batches=0,
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        accelerator="cpu",
+    )

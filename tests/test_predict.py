@@ -3,7 +3,6 @@
 from dataclasses import fields
 from pathlib import Path
 
-import lightning as L
 import numpy as np
 import pandas as pd
 import pytest
@@ -27,6 +26,7 @@ from epn_lightning.predict import (
     scene_plans,
     tile_plans,
 )
+from tests.run_helpers import one_step_trainer
 
 
 @pytest.fixture(scope="module")
@@ -310,15 +310,7 @@ def test_track_table_errors() -> None:
 
 def test_from_checkpoint(tmp_path: Path, scene: Scene) -> None:
     module = TrajectoryModule("epn")
-    trainer = L.Trainer(
-        max_steps=1,
-        limit_val_batches=0,
-        logger=False,
-        enable_checkpointing=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
-        accelerator="cpu",
-    )
+    trainer = one_step_trainer()
     trainer.fit(module, DataLoader([scene.batch], batch_size=None, collate_fn=collate_batch))
     path = tmp_path / "epn.ckpt"
     trainer.save_checkpoint(path)

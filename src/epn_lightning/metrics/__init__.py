@@ -4,8 +4,7 @@ The names below load their submodule on first use, so importing the torch-free
 `epn_lightning.metrics.names` does not import torch.
 """
 
-import importlib
-from typing import Any
+from epn_lightning.lazy import lazy_getattr
 
 _EXPORTS: dict[str, str] = {
     "ADE": "displacement",
@@ -28,9 +27,4 @@ _EXPORTS: dict[str, str] = {
 
 __all__ = list(_EXPORTS)
 
-
-def __getattr__(name: str) -> Any:
-    """Import the submodule defining `name` on first access."""
-    if name not in _EXPORTS:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    return getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
+__getattr__ = lazy_getattr(__name__, _EXPORTS)
