@@ -45,9 +45,10 @@ def test_a_refused_run_leaves_no_run_directory_and_no_wandb_run(tmp_path: Path, 
     ("prog", "task", "overrides", "expected"),
     [
         ("epn-eval", "eval", ["ckpt_path=missing.ckpt", "logger=default"], "missing.ckpt"),
+        ("epn-eval", "eval", [], "config ckpt_path: expected a value (this command needs ckpt_path=...)"),
         ("epn-prepare", "prepare", ["data.root=/nonexistent/ngsim", "data=ngsim"], "/nonexistent/ngsim"),
     ],
-    ids=["eval", "prepare"],
+    ids=["eval", "eval_without_ckpt_path", "prepare"],
 )
 def test_other_commands_set_a_refused_run_aside(
     tmp_path: Path, prog: str, task: str, overrides: list[str], expected: str
@@ -57,7 +58,7 @@ def test_other_commands_set_a_refused_run_aside(
         prog, f"paths.log_dir={logs}", f"paths.cache_dir={tmp_path / 'cache'}", *overrides, cwd=tmp_path
     )
     assert_refused(result, prog, expected)
-    assert not (logs / task).exists() or not any((logs / task).rglob(".hydra"))
+    assert not (logs / task).exists()
     assert not list(tmp_path.rglob("offline-run-*"))
     (refused,) = (logs / REFUSED_DIR).iterdir()
     assert refused.name.startswith(f"{task}_")
@@ -81,3 +82,9 @@ def test_only_an_attempts_records_are_set_aside(tmp_path: Path) -> None:
     assert set_aside(finished, tmp_path / "logs", "train", "train") is None and finished.is_dir()
     (attempt / ".hydra").mkdir(parents=True)  # the same name again: a free name beside the first
     assert set_aside(attempt, tmp_path / "logs", "train", "train").name.endswith("_7_1")
+
+
+def test_epn_export_without_ckpt_path_is_one_line_and_writes_nothing(tmp_path: Path) -> None:
+    result = run_script("epn-export", "out=x.pt2", cwd=tmp_path)
+    assert_refused(result, "epn-export", "config ckpt_path: expected a value")
+    assert list(tmp_path.iterdir()) == []

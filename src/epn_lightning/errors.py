@@ -10,6 +10,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
 
+from omegaconf.errors import MissingMandatoryValue
+
 from epn_lightning.atomic import WriteError
 from epn_lightning.runs import in_multirun
 
@@ -81,10 +83,13 @@ def debug_requested() -> bool:
 
 
 def as_user_error(error: BaseException) -> UserError | None:
-    """`error` as a UserError: itself, or an OSError naming a file (missing, unreadable, or one
-    that cannot be written); else None."""
+    """`error` as a UserError: itself, a required config value left unset, or an OSError naming
+    a file (missing, unreadable, or one that cannot be written); else None."""
     if isinstance(error, UserError):
         return error
+    if isinstance(error, MissingMandatoryValue):  # a `???` key the command line did not set
+        key = str(error.full_key or "?")
+        return UserError(f"config {key}", f"a value (this command needs {key}=...)", found="none")
     if isinstance(error, WriteError):
         reason = (error.strerror or type(error).__name__).lower()
         return OutputFileError(error.filename, "a location this process can write", found=reason)

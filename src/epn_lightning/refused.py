@@ -13,6 +13,7 @@ import shutil
 from pathlib import Path
 from typing import Any
 
+from epn_lightning.run_claim import release
 from epn_lightning.runs import ERROR_FILE, HYDRA_DIR, WANDB_RUN_ID_FILE, write_error
 
 REFUSED_DIR = "refused"
@@ -42,7 +43,15 @@ def set_aside(run_dir: Path, log_dir: Path, task: str, job_name: str) -> Path | 
     while target.exists():
         target = target_dir / f"{task}_{run_dir.name}_{suffix}"
         suffix += 1
+    release(run_dir)  # its claim file beside it goes too
     shutil.move(os.fspath(run_dir), os.fspath(target))
+    for parent in run_dir.parents:  # the dated directory's own parents, left empty (train/<data>/...)
+        if parent == log_dir or log_dir not in parent.parents:
+            break
+        try:
+            parent.rmdir()
+        except OSError:
+            break
     return target
 
 
@@ -71,8 +80,8 @@ def set_aside_refused_run(cfg: Any, message: str) -> Path | None:
     if not isinstance(cfg, DictConfig) or not HydraConfig.initialized():
         return None
     hydra_cfg = HydraConfig.get()
-    if hydra_cfg.mode == RunMode.MULTIRUN:
-        return None
+    if hydra_cfg.mode == RunMode.MULTIRUN or hydra_cfg.output_subdir is None:
+        return None  # a sweep job is its sweep's FAILED row; no output_subdir: no run directory (epn-export)
     run_dir = Path(str(hydra_cfg.runtime.output_dir))
     if run_dir.is_dir() and not (run_dir / ERROR_FILE).exists():
         write_error(run_dir, message + "\n")
