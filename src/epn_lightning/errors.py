@@ -10,8 +10,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
 
-from omegaconf.errors import MissingMandatoryValue
-
 from epn_lightning.atomic import WriteError
 from epn_lightning.runs import in_multirun
 
@@ -87,7 +85,8 @@ def as_user_error(error: BaseException) -> UserError | None:
     a file (missing, unreadable, or one that cannot be written); else None."""
     if isinstance(error, UserError):
         return error
-    if isinstance(error, MissingMandatoryValue):  # a `???` key the command line did not set
+    missing = getattr(sys.modules.get("omegaconf.errors"), "MissingMandatoryValue", None)
+    if missing is not None and isinstance(error, missing):  # a `???` key left unset (no import here)
         key = str(error.full_key or "?")
         return UserError(f"config {key}", f"a value (this command needs {key}=...)", found="none")
     if isinstance(error, WriteError):
