@@ -10,6 +10,7 @@ from hydra.utils import instantiate
 from omegaconf import open_dict
 from torch.utils.data import DataLoader
 
+from epn_lightning.conf_path import CONFIG_DIR
 from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.data.config import GridConfig
 from epn_lightning.models import VARIANTS, TrajectoryModule
@@ -17,7 +18,7 @@ from epn_lightning.models.baselines import residual_prior
 from epn_lightning.schemas import register_schemas
 from epn_lightning.testing import synthetic_batch
 
-CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+CONF_DIR = Path(CONFIG_DIR)
 
 
 def small_batch(seed: int = 0, grid: GridConfig | None = None, speed_scale: float = 1.0) -> TrajectoryBatch:

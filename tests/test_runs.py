@@ -12,6 +12,7 @@ from pathlib import Path
 from omegaconf import OmegaConf
 
 from epn_lightning import runs
+from epn_lightning.conf_path import CONFIG_DIR
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -31,7 +32,7 @@ def test_paths_of_a_run_directory(tmp_path: Path) -> None:
 
 def test_the_checkpoint_callbacks_write_where_runs_looks() -> None:
     """conf/callbacks/default.yaml names the checkpoint directory and files runs.py reads."""
-    callbacks = OmegaConf.load(ROOT / "conf" / "callbacks" / "default.yaml")
+    callbacks = OmegaConf.load(Path(CONFIG_DIR) / "callbacks" / "default.yaml")
     for name in ("model_checkpoint", "last_checkpoint"):
         dirpath = OmegaConf.to_container(callbacks[name])["dirpath"]  # unresolved: ${paths.output_dir}/...
         assert dirpath == "${paths.output_dir}/" + runs.CHECKPOINT_DIR

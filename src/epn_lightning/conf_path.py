@@ -1,4 +1,4 @@
-"""Where the Hydra configs are: the repository's conf/ (the package is installed editable)."""
+"""Where the Hydra configs are: the package's conf/ (src/epn_lightning/conf/), shipped in the wheel."""
 
 import copy
 import functools
@@ -7,8 +7,8 @@ from typing import Any
 
 from omegaconf import OmegaConf
 
-CONFIG_DIR = str(Path(__file__).resolve().parents[2] / "conf")
-"""Absolute path of the repository's conf/."""
+CONFIG_DIR = str(Path(__file__).resolve().parent / "conf")
+"""Absolute path of the package's conf/ (an installed wheel carries it as package data)."""
 
 
 def group_options(group: str) -> list[str]:
