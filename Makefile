@@ -9,7 +9,7 @@ ARGS ?=
 CKPT ?=
 
 .DEFAULT_GOAL := help
-.PHONY: help install test test-slow test-all lint format prepare train ablation eval predict export bench simulate simulate-eval simulate-counterfactual clean clean-outputs
+.PHONY: help install test test-slow test-all lint format wheel prepare train ablation eval predict export bench simulate simulate-eval simulate-counterfactual clean clean-outputs
 
 help: ## Show this help
 	@grep -hE '^[a-zA-Z_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  \033[36m%-14s\033[0m %s\n", $$1, $$2}'
@@ -41,6 +41,10 @@ lint: install ## Lint and check formatting with ruff
 format: install ## Format the code with ruff
 	$(BIN)/ruff format src tests
 	$(BIN)/ruff check --fix src tests
+
+wheel: install ## Build the wheel (configs and sample data included) into dist/: python -m build, no network
+	$(BIN)/python -m build --wheel --no-isolation --outdir dist
+	rm -rf build
 
 prepare: install ## Build the preprocessing cache: make prepare DATASET=ngsim ARGS="data.root=/data/ngsim"
 	$(BIN)/epn-prepare data=$(DATASET) $(ARGS)
