@@ -10,7 +10,7 @@ defaults:
 task_name: predict
 ckpt_path: ???             # required: path to a .ckpt written by epn-train
 device: null               # cpu (default) | cuda
-precision: 32-true         # 32-true (float32) | bf16-mixed (bfloat16 matrix products: faster on CPUs with AMX; docs/results.md)
+precision: 32-true         # 32-true (float32) | bf16-mixed (bfloat16 matrix products: faster on CPUs with AMX; docs/results.md, "Speed and memory")
 seed: 42                   # latent draws of the CVAE variants (shared by all plans)
 k: null                    # CVAE variants: latent samples per target, 1..1000 (null: as trained); plans x targets x k is bounded by the memory it needs
 scene:

@@ -1,10 +1,9 @@
 # @package _global_
-# EPN with the plan read as the ego's deviation from its own constant velocity through the plan LSTM
-# (docs/results.md, "What the plan could add"): a conditional CVAE, plan_frame=ego_deviation, the plan
-# LSTM's state also fused directly, and no plan gain. Before the gain became the default it was the
-# most accurate plan setting on followers (highd_interaction, short runs: 14 % below the same model
-# without the plan, 6 seeds); the default with its gain is lower still (3.12 against 3.62 m, 3 seeds),
-# and moves followers back by 10 m under a braking plan where this moves them by 3 m.
+# EPN with the plan read as the ego's deviation from its own constant velocity through the plan LSTM:
+# a conditional CVAE, plan_frame=ego_deviation, the plan LSTM's state also fused directly, and no plan
+# gain (the plan acts through the paper's plan encoder instead). How it compares with the default and
+# with the same model without the plan: docs/results.md, "Does the ego's plan help (recorded plans)?"
+# (subsection "What the plan could add, and a plan input that EPN uses").
 #   epn-train experiment=plan_deviation data=highd_interaction
 # For a learned variant with the plan input (EPN, EPN (R), PCS-LSTM ...).
 task_name: plan_deviation
@@ -13,4 +12,4 @@ model:
   net:
     plan_frame: ego_deviation   # default target (paper)
     plan_fusion: grid_direct    # default grid (paper)
-    plan_gain: false            # default true; as measured before the gain existed
+    plan_gain: false            # default true; off, as the setting was measured before the gain existed

@@ -1,8 +1,10 @@
 # @package _global_
-# EPN with the settings under which its ego plan acts causally (docs/results.md, "Today's code,
-# and a car-following prior"): a conditional CVAE, the plan as the gap to the target's prior,
-# the plan LSTM's state also fused directly, and the Newell car-following prior (a follower
-# repeats the ego's plan 1 s later). Measured on the simulated highd_interaction preset only:
+# EPN with the settings under which its ego plan acts causally: a conditional CVAE, the plan as the
+# gap to the target's prior, the plan LSTM's state also fused directly, and the Newell car-following
+# prior (a follower repeats the ego's plan net.newell_delay_s later). What it does to accuracy and to a
+# braking plan: docs/results.md, "Does the ego's plan help (recorded plans)?" (subsection "A
+# car-following prior"); with plan_conditioning=causal: "Are the what-if answers causal?". Made for
+# congested traffic such as the simulated highd_interaction preset:
 #   epn-train experiment=plan_informed data=highd_interaction
 # For a learned variant with the plan input (EPN, EPN (R), PCS-LSTM ...); without the plan it is refused.
 task_name: plan_informed
@@ -12,4 +14,4 @@ model:
     residual_prior: newell   # default lane_keeping
     plan_frame: residual     # default target (paper)
     plan_fusion: grid_direct # default grid (paper)
-    plan_gain: false         # default true; as measured before the gain existed (the Newell prior is the plan's path here)
+    plan_gain: false         # default true; off, as the setting was measured before the gain existed (the Newell prior is the plan's path here)

@@ -7,5 +7,5 @@ accelerator: auto
 devices: auto
 num_nodes: 1
 strategy: ddp
-precision: 32-true          # float32 on GPU nodes (bf16-mixed is measured on CPU only)
+precision: 32-true          # float32 on GPU nodes (bf16-mixed was measured on CPU only: docs/results.md, "Speed and memory")
 sync_batchnorm: false
