@@ -48,16 +48,16 @@ def endpoint_reference(model: TrajectoryModule, enc: Tensor, z: Tensor, prior: T
     b, k, _ = z.shape
     origin = prior[:, 0, -1]  # (B, 2)
     enc_k = enc.unsqueeze(1).expand(b, k, enc.shape[-1]).reshape(b * k, -1)  # (B*K, E)
-    g_bar = model.head.cvae.latent_decoder(torch.cat([enc_k, z.reshape(b * k, -1)], dim=-1))  # (B*K, 2)
+    g_bar = model.network.head.cvae.latent_decoder(torch.cat([enc_k, z.reshape(b * k, -1)], dim=-1))  # (B*K, 2)
     g_hat = g_bar
-    if model.head.applies_correction:
-        g_in = g_bar.detach() if model.head.correction_detach else g_bar
-        offset = model.head.correction.decoder(
-            torch.cat([enc_k, model.head.cvae.encode_endpoint(g_in)], dim=-1)
+    if model.network.head.applies_correction:
+        g_in = g_bar.detach() if model.network.head.correction_detach else g_bar
+        offset = model.network.head.correction.decoder(
+            torch.cat([enc_k, model.network.head.cvae.encode_endpoint(g_in)], dim=-1)
         )
         g_hat = g_bar + offset
     traj = decoder_reference(
-        model.head.decoder, torch.cat([enc_k, model.head.cvae.encode_endpoint(g_hat)], dim=-1)
+        model.network.head.decoder, torch.cat([enc_k, model.network.head.cvae.encode_endpoint(g_hat)], dim=-1)
     )
     return {
         "g_bar": g_bar.view(b, k, 2) + origin.unsqueeze(1),
@@ -68,7 +68,7 @@ def endpoint_reference(model: TrajectoryModule, enc: Tensor, z: Tensor, prior: T
 
 def maneuver_all_reference(model: TrajectoryModule, enc: Tensor) -> Tensor:
     """All 6 manoeuvre trajectories from B*6 concatenated decoder inputs -> (B, 6, T_f, 2)."""
-    maneuver = model.head.maneuver
+    maneuver = model.network.head.maneuver
     b, m = enc.shape[0], maneuver.num_modes
     modes = torch.arange(m)
     lat = torch.nn.functional.one_hot((modes // maneuver.lon_classes).repeat(b), maneuver.lat_classes)

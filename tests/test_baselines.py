@@ -7,7 +7,8 @@ import torch
 
 from epn_lightning.data.relations import FOLLOWER, SIDE
 from epn_lightning.models import TrajectoryModule
-from epn_lightning.models.baselines import IDMConfig, idm_rollout, least_squares_step, residual_prior
+from epn_lightning.models.baselines import IDMConfig, idm_rollout
+from epn_lightning.models.priors import least_squares_step, residual_prior
 from epn_lightning.testing import synthetic_batch
 
 DT = 0.2
@@ -38,7 +39,7 @@ def test_lane_keeping_holds_the_lateral_position() -> None:
     assert pred.shape == (2, 1, 25, 2) and probs is None
     assert torch.all(pred[..., 0] == 0.0)  # x_t = 0 held; constant velocity would drift 1.5 m
     assert float(pred[0, 0, 4, 1]) == pytest.approx(5 * (2.0 - 3 / 35), rel=1e-6)
-    assert not model.has_trainable_parameters
+    assert not model.trainable
 
 
 def test_idm_first_step_by_hand() -> None:
@@ -81,7 +82,7 @@ def test_plan_following_reacts_for_followers_only() -> None:
 
 def test_plan_following_settings_from_config() -> None:
     model = TrajectoryModule("plan_following", baseline={"fit_window_s": 0.4, "idm": {"min_gap_m": 3.0}})
-    assert model.head.baseline.fit_points == 3 and model.head.baseline.idm.min_gap_m == 3.0
+    assert model.network.head.baseline.fit_points == 3 and model.network.head.baseline.idm.min_gap_m == 3.0
     with pytest.raises(TypeError):
         TrajectoryModule("plan_following", baseline={"idm": {"gap": 3.0}})
 
@@ -123,8 +124,8 @@ def test_newell_prior_in_the_module() -> None:
     """model.net.residual_prior=newell: the module's prior reads the plan; 1 s = 5 steps at 5 Hz;
     a negative delay is refused by key."""
     epn = TrajectoryModule("epn", net={"residual_prior": "newell"})
-    assert epn.prior_reads_plan and epn.cv_prior.delay == 5
-    assert not TrajectoryModule("epn").prior_reads_plan
+    assert epn.network.prior_reads_plan and epn.network.prior.delay == 5
+    assert not TrajectoryModule("epn").network.prior_reads_plan
     with pytest.raises(ValueError, match="model.net.newell_delay_s"):
         TrajectoryModule("epn", net={"residual_prior": "newell", "newell_delay_s": -1.0})
 
@@ -157,12 +158,12 @@ def test_lateral_decay_in_the_module_and_its_refusals() -> None:
     """model.net.lateral_decay_s is in seconds (1.6 s = 8 steps at 5 Hz) and reaches the newell
     prior too; a negative value is refused by key."""
     lk = TrajectoryModule("epn", net={"residual_prior": "lane_keeping", "lateral_decay_s": 1.6})
-    assert lk.cv_prior.lateral_decay_steps == pytest.approx(8.0)
+    assert lk.network.prior.lateral_decay_steps == pytest.approx(8.0)
     nw = TrajectoryModule("epn", net={"residual_prior": "newell", "lateral_decay_s": 1.6})
-    assert nw.cv_prior.lane_keeping.lateral_decay_steps == pytest.approx(8.0)
+    assert nw.network.prior.lane_keeping.lateral_decay_steps == pytest.approx(8.0)
     with pytest.raises(ValueError, match="model.net.lateral_decay_s: expected a time constant"):
         TrajectoryModule("epn", net={"residual_prior": "lane_keeping", "lateral_decay_s": -1.0})
-    assert TrajectoryModule("epn").cv_prior.lateral_decay_steps == pytest.approx(6.0)  # the default, 1.2 s
+    assert TrajectoryModule("epn").network.prior.lateral_decay_steps == pytest.approx(6.0)  # the default, 1.2 s
 
 
 def test_newell_lateral_gate_by_hand() -> None:
@@ -189,10 +190,10 @@ def test_newell_gate_in_metres_through_the_module() -> None:
     gets it scaled; the newell_following rule (in metres) gets it as it is; null turns it off;
     0 is refused by key."""
     epn = TrajectoryModule("epn", net={"residual_prior": "newell", "position_scale_m": 10.0})
-    assert epn.cv_prior.gate_lateral == pytest.approx(0.15)  # the default 1.5 m
-    assert TrajectoryModule("newell_following").head.baseline.gate_lateral == pytest.approx(1.5)
+    assert epn.network.prior.gate_lateral == pytest.approx(0.15)  # the default 1.5 m
+    assert TrajectoryModule("newell_following").network.head.baseline.gate_lateral == pytest.approx(1.5)
     ungated = TrajectoryModule("epn", net={"residual_prior": "newell", "follower_gate_lateral_m": None})
-    assert ungated.cv_prior.gate_lateral is None
+    assert ungated.network.prior.gate_lateral is None
     with pytest.raises(ValueError, match="model.net.follower_gate_lateral_m: expected a lateral offset"):
         TrajectoryModule("epn", net={"residual_prior": "newell", "follower_gate_lateral_m": 0.0})
 
@@ -202,7 +203,7 @@ def test_plan_following_uses_the_same_gate() -> None:
     0.5 m beside it, it stops behind the ego as before."""
     batch = ego_stops_batch()
     following = TrajectoryModule("plan_following").eval()
-    assert following.head.baseline.gate_lateral == pytest.approx(1.5)
+    assert following.network.head.baseline.gate_lateral == pytest.approx(1.5)
     keep = TrajectoryModule("lane_keeping").eval()(batch)[0]  # (2, 1, 25, 2)
     x_t = float(batch.hist[0, -1, 0])
     batch.ego_hist[0, :, 0] = x_t + 1.6

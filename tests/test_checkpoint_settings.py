@@ -30,12 +30,12 @@ def test_an_older_newell_checkpoint_keeps_its_held_lateral_ungated_followers_and
     )
     path = write_checkpoint(trained, tmp_path / "old.ckpt", drop=tuple(NET_SETTINGS_ADDED))
     old = load_module(path)
-    assert old.cv_prior.gate_lateral is None and old.plan_gain is None
-    assert old.cv_prior.lane_keeping.lateral_decay_steps == 0.0
+    assert old.network.prior.gate_lateral is None and old.network.plan.gain is None
+    assert old.network.prior.lane_keeping.lateral_decay_steps == 0.0
     today = TrajectoryModule("epn", net={"residual_prior": "newell"})
-    assert today.cv_prior.gate_lateral == pytest.approx(0.15)  # 1.5 m / position_scale_m 10
-    assert today.cv_prior.lane_keeping.lateral_decay_steps == pytest.approx(6.0)
-    assert today.plan_gain is not None
+    assert today.network.prior.gate_lateral == pytest.approx(0.15)  # 1.5 m / position_scale_m 10
+    assert today.network.prior.lane_keeping.lateral_decay_steps == pytest.approx(6.0)
+    assert today.network.plan.gain is not None
 
 
 def test_a_checkpoint_with_the_settings_keeps_its_own(tmp_path: Path) -> None:
@@ -43,7 +43,7 @@ def test_a_checkpoint_with_the_settings_keeps_its_own(tmp_path: Path) -> None:
         "epn", net={"residual_prior": "newell", "lateral_decay_s": 0.4, "follower_gate_lateral_m": 2.0}
     )
     loaded = load_module(write_checkpoint(trained, tmp_path / "new.ckpt"))
-    assert loaded.cv_prior.gate_lateral == pytest.approx(0.2)
-    assert loaded.cv_prior.lane_keeping.lateral_decay_steps == pytest.approx(2.0)
+    assert loaded.network.prior.gate_lateral == pytest.approx(0.2)
+    assert loaded.network.prior.lane_keeping.lateral_decay_steps == pytest.approx(2.0)
     for name, value in trained.state_dict().items():
         torch.testing.assert_close(loaded.state_dict()[name], value)

@@ -278,10 +278,10 @@ def test_train_refused_setting_is_recorded_in_the_run_directory(tmp_path: Path) 
         f"hydra.run.dir={run_dir}",
         f"paths.cache_dir={tmp_path / 'cache'}",
         "logger=csv",
-        "model.prior_loss_weight=-1",
+        "model.recon_weight=-1",
     )
     assert_refused(
-        result, "epn-train", "config model.prior_loss_weight: expected a loss weight >= 0, found -1.0"
+        result, "epn-train", "config model.recon_weight: expected a loss weight >= 0, found -1.0"
     )
-    assert "model.prior_loss_weight" in (run_dir / "error.txt").read_text()
+    assert "model.recon_weight" in (run_dir / "error.txt").read_text()
     assert not (tmp_path / "cache").exists()

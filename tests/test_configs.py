@@ -243,4 +243,4 @@ def test_experiment_plan_configs_set_the_plan_switches(experiment: str, switches
         "target",
         1.2,
     )
-    assert (plain.net.plan_gain, plain.prior_loss_weight) == (True, 0.0)
+    assert plain.net.plan_gain is True

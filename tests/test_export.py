@@ -33,7 +33,7 @@ def test_exported_program_gives_the_eager_outputs(tmp_path: Path, variant: str) 
     # the sizes are dynamic: another scene (5 targets, 7 neighbours each), 2 plans, k = 4
     other = synthetic_scene(targets=5, neighbours=7, seed=1)
     other_plans = candidate_plans(other, 2)
-    k = 4 if module.head.samples_endpoints else None
+    k = 4 if module.network.head.samples_endpoints else None
     other_z = predictor.latent_samples(other.num_targets, k=k, seed=2)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

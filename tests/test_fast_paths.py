@@ -88,7 +88,8 @@ def test_forward_modes_equals_concatenated_inputs() -> None:
 def test_maneuver_decode_all_equals_reference() -> None:
     torch.manual_seed(2)
     dec = ManeuverDecoder(enc_size=20, hidden=16, future_steps=25)
-    model = type("Holder", (), {"head": type("Head", (), {"maneuver": dec})()})()
+    head = type("Head", (), {"maneuver": dec})()
+    model = type("Holder", (), {"network": type("Network", (), {"head": head})()})()
     enc = torch.randn(4, 20)
     torch.testing.assert_close(dec.decode_all(enc), maneuver_all_reference(model, enc), atol=ATOL, rtol=1e-5)
 
@@ -156,14 +157,16 @@ def test_encoder_with_shared_rows_equals_per_sample_reference(use_plan: bool) ->
 
 
 def _reference_forward(model: TrajectoryModule, batch, seed: int) -> tuple[torch.Tensor, torch.Tensor | None]:
-    scaled = model.scaled_batch(batch)
-    enc = encoder_reference(model.encoder, scaled)
-    prior = model.trajectory_prior(scaled)
-    if model.spec.head == "maneuver":
-        lat, lon = model.head.maneuver.classify(enc)
-        return maneuver_all_reference(model, enc) + prior, model.head.maneuver.mode_probs(lat, lon)
+    scaled = model.network.scaled(batch)
+    enc = encoder_reference(model.network.encoder, scaled)
+    prior = model.network.trajectory_prior(scaled)
+    if model.spec.head_name == "maneuver":
+        lat, lon = model.network.head.maneuver.classify(enc)
+        return maneuver_all_reference(model, enc) + prior, model.network.head.maneuver.mode_probs(lat, lon)
     torch.manual_seed(seed)
-    z = model.head.cvae.sample_prior(batch.batch_size, model.head.k, model.head.sigma_t, enc)
+    z = model.network.head.cvae.sample_prior(
+        batch.batch_size, model.network.head.k, model.network.head.sigma_t, enc
+    )
     return endpoint_reference(model, enc, z, prior)["pred"], None
 
 
@@ -200,17 +203,20 @@ def test_training_loss_gradients_equal_reference(variant: str) -> None:
     fast_grads = _grads(model)
     model.zero_grad()
 
-    scaled = model.scaled_batch(batch)
-    enc = encoder_reference(model.encoder, scaled)
-    prior = model.trajectory_prior(scaled)
-    if model.plan_gain is not None:  # the default gain on the ego's deviation (no fast path of its own)
-        prior = prior + model.plan_gain(enc, scaled.plan)
+    scaled = model.network.scaled(batch)
+    enc = encoder_reference(model.network.encoder, scaled)
+    prior = model.network.trajectory_prior(scaled)
+    if (
+        model.network.plan.gain is not None
+    ):  # the default gain on the ego's deviation (no fast path of its own)
+        prior = prior + model.network.plan.gain(enc, scaled.plan)
     if variant == "pcs_lstm":
-        lat, lon = model.head.maneuver.classify(enc)
+        lat, lon = model.network.head.maneuver.classify(enc)
         lat_1h = torch.nn.functional.one_hot(scaled.lat_label, 3).float()
         lon_1h = torch.nn.functional.one_hot(scaled.lon_label, 2).float()
         pred = (
-            decoder_reference(model.head.maneuver.decoder, torch.cat([enc, lat_1h, lon_1h], -1)) + prior[:, 0]
+            decoder_reference(model.network.head.maneuver.decoder, torch.cat([enc, lat_1h, lon_1h], -1))
+            + prior[:, 0]
         )
         ref_loss = (
             torch.nn.functional.mse_loss(pred, scaled.fut)
@@ -220,15 +226,15 @@ def test_training_loss_gradients_equal_reference(variant: str) -> None:
     else:
         torch.manual_seed(12)
         goal = scaled.fut[:, -1]
-        mu, logvar = model.head.cvae.posterior(enc, goal - prior[:, 0, -1])
-        z = model.head.cvae.reparameterize(mu, logvar).unsqueeze(1)
+        mu, logvar = model.network.head.cvae.posterior(enc, goal - prior[:, 0, -1])
+        z = model.network.head.cvae.reparameterize(mu, logvar).unsqueeze(1)
         out = endpoint_reference(model, enc, z, prior)
         kl = (-0.5 * (1.0 + logvar - mu.square() - logvar.exp()).sum(-1)).mean()
         ref_loss = (
             torch.nn.functional.mse_loss(out["pred"][:, 0], scaled.fut)
             + torch.nn.functional.mse_loss(out["g_hat"][:, 0], goal)
-            + model.head.kl_weight * kl
-            + model.head.recon_weight * torch.nn.functional.mse_loss(out["g_bar"][:, 0], goal)
+            + model.network.head.kl_weight * kl
+            + model.network.head.recon_weight * torch.nn.functional.mse_loss(out["g_bar"][:, 0], goal)
         )
     ref_loss.backward()
     torch.testing.assert_close(loss, ref_loss, atol=ATOL, rtol=1e-5)
@@ -249,24 +255,35 @@ OLD_KEYS: tuple[str, ...] = (
 """Parameter names of checkpoints written before the restructuring (and before the heads)."""
 
 
+def oldest_name(key: str) -> str:
+    """A parameter's name in checkpoints written before the heads and the network were modules:
+    `network.` dropped, and the head's weights at the top level."""
+    key = key.removeprefix("network.")
+    return key.removeprefix("head.")
+
+
 def test_state_dict_keys_are_unchanged_or_mapped() -> None:
     """Checkpoints written before the restructuring load: the encoder's parameter names are the
-    same, the head's moved under `head.`, and a state dict with the old names loads exactly."""
-    model = TrajectoryModule("epn")
+    same under `network.`, the head's under `network.head.`, the plan gain's under
+    `network.plan.gain.`, and a state dict with the oldest names loads exactly."""
+    model = TrajectoryModule("epn", net={"plan_gain": False})
     keys = set(model.state_dict())
     for expected in OLD_KEYS:
         head_key = expected.startswith(("decoder.", "cvae.", "correction."))
-        assert (f"head.{expected}" if head_key else expected) in keys
-    old_style = {
-        (key[len("head.") :] if key.startswith("head.") else key): value.clone() + 1.0
-        for key, value in model.state_dict().items()
-    }
+        assert (f"network.head.{expected}" if head_key else f"network.{expected}") in keys
+    old_style = {oldest_name(key): value.clone() + 1.0 for key, value in model.state_dict().items()}
     assert set(OLD_KEYS) <= set(old_style)
-    fresh = TrajectoryModule("epn")
+    fresh = TrajectoryModule("epn", net={"plan_gain": False})
     fresh.load_state_dict(old_style)  # strict: every old key is mapped, none missing
     for key, value in fresh.state_dict().items():
-        old = key[len("head.") :] if key.startswith("head.") else key
-        assert torch.equal(value, old_style[old]), key
+        assert torch.equal(value, old_style[oldest_name(key)]), key
+    gained = TrajectoryModule("epn")
+    before = {
+        key.replace("network.plan.gain.", "plan_gain.").removeprefix("network."): value + 1.0
+        for key, value in gained.state_dict().items()
+    }
+    gained.load_state_dict(before)  # the gain's earlier name, plan_gain.*
+    torch.testing.assert_close(gained.network.plan.gain.gains[0].weight, before["plan_gain.gains.0.weight"])
 
 
 def test_inference_on_a_bundled_sample_batch_equals_reference(shared_cache_dir) -> None:

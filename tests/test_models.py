@@ -7,8 +7,6 @@ import torch
 
 from epn_lightning.data.config import GridConfig
 from epn_lightning.models import (
-    ABLATION_VARIANTS,
-    BASELINE_VARIANTS,
     VARIANTS,
     ConstantVelocity,
     EndpointCorrection,
@@ -21,10 +19,10 @@ from epn_lightning.models import (
     SocialPooling,
     StreamEncoder,
     TrajectoryDecoder,
-    get_variant,
     kl_to_standard_normal,
     scatter_to_grid,
 )
+from epn_lightning.models.build import variant_spec
 from epn_lightning.testing import synthetic_batch
 
 LANE_GRID = GridConfig(kind="lane", rows=13, cols=3)
@@ -164,12 +162,12 @@ def test_constant_velocity_hand_example() -> None:
 
 
 def test_variant_table() -> None:
-    assert set(VARIANTS) == set(ABLATION_VARIANTS) | set(BASELINE_VARIANTS)
     assert len(VARIANTS) == 12
+    ablation = [name for name, spec in VARIANTS.items() if spec.use_plan and not spec.is_baseline]
     labels = {name: spec.label for name, spec in VARIANTS.items()}
     assert labels["pcs_lstm_vam"] == "PCS-LSTM (V+A+M)" and labels["epn_r"] == "EPN (R)"
     protocols = {name: spec.protocol for name, spec in VARIANTS.items()}
-    assert [protocols[v] for v in ABLATION_VARIANTS] == ["most_likely"] * 3 + ["best_of_k"] * 3
+    assert [protocols[v] for v in ablation] == ["most_likely"] * 3 + ["best_of_k"] * 3
     assert protocols["constant_velocity"] == "unimodal" and protocols["cs_lstm"] == "most_likely"
     assert (
         protocols["lane_keeping"]
@@ -181,14 +179,11 @@ def test_variant_table() -> None:
     assert inputs["pcs_lstm"] == (False, False, True) and inputs["pcs_lstm_v"] == (True, False, True)
     assert inputs["cs_lstm"] == (False, False, False) and inputs["epn_no_plan"] == (True, True, False)
     assert VARIANTS["epn"].correction and not VARIANTS["epn_r"].correction
-    assert get_variant("epn", {"use_plan": False}).use_plan is False
 
 
 def test_variant_and_net_errors() -> None:
     with pytest.raises(ValueError, match="unknown model variant 'epm'"):
-        get_variant("epm")
-    with pytest.raises(ValueError, match=r"unknown variant switches \['head'\]"):
-        get_variant("epn", {"head": "maneuver"})
+        variant_spec("epm", {})
     with pytest.raises(ValueError, match=r"unknown model.net settings \['hidden'\]"):
         NetConfig.from_dict({"hidden": 3})
     assert NetConfig.from_dict({"end_hidden": [4, 4]}).end_hidden == (4, 4)

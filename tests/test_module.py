@@ -14,7 +14,7 @@ from epn_lightning.conf_path import CONFIG_DIR
 from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.data.config import GridConfig
 from epn_lightning.models import VARIANTS, TrajectoryModule
-from epn_lightning.models.baselines import residual_prior
+from epn_lightning.models.priors import residual_prior
 from epn_lightning.schemas import register_schemas
 from epn_lightning.testing import synthetic_batch
 
@@ -43,11 +43,11 @@ def straight_line_batch(speed: float = 12.5, lateral: float = 0.3) -> Trajectory
 def test_forward_shapes(variant: str) -> None:
     model = TrajectoryModule(variant).eval()
     pred, probs = model(small_batch())
-    modes = {"endpoint": 6, "maneuver": 6}.get(VARIANTS[variant].head, 1)
+    modes = {"endpoint": 6, "maneuver": 6}.get(VARIANTS[variant].head_name, 1)
     assert model.num_modes == modes
     assert pred.shape == (4, modes, 25, 2)
     assert model.label == VARIANTS[variant].label and model.protocol == VARIANTS[variant].protocol
-    if VARIANTS[variant].head == "maneuver":
+    if VARIANTS[variant].head_name == "maneuver":
         assert probs.shape == (4, 6)
         assert torch.allclose(probs.sum(dim=1), torch.ones(4))
     else:
@@ -77,8 +77,8 @@ def test_epn_overfits_one_batch() -> None:
 def test_eval_latent_samples_have_sigma_t_spread() -> None:
     model = TrajectoryModule("epn", sigma_t=1.3, k=6).eval()
     with torch.no_grad():
-        enc = model.encoder(synthetic_batch(64, 2, seed=3))
-        out = model.head.endpoint_outputs(enc)
+        enc = model.network.encoder(synthetic_batch(64, 2, seed=3))
+        out = model.network.head.endpoint_outputs(enc)
     z = out["z"]  # (64, 6, 16): 6144 draws
     assert z.shape == (64, 6, 16) and out["pred"].shape == (64, 6, 25, 2)
     assert abs(z.std().item() - 1.3) < 0.05 * 1.3
@@ -89,14 +89,14 @@ def test_correction_changes_endpoints_and_epn_r_has_none() -> None:
     enc_batch = small_batch()
     epn = TrajectoryModule("epn").eval()
     with torch.no_grad():
-        out = epn.head.endpoint_outputs(epn.encoder(enc_batch))
+        out = epn.network.head.endpoint_outputs(epn.network.encoder(enc_batch))
     assert not torch.allclose(out["g_hat"], out["g_bar"])
     epn_r = TrajectoryModule("epn_r").eval()
-    assert epn_r.head.correction is None
+    assert epn_r.network.head.correction is None
     assert not any("correction" in name for name, _ in epn_r.named_parameters())
     assert any("correction" in name for name, _ in epn.named_parameters())
     with torch.no_grad():
-        out_r = epn_r.head.endpoint_outputs(epn_r.encoder(enc_batch))
+        out_r = epn_r.network.head.endpoint_outputs(epn_r.network.encoder(enc_batch))
     assert torch.equal(out_r["g_hat"], out_r["g_bar"])
 
 
@@ -107,19 +107,21 @@ def test_correction_detach_stops_the_input_gradient_into_the_cvae(detach: bool) 
     batch = small_batch()
     torch.manual_seed(0)
     model = TrajectoryModule("epn", correction_detach=detach)
-    scaled = model.scaled_batch(batch)
+    scaled = model.network.scaled(batch)
     torch.manual_seed(1)
-    out = model.head.endpoint_outputs(model.encoder(scaled), k=3)
+    out = model.network.head.endpoint_outputs(model.network.encoder(scaled), k=3)
     (out["g_hat"] - out["g_bar"]).pow(2).sum().backward()
-    latent_grads = [p.grad for p in model.head.cvae.latent_decoder.parameters()]
+    latent_grads = [p.grad for p in model.network.head.cvae.latent_decoder.parameters()]
     reached = any(g is not None and g.abs().sum() > 0 for g in latent_grads)
     assert reached is not detach
-    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in model.head.correction.parameters())
+    assert all(
+        p.grad is not None and p.grad.abs().sum() > 0 for p in model.network.head.correction.parameters()
+    )
     torch.manual_seed(0)
     other = TrajectoryModule("epn", correction_detach=not detach)
     torch.manual_seed(1)
     with torch.no_grad():
-        out_other = other.head.endpoint_outputs(other.encoder(scaled), k=3)
+        out_other = other.network.head.endpoint_outputs(other.network.encoder(scaled), k=3)
     assert torch.allclose(out["g_hat"].detach(), out_other["g_hat"])
 
 
@@ -142,7 +144,7 @@ def test_speed_input_switch(variant: str, uses_speed: bool) -> None:
 
 
 def test_epn_without_speed_switch_ignores_speed_under_fixed_seed() -> None:
-    model = TrajectoryModule("epn", switches={"use_speed": False}).eval()
+    model = TrajectoryModule("epn", inputs={"speed": False, "accel": True, "plan": True}).eval()
     batch = small_batch()
     torch.manual_seed(5)
     pred, _ = model(batch)
@@ -156,19 +158,21 @@ def test_constant_velocity_is_exact_on_a_straight_line() -> None:
     batch = straight_line_batch()
     pred, _ = model(batch)
     assert (pred[:, 0] - batch.fut).abs().max().item() < 1e-5
-    assert not model.has_trainable_parameters and model.configure_optimizers() is None
+    assert not model.trainable and model.configure_optimizers() is None
 
 
 def test_maneuver_loss_uses_the_true_manoeuvre() -> None:
     model = TrajectoryModule("pcs_lstm")
     batch = small_batch()
     loss, parts = model.compute_loss(batch)
-    batch = model.scaled_batch(batch)  # the loss is computed in the networks' units
-    enc = model.encoder(batch)
-    lat_logits, lon_logits = model.head.maneuver.classify(enc)
+    batch = model.network.scaled(batch)  # the loss is computed in the networks' units
+    enc = model.network.encoder(batch)
+    lat_logits, lon_logits = model.network.head.maneuver.classify(enc)
     ce_lat = -lat_logits.log_softmax(-1)[torch.arange(4), batch.lat_label].mean()
     ce_lon = -lon_logits.log_softmax(-1)[torch.arange(4), batch.lon_label].mean()
-    all_modes = model.head.maneuver.decode_all(enc) + model.trajectory_prior(batch)  # (4, 6, 25, 2)
+    all_modes = model.network.head.maneuver.decode_all(enc) + model.network.trajectory_prior(
+        batch
+    )  # (4, 6, 25, 2)
     teacher = all_modes[torch.arange(4), batch.lat_label * 2 + batch.lon_label]
     mse = (teacher - batch.fut).square().mean()
     assert torch.allclose(parts["lat_ce"], ce_lat) and torch.allclose(parts["lon_ce"], ce_lon)
@@ -210,7 +214,7 @@ def test_fast_dev_run_fit_and_test(variant: str) -> None:
     train, evaluation = [small_batch(s) for s in range(2)], [straight_line_batch()]
     before = {name: p.detach().clone() for name, p in model.named_parameters()}
     trainer = _trainer(fast_dev_run=True)
-    if model.has_trainable_parameters:
+    if model.trainable:
         trainer.fit(model, _loader(train), _loader(evaluation))
         assert trainer.callback_metrics["train/loss"].item() > 0
         assert any(not torch.equal(before[n], p) for n, p in model.named_parameters())
@@ -299,7 +303,7 @@ def test_cv_residual_decodes_deviations_from_constant_velocity(variant: str) -> 
     """With a zero decoder output layer, every mode is exactly the prior: the constant-velocity
     trajectory with `residual_prior=constant_velocity`, the lane-keeping prior by default."""
     model = TrajectoryModule(variant, net={"residual_prior": "constant_velocity"}).eval()
-    decoder = model.head  # its decoder (EPN) or manoeuvre decoder (PCS-LSTM)
+    decoder = model.network.head  # its decoder (EPN) or manoeuvre decoder (PCS-LSTM)
     output_layers = [m for m in decoder.modules() if isinstance(m, torch.nn.Linear) and m.out_features == 2]
     for layer in output_layers:
         torch.nn.init.zeros_(layer.weight)
@@ -315,7 +319,7 @@ def test_cv_residual_decodes_deviations_from_constant_velocity(variant: str) -> 
     pred_default, _ = default(batch)
     assert torch.allclose(pred_default, lane_keeping.expand_as(pred_default), atol=1e-4)
     plain = TrajectoryModule(variant, net={"cv_residual": False})
-    assert plain.cv_prior is None and model.cv_prior is not None
+    assert plain.network.prior is None and model.network.prior is not None
 
 
 @pytest.mark.parametrize("cv_residual", [True, False])
@@ -327,21 +331,25 @@ def test_cvae_sees_endpoints_from_the_constant_velocity_endpoint(cv_residual: bo
         "epn", net={"cv_residual": cv_residual, "residual_prior": "constant_velocity"}
     ).eval()
     seen: list[torch.Tensor] = []
-    hook = model.head.cvae.end_encoder.register_forward_hook(lambda mod, args, out: seen.append(args[0]))
+    hook = model.network.head.cvae.end_encoder.register_forward_hook(
+        lambda mod, args, out: seen.append(args[0])
+    )
     batch = straight_line_batch()
-    scaled = model.scaled_batch(batch)
+    scaled = model.network.scaled(batch)
     with torch.no_grad():
-        out = model.head.endpoint_outputs(
-            model.encoder(scaled), scaled.fut[:, -1], prior=model.trajectory_prior(scaled)
+        out = model.network.head.endpoint_outputs(
+            model.network.encoder(scaled), scaled.fut[:, -1], prior=model.network.trajectory_prior(scaled)
         )
     hook.remove()
     expected = torch.zeros(4, 2) if cv_residual else scaled.fut[:, -1]
     assert torch.allclose(seen[0], expected, atol=1e-5)
-    last = model.head.cvae.latent_decoder[-1]
+    last = model.network.head.cvae.latent_decoder[-1]
     torch.nn.init.zeros_(last.weight)
     torch.nn.init.zeros_(last.bias)
     with torch.no_grad():
-        out = model.head.endpoint_outputs(model.encoder(scaled), prior=model.trajectory_prior(scaled))
+        out = model.network.head.endpoint_outputs(
+            model.network.encoder(scaled), prior=model.network.trajectory_prior(scaled)
+        )
     origin = scaled.fut[:, -1] if cv_residual else torch.zeros(4, 2)
     assert torch.allclose(out["g_bar"], origin[:, None].expand(4, 6, 2), atol=1e-5)
 
@@ -357,9 +365,9 @@ def test_endpoint_loss_parts_and_the_first_stage_reconstruction() -> None:
     expected = parts["traj_mse"] + parts["end_mse"] + 0.5 * parts["recon_mse"] + 0.01 * parts["kl"]
     assert torch.allclose(total, expected)
     torch.manual_seed(0)
-    scaled = epn.scaled_batch(batch)
-    out = epn.head.endpoint_outputs(
-        epn.encoder(scaled), scaled.fut[:, -1], prior=epn.trajectory_prior(scaled)
+    scaled = epn.network.scaled(batch)
+    out = epn.network.head.endpoint_outputs(
+        epn.network.encoder(scaled), scaled.fut[:, -1], prior=epn.network.trajectory_prior(scaled)
     )
     assert torch.allclose(parts["recon_mse"], ((out["g_bar"][:, 0] - scaled.fut[:, -1]) ** 2).mean())
     assert not torch.allclose(parts["recon_mse"], parts["end_mse"])
@@ -377,17 +385,22 @@ def test_set_sampling_changes_k_sigma_and_correction() -> None:
     epn = TrajectoryModule("epn").eval()
     keys = set(epn.state_dict())
     epn.set_sampling(k=4, sigma_t=0.0, correction=False)
-    assert (epn.head.k, epn.num_modes, epn.head.sigma_t, epn.head.correction_on) == (4, 4, 0.0, False)
-    assert set(epn.state_dict()) == keys and any(key.startswith("head.correction.") for key in keys)
+    assert (epn.network.head.k, epn.num_modes, epn.network.head.sigma_t, epn.network.head.correction_on) == (
+        4,
+        4,
+        0.0,
+        False,
+    )
+    assert set(epn.state_dict()) == keys and any(key.startswith("network.head.correction.") for key in keys)
     with torch.no_grad():
         pred, probs = epn(batch)
-        out = epn.head.endpoint_outputs(epn.encoder(epn.scaled_batch(batch)))
+        out = epn.network.head.endpoint_outputs(epn.network.encoder(epn.network.scaled(batch)))
     assert pred.shape == (batch.batch_size, 4, 25, 2) and probs is None
     assert torch.equal(pred, pred[:, :1].expand_as(pred))
     assert torch.equal(out["g_hat"], out["g_bar"])
     epn.set_sampling(correction=True)
     with torch.no_grad():
-        out = epn.head.endpoint_outputs(epn.encoder(epn.scaled_batch(batch)))
+        out = epn.network.head.endpoint_outputs(epn.network.encoder(epn.network.scaled(batch)))
     assert not torch.equal(out["g_hat"], out["g_bar"])
     with pytest.raises(ValueError, match="'epn_r' has no correction stage"):
         TrajectoryModule("epn_r").set_sampling(correction=True)

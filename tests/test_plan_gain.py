@@ -3,10 +3,10 @@
 import pytest
 import torch
 
-from epn_lightning.errors import ConfigValueError
 from epn_lightning.models.module import TrajectoryModule
-from epn_lightning.models.plan_gain import PlanGain, delayed, ego_deviation
-from epn_lightning.testing import losses_with_one_draw, synthetic_batch
+from epn_lightning.models.plan.frames import ego_deviation
+from epn_lightning.models.plan.gain import PlanGain, delayed
+from epn_lightning.testing import synthetic_batch
 
 
 def braking_plan(steps: int = 25) -> torch.Tensor:
@@ -52,32 +52,23 @@ def test_the_module_adds_the_gain_to_the_prior_under_every_plan() -> None:
     plan moves the prior by g times the change of d."""
     batch = synthetic_batch(8, 3, seed=4)
     model = TrajectoryModule("epn", net={"plan_gain": True, "newell_delay_s": 0.4})  # 2 steps at 5 Hz
-    assert model.plan_gain is not None and model.plan_gain.delay_steps == 2
-    set_gains(model.plan_gain, now=0.5, later=0.0)
-    scaled = model.scaled_batch(batch)
-    rule = model.trajectory_prior(scaled)  # (B, 1, T, 2)
+    assert model.network.plan.gain is not None and model.network.plan.gain.delay_steps == 2
+    set_gains(model.network.plan.gain, now=0.5, later=0.0)
+    scaled = model.network.scaled(batch)
+    rule = model.network.trajectory_prior(scaled)  # (B, 1, T, 2)
     plan = scaled.plan[..., 1]  # (B, T) longitudinal, network units
     h = torch.arange(25, dtype=torch.float32)
     dev = plan - plan[:, :1] - h * (plan[:, 1:2] - plan[:, :1])  # (B, T)
-    prior = model.head_inputs(batch).prior  # (B, 1, T, 2)
+    prior = model.network.condition(model.network.encode(batch)).prior  # (B, 1, T, 2)
     torch.testing.assert_close(prior[:, 0, :, 1] - rule[:, 0, :, 1], 0.5 * dev)
     torch.testing.assert_close(prior[..., 0], rule[..., 0])
     torch.testing.assert_close(ego_deviation(scaled.plan)[..., 1], dev)
 
 
-def test_the_gained_prior_is_fitted_on_its_own_by_prior_loss_weight() -> None:
-    batch = synthetic_batch(8, 3, seed=4)
-    torch.manual_seed(0)
-    weighted = TrajectoryModule("epn", net={"plan_gain": True}, prior_loss_weight=2.0)
-    unweighted = TrajectoryModule("epn", net={"plan_gain": True}, prior_loss_weight=0.0)
-    (loss2, parts2), (loss0, parts0) = losses_with_one_draw(weighted, unweighted, batch, seed=1)
-    assert "prior_mse" not in parts0
-    inputs = weighted.head_inputs(batch)
-    expected = ((inputs.prior[:, 0] - inputs.scaled.fut) ** 2).mean()
-    torch.testing.assert_close(parts2["prior_mse"], expected)
-    torch.testing.assert_close(loss2, loss0 + 2.0 * expected)
-    loss2.backward()
-    assert float(weighted.plan_gain.gains[-1].weight.grad.abs().sum()) > 0  # the gain learns
+def gain_of(model: TrajectoryModule) -> PlanGain | None:
+    """The model's plan gain, or None (also for a rule, which has no plan path)."""
+    plan = model.network.plan
+    return None if plan is None else plan.gain
 
 
 @pytest.mark.parametrize("variant", ["epn", "pcs_lstm_vam", "epn_no_plan", "cs_lstm", "lane_keeping"])
@@ -86,14 +77,11 @@ def test_only_learned_variants_with_the_plan_input_have_the_default_gain(variant
     it, so its prior and parameters are those of plan_gain=false."""
     model = TrajectoryModule(variant)
     plain = TrajectoryModule(variant, net={"plan_gain": False})
-    has_plan = model.spec.use_plan and model.encoder is not None
-    assert (model.plan_gain is not None) == has_plan and plain.plan_gain is None
+    has_plan = model.spec.use_plan and model.network.encoder is not None
+    assert (gain_of(model) is not None) == has_plan and gain_of(plain) is None
     extra = set(model.state_dict()) - set(plain.state_dict())
     assert extra == (
-        {f"plan_gain.gains.{i}.{p}" for i in (0, 2) for p in ("weight", "bias")} if has_plan else set()
+        {f"network.plan.gain.gains.{i}.{p}" for i in (0, 2) for p in ("weight", "bias")}
+        if has_plan
+        else set()
     )
-
-
-def test_a_negative_prior_loss_weight_is_refused() -> None:
-    with pytest.raises(ConfigValueError, match="model.prior_loss_weight: expected a loss weight >= 0"):
-        TrajectoryModule("epn", prior_loss_weight=-1.0)

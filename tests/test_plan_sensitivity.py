@@ -18,12 +18,12 @@ from epn_lightning.analysis.plan_sensitivity import (
 from epn_lightning.benchmarks.model import synthetic_batch
 from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.data.relations import FOLLOWER, LEADER, OTHER, SIDE
+from epn_lightning.errors import ConfigValueError
 from epn_lightning.models import TrajectoryModule
-from epn_lightning.models.baselines import SmoothedVelocity, least_squares_step, residual_prior
-from epn_lightning.models.cvae import kl_free_bits, kl_to_standard_normal
+from epn_lightning.models.plan.frames import plan_in_frame
+from epn_lightning.models.priors import SmoothedVelocity, least_squares_step, residual_prior
 from epn_lightning.models.variants import NetConfig
 from epn_lightning.plans import braking_plan
-from epn_lightning.testing import losses_with_one_draw
 
 
 class OneBatch:
@@ -153,49 +153,41 @@ def test_lane_keeping_prior_holds_lateral() -> None:
         NetConfig.from_dict({"residual_prior": "hold"})
 
 
-def test_kl_free_bits_by_hand() -> None:
-    """mu (1, 0), logvar 0: KL per dim (0.5, 0); floor 0.25 -> 0.75; floor 0 -> the plain KL."""
-    mu, logvar = torch.tensor([[1.0, 0.0]]), torch.zeros(1, 2)
-    assert kl_free_bits(mu, logvar, 0.25).item() == pytest.approx(0.75)
-    assert kl_free_bits(mu, logvar, 0.0).item() == pytest.approx(kl_to_standard_normal(mu, logvar).item())
-
-
 def test_axis_weighted_mse_by_hand() -> None:
     """Weights (3, 1), errors (1, 2): (3 * 1 + 1 * 4) / 2 = 3.5; (1, 1) = MSE (1 + 4) / 2."""
     pred, target = torch.tensor([[1.0, 2.0]]), torch.zeros(1, 2)
-    assert TrajectoryModule("epn", loss_axis_weights=[3.0, 1.0]).head.axis_mse(
+    assert TrajectoryModule("epn", loss_axis_weights=[3.0, 1.0]).network.head.axis_mse(
         pred, target
     ).item() == pytest.approx(3.5)
-    assert TrajectoryModule("epn").head.axis_mse(pred, target).item() == pytest.approx(2.5)
+    assert TrajectoryModule("epn").network.head.axis_mse(pred, target).item() == pytest.approx(2.5)
     with pytest.raises(ValueError, match="loss_axis_weights"):
         TrajectoryModule("epn", loss_axis_weights=[1.0])
 
 
-def test_plan_frame_ego_is_the_egos_own_displacement() -> None:
-    """Ego at (1, 10) at t, 5 m per step: target frame (1, 15), (1, 20), ...; ego frame (0, 5), (0, 10)."""
+def test_plan_frames_by_hand() -> None:
+    """Ego at (1, 10) at t, 5 m per step, the target's prior at 4 m per step: the target frame is
+    the plan itself; the residual frame the gap to the prior, growing from 11 m by 1 m per step."""
     steps = torch.arange(1, 26, dtype=torch.float32).view(1, 25, 1)
     plan = torch.tensor([1.0, 10.0]) + steps * torch.tensor([0.0, 5.0])  # (1, 25, 2)
     prior = (steps * torch.tensor([0.0, 4.0])).unsqueeze(1)  # (1, 1, 25, 2) the target's extrapolation
-    ego = TrajectoryModule("epn", net={"plan_frame": "ego"})
-    assert torch.allclose(ego.plan_input(plan, prior), steps * torch.tensor([0.0, 5.0]))
-    assert torch.equal(TrajectoryModule("epn").plan_input(plan, prior), plan)
-    # residual: the gap to the target at 4 m per step grows from 11 m by 1 m per step
-    gap = TrajectoryModule("epn", net={"plan_frame": "residual"}).plan_input(plan, prior)
+    assert torch.equal(plan_in_frame("target", plan, prior), plan)
+    gap = plan_in_frame("residual", plan, prior)
     assert torch.allclose(gap, torch.tensor([1.0, 10.0]) + steps * torch.tensor([0.0, 1.0]))
+    with pytest.raises(ConfigValueError, match="model.net.plan_frame"):
+        TrajectoryModule("epn", net={"plan_frame": "ego"})  # a frame since removed
 
 
 def test_switches_keep_the_state_dict_keys_and_train() -> None:
     plain = TrajectoryModule("epn")
     switched = TrajectoryModule(
         "epn",
-        net={"plan_frame": "ego", "residual_prior": "lane_keeping"},
+        net={"plan_frame": "residual", "residual_prior": "lane_keeping"},
         kl_weight=1.0,
-        kl_free_bits=0.5,
         loss_axis_weights=[9.0, 1.0],
     )
     assert plain.state_dict().keys() == switched.state_dict().keys()
     loss, parts = switched.compute_loss(synthetic_batch(8, 3, seed=2))
-    assert torch.isfinite(loss) and parts["kl_floored"] >= 0.5 * 16 - 1e-5
+    assert torch.isfinite(loss) and set(parts) == {"traj_mse", "end_mse", "kl", "recon_mse"}
     loss.backward()
 
 
@@ -246,16 +238,18 @@ def test_grid_direct_adds_the_plan_state_to_enc_and_no_parameters() -> None:
     plain = TrajectoryModule("epn")
     direct = TrajectoryModule("epn", net={"plan_fusion": "grid_direct"})
     assert plain.state_dict().keys() == direct.state_dict().keys()
-    scaled = direct.scaled_batch(batch)
-    prior = direct.trajectory_prior(scaled)
-    enc, _ = direct.encode(scaled, prior)
-    assert enc.shape[1] == plain.encode(plain.scaled_batch(batch), prior)[0].shape[1] + 64
-    state = direct.encoder.plan(scaled.plan)
-    dyn = direct.encoder.encode_targets(scaled).enc_dyn
+    context = direct.network.encode(batch)
+    enc = direct.network.condition(context).enc
+    assert enc.shape[1] == plain.network.condition(plain.network.encode(batch)).enc.shape[1] + 64
+    state = direct.network.encoder.plan(context.scaled.plan)
+    dyn = context.targets.enc_dyn
     assert torch.allclose(enc[:, -32 - 64 : -32], state) and torch.allclose(enc[:, -32:], dyn)
     assert input_reliance(direct.eval(), batch, perm=torch.arange(8).flip(0))["plan"] > 0
     no_plan = TrajectoryModule("epn_no_plan", net={"plan_fusion": "grid_direct"})
-    assert no_plan.encode(no_plan.scaled_batch(batch), prior)[0].shape[1] == no_plan.encoder.out_features
+    assert (
+        no_plan.network.condition(no_plan.network.encode(batch)).enc.shape[1]
+        == no_plan.network.encoder.out_features
+    )
 
 
 def test_linear_probe_recovers_a_planted_dependence() -> None:
@@ -285,7 +279,7 @@ def test_lateral_rules_by_hand() -> None:
     no error on sample 0, lane keeping errs by the whole displacement, constant velocity by none
     on sample 1."""
     from epn_lightning.analysis.lateral_rules import rule_table
-    from epn_lightning.models.baselines import damped_lateral
+    from epn_lightning.models.priors import damped_lateral
 
     k = torch.arange(-14, 1, dtype=torch.float32)  # (Th,)
     hist = torch.stack([0.1 * k, 2.0 * k], dim=-1).expand(2, 15, 2).clone()  # (2, Th, 2), x_t = 0
@@ -318,34 +312,16 @@ def test_an_unknown_data_preset_is_one_usage_error(module: str, capsys: pytest.C
     assert "invalid choice: 'nosuch'" in err and "'highd_interaction'" in err and "'ngsim'" in err
 
 
-def test_mean_endpoint_weight_adds_the_endpoint_at_z_zero() -> None:
-    """model.mean_endpoint_weight=w adds w * MSE(G, D_latent(enc, 0) + the prior's last point):
-    the loss grows by exactly that (same posterior draw), and 0 leaves the paper's loss."""
-    batch = synthetic_batch(8, 3, seed=4)
-    plain = TrajectoryModule("epn")
-    weighted = TrajectoryModule("epn", mean_endpoint_weight=2.0)
-    (loss0, parts0), (loss2, parts2) = losses_with_one_draw(plain, weighted, batch, seed=0)
-    assert "mean_end_mse" not in parts0
-    scaled = weighted.scaled_batch(batch)
-    prior = weighted.trajectory_prior(scaled)  # (B, 1, T, 2)
-    enc, _ = weighted.encode_plan(
-        weighted.encoder.encode_targets(scaled), scaled.plan, scaled.ego_cell, prior, scaled.ego_hist
-    )
-    g_mean = weighted.head.cvae.decode(enc, enc.new_zeros(8, 1, 16))[:, 0] + prior[:, 0, -1]  # (B, 2)
-    expected = ((g_mean - scaled.fut[:, -1]) ** 2).mean()
-    torch.testing.assert_close(parts2["mean_end_mse"], expected)
-    torch.testing.assert_close(loss2, loss0 + 2.0 * expected)
-
-
 def test_plan_frame_ego_deviation_is_the_deviation_from_constant_velocity() -> None:
     """An ego at 5 m per step: zeros. One that brakes by 0.5 m per step per step from its first
     step (5, 4.5, 4, ...): 0, 0, -0.5, -1.5, -3 (the sum of the lost metres), laterally 0."""
     steps = torch.arange(0, 25, dtype=torch.float32)
-    model = TrajectoryModule("epn", net={"plan_frame": "ego_deviation"})
     keeping = torch.stack([torch.full((25,), 1.0), 10.0 + 5.0 * steps], dim=-1).unsqueeze(0)  # (1, 25, 2)
-    torch.testing.assert_close(model.plan_input(keeping, torch.zeros(1, 1, 25, 2)), torch.zeros(1, 25, 2))
+    torch.testing.assert_close(
+        plan_in_frame("ego_deviation", keeping, torch.zeros(1, 1, 25, 2)), torch.zeros(1, 25, 2)
+    )
     gaps = torch.cat([torch.zeros(1), (5.0 - 0.5 * steps[:-1]).clamp(min=0)])  # (25,) metres of step h
     braking = torch.stack([torch.full((25,), 1.0), 10.0 + gaps.cumsum(0)], dim=-1).unsqueeze(0)
-    out = model.plan_input(braking, torch.zeros(1, 1, 25, 2))
+    out = plan_in_frame("ego_deviation", braking, torch.zeros(1, 1, 25, 2))
     torch.testing.assert_close(out[0, :5, 1], torch.tensor([0.0, 0.0, -0.5, -1.5, -3.0]))
     assert torch.all(out[..., 0] == 0.0)

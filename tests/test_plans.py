@@ -13,20 +13,18 @@ from epn_lightning.data.errors import DataFormatError
 from epn_lightning.data.relations import FOLLOWER, SIDE
 from epn_lightning.errors import InputFileError
 from epn_lightning.models import TrajectoryModule
+from epn_lightning.models.plan.causal import REACTION_GATE_M, causal_plan, reacts_to_plan
 from epn_lightning.plans import (
     LANE_WIDTH_M,
-    REACTION_GATE_M,
     accelerating_plan,
     along_path,
     apply_plan,
     braking_distance,
     braking_plan,
-    causal_plan,
     constant_velocity_plan,
     lane_change_plan,
     lane_change_profile,
     make_plan,
-    reacts_to_plan,
     read_plans_csv,
     write_plans_csv,
 )

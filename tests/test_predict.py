@@ -16,7 +16,8 @@ from epn_lightning.data.highd import read_highd
 from epn_lightning.data.relations import FOLLOWER
 from epn_lightning.errors import ConfigValueError, InputFileError
 from epn_lightning.models import TrajectoryModule
-from epn_lightning.plans import REACTION_GATE_M, reacts_to_plan
+from epn_lightning.models.net import tile_plans
+from epn_lightning.models.plan.causal import REACTION_GATE_M, reacts_to_plan
 from epn_lightning.predict import (
     PREDICTION_COLUMNS,
     Predictor,
@@ -24,7 +25,6 @@ from epn_lightning.predict import (
     SceneError,
     pick_scene,
     scene_plans,
-    tile_plans,
 )
 from tests.run_helpers import one_step_trainer
 
@@ -63,9 +63,9 @@ def eval_module(variant: str, **kwargs) -> TrajectoryModule:
     """A freshly initialised module in eval mode; a plan gain gets random weights (it starts at 0)."""
     torch.manual_seed(0)
     module = TrajectoryModule(variant, **kwargs).eval()
-    if module.plan_gain is not None:
+    if module.network.plan is not None and module.network.plan.gain is not None:
         with torch.no_grad():
-            module.plan_gain.gains[-1].weight.normal_(0.0, 0.1)
+            module.network.plan.gain.gains[-1].weight.normal_(0.0, 0.1)
     return module
 
 
@@ -95,7 +95,7 @@ PLAN_SWITCHES = {  # the plan switches: the plan in another frame, and also fuse
         ("constant_velocity", None),
         ("plan_following", None),
         ("epn", PLAN_SWITCHES),
-        ("pcs_lstm_va", {"plan_frame": "ego", "plan_fusion": "grid_direct"}),
+        ("pcs_lstm_va", {"plan_frame": "ego_deviation", "plan_fusion": "grid_direct"}),
         ("epn", {"plan_gain": True, "plan_frame": "ego_deviation"}),
         ("epn", {"plan_gain": True, "plan_conditioning": "causal"}),
     ],
@@ -150,12 +150,11 @@ def test_plans_share_the_latent_draws_and_equal_the_naive_path(scene: Scene, net
         alone = predictor.predict(scene, {name: plans[name]}, seed=5)
         torch.testing.assert_close(together.trajectories[p], alone.trajectories[0], atol=1e-4, rtol=1e-6)
     rel = torch.as_tensor(np.stack(list(plans.values()))).unsqueeze(1) - scene.origin.view(1, -1, 1, 2)
-    tiled = module.scaled_batch(tile_plans(scene.batch, rel.float()))  # (3U) samples
+    tiled = tile_plans(scene.batch, rel.float())  # (3U) samples
     z = predictor.latent_samples(u, seed=5).repeat(3, 1, 1)  # (3U, K, L)
     with torch.no_grad():
-        prior = module.trajectory_prior(tiled)  # (3U, 1, Tf, 2)
-        enc, prior = module.encode(tiled, prior)
-        naive = module.head.endpoint_outputs(enc, prior=prior, z=z)["pred"]
+        inputs = module.network.condition(module.network.encode(tiled))  # the ordinary forward's
+        naive = module.network.head.endpoint_outputs(inputs.enc, prior=inputs.prior, z=z)["pred"]
     naive = naive * module.net_config.position_scale_m + scene.origin.repeat(3, 1).view(-1, 1, 1, 2)
     torch.testing.assert_close(
         together.trajectories.reshape(naive.shape), naive.double(), atol=1e-4, rtol=1e-6

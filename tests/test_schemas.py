@@ -60,12 +60,10 @@ def test_every_data_and_trainer_config_composes_and_validates(data: str, trainer
 
 REFUSED_VALUES: list[tuple[str, str]] = [
     ("model.protocol=most_likey", "config model.protocol"),
-    ("model.switches={protocol:most_likey}", "config model.switches.protocol"),
     ("model.selection=rmse", "config model.selection"),
     ("model.k=0", "config model.k"),
     ("model.sigma_t=-1", "config model.sigma_t"),
-    ("model.kl_free_bits=-0.5", "config model.kl_free_bits"),
-    ("model.mean_endpoint_weight=-1", "config model.mean_endpoint_weight"),
+    ("model.recon_weight=-1", "config model.recon_weight"),
     ("model.loss_axis_weights=[1.0,0.0]", "config model.loss_axis_weights"),
     ("model.head.correction=no", "config model.head.correction"),
     ("model.net.residual_prior=cv", "config model.net.residual_prior"),
@@ -150,8 +148,6 @@ def test_each_default_is_written_once_in_the_yaml() -> None:
         "kl_weight",
         "recon_weight",
         "correction_detach",
-        "kl_free_bits",
-        "mean_endpoint_weight",
         "lr",
         "selection",
     ):
@@ -174,9 +170,14 @@ def test_variants_are_read_from_their_files(tmp_path: Path) -> None:
     variants = load_variants(tmp_path)
     assert list(variants) == ["epn", "epn_position_only"]
     spec = variants["epn_position_only"]
-    assert (spec.head, spec.correction, spec.use_speed, spec.use_plan) == ("endpoint", False, False, True)
+    assert (spec.head_name, spec.correction, spec.use_speed, spec.use_plan) == (
+        "endpoint",
+        False,
+        False,
+        True,
+    )
     model = TrajectoryModule(**spec.as_config())
-    assert model.label == "EPN (position only)" and model.head.correction is None
+    assert model.label == "EPN (position only)" and model.network.head.correction is None
     speed_keys = {key for key in TrajectoryModule("epn_r").state_dict() if ".speed." in key}
     assert speed_keys and not speed_keys & set(model.state_dict())  # no speed stream encoded
 

@@ -9,7 +9,9 @@ import torch
 
 from epn_lightning.data.datamodule import DATA_IDENTITY_KEY
 from epn_lightning.errors import InputFileError, UserError
-from epn_lightning.models.module import SHAPE_HPARAMS, TrajectoryModule
+from epn_lightning.models.build import variant_spec
+from epn_lightning.models.module import TrajectoryModule
+from epn_lightning.models.settings import SHAPE_HPARAMS
 from epn_lightning.runs import last_checkpoint
 
 SAMPLE_SETTINGS: tuple[str, ...] = (
@@ -265,8 +267,34 @@ def load_module(
     hparams = hyperparameters(path, checkpoint)
     check_compatible(path, hparams, data_shape or {}, variant)
     return TrajectoryModule.load_from_checkpoint(
-        path, map_location="cpu", weights_only=True, net=net_settings_as_trained(hparams)
+        path,
+        map_location="cpu",
+        weights_only=True,
+        net=net_settings_as_trained(hparams),
+        **spec_with_legacy_switches(hparams),
     )
+
+
+LEGACY_SWITCHES: tuple[str, ...] = ("use_speed", "use_accel", "use_plan", "correction", "protocol")
+"""`model.switches` of checkpoints written before the spec keys (inputs, head, protocol) replaced it."""
+
+
+def spec_with_legacy_switches(hparams: dict[str, Any]) -> dict[str, Any]:
+    """The spec keys (inputs, head, protocol) of a checkpoint whose `switches` overrode its
+    variant's, with those switches folded in; {} for a checkpoint without switches."""
+    switches = dict(hparams.get("switches") or {})
+    if not switches:
+        return {}
+    given = {key: hparams.get(key) for key in ("label", "row", "inputs", "head", "protocol")}
+    spec = variant_spec(str(hparams["variant"]), given).as_config()
+    inputs = dict(spec["inputs"])
+    for stream in ("speed", "accel", "plan"):
+        if f"use_{stream}" in switches:
+            inputs[stream] = bool(switches[f"use_{stream}"])
+    head = dict(spec["head"])
+    if "correction" in switches:
+        head["correction"] = bool(switches["correction"])
+    return {"inputs": inputs, "head": head, "protocol": switches.get("protocol", spec["protocol"])}
 
 
 def net_settings_as_trained(hparams: dict[str, Any]) -> dict[str, Any]:

@@ -22,7 +22,7 @@ from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.errors import UserError
 from epn_lightning.models.decoders import TrajectoryDecoder
 from epn_lightning.models.module import TrajectoryModule
-from epn_lightning.predict import Scene, predict_tensors
+from epn_lightning.predict import Scene
 
 
 class ExportError(UserError, ValueError):
@@ -36,18 +36,27 @@ INPUT_NAMES: tuple[str, ...] = (
 
 
 class ScenePrediction(nn.Module):
-    """predict_tensors on flat tensors (INPUT_NAMES) -> trajectories (P, U, K, Tf, 2) scene frame."""
+    """EPNNet.encode + predict on flat tensors (INPUT_NAMES) -> trajectories (P, U, K, Tf, 2) scene frame."""
 
     def __init__(self, module: TrajectoryModule) -> None:
         super().__init__()
-        if module.encoder is None:
+        network = module.network
+        if network.encoder is None:
             raise ExportError(
                 f"model {module.variant!r}",
                 "a learned variant (EPN, PCS-LSTM, CS-LSTM families)",
                 found="a rule without parameters",
                 hint="the baselines are a few lines of arithmetic (models/baselines.py); run them eagerly",
             )
-        if module.prior_reads_plan:
+        if module.net_config.plan_conditioning == "causal":
+            raise ExportError(
+                "model.net.plan_conditioning",
+                "paper (every target sees the plan)",
+                found="causal",
+                hint="causal conditioning reads the ego's history, which the exported program does not "
+                "take; use the eager Predictor",
+            )
+        if network.prior_reads_plan:
             raise ExportError(
                 "model.net.residual_prior",
                 "a prior that reads only the target's history (constant_velocity, smoothed, lane_keeping)",
@@ -88,7 +97,9 @@ class ScenePrediction(nn.Module):
             ego_hist=hist, ego_speed=hist_speed[:, -1],
         )  # fmt: skip
         rel = plans.unsqueeze(1) - origin.view(1, -1, 1, 2)  # (P, U, Tf, 2)
-        pred, _ = predict_tensors(self.module, batch, rel, z if self.module.head.samples_endpoints else None)
+        network = self.module.network
+        context = network.encode(batch, distinct=True)  # rows (U,): one sample per target
+        pred, _ = network.predict(context, rel, z if network.head.samples_endpoints else None)
         return pred + origin.view(1, -1, 1, 1, 2)  # (P, U, K, Tf, 2)
 
 
@@ -108,7 +119,7 @@ def export_program(module: TrajectoryModule, example: tuple[Tensor, ...]) -> tor
         "hist": {0: u}, "hist_speed": {0: u}, "hist_accel": {0: u}, "nbr_hist": {0: n},
         "nbr_speed": {0: n}, "nbr_accel": {0: n}, "nbr_valid": {0: n}, "nbr_sample": {0: n},
         "nbr_cell": {0: n}, "ego_cell": {0: u}, "origin": {0: u}, "plans": {0: p},
-        "z": {0: u, 1: k} if module.head.samples_endpoints else {0: u},  # others ignore z
+        "z": {0: u, 1: k} if module.network.head.samples_endpoints else {0: u},  # others ignore z
     }  # fmt: skip
     with torch.no_grad(), warnings.catch_warnings():
         # nn.LSTM re-assigns its _flat_weights list while tracing; the program holds the weights
@@ -122,7 +133,8 @@ def example_inputs(
     """INPUT_NAMES tensors of a scene, plans (P, Tf, 2) and z (U, K, L) (zeros where unused)."""
     b = scene.batch
     if z is None:
-        latent = module.head.cvae.latent_dim if module.head.samples_endpoints else 1
+        head = module.network.head
+        latent = head.cvae.latent_dim if head.samples_endpoints else 1
         z = torch.zeros(scene.num_targets, 1, latent)
     origin = scene.origin.float()
     return (

@@ -42,9 +42,6 @@ LANE_CHANGE_S: Final[float] = 4.0
 LANE_WIDTH_M: Final[float] = 3.6576
 """12 ft, the US Interstate lane (NGSIM); highD's lanes are about 3.75 m."""
 PLAN_CSV_COLUMNS: Final[tuple[str, ...]] = ("plan", "step", "x_m", "y_m")
-REACTION_GATE_M: Final[float] = LANE_WIDTH_M / 2
-"""A target can react to the ego's plan only if the plan passes within this of its lateral
-position at t (half a lane: its own lane), ahead of it (`reacts_to_plan`)."""
 
 
 def check_plan(plan: str) -> str:
@@ -56,24 +53,6 @@ def check_plan(plan: str) -> str:
 def constant_velocity_plan(ego_hist: Tensor, future_steps: int) -> Tensor:
     """ego_hist (B, Th, 2) -> (B, Tf, 2): x_t + tau (x_t - x_{t-1}), tau = 1..Tf."""
     return constant_velocity(ego_hist, future_steps)
-
-
-def reacts_to_plan(plan: Tensor, ego_hist: Tensor, gate: float) -> Tensor:
-    """(B,) bool: the target can react to the ego's plan (B, Tf, 2): the ego is ahead of it at t
-    (ego_hist (B, Th, 2), target-relative) and the plan comes within `gate` of the target's
-    lateral position at t at some step (its lane). Vehicles ahead of the ego, and those behind
-    it in lanes the plan does not enter, do not react to what the ego will do."""
-    ahead = ego_hist[:, -1, 1] > 0  # (B,)
-    in_lane = (plan[..., 0].abs() < gate).any(dim=1)  # (B,)
-    return ahead & in_lane
-
-
-def causal_plan(plan: Tensor, ego_hist: Tensor, gate: float) -> Tensor:
-    """The plan each target is conditioned on (B, Tf, 2) under causal conditioning: the plan for
-    a target that can react to it (`reacts_to_plan`), the ego's constant-velocity extrapolation
-    (what its history already says) for every other target."""
-    reacts = reacts_to_plan(plan, ego_hist, gate).view(-1, 1, 1)  # (B, 1, 1)
-    return torch.where(reacts, plan, constant_velocity_plan(ego_hist, plan.shape[1]))
 
 
 def braking_distance(speed: Tensor, future_steps: int, rate_hz: float, decel: float) -> Tensor:

@@ -197,32 +197,25 @@ def _check_net(values: dict[str, Any]) -> None:
 
 
 def _check_model(values: dict[str, Any]) -> None:
-    from epn_lightning.models.module import (
-        check_head_arguments,
+    from epn_lightning.models.build import (
         check_model_settings,
         check_prior_inputs,
+        head_arguments,
         variant_spec,
     )
     from epn_lightning.models.variants import NetConfig
 
     given = {key: values.get(key) for key in ("label", "row", "inputs", "head", "protocol")}
     try:
-        spec = variant_spec(str(values["variant"]), given, values.get("switches"))
+        spec = variant_spec(str(values["variant"]), given)
     except ConfigValueError:
         raise
     except ValueError as error:
         raise ConfigValueError("model.variant", "a variant of conf/model/", str(error)) from None
-    check_head_arguments(spec)
+    head_arguments(spec)
     check_model_settings(values)
     net = NetConfig.from_dict(values.get("net") or {})
-    check_prior_inputs(
-        spec,
-        net.cv_residual,
-        net.residual_prior,
-        net.newell_delay_s,
-        int(values["history_steps"]),
-        float(values["sample_rate_hz"]),
-    )
+    check_prior_inputs(spec, net, int(values["history_steps"]), float(values["sample_rate_hz"]))
 
 
 def _check_grid(values: dict[str, Any]) -> None:

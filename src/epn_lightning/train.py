@@ -93,10 +93,6 @@ def test_checkpoint(trainer: pl.Trainer, output_dir: Path) -> str | None:
     return str(path)
 
 
-def has_trainable_parameters(model: pl.LightningModule) -> bool:
-    return any(p.requires_grad for p in model.parameters())
-
-
 def sweeper_target() -> str:
     """The `_target_` of this job's Hydra sweeper ('' outside Hydra)."""
     return str(HydraConfig.get().sweeper.get("_target_", "")) if HydraConfig.initialized() else ""
@@ -144,7 +140,7 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], float | None]:
         log.info("ckpt_path=auto: %s", f"resuming from {last}" if ckpt_path else f"no {last}, starting fresh")
     loggers = build_loggers(cfg, resuming=ckpt_path is not None)  # no run starts before log_hyperparams
     trainer = build_trainer(cfg, loggers, build_callbacks(cfg))
-    fits = has_trainable_parameters(model)
+    fits = model.trainable  # the rules have no parameters: nothing to fit
     restored = read_resume(ckpt_path, output_dir) if fits else None  # an unreadable one fails first
     resume = None if restored is None else str(restored[0])
     resumed_from = None

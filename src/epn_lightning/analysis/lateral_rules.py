@@ -19,7 +19,7 @@ from epn_lightning.analysis.plan_sensitivity import load_dataset, rmse
 from epn_lightning.conf_path import group_options
 from epn_lightning.data.dataset import TrajectoryDataset
 from epn_lightning.extrapolation import constant_velocity
-from epn_lightning.models.baselines import damped_lateral, least_squares_step
+from epn_lightning.models.priors import damped_lateral, least_squares_step
 from epn_lightning.models.variants import NetConfig
 
 DEFAULT_TAUS_S: tuple[float, ...] = (0.0, 0.4, 0.8, 1.2, 1.6, 2.0, 3.0, 5.0)

@@ -149,18 +149,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     except FileNotFoundError as error:
         parser.error(str(error))
     model = load_module(ckpt)
-    k, sigma_t = model.head.num_modes, getattr(model.head, "sigma_t", None)
+    k, sigma_t = model.network.head.num_modes, getattr(model.network.head, "sigma_t", None)
     data = run_data_preset(args.run)
     datasets = {split: load_dataset(data, split) for split in ("train", args.split)}
     count = {name: len(d) if args.limit is None else min(args.limit, len(d)) for name, d in datasets.items()}
     fan = predictions(model, datasets[args.split], count[args.split])  # k trajectories, as the metrics
-    model.head.set_sampling(1, 0.0, None, owner=str(ckpt))
+    model.network.head.set_sampling(1, 0.0, None, owner=str(ckpt))
     sets = []
     for split, dataset in datasets.items():
         pred, fut = predictions(model, dataset, count[split])  # (n, 1, T, 2): z at the prior's mean
         feats = first(probe_features(dataset, dataset.sample_rate_hz), count[split])
         sets += [feats, fut[:, -1, 1] - pred[:, 0, -1, 1]]
-    model.head.set_sampling(k, sigma_t, None, owner=str(ckpt))
+    model.network.head.set_sampling(k, sigma_t, None, owner=str(ckpt))
     result = probe_residuals(*sets, fan=fan)
     title = f"{ckpt} on {data}/{args.split}: longitudinal residual of the k = 1 trajectory at the horizon (m)"
     text = to_markdown(result, title, k)

@@ -46,7 +46,7 @@ from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.data.dataset import TrajectoryDataset
 from epn_lightning.data.relations import RELATION_NAMES
 from epn_lightning.metrics.selection import select_trajectory
-from epn_lightning.models.baselines import ConstantVelocity
+from epn_lightning.models.priors import ConstantVelocity
 from epn_lightning.plans import apply_plan
 from epn_lightning.runs import best_checkpoints, saved_overrides
 
@@ -89,16 +89,12 @@ def predict_under_plans(
 ) -> list[Tensor]:
     """The model's k trajectories (B, K, T, 2) in metres under each plan (B, T, 2) in metres,
     with the same latent samples (the torch seed is reset to `seed` before each plan)."""
-    scale = model.net_config.position_scale_m
-    scaled = model.scaled_batch(batch)
-    context = model.encoder.encode_targets(scaled)
+    network = model.network
+    context = network.encode(batch)
     out = []
     for plan in plans:
-        prior = model.trajectory_prior(scaled, plan / scale)  # (B, 1, T, 2); the newell prior reads the plan
-        # (B, E), (B, 1, T, 2)
-        enc, prior = model.encode_plan(context, plan / scale, scaled.ego_cell, prior, scaled.ego_hist)
         torch.manual_seed(seed)
-        out.append(model.head.endpoint_outputs(enc, prior=prior)["pred"] * scale)  # (B, K, T, 2)
+        out.append(network.predict(context, plan.unsqueeze(0))[0][0])  # (B, K, T, 2)
     return out
 
 
@@ -114,12 +110,11 @@ def input_reliance(
     gain's addition to the prior (`net.plan_gain`) stays that of the unswapped enc: this measures
     what the head reads."""
     scale = model.net_config.position_scale_m
-    scaled = model.scaled_batch(batch)
-    prior = model.trajectory_prior(scaled)
-    context = model.encoder.encode_targets(scaled)
-    # (B, E), (B, 1, T, 2)
-    enc, prior = model.encode_plan(context, scaled.plan, scaled.ego_cell, prior, scaled.ego_hist)
-    nei, dyn = context.social_nei.shape[1], context.enc_dyn.shape[1]
+    network = model.network
+    context = network.encode(batch)
+    inputs = network.condition(context)
+    enc, prior = inputs.enc, inputs.prior  # (B, E), (B, 1, T, 2)
+    nei, dyn = context.targets.social_nei.shape[1], context.targets.enc_dyn.shape[1]
     parts = {
         "nei": slice(0, nei),
         "plan": slice(nei, enc.shape[1] - dyn),
@@ -130,7 +125,7 @@ def input_reliance(
 
     def endpoints(e: Tensor) -> Tensor:
         torch.manual_seed(seed)
-        return model.head.endpoint_outputs(e, prior=prior)["pred"][:, :, -1] * scale  # (B, K, 2)
+        return network.head.endpoint_outputs(e, prior=prior)["pred"][:, :, -1] * scale  # (B, K, 2)
 
     ref = endpoints(enc)
     out = {"spread": float((ref - ref.mean(dim=1, keepdim=True)).norm(dim=-1).mean())}
@@ -294,7 +289,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(f"{ckpt}: expected a checkpoint file, found none")
     model = load_module(Path(ckpt))
     try:
-        model.head.set_sampling(args.k, args.sigma_t, None, owner=str(ckpt))
+        model.network.head.set_sampling(args.k, args.sigma_t, None, owner=str(ckpt))
     except ValueError as error:
         parser.error(str(error))
     dataset = load_dataset(data, args.split, args.overrides)
@@ -314,8 +309,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             "checkpoint": str(ckpt),
             "data": data,
             "split": args.split,
-            "k": getattr(model.head, "k", None),
-            "sigma_t": getattr(model.head, "sigma_t", None),
+            "k": getattr(model.network.head, "k", None),
+            "sigma_t": getattr(model.network.head, "sigma_t", None),
             "groups": summary,
             "reliance": reliance,
         }

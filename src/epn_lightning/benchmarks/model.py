@@ -114,7 +114,7 @@ def run_train_benchmark(
     grid = GridConfig()
     torch.manual_seed(seed)
     model = _module(variant, 6, dev, grid).train()
-    if not model.has_trainable_parameters:
+    if not model.trainable:
         raise ValueError(f"variant {variant!r} has no trainable parameters to benchmark")
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
     batches = {

@@ -21,7 +21,8 @@ import torch
 
 from epn_lightning.benchmarks.model import _device, _module, _timed
 from epn_lightning.data.config import GridConfig, PreprocessConfig
-from epn_lightning.predict import Predictor, Scene, tile_plans
+from epn_lightning.models.net import tile_plans
+from epn_lightning.predict import Predictor, Scene
 from epn_lightning.testing import synthetic_batch
 
 PLAN_COUNTS: tuple[int, ...] = (1, 16, 64)

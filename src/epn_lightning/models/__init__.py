@@ -1,4 +1,4 @@
-"""Models: feature-fusion encoder, endpoint CVAE + correction, decoders, baselines, the LightningModule.
+"""Models: EPNNet (one network API), its parts (encoder, plan path, heads, priors), the LightningModule.
 
 The names below load their submodule on first use, so importing a torch-free submodule such as
 `epn_lightning.models.variants` does not import torch or Lightning.
@@ -7,11 +7,10 @@ The names below load their submodule on first use, so importing a torch-free sub
 from epn_lightning.lazy import lazy_getattr
 
 _EXPORTS: dict[str, str] = {
-    "ABLATION_VARIANTS": "variants",
-    "BASELINE_VARIANTS": "variants",
-    "SHAPE_HPARAMS": "module",
+    "SHAPE_HPARAMS": "settings",
     "VARIANTS": "variants",
-    "ConstantVelocity": "baselines",
+    "ConstantVelocity": "priors",
+    "EPNNet": "net",
     "EndpointCVAE": "cvae",
     "EndpointCorrection": "correction",
     "FeatureFusionEncoder": "encoder",
@@ -24,7 +23,6 @@ _EXPORTS: dict[str, str] = {
     "TrajectoryDecoder": "decoders",
     "TrajectoryModule": "module",
     "VariantSpec": "variants",
-    "get_variant": "variants",
     "kl_to_standard_normal": "cvae",
     "mlp": "cvae",
     "scatter_to_grid": "social",

@@ -1,5 +1,5 @@
-"""Baselines without learning: constant velocity, lane keeping, plan following (IDM); also the
-trajectories EPN's decoders add their output to (`net.cv_residual`, `net.residual_prior`)."""
+"""Baselines without learning: constant velocity, lane keeping, plan following (IDM), Newell
+following; the trajectory priors they share with EPN are in models/priors.py."""
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -10,26 +10,12 @@ from torch import Tensor, nn
 
 from epn_lightning.conf_path import yaml_defaults
 from epn_lightning.data.batch import TrajectoryBatch
-from epn_lightning.data.relations import FOLLOWER
-from epn_lightning.extrapolation import constant_velocity
+from epn_lightning.models.plan.newell import NewellPrior, behind_ego, checked_gate, newell_delay_steps
+from epn_lightning.models.priors import ConstantVelocity, SmoothedVelocity, least_squares_step
 
 _BASELINE = yaml_defaults("model/plan_following.yaml", "baseline")
 """The rules' defaults: conf/model/plan_following.yaml `baseline` (the one place they are written)."""
 _IDM = _BASELINE["idm"]
-
-
-class ConstantVelocity(nn.Module):
-    """Extrapolate the last history displacement: y_tau = x_t + tau * (x_t - x_{t-1}), tau = 1..T_f.
-
-    No parameters; hist (B, T_h, 2) -> (B, 1, T_f, 2) (one mode).
-    """
-
-    def __init__(self, future_steps: int = 25):
-        super().__init__()
-        self.future_steps = future_steps
-
-    def forward(self, hist: Tensor) -> Tensor:
-        return constant_velocity(hist, self.future_steps).unsqueeze(1)  # (B, 1, T_f, 2)
 
 
 @dataclass(frozen=True)
@@ -63,17 +49,6 @@ class BaselineConfig:
         values = dict(values or {})
         idm = IDMConfig(**dict(values.pop("idm", None) or {}))
         return cls(idm=idm, **values)
-
-
-def least_squares_step(hist: Tensor, points: int) -> Tensor:
-    """Displacement per step (B, 2): least-squares slope of the last `points` positions of hist (B, Th, 2)."""
-    window = hist[:, -points:]  # (B, n, 2)
-    n = window.shape[1]
-    if n < 2:
-        raise ValueError(f"a least-squares velocity needs at least 2 positions, got {n}")
-    tau = torch.arange(n, device=hist.device, dtype=hist.dtype) - (n - 1) / 2  # (n,) centred times
-    centred = window - window.mean(dim=1, keepdim=True)  # (B, n, 2)
-    return (tau.view(1, -1, 1) * centred).sum(dim=1) / tau.square().sum()  # (B, 2)
 
 
 class LaneKeeping(nn.Module):
@@ -127,23 +102,6 @@ def idm_rollout(
     return torch.stack(out, dim=1)  # (B, T)
 
 
-def checked_gate(gate_lateral: float | None) -> float | None:
-    """A follower gate for `behind_ego`: None (no gate) or > 0; ValueError otherwise."""
-    if gate_lateral is not None and not gate_lateral > 0:
-        raise ValueError(f"the follower's lateral gate must be > 0, got {gate_lateral}")
-    return gate_lateral
-
-
-def behind_ego(batch: TrajectoryBatch, gate_lateral: float | None) -> Tensor:
-    """(B,) bool: the target is a follower (the ego directly ahead in its lane) and, with a gate,
-    less than `gate_lateral` (the batch's units) beside the ego at t. One further aside shares
-    the ego's lane id but is passing or leaving it, not following (`net.follower_gate_lateral_m`)."""
-    behind = batch.relation == FOLLOWER  # (B,)
-    if gate_lateral is None:
-        return behind
-    return behind & ((batch.ego_hist[:, -1, 0] - batch.hist[:, -1, 0]).abs() < gate_lateral)
-
-
 class PlanFollowing(nn.Module):
     """A follower (the ego directly ahead in its lane, less than `gate_lateral` m beside it;
     `behind_ego`) follows the ego's plan by IDM from its least-squares speed, lateral position
@@ -189,11 +147,6 @@ class ConstantVelocityHead(nn.Module):
 BASELINE_HEADS: tuple[str, ...] = ("constant_velocity", "lane_keeping", "plan_following", "newell_following")
 
 
-def newell_delay_steps(delay_s: float, rate_hz: float) -> int:
-    """Newell's delay (`net.newell_delay_s`) in whole steps at `rate_hz`."""
-    return round(delay_s * rate_hz)
-
-
 def build_baseline(
     head: str,
     future_steps: int,
@@ -213,119 +166,6 @@ def build_baseline(
     if head == "plan_following":
         return PlanFollowing(future_steps, fit_points, rate_hz, config.idm, follower_gate_lateral_m)
     if head == "newell_following":
-        return NewellPrior(
-            future_steps,
-            fit_points,
-            newell_delay_steps(newell_delay_s, rate_hz),
-            gate_lateral=follower_gate_lateral_m,
-        )
+        lane_keeping = SmoothedVelocity(future_steps, fit_points, 0.0)
+        return NewellPrior(lane_keeping, newell_delay_steps(newell_delay_s, rate_hz), follower_gate_lateral_m)
     raise ValueError(f"unknown baseline head {head!r}; expected one of {BASELINE_HEADS}")
-
-
-def damped_lateral(step_x: Tensor, future_steps: int, decay_steps: float) -> Tensor:
-    """Lateral displacement (B, T_f) from x_t of a lateral velocity `step_x` (B,) per step that
-    decays exponentially with time constant `decay_steps`: v * tau * (1 - exp(-h / tau)) at
-    h = 1..T_f; 0 (the lateral position held) for tau = 0."""
-    if decay_steps < 0:
-        raise ValueError(f"the lateral decay must be >= 0 steps, got {decay_steps}")
-    if decay_steps == 0:
-        return step_x.new_zeros(step_x.shape[0], future_steps)
-    h = torch.arange(1, future_steps + 1, device=step_x.device, dtype=step_x.dtype)  # (T_f,)
-    reach = decay_steps * -torch.expm1(-h / decay_steps)  # (T_f,) steps of velocity covered by h
-    return step_x.unsqueeze(1) * reach.unsqueeze(0)  # (B, T_f)
-
-
-class SmoothedVelocity(nn.Module):
-    """From x_t, the least-squares velocity of the last `fit_steps` points (1 s at 5 Hz for 5).
-    Laterally that velocity is kept (`lateral_decay_steps` None, `smoothed`) or decays with time
-    constant `lateral_decay_steps` (`damped_lateral`; 0: the lateral position stays at x_t's, lane
-    keeping). No parameters; hist (B, T_h, 2) -> (B, 1, T_f, 2)."""
-
-    def __init__(self, future_steps: int = 25, fit_steps: int = 5, lateral_decay_steps: float | None = None):
-        super().__init__()
-        self.future_steps = future_steps
-        self.fit_steps = fit_steps
-        self.lateral_decay_steps = lateral_decay_steps
-
-    def forward(self, hist: Tensor) -> Tensor:
-        step = least_squares_step(hist, min(self.fit_steps, hist.shape[1]))  # (B, 2)
-        tau = torch.arange(1, self.future_steps + 1, device=hist.device, dtype=hist.dtype)  # (T_f,)
-        pred = hist[:, -1:, :] + tau.view(1, -1, 1) * step.unsqueeze(1)  # (B, T_f, 2)
-        if self.lateral_decay_steps is not None:
-            lateral = damped_lateral(step[:, 0], self.future_steps, self.lateral_decay_steps)  # (B, T_f)
-            pred = torch.stack([hist[:, -1:, 0] + lateral, pred[..., 1]], dim=-1)  # (B, T_f, 2)
-        return pred.unsqueeze(1)  # (B, 1, T_f, 2)
-
-
-class NewellPrior(nn.Module):
-    """`net.residual_prior=newell`: lane keeping (`SmoothedVelocity`, lateral held), except that a
-    follower (relation FOLLOWER: the ego directly ahead in its lane) repeats the ego's planned
-    longitudinal motion `delay_steps` later, as in Newell's simplified car-following model
-    (Newell 2002): y(t + h) = y(t) + y_ego(t + h - delay) - y_ego(t - delay), the ego's positions
-    up to t from its history and after t from the plan. A follower whose lateral offset from the
-    ego at t is `gate_lateral` or more (in the batch's units; None = no gate) is not behind the ego
-    but beside it, passing or leaving, and keeps lane keeping. Linear in positions, so it works in
-    any units. It reads the plan, so it is recomputed under every plan.
-    (batch, plan (B, T_f, 2) or None for batch.plan) -> (B, 1, T_f, 2)."""
-
-    reads_plan = True
-
-    def __init__(
-        self,
-        future_steps: int,
-        fit_steps: int,
-        delay_steps: int,
-        lateral_decay_steps: float = 0.0,
-        gate_lateral: float | None = None,
-    ) -> None:
-        super().__init__()
-        if delay_steps < 0:
-            raise ValueError(f"the Newell delay must be >= 0 steps, got {delay_steps}")
-        self.lane_keeping = SmoothedVelocity(future_steps, fit_steps, lateral_decay_steps)
-        self.delay = delay_steps
-        self.gate_lateral = checked_gate(gate_lateral)
-
-    def forward(self, batch: TrajectoryBatch, plan: Tensor | None = None) -> Tensor:
-        plan = batch.plan if plan is None else plan  # (B, T_f, 2)
-        keep = self.lane_keeping(batch.hist)  # (B, 1, T_f, 2)
-        th, tf = batch.ego_hist.shape[1], plan.shape[1]
-        if self.delay >= th:
-            raise ValueError(f"a Newell delay of {self.delay} steps needs more than {th} history steps")
-        ego_y = torch.cat([batch.ego_hist[..., 1], plan[..., 1]], dim=1)  # (B, T_h + T_f) at t-T_h+1 .. t+T_f
-        now = th - 1 - self.delay  # index of the ego at t - delay
-        follow = (
-            batch.hist[:, -1:, 1] + ego_y[:, now + 1 : now + 1 + tf] - ego_y[:, now : now + 1]
-        )  # (B, T_f)
-        behind = behind_ego(batch, self.gate_lateral)  # (B,)
-        y = torch.where(behind.view(-1, 1), follow, keep[:, 0, :, 1])  # (B, T_f)
-        return torch.stack([keep[:, 0, :, 0], y], dim=-1).unsqueeze(1)  # (B, 1, T_f, 2)
-
-
-PLAN_PRIORS: tuple[str, ...] = ("newell",)
-"""Residual priors that read the ego's plan (their modules have `reads_plan = True`)."""
-
-
-def residual_prior(
-    kind: str,
-    future_steps: int,
-    fit_steps: int = 5,
-    newell_delay_steps: int = 5,
-    lateral_decay_steps: float = 0.0,
-    follower_gate_lateral: float | None = None,
-) -> nn.Module:
-    """The trajectory EPN's decoders add their output to: constant_velocity (last step),
-    smoothed (least-squares velocity over fit_steps), lane_keeping (smoothed, the lateral velocity
-    decaying with time constant `lateral_decay_steps`, 0 = lateral position held) or newell (lane
-    keeping; a follower less than `follower_gate_lateral` beside the ego repeats the ego's plan
-    `newell_delay_steps` later, `NewellPrior`). All but newell map hist (B, T_h, 2) -> (B, 1, T_f, 2)."""
-    if kind == "constant_velocity":
-        return ConstantVelocity(future_steps)
-    if kind == "smoothed":
-        return SmoothedVelocity(future_steps, fit_steps)
-    if kind == "lane_keeping":
-        return SmoothedVelocity(future_steps, fit_steps, lateral_decay_steps)
-    if kind == "newell":
-        return NewellPrior(
-            future_steps, fit_steps, newell_delay_steps, lateral_decay_steps, follower_gate_lateral
-        )
-    raise ValueError(f"unknown residual prior {kind!r}")

@@ -42,14 +42,6 @@ def kl_to_standard_normal(mu: Tensor, logvar: Tensor) -> Tensor:
     return kl_per_dim(mu, logvar).sum()
 
 
-def kl_free_bits(mu: Tensor, logvar: Tensor, floor: float) -> Tensor:
-    """The KL term with a free-bits floor (Kingma et al. 2016): sum_d max(KL_d, floor), KL_d the
-    batch-mean KL of latent dim d, in nats: (B, L) -> (). floor 0 = kl_to_standard_normal. Below
-    the floor a dim is not penalised, so a strong weight bounds what z carries at about L * floor
-    nats without collapsing it to zero."""
-    return kl_per_dim(mu, logvar).clamp_min(floor).sum()
-
-
 class EndpointCVAE(nn.Module):
     """Endpoints G (relative to the target's position at t) conditioned on enc.
 

@@ -1,7 +1,7 @@
 """The output heads: what turns the encoding into trajectories, and what each one is trained on.
 
-Every head is a plain nn.Module with the same small interface, so TrajectoryModule composes
-encoder + head and holds no per-head branches:
+Every head is a plain nn.Module with the same small interface, so EPNNet (models/net.py)
+composes prior + encoder + plan path + head and holds no per-head branches:
 
 - `loss(inputs) -> (total, parts)`: the training objective in network units (models/scaling.py);
 - `predict(inputs, z=None) -> (pred (B, K, T_f, 2) in metres, probs (B, K) or None)`;
@@ -26,11 +26,11 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from epn_lightning.data.batch import TrajectoryBatch
-from epn_lightning.models.baselines import BASELINE_HEADS, BaselineConfig, build_baseline
+from epn_lightning.models.baselines import BASELINE_HEADS, build_baseline
 from epn_lightning.models.correction import EndpointCorrection
-from epn_lightning.models.cvae import EndpointCVAE, kl_free_bits, kl_to_standard_normal
+from epn_lightning.models.cvae import EndpointCVAE, kl_to_standard_normal
 from epn_lightning.models.decoders import ManeuverDecoder, TrajectoryDecoder
-from epn_lightning.models.variants import NetConfig
+from epn_lightning.models.settings import HeadSettings
 
 
 @dataclass(frozen=True)
@@ -38,38 +38,18 @@ class HeadInputs:
     """What a head reads for one batch."""
 
     enc: Tensor | None  # (B, E) network units; None for heads without the encoder
-    prior: Tensor  # (B, 1, T_f, 2) the trajectory decoded outputs are added to, network units
-    scaled: TrajectoryBatch  # the batch in network units
-    batch: TrajectoryBatch  # the batch in metres
-
-
-@dataclass(frozen=True)
-class HeadSettings:
-    """The model settings a head is built from (model.* in conf/model/_base.yaml)."""
-
-    enc_size: int  # width of enc (0 for heads without the encoder)
-    net: NetConfig
-    future_steps: int
-    sample_rate_hz: float
-    k: int
-    sigma_t: float
-    kl_weight: float
-    recon_weight: float
-    correction_detach: bool
-    kl_free_bits: float
-    mean_endpoint_weight: float
-    loss_axis_weights: tuple[float, float]
-    baseline: BaselineConfig
+    prior: Tensor | None  # (B, 1, T_f, 2) what decoded outputs are added to, network units; None for rules
+    scaled: TrajectoryBatch | None  # the batch in network units (None under several plans: predict only)
+    batch: TrajectoryBatch | None  # the batch in metres (rules read it; None as scaled)
 
 
 class TrajectoryHead(nn.Module):
     """Base of the heads: the shared loss helper and the sampling settings' defaults."""
 
-    kind: ClassVar[str]
     needs_encoder: ClassVar[bool] = True
     samples_endpoints: ClassVar[bool] = False
 
-    def __init__(self, settings: HeadSettings) -> None:
+    def __init__(self, settings: HeadSettings, enc_size: int) -> None:
         super().__init__()
         self.position_scale_m = settings.net.position_scale_m
         weights = [float(w) for w in settings.loss_axis_weights]
@@ -118,27 +98,22 @@ class EndpointHead(TrajectoryHead):
 
     Training decodes one trajectory from the posterior endpoint (z = mu + sigma * eps given the
     true endpoint G); the decoder's gradient flows back into G_hat. Loss = MSE(Y, Y_hat) +
-    MSE(G, G_hat) + kl_weight * KL (KL summed over latent dims, averaged over the batch; with
-    `kl_free_bits` sum_d max(KL_d, floor)). With the correction, + recon_weight * MSE(G, G_bar);
-    with `mean_endpoint_weight`, + that weight * MSE(G, D_latent(enc, 0)), the endpoint at z = 0;
-    `correction_detach` stops the gradient from the correction's input E_end(G_bar) into the
-    CVAE. At evaluation k latent samples z ~ N(0, sigma_T^2 I), vectorised as B * k rows.
+    MSE(G, G_hat) + kl_weight * KL (KL summed over latent dims, averaged over the batch). With the
+    correction, + recon_weight * MSE(G, G_bar); `correction_detach` stops the gradient from the
+    correction's input E_end(G_bar) into the CVAE. At evaluation k latent samples
+    z ~ N(0, sigma_T^2 I), vectorised as B * k rows.
     """
 
-    kind = "endpoint"
     samples_endpoints = True
 
-    def __init__(self, settings: HeadSettings, correction: bool = False) -> None:
-        super().__init__(settings)
+    def __init__(self, settings: HeadSettings, enc_size: int, correction: bool = False) -> None:
+        super().__init__(settings, enc_size)
         net = settings.net
         self.k = settings.k
         self.sigma_t = settings.sigma_t
         self.kl_weight = settings.kl_weight
         self.recon_weight = settings.recon_weight
         self.correction_detach = settings.correction_detach
-        self.kl_free_bits = float(settings.kl_free_bits)
-        self.mean_endpoint_weight = settings.mean_endpoint_weight
-        enc_size = settings.enc_size
         self.cvae = EndpointCVAE(
             enc_size, net.end_hidden, net.end_feature, net.latent_dim, net.latent_hidden, net.dlatent_hidden
         )
@@ -147,7 +122,7 @@ class EndpointHead(TrajectoryHead):
         )
         self.correction_on = correction  # set_sampling(correction=False) switches it off
         self.decoder = TrajectoryDecoder(
-            enc_size + net.end_feature, net.decoder_hidden, settings.future_steps
+            enc_size + net.end_feature, net.decoder_hidden, settings.shape.future_steps
         )
 
     @property
@@ -230,20 +205,10 @@ class EndpointHead(TrajectoryHead):
             "end_mse": self.axis_mse(out["g_hat"][:, 0], goal),
             "kl": kl_to_standard_normal(out["mu"], out["logvar"]),
         }
-        kl_term = parts["kl"]
-        if self.kl_free_bits:
-            parts["kl_floored"] = kl_term = kl_free_bits(out["mu"], out["logvar"], self.kl_free_bits)
-        total = parts["traj_mse"] + parts["end_mse"] + self.kl_weight * kl_term
+        total = parts["traj_mse"] + parts["end_mse"] + self.kl_weight * parts["kl"]
         if self.applies_correction and self.recon_weight:
             parts["recon_mse"] = self.axis_mse(out["g_bar"][:, 0], goal)
             total = total + self.recon_weight * parts["recon_mse"]
-        if self.mean_endpoint_weight:
-            z0 = inputs.enc.new_zeros(inputs.enc.shape[0], 1, self.cvae.latent_dim)  # (B, 1, L)
-            g_mean = self.cvae.decode(inputs.enc, z0)[:, 0] + endpoint_origin(
-                inputs.enc, inputs.prior
-            )  # (B, 2)
-            parts["mean_end_mse"] = self.axis_mse(g_mean, goal)
-            total = total + self.mean_endpoint_weight * parts["mean_end_mse"]
         return total, parts
 
     def predict(self, inputs: HeadInputs, z: Tensor | None = None) -> tuple[Tensor, None]:
@@ -258,15 +223,13 @@ class ManeuverHead(TrajectoryHead):
     Evaluation: all 6 manoeuvre trajectories, probabilities p_lat * p_lon.
     """
 
-    kind = "maneuver"
-
-    def __init__(self, settings: HeadSettings) -> None:
-        super().__init__(settings)
+    def __init__(self, settings: HeadSettings, enc_size: int) -> None:
+        super().__init__(settings, enc_size)
         net = settings.net
         self.maneuver = ManeuverDecoder(
-            settings.enc_size,
+            enc_size,
             net.decoder_hidden,
-            settings.future_steps,
+            settings.shape.future_steps,
             net.lateral_classes,
             net.longitudinal_classes,
         )
@@ -298,23 +261,19 @@ class RuleHead(TrajectoryHead):
 
     needs_encoder = False
 
-    def __init__(self, settings: HeadSettings, rule: str = "constant_velocity") -> None:
-        super().__init__(settings)
+    def __init__(self, settings: HeadSettings, enc_size: int, rule: str = "constant_velocity") -> None:
+        super().__init__(settings, enc_size)
         if rule not in BASELINE_HEADS:
             raise ValueError(f"unknown rule {rule!r}; expected one of {BASELINE_HEADS}")
         self.rule = rule
         self.baseline = build_baseline(
             rule,
-            settings.future_steps,
-            settings.sample_rate_hz,
+            settings.shape.future_steps,
+            settings.shape.sample_rate_hz,
             settings.baseline,
             settings.net.newell_delay_s,
             settings.net.follower_gate_lateral_m,
         )
-
-    @property
-    def kind(self) -> str:  # type: ignore[override]
-        return self.rule
 
     @property
     def num_modes(self) -> int:

@@ -10,7 +10,7 @@ spec; a checkpoint written before the spec was stored gets it from the variant's
 """
 
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any, Literal, get_args
 
@@ -47,7 +47,7 @@ class VariantSpec:
         return target[len(HEAD_PACKAGE) :]
 
     @property
-    def head(self) -> str:
+    def head_name(self) -> str:
         """Short head name: endpoint, maneuver, or the rule of a RuleHead (constant_velocity, ...)."""
         cls = self.head_class
         if cls == "RuleHead":
@@ -96,7 +96,7 @@ def spec_from_config(name: str, values: Mapping[str, Any]) -> VariantSpec:
         use_plan=bool(inputs.get("plan", False)),
         row=int(values.get("row") or 0),
     )
-    spec.head  # noqa: B018 - validates head._target_
+    spec.head_class  # noqa: B018 - validates head._target_
     return spec
 
 
@@ -121,40 +121,9 @@ VARIANTS: dict[str, VariantSpec] = load_variants()
 most likely). Lane keeping and plan following (IDM behind the ego's plan for followers) have no
 parameters."""
 
-ABLATION_VARIANTS: tuple[str, ...] = tuple(
-    name for name, spec in VARIANTS.items() if spec.use_plan and not spec.is_baseline
-)
-"""The paper's Table 4 ablation: the learned variants with the ego plan."""
-BASELINE_VARIANTS: tuple[str, ...] = tuple(name for name in VARIANTS if name not in ABLATION_VARIANTS)
-
-_SWITCHES = ("use_speed", "use_accel", "use_plan", "correction", "protocol")
-
-
-def get_variant(name: str, overrides: dict[str, Any] | None = None) -> VariantSpec:
-    """The spec of `name`, optionally with some legacy switches overridden (unknown names/keys raise)."""
-    if name not in VARIANTS:
-        raise ValueError(f"unknown model variant {name!r}; expected one of {sorted(VARIANTS)}")
-    return with_switches(VARIANTS[name], overrides)
-
-
-def with_switches(spec: VariantSpec, overrides: Mapping[str, Any] | None) -> VariantSpec:
-    """`model.switches` (use_speed, use_accel, use_plan, correction, protocol) applied to a spec."""
-    overrides = dict(overrides or {})
-    unknown = sorted(set(overrides) - set(_SWITCHES))
-    if unknown:
-        raise ValueError(f"unknown variant switches {unknown}; allowed: {list(_SWITCHES)}")
-    if "protocol" in overrides and overrides["protocol"] not in PROTOCOLS:
-        raise ConfigValueError("model.switches.protocol", choice_text(PROTOCOLS), overrides["protocol"])
-    if "correction" in overrides:
-        spec = replace(
-            spec, head_config={**spec.head_config, "correction": bool(overrides.pop("correction"))}
-        )
-    return replace(spec, **overrides)
-
-
 ResidualPrior = Literal["constant_velocity", "smoothed", "lane_keeping", "newell"]
 PlanFusion = Literal["grid", "grid_direct"]
-PlanFrame = Literal["target", "ego", "residual", "ego_deviation"]
+PlanFrame = Literal["target", "residual", "ego_deviation"]
 PlanConditioning = Literal["paper", "causal"]
 RESIDUAL_PRIORS: tuple[str, ...] = get_args(ResidualPrior)
 """What decoded trajectories are added to with `cv_residual` (models/baselines.py `residual_prior`)."""
@@ -162,9 +131,9 @@ PLAN_FUSIONS: tuple[str, ...] = get_args(PlanFusion)
 """How the encoded plan enters enc: only through its grid cell (paper) or also as the plan LSTM's state."""
 PLAN_FRAMES: tuple[str, ...] = get_args(PlanFrame)
 PLAN_CONDITIONINGS: tuple[str, ...] = get_args(PlanConditioning)
-"""Origin of the plan positions the plan LSTM sees: the target at t (paper), the ego at t, the
-target's trajectory prior, or the ego's own constant-velocity extrapolation
-(TrajectoryModule.plan_input)."""
+"""Origin of the plan positions the plan LSTM sees: the target at t (paper), the target's
+trajectory prior, or the ego's own constant-velocity extrapolation (models/plan/frames.py).
+Who sees the plan: every target (paper) or those that can react to it (models/plan/causal.py)."""
 
 
 @dataclass(frozen=True)
@@ -268,18 +237,14 @@ class NetConfig:
 
 
 __all__ = [
-    "ABLATION_VARIANTS",
     "PROTOCOLS",
     "PLAN_FRAMES",
     "PLAN_CONDITIONINGS",
     "PLAN_FUSIONS",
     "RESIDUAL_PRIORS",
-    "BASELINE_VARIANTS",
     "VARIANTS",
     "NetConfig",
     "VariantSpec",
-    "get_variant",
     "load_variants",
     "spec_from_config",
-    "with_switches",
 ]

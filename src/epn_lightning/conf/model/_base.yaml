@@ -36,51 +36,45 @@ net:
   leaky_slope: 0.1        # LeakyReLU negative slope
   cv_residual: true       # decoded displacements are added to a trajectory prior, residual_prior below
                           # (ours); false = plain displacements (paper eqs. 27-28)
-  residual_prior: lane_keeping  # what cv_residual adds the decoded output to: lane_keeping (default: the least-squares
+  residual_prior: lane_keeping  # what cv_residual adds the decoded output to: lane_keeping (the least-squares
                           # velocity of the last residual_fit_steps points longitudinally; laterally that
-                          # velocity decaying with lateral_decay_s) | constant_velocity (x_t plus the last step,
-                          # repeated; the earlier default) | smoothed (the least-squares velocity, both
-                          # axes) | newell (lane keeping, but a follower, the ego directly ahead in its lane,
-                          # repeats the ego's plan newell_delay_s later: Newell's car-following model;
-                          # recomputed under every plan). All ours; cv_residual=false is the paper's form
+                          # velocity decaying with lateral_decay_s) | newell (lane keeping, but a follower, the
+                          # ego directly ahead in its lane, repeats the ego's plan newell_delay_s later:
+                          # Newell's car-following model; recomputed under every plan; models/plan/newell.py)
+                          # | constant_velocity (x_t plus the last step, repeated) | smoothed (the least-squares
+                          # velocity, both axes): the earlier defaults, kept so that their checkpoints load.
+                          # All ours; cv_residual=false is the paper's form
   residual_fit_steps: 5   # points of that least-squares fit (5 = the last 0.8 s at 5 Hz)
-  newell_delay_s: 1.0     # residual_prior=newell: the follower's delay behind the ego (Newell's tau; rounded
-                          # to whole steps, below the history length). The rule alone on highd_interaction's train
-                          # followers: RMSE at 5 s 5.58-5.73 m for 0.8-1.6 s (lane keeping 9.35)
+  newell_delay_s: 1.0     # residual_prior=newell, the newell_following rule and the plan gain's second term: the
+                          # follower's delay behind the ego (Newell's tau; rounded to whole steps, below the
+                          # history length; docs/results.md, "A car-following prior")
   follower_gate_lateral_m: 1.5  # the newell prior and the newell_following / plan_following rules: only a
                           # follower less than this beside the ego at t (m) follows it; one further aside shares
-                          # its lane id but is passing or leaving, and keeps lane keeping. null = every follower.
-                          # 1.5 m: the lowest mean and worst ratio of Newell's rule to lane keeping on the
-                          # followers of the four bundled train splits (docs/results.md, "A lateral gate")
+                          # its lane id but is passing or leaving, and keeps lane keeping. null = every follower
+                          # (the value is chosen in docs/results.md, "A lateral gate")
   lateral_decay_s: 1.2    # lane_keeping / newell priors: the lateral velocity at t decays with this time constant
                           # (s): x_t + v tau (1 - exp(-h / tau)); 0 = the lateral position held. constant_velocity
-                          # and smoothed keep the whole lateral velocity and ignore it. 1.2 s is within 0.01 m
-                          # of the best rule at 5 s on every bundled train split (analysis/lateral_rules.py;
-                          # docs/results.md, "A lateral prior")
+                          # and smoothed keep the whole lateral velocity and ignore it (the value is chosen by
+                          # analysis/lateral_rules.py; docs/results.md, "A lateral prior")
   plan_fusion: grid       # how the encoded plan enters enc: grid (paper: the plan LSTM state at the ego's cell of
                           # t_plan, conv, max-pool) | grid_direct (also the state itself, concatenated
-                          # before enc_dyn; the grid branch stays). No new parameters; the CVAE's,
-                          # correction's and decoder's first layers get plan_hidden more inputs
+                          # before enc_dyn; the grid branch stays; models/plan/path.py)
   plan_frame: target      # origin of the plan positions the plan LSTM sees: target (the target at t, paper)
-                          # | ego (the ego at t: the plan becomes the ego's own displacement; its offset
-                          # from the target stays in the ego's grid cell and its history in t_nei)
                           # | residual (relative to the target's own trajectory prior, the rule above:
                           # for the ego ahead, the gap the target would keep at its own velocity)
                           # | ego_deviation (the plan minus the ego's constant-velocity extrapolation
                           # from its first planned step: 0 for an ego that keeps its speed, what
-                          # only the plan tells; docs/results.md, "What the plan could add")
+                          # only the plan tells; models/plan/frames.py)
   plan_gain: true         # the trajectory prior also gets g0[h] d(h) + g1[h] d(h - newell_delay_s) longitudinally:
                           # d the ego's deviation from its own constant velocity (as plan_frame=ego_deviation),
                           # the per-step gains g0, g1 from an MLP of enc (hidden plan_hidden; zero at the start),
-                          # learnt end to end (models/plan_gain.py; ours). Only variants with the plan input and
-                          # an encoder have it; the others ignore it. On the two simulated interaction presets
-                          # followers' RMSE at 5 s is 16-28 % lower than without it and a braking plan moves
-                          # them back 9-12 m; on free flow it adds nothing (docs/results.md, "A learned plan
-                          # gain"). false = the paper's model
+                          # learnt end to end (models/plan/gain.py; ours). Only variants with the plan input and
+                          # an encoder have it; the others ignore it (docs/results.md, "A learned plan gain").
+                          # false = the paper's model
   plan_conditioning: paper  # who is conditioned on the plan: paper (every target) | causal (only a target the ego
                           # is ahead of at t and whose lane the plan enters, plans.reacts_to_plan; every other
                           # target sees the ego's constant-velocity extrapolation instead, so a what-if plan
-                          # moves only the vehicles that can react to it). Ours
+                          # moves only the vehicles that can react to it; models/plan/causal.py). Ours
   position_scale_m: 10.0  # networks see positions / 10 m, predictions are scaled back to metres
   speed_scale_mps: 10.0   # networks see speeds / 10 m/s
   accel_scale_mps2: 1.0   # networks see accelerations / 1 m/s^2
@@ -93,20 +87,10 @@ recon_weight: 1.0     # weight of MSE(G, G_bar), the CVAE's reconstruction of it
                       # correction stage follows (PECNet's endpoint loss; without correction G_bar = G_hat and
                       # MSE(G, G_hat) already is this term); 0 = the paper's eqs. 29-30 as printed
 correction_detach: true   # the correction reads E_end(stop_gradient(G_bar)): its input sends no gradient into
-                          # the CVAE (ours; measured effect in docs/results.md); false = one graph
-kl_free_bits: 0.0     # free-bits floor in nats per latent dim: the KL term is sum_d max(KL_d, floor) (KL_d
-                      # the batch mean); 0 = the plain KL. With a large kl_weight it caps what the
-                      # posterior z can carry about the true endpoint at about latent_dim * floor nats
-mean_endpoint_weight: 0.0   # weight of MSE(G, D_latent(enc, z = 0)): the CVAE's endpoint at the latent prior's
-                      # mean must also hit the true endpoint, so enc (the plan with it) has to carry what is
-                      # predictable and z only the rest (ours); 0 = the paper's loss
-prior_loss_weight: 0.0   # with net.plan_gain: weight of MSE(Y, prior + gain), the gained prior also fitted on its own
-                      # (ours); 0 = the gain learns only through the model's losses. 1 was worse on validation
-                      # (RMSE at 5 s 5.26 against 4.53 m: the fan shrank); ignored without the gain
+                          # the CVAE (ours); false = one graph
 loss_axis_weights: [1.0, 1.0]   # factors on the (lateral, longitudinal) squared errors in every MSE term;
                       # [1, 1] = plain MSE (paper). E.g. [9, 1]: a lateral metre counts like 3
                       # longitudinal ones (the lateral errors are metres, the longitudinal ones tens)
 lr: 1.0e-3            # Adam (paper)
 selection: ade        # best-of-k rule: ade | fde
-switches: null        # legacy overrides (use_speed, use_accel, use_plan, correction, protocol); prefer model.inputs / head / protocol
 baseline: null        # settings of the lane_keeping / plan_following baselines (see their conf/model files)

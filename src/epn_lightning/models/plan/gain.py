@@ -17,15 +17,10 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from epn_lightning.models.plan.frames import ego_deviation
+
 LONGITUDINAL: int = 1
 """Index of the longitudinal coordinate in (lateral, longitudinal) positions."""
-
-
-def ego_deviation(plan: Tensor) -> Tensor:
-    """The ego's deviation from the constant velocity of its first planned step:
-    plan[h] - plan[0] - h (plan[1] - plan[0]); (B, Tf, 2) -> (B, Tf, 2), 0 at h = 0 and 1."""
-    h = torch.arange(plan.shape[1], device=plan.device, dtype=plan.dtype).view(1, -1, 1)  # (1, Tf, 1)
-    return plan - plan[:, :1] - h * (plan[:, 1:2] - plan[:, :1])
 
 
 def delayed(series: Tensor, steps: int) -> Tensor:

@@ -1,0 +1,115 @@
+"""From model settings to a network: the variant's spec, the checks a model config must pass
+(run once at the door by schemas.py, and again when a module is built outside Hydra), and
+`build_network`."""
+
+import inspect
+import typing
+from collections.abc import Mapping
+from typing import Any
+
+from epn_lightning.errors import ConfigValueError
+from epn_lightning.models import heads as head_classes
+from epn_lightning.models.heads import TrajectoryHead
+from epn_lightning.models.net import EPNNet
+from epn_lightning.models.plan.newell import newell_delay_steps
+from epn_lightning.models.priors import PLAN_PRIORS
+from epn_lightning.models.settings import HeadSettings
+from epn_lightning.models.variants import VARIANTS, NetConfig, VariantSpec, spec_from_config
+
+
+def variant_spec(variant: str, given: Mapping[str, Any]) -> VariantSpec:
+    """The spec of a model: the variant's conf/model file (VARIANTS), with the spec keys the
+    config or checkpoint gives (label, row, inputs, head, protocol) on top. A variant outside
+    conf/model/ must give inputs, head and protocol itself."""
+    values = {key: value for key, value in given.items() if value is not None}
+    if variant in VARIANTS:
+        values = {**VARIANTS[variant].as_config(), **values}
+    elif not {"inputs", "head", "protocol"} <= set(values):
+        raise ValueError(
+            f"unknown model variant {variant!r}; expected one of {sorted(VARIANTS)}, "
+            "or a model config that sets inputs, head and protocol"
+        )
+    return spec_from_config(variant, values)
+
+
+def head_class(spec: VariantSpec) -> type[TrajectoryHead]:
+    """The models/heads.py class the spec's head._target_ names (nothing else is imported)."""
+    cls = getattr(head_classes, spec.head_class, None)
+    if not (isinstance(cls, type) and issubclass(cls, TrajectoryHead)):
+        raise ValueError(f"model.head._target_: {spec.head_class!r} is not a head of models/heads.py")
+    return cls
+
+
+def head_arguments(spec: VariantSpec) -> dict[str, Any]:
+    """The head's own settings (model.head without _target_), after refusing those the head
+    class does not take or of the wrong type (ConfigValueError naming `model.head.<key>`): e.g.
+    `correction: "no"`, which would otherwise count as true."""
+    cls = head_class(spec)
+    parameters = inspect.signature(cls.__init__).parameters
+    hints = typing.get_type_hints(cls.__init__)
+    own = {key: value for key, value in spec.head_config.items() if key != "_target_"}
+    reserved = ("self", "settings", "enc_size")
+    for key, value in own.items():
+        if key not in parameters or key in reserved:
+            known = [name for name in parameters if name not in reserved]
+            raise ConfigValueError(f"model.head.{key}", f"a setting of {cls.__name__} ({known})", key)
+        wanted = hints.get(key)
+        if wanted in (bool, int, float, str) and not _is_plain(value, wanted):
+            raise ConfigValueError(f"model.head.{key}", f"a {wanted.__name__}", value)
+    return own
+
+
+def _is_plain(value: Any, wanted: type) -> bool:
+    """Whether a config value is of a plain type: a bool is no number, an int is a float."""
+    if isinstance(value, bool):
+        return wanted is bool
+    return isinstance(value, wanted) or (wanted is float and isinstance(value, int))
+
+
+MODEL_RULES: dict[str, tuple[Any, str]] = {
+    "k": (lambda v: v >= 1, "an integer >= 1 (endpoint samples)"),
+    "sigma_t": (lambda v: v >= 0, "a latent std >= 0"),
+    "selection": (lambda v: v in ("ade", "fde"), "'ade' or 'fde' (the best-of-k rule)"),
+    "kl_weight": (lambda v: v >= 0, "a loss weight >= 0"),
+    "recon_weight": (lambda v: v >= 0, "a loss weight >= 0"),
+    "lr": (lambda v: v >= 0, "a learning rate >= 0"),
+    "loss_axis_weights": (
+        lambda v: len(v) == 2 and min(v) > 0,
+        "two positive numbers (lateral, longitudinal)",
+    ),
+}
+"""model.<key> -> (what a valid value satisfies, what is expected)."""
+
+
+def check_model_settings(values: Mapping[str, Any]) -> None:
+    """Refuse model settings that cannot work (ConfigValueError naming `model.<key>`); `values`
+    holds some of MODEL_RULES' keys."""
+    for key, (ok, expected) in MODEL_RULES.items():
+        if key in values and not ok(values[key]):
+            raise ConfigValueError(f"model.{key}", expected, values[key])
+
+
+def check_prior_inputs(spec: VariantSpec, net: NetConfig, history_steps: int, sample_rate_hz: float) -> None:
+    """A variant without the plan input must not see the plan through its trajectory prior, and
+    Newell's delay (the newell prior, the newell_following rule) must fall inside the history."""
+    reads_plan = net.cv_residual and net.residual_prior in PLAN_PRIORS
+    if reads_plan and not spec.use_plan:
+        raise ConfigValueError(
+            "model.net.residual_prior",
+            f"a prior that does not read the ego's plan for {spec.name!r}, whose inputs leave it out",
+            net.residual_prior,
+            hint="compare against lane_keeping, the same rule without the plan",
+        )
+    uses_newell = reads_plan or spec.head_config.get("rule") == "newell_following"
+    if uses_newell and newell_delay_steps(net.newell_delay_s, sample_rate_hz) >= history_steps:
+        raise ConfigValueError(
+            "model.net.newell_delay_s",
+            f"a delay shorter than the history ({history_steps} steps at {sample_rate_hz:g} Hz)",
+            net.newell_delay_s,
+        )
+
+
+def build_network(spec: VariantSpec, settings: HeadSettings) -> EPNNet:
+    """The variant's EPNNet, after the checks that need the spec (prior inputs, head settings)."""
+    check_prior_inputs(spec, settings.net, settings.shape.history_steps, settings.shape.sample_rate_hz)
+    return EPNNet(spec, settings, head_class(spec), head_arguments(spec))

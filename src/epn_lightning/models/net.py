@@ -1,0 +1,174 @@
+"""`EPNNet`: one model, one API from training to what-if.
+
+Every variant (EPN and its ablations, PCS-LSTM / CS-LSTM, the rules) is an `EPNNet` composed of
+configured parts: a trajectory prior (models/priors.py), the feature-fusion encoder
+(models/encoder.py), the plan's path (models/plan/path.py) and a head (models/heads.py). Every
+caller goes down the same two steps:
+
+- `encode(batch) -> Context`: everything that does not depend on the plan, once per target row
+  (the batch in network units, the encoded histories and neighbours, the plan-free prior);
+- `predict(context, plans, z) -> (pred, probs)` under P plans at once, or `loss(context)` under
+  the batch's own plan. Training is the case of one plan (the recorded one).
+
+`TrajectoryModule` (Lightning), `Predictor` (what-if), `epn-export` and the analyses call these.
+"""
+
+from dataclasses import dataclass, replace
+
+from torch import Tensor, nn
+
+from epn_lightning.data.batch import TrajectoryBatch
+from epn_lightning.models.encoder import FeatureFusionEncoder, TargetContext
+from epn_lightning.models.heads import HeadInputs, TrajectoryHead
+from epn_lightning.models.plan.newell import newell_delay_steps
+from epn_lightning.models.plan.path import PlanPath
+from epn_lightning.models.priors import residual_prior
+from epn_lightning.models.scaling import scale_batch
+from epn_lightning.models.settings import HeadSettings
+from epn_lightning.models.variants import VariantSpec
+
+
+@dataclass(frozen=True)
+class Context:
+    """What `EPNNet.encode` computes once, whatever the plan."""
+
+    batch: TrajectoryBatch  # B samples in metres
+    scaled: TrajectoryBatch  # the same in network units
+    targets: TargetContext | None  # encoded histories and neighbours; None for the rules
+    prior: Tensor | None  # (B, 1, Tf, 2) the plan-free trajectory prior; None if the prior reads the plan
+
+
+def tile_plans(batch: TrajectoryBatch, plans: Tensor) -> TrajectoryBatch:
+    """The P x B samples of `batch` (B) under plans (P, B, Tf, 2): sample p * B + b is sample b
+    with plan p."""
+    p, b = plans.shape[:2]
+    return replace(batch.repeat(p), plan=plans.reshape(p * b, *plans.shape[2:]))
+
+
+def build_prior(settings: HeadSettings) -> nn.Module | None:
+    """The rule decoded trajectories are added to (`net.cv_residual`, `net.residual_prior`), or
+    None (the paper's form: plain displacements)."""
+    net, shape = settings.net, settings.shape
+    if not net.cv_residual:
+        return None
+    return residual_prior(
+        net.residual_prior,
+        shape.future_steps,
+        net.residual_fit_steps,
+        newell_delay_steps(net.newell_delay_s, shape.sample_rate_hz),
+        net.lateral_decay_s * shape.sample_rate_hz,
+        None  # the prior sees positions / position_scale_m
+        if net.follower_gate_lateral_m is None
+        else net.follower_gate_lateral_m / net.position_scale_m,
+    )
+
+
+class EPNNet(nn.Module):
+    """A variant's network: prior, encoder, plan path and head (`head_class` built with its own
+    settings `head_config`)."""
+
+    def __init__(
+        self,
+        spec: VariantSpec,
+        settings: HeadSettings,
+        head_class: type[TrajectoryHead],
+        head_config: dict,
+    ) -> None:
+        super().__init__()
+        net, shape = settings.net, settings.shape
+        self.shape = shape
+        self.position_scale_m = net.position_scale_m
+        self.scales = (net.position_scale_m, net.speed_scale_mps, net.accel_scale_mps2)
+        self.prior = build_prior(settings)
+        self.encoder: FeatureFusionEncoder | None = None
+        self.plan: PlanPath | None = None
+        enc_size = 0
+        if head_class.needs_encoder:
+            self.encoder = FeatureFusionEncoder(
+                shape.grid_rows, shape.grid_cols, net, spec.use_speed, spec.use_accel, spec.use_plan
+            )
+            self.plan = PlanPath(
+                net, self.encoder.out_features, spec.use_plan, shape.future_steps, shape.sample_rate_hz
+            )
+            enc_size = self.plan.enc_size
+        self.head: TrajectoryHead = head_class(settings, enc_size, **head_config)
+
+    @property
+    def prior_reads_plan(self) -> bool:
+        """Whether the trajectory prior depends on the ego's plan (`net.residual_prior=newell`)."""
+        return bool(getattr(self.prior, "reads_plan", False))
+
+    def check_batch(self, batch: TrajectoryBatch) -> None:
+        th, tf = self.shape.history_steps, self.shape.future_steps
+        if batch.hist.shape[1] != th or batch.fut.shape[1] != tf or batch.plan.shape[1] != tf:
+            raise ValueError(
+                f"batch has history {batch.hist.shape[1]}, future {batch.fut.shape[1]}, plan "
+                f"{batch.plan.shape[1]} steps; the model expects {th} / {tf} / {tf}"
+            )
+
+    def scaled(self, batch: TrajectoryBatch) -> TrajectoryBatch:
+        """The batch in the networks' units (models/scaling.py)."""
+        return scale_batch(batch, *self.scales)
+
+    def trajectory_prior(self, scaled: TrajectoryBatch, plan: Tensor | None = None) -> Tensor:
+        """What decoded trajectories are added to (B, 1, Tf, 2), network units: the rule
+        `net.residual_prior` (the newell prior reads `plan` (B, Tf, 2), default scaled.plan),
+        or zeros (the paper's form)."""
+        if self.prior is None:
+            return scaled.fut.new_zeros(scaled.batch_size, 1, *scaled.fut.shape[1:])
+        if self.prior_reads_plan:
+            return self.prior(scaled, plan)
+        return self.prior(scaled.hist)
+
+    def encode(self, batch: TrajectoryBatch, distinct: bool = False) -> Context:
+        """The plan-independent part of a batch in metres. `distinct`: every sample is its own
+        target row (a scene's targets), so none is searched for (torch.export needs that)."""
+        self.check_batch(batch)
+        scaled = self.scaled(batch)
+        targets = None if self.encoder is None else self.encoder.encode_targets(scaled, distinct=distinct)
+        prior = None if self.prior_reads_plan else self.trajectory_prior(scaled)  # (B, 1, Tf, 2)
+        return Context(batch=batch, scaled=scaled, targets=targets, prior=prior)
+
+    def condition(self, context: Context, plans: Tensor | None = None) -> HeadInputs:
+        """What the head reads under P plans (P, B, Tf, 2), metres relative to each target (None:
+        the batch's own plan, P = 1), for P x B rows: row p * B + b is sample b under plan p."""
+        scaled = context.scaled
+        b = scaled.batch_size
+        plan = scaled.plan if plans is None else plans.reshape(-1, *plans.shape[2:]) / self.position_scale_m
+        p = plan.shape[0] // b if b else 1
+        if self.encoder is None:  # a rule without parameters: it reads whole samples in metres
+            batch = context.batch if plans is None else tile_plans(context.batch, plans)
+            return HeadInputs(enc=None, prior=None, scaled=None, batch=batch)
+        tiled = scaled if p == 1 else scaled.repeat(p)  # only what the prior and the plan path read
+        if context.prior is None:
+            prior = self.trajectory_prior(tiled, plan)  # (P*B, 1, Tf, 2): the newell prior reads the plan
+        else:
+            prior = context.prior if p == 1 else context.prior.repeat(p, 1, 1, 1)
+        targets = context.targets
+        if p > 1:
+            targets = TargetContext(targets.social_nei, targets.enc_dyn, targets.row.repeat(p))
+        enc, prior = self.plan(self.encoder, targets, plan, tiled.ego_cell, prior, tiled.ego_hist)
+        if p == 1:
+            return HeadInputs(enc=enc, prior=prior, scaled=scaled, batch=context.batch)
+        return HeadInputs(enc=enc, prior=prior, scaled=None, batch=None)
+
+    def predict(
+        self, context: Context, plans: Tensor | None = None, z: Tensor | None = None
+    ) -> tuple[Tensor, Tensor | None]:
+        """Trajectories under P plans (P, B, Tf, 2), metres relative to each target (None: the
+        batch's own), with latent draws z (B, K, L) shared by all plans (None: drawn here) ->
+        pred (P, B, K, Tf, 2) in metres relative to each target, probs (P, B, K) or None."""
+        b = context.batch.batch_size
+        inputs = self.condition(context, plans)
+        p = 1 if plans is None else plans.shape[0]
+        pred, probs = self.head.predict(inputs, z=None if z is None else z.repeat(p, 1, 1))
+        return pred.view(p, b, *pred.shape[1:]), None if probs is None else probs.view(p, b, -1)
+
+    def loss(self, context: Context) -> tuple[Tensor, dict[str, Tensor]]:
+        """The training objective under the batch's own plan, network units: (total, named parts)."""
+        return self.head.loss(self.condition(context))
+
+    def forward(self, batch: TrajectoryBatch) -> tuple[Tensor, Tensor | None]:
+        """pred (B, K, Tf, 2) in metres and probs (B, K) or None, under the batch's plan."""
+        pred, probs = self.predict(self.encode(batch))
+        return pred[0], None if probs is None else probs[0]

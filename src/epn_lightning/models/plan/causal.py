@@ -1,0 +1,38 @@
+"""Who is conditioned on the ego's plan (`net.plan_conditioning`).
+
+- paper: every target sees the plan;
+- causal: only a target that can react to it (`reacts_to_plan`: the ego is ahead of it at t and
+  the plan enters its lane) sees the plan; every other target sees the ego's constant-velocity
+  extrapolation, what its history already says. A what-if plan then moves only the vehicles that
+  can react to it.
+"""
+
+from typing import Final
+
+import torch
+from torch import Tensor
+
+from epn_lightning.extrapolation import constant_velocity
+from epn_lightning.plans import LANE_WIDTH_M
+
+REACTION_GATE_M: Final[float] = LANE_WIDTH_M / 2
+"""A target can react to the ego's plan only if the plan passes within this of its lateral
+position at t (half a lane: its own lane), ahead of it (`reacts_to_plan`)."""
+
+
+def reacts_to_plan(plan: Tensor, ego_hist: Tensor, gate: float) -> Tensor:
+    """(B,) bool: the target can react to the ego's plan (B, Tf, 2): the ego is ahead of it at t
+    (ego_hist (B, Th, 2), target-relative) and the plan comes within `gate` of the target's
+    lateral position at t at some step (its lane). Vehicles ahead of the ego, and those behind
+    it in lanes the plan does not enter, do not react to what the ego will do."""
+    ahead = ego_hist[:, -1, 1] > 0  # (B,)
+    in_lane = (plan[..., 0].abs() < gate).any(dim=1)  # (B,)
+    return ahead & in_lane
+
+
+def causal_plan(plan: Tensor, ego_hist: Tensor, gate: float) -> Tensor:
+    """The plan each target is conditioned on (B, Tf, 2) under causal conditioning: the plan for
+    a target that can react to it (`reacts_to_plan`), the ego's constant-velocity extrapolation
+    (what its history already says) for every other target."""
+    reacts = reacts_to_plan(plan, ego_hist, gate).view(-1, 1, 1)  # (B, 1, 1)
+    return torch.where(reacts, plan, constant_velocity(ego_hist, plan.shape[1]))

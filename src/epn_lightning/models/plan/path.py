@@ -1,0 +1,72 @@
+"""`PlanPath`: the ego's plan into enc and the trajectory prior, the one step that every pass
+(training, evaluation, what-if prediction, export) takes for the plan."""
+
+import torch
+from torch import Tensor, nn
+
+from epn_lightning.models.encoder import FeatureFusionEncoder, TargetContext
+from epn_lightning.models.plan.causal import REACTION_GATE_M, causal_plan
+from epn_lightning.models.plan.frames import plan_in_frame
+from epn_lightning.models.plan.gain import PlanGain
+from epn_lightning.models.plan.newell import newell_delay_steps
+from epn_lightning.models.variants import NetConfig
+
+
+class PlanPath(nn.Module):
+    """(encoded targets, plan) -> (enc, prior), network units, in four steps:
+
+    1. who sees the plan (`net.plan_conditioning`, causal.py);
+    2. the plan in `net.plan_frame` (frames.py) into the encoder's plan LSTM and t_plan branch;
+    3. with `net.plan_fusion=grid_direct`, the plan LSTM's state also enters enc, before enc_dyn;
+    4. with `net.plan_gain`, the learned gain on the ego's deviation is added to the prior (gain.py).
+
+    A variant without the plan input has neither the fusion nor the gain; its enc is the
+    encoder's (the plan is not read).
+    """
+
+    def __init__(
+        self,
+        net: NetConfig,
+        encoder_features: int,
+        uses_plan: bool,
+        future_steps: int,
+        sample_rate_hz: float,
+    ) -> None:
+        super().__init__()
+        self.frame = net.plan_frame
+        self.gate = REACTION_GATE_M / net.position_scale_m if net.plan_conditioning == "causal" else None
+        self.direct = uses_plan and net.plan_fusion == "grid_direct"
+        self.enc_size = encoder_features + (net.plan_hidden if self.direct else 0)
+        self.gain = (
+            PlanGain(
+                self.enc_size,
+                future_steps,
+                newell_delay_steps(net.newell_delay_s, sample_rate_hz),
+                net.plan_hidden,
+                net.leaky_slope,
+            )
+            if uses_plan and net.plan_gain
+            else None
+        )
+
+    def forward(
+        self,
+        encoder: FeatureFusionEncoder,
+        targets: TargetContext,
+        plan: Tensor,
+        ego_cell: Tensor,
+        prior: Tensor,
+        ego_hist: Tensor,
+    ) -> tuple[Tensor, Tensor]:
+        """plan (B, Tf, 2), ego_cell (B,), prior (B, 1, Tf, 2), ego_hist (B, Th, 2), all of the
+        same B rows (targets.row) -> enc (B, enc_size), prior (B, 1, Tf, 2)."""
+        if self.gate is not None:
+            plan = causal_plan(plan, ego_hist, self.gate)
+        plan_in = plan_in_frame(self.frame, plan, prior)  # (B, Tf, 2)
+        enc = encoder.encode_plan(targets, plan_in, ego_cell)  # (B, E): [t_nei, t_plan branches, enc_dyn]
+        if self.direct:
+            dyn = targets.enc_dyn.shape[1]
+            enc = torch.cat([enc[:, :-dyn], encoder.plan(plan_in), enc[:, -dyn:]], dim=-1)
+        if self.gain is not None:
+            prior = prior + self.gain(enc, plan)  # (B, 1, Tf, 2)
+        return enc, prior
