@@ -14,7 +14,7 @@ import pytest
 
 from epn_lightning import atomic
 from epn_lightning.atomic import _temporary_sibling, atomic_write_bytes, atomic_write_text
-from epn_lightning.data import datamodule as datamodule_module
+from epn_lightning.data import cached_samples as datamodule_module
 from epn_lightning.data.cache import (
     CACHE_VERSION,
     ENTRY_DATASET,

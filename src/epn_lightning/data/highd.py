@@ -10,6 +10,8 @@ Canonical frame per direction (travel along +y, x increasing to the driver's rig
 - upper (moving -x_img): y = -x_centre, x = upperLaneMarkings[-1] - y_centre
 So x is the lateral distance from the road edge on the driver's left (the marking next to the
 median for both directions, as NGSIM's Local_X), and upper-direction y is negative.
+
+The two metadata files are read by data/highd_meta.py.
 """
 
 import re
@@ -20,7 +22,7 @@ import numpy as np
 import pandas as pd
 
 from epn_lightning.data.errors import DataFormatError, PlausibilityWarning, SkippedFileWarning, UnitsWarning
-from epn_lightning.data.kinematics import frame_rate_expectation, is_frame_rate_multiple
+from epn_lightning.data.highd_meta import meta_disagreements, read_recording_meta, read_tracks_meta
 from epn_lightning.data.plausibility import (
     MAX_ACCEL_M_S2,
     MAX_LATERAL_M,
@@ -30,20 +32,15 @@ from epn_lightning.data.plausibility import (
     require_within,
     split_track_ids,
 )
-from epn_lightning.data.rawio import (
-    TextSource,
+from epn_lightning.data.rawchecks import (
     check_frame_order,
     drop_identical_duplicates,
-    file_stem,
-    files_read,
-    files_under,
     numeric_columns,
-    read_bytes,
-    read_table,
     require,
     require_columns,
 )
-from epn_lightning.data.schema import VEHICLE_CLASSES, Recording, canonical_tracks
+from epn_lightning.data.rawio import TextSource, file_stem, files_read, files_under, read_bytes, read_table
+from epn_lightning.data.schema import Recording, canonical_tracks
 from epn_lightning.errors import InputFileError
 
 TRACKS_COLUMNS: tuple[str, ...] = (
@@ -60,10 +57,6 @@ TRACKS_COLUMNS: tuple[str, ...] = (
     "laneId",
 )
 """The tracks columns the reader uses (the others are allowed and ignored)."""
-TRACKS_META_COLUMNS: tuple[str, ...] = ("id", "class", "drivingDirection")
-RECORDING_META_COLUMNS: tuple[str, ...] = ("id", "frameRate", "upperLaneMarkings", "lowerLaneMarkings")
-META_FRAME_COLUMNS: tuple[str, ...] = ("initialFrame", "finalFrame", "numFrames")
-"""Optional tracksMeta columns compared with the tracks (a disagreement warns and is counted)."""
 WRONG_WAY_M_S = 1.0
 """A row moving faster than this against its drivingDirection counts as wrong-way."""
 BOUNDS: dict[str, float] = {
@@ -79,7 +72,6 @@ JUMP_SLACK_M = 6.0
 """A vehicle whose box centre moves more than MAX_SPEED_M_S allows in the elapsed frames plus
 this many metres between two of its rows has a position jump: its track is split there (as
 NGSIM's JUMP_SLACK_FT, 20 ft)."""
-CLASS_CODES: dict[str, int] = {**VEHICLE_CLASSES, "bus": VEHICLE_CLASSES["truck"]}
 FEET_LIKE_LENGTH_M = 10.0
 """A median vehicle length above this many metres suggests the file is not in metres."""
 
@@ -171,8 +163,8 @@ def read_highd_recording(
 ) -> list[Recording]:
     """`<id>_upper` (drivingDirection 1) and `<id>_lower` (drivingDirection 2), in that order."""
     tracks, tracks_meta, recording_meta = Path(tracks), Path(tracks_meta), Path(recording_meta)
-    frame_rate, upper_marks, lower_marks, rec_id = _read_recording_meta(recording_meta, sample_rate_hz)
-    meta, meta_src = _read_tracks_meta(tracks_meta)
+    frame_rate, upper_marks, lower_marks, rec_id = read_recording_meta(recording_meta, sample_rate_hz)
+    meta, meta_src = read_tracks_meta(tracks_meta)
     n_upper, n_lower = upper_marks.size - 1, lower_marks.size - 1
     lanes = {1: (2, n_upper + 1), 2: (n_upper + 3, n_upper + n_lower + 2)}  # laneId ranges per direction
 
@@ -203,7 +195,7 @@ def read_highd_recording(
     count_and_warn(
         src, values, wrong_way, f"xVelocity against the vehicle's drivingDirection in {tracks_meta.name}"
     )
-    disagree = _meta_disagreements(meta_src, meta, values)
+    disagree = meta_disagreements(meta_src, meta, values)
     name = _recording_name(tracks, rec_id)
     recordings = []
     for d, side in ((1, "upper"), (2, "lower")):
@@ -250,27 +242,6 @@ def _split_position_jumps(
     out = tracks.copy()
     out.iloc[order, out.columns.get_loc("vehicle_id")] = new_id
     return out, jumps
-
-
-def _meta_disagreements(src: TextSource, meta: pd.DataFrame, values: pd.DataFrame) -> np.ndarray:
-    """(V,) per tracksMeta vehicle: its initialFrame / finalFrame / numFrames (those present)
-    differ from its rows in tracks; warned about once with the first such line."""
-    rows = values.groupby("id")["frame"].agg(["min", "max", "size"]).reindex(meta["id"].to_numpy())
-    bad = np.zeros(len(meta), dtype=bool)
-    for column, stat in (("initialFrame", "min"), ("finalFrame", "max"), ("numFrames", "size")):
-        if column in meta:
-            bad |= meta[column].to_numpy() != rows[stat].fillna(0).to_numpy()
-    if bad.any():
-        k = int(np.flatnonzero(bad)[0])
-        row = rows.iloc[k]
-        warnings.warn(
-            f"{src.path}: {int(bad.sum())} vehicles whose initialFrame / finalFrame / numFrames disagree "
-            f"with the tracks file (first at {src.where(k)}: vehicle {meta['id'].iloc[k]} has frames "
-            f"{row['min']:.0f}..{row['max']:.0f}, {row['size']:.0f} rows in the tracks)",
-            PlausibilityWarning,
-            stacklevel=3,
-        )
-    return bad
 
 
 def _recording_name(tracks: Path, rec_id: int | None) -> str:
@@ -322,76 +293,6 @@ def _tracks(
             "width": values["height"].to_numpy(),
         }
     )
-
-
-def _read_recording_meta(
-    path: Path, sample_rate_hz: float | None = None
-) -> tuple[float, np.ndarray, np.ndarray, int | None]:
-    """frameRate (Hz), upper and lower lane-marking y positions (m, increasing), recording id."""
-    src = TextSource(path, read_bytes(path), ",", True)
-    frame = read_table(src, None, "a highD recordingMeta CSV").iloc[:1]
-    require_columns(src, frame, RECORDING_META_COLUMNS, "a highD recordingMeta file")
-    rate = numeric_columns(src, frame, ["frameRate"])
-    require(src, rate, rate["frameRate"].to_numpy() > 0, "frameRate", "a positive frame rate (Hz)")
-    if sample_rate_hz is not None:
-        ok = is_frame_rate_multiple(float(rate["frameRate"].iloc[0]), sample_rate_hz)
-        require(src, rate, np.array([ok]), "frameRate", frame_rate_expectation(sample_rate_hz))
-    rec_id = pd.to_numeric(frame["id"], errors="coerce").iloc[0]
-    rec = int(rec_id) if np.isfinite(rec_id) else None
-    return (
-        float(rate["frameRate"].iloc[0]),
-        _markings(src, frame, "upperLaneMarkings"),
-        _markings(src, frame, "lowerLaneMarkings"),
-        rec,
-    )
-
-
-def _markings(src: TextSource, frame: pd.DataFrame, column: str) -> np.ndarray:
-    text = str(frame[column].iloc[0]).strip()
-    marks = pd.to_numeric(pd.Series(text.split(";")), errors="coerce").to_numpy(dtype=np.float64)
-    if marks.size < 2 or not np.isfinite(marks).all() or (np.diff(marks) <= 0).any():
-        raise src.error(
-            0, column, "at least two increasing lane-marking positions (m) separated by ';'", found=text
-        )
-    return marks
-
-
-def _read_tracks_meta(path: Path) -> tuple[pd.DataFrame, TextSource]:
-    """id, vclass (1 moto, 2 car, 3 truck), direction (1 upper, 2 lower) and those of
-    initialFrame, finalFrame, numFrames the file has, per vehicle; and the file's source."""
-    src = TextSource(path, read_bytes(path), ",", True)
-    frame = read_table(src, None, "a highD tracksMeta CSV")
-    require_columns(src, frame, TRACKS_META_COLUMNS, "a highD tracksMeta file")
-    values = numeric_columns(src, frame, ["id", "drivingDirection"], integer={"id", "drivingDirection"})
-    require(
-        src,
-        values,
-        values["drivingDirection"].isin([1, 2]).to_numpy(),
-        "drivingDirection",
-        "1 (upper lanes, moving left) or 2 (lower lanes, moving right)",
-    )
-    require(src, values, ~values["id"].duplicated().to_numpy(), "id", "each vehicle id once")
-    vclass = frame["class"].astype("string").str.strip().str.lower().map(CLASS_CODES)
-    bad = np.flatnonzero(vclass.isna().to_numpy())
-    if bad.size:
-        row = int(bad[0])
-        raise src.error(
-            row,
-            "class",
-            "a class Car, Truck, Bus or Motorcycle",
-            found=src.token(row, frame.columns.get_loc("class")),
-        )
-    frames = [c for c in META_FRAME_COLUMNS if c in frame.columns]
-    counts = numeric_columns(src, frame, frames, integer=set(frames))
-    out = pd.DataFrame(
-        {
-            "id": values["id"].to_numpy(),
-            "vclass": vclass.to_numpy(dtype=np.int64),
-            "direction": values["drivingDirection"].to_numpy(),
-            **{c: counts[c].to_numpy() for c in frames},
-        }
-    )
-    return out, src
 
 
 def _warn_units(path: Path, tracks: pd.DataFrame) -> None:

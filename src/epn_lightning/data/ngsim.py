@@ -24,20 +24,22 @@ from epn_lightning.data.plausibility import (
     require_within,
     split_track_ids,
 )
-from epn_lightning.data.rawio import (
-    TextSource,
+from epn_lightning.data.rawchecks import (
     check_frame_order,
     drop_identical_duplicates,
+    numeric_columns,
+    require,
+    require_columns,
+)
+from epn_lightning.data.rawio import (
+    TextSource,
     file_stem,
     files_read,
     files_under,
     first_line,
     head_bytes,
-    numeric_columns,
     read_bytes,
     read_table,
-    require,
-    require_columns,
 )
 from epn_lightning.data.schema import Recording, canonical_tracks
 from epn_lightning.errors import InputFileError

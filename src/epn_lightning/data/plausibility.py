@@ -19,7 +19,8 @@ import numpy as np
 import pandas as pd
 
 from epn_lightning.data.errors import PlausibilityWarning
-from epn_lightning.data.rawio import TextSource, require
+from epn_lightning.data.rawchecks import require
+from epn_lightning.data.rawio import TextSource
 
 MAX_SPEED_M_S = 100.0
 MAX_ACCEL_M_S2 = 30.0

@@ -14,16 +14,9 @@ from epn_lightning.errors import UserError, reports_user_errors
 from epn_lightning.quiet import setup_console
 from epn_lightning.report.breakdown import sweep_breakdown_table
 from epn_lightning.report.metrics_json import MetricsFileError, read_metrics_json
-from epn_lightning.report.tables import (
-    SweepRow,
-    paired_table,
-    seed_groups,
-    seed_table,
-    setting_label,
-    sort_rows,
-    table1,
-    table4,
-)
+from epn_lightning.report.seed_tables import paired_table, seed_groups, seed_table
+from epn_lightning.report.sweep_rows import SweepRow, setting_label, sort_rows
+from epn_lightning.report.tables import table1, table4
 from epn_lightning.runs import (
     METRICS_FILE,
     failure_reason,

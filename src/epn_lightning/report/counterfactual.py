@@ -6,7 +6,7 @@ from typing import Any, Final
 
 from epn_lightning.data.relations import RELATION_NAMES
 from epn_lightning.metrics.names import SHIFT_KEYS
-from epn_lightning.report.tables import DASH, _csv, _md, fmt
+from epn_lightning.report.cells import DASH, _csv, _md, fmt
 
 SHIFT_HEADERS: Final[tuple[str, ...]] = ("true shift", "predicted shift", "shift RMSE", "no-reaction RMSE")
 """Headers of SHIFT_KEYS, in that order."""
