@@ -48,7 +48,9 @@ def endpoint_reference(model: TrajectoryModule, enc: Tensor, z: Tensor, prior: T
     b, k, _ = z.shape
     origin = prior[:, 0, -1]  # (B, 2)
     enc_k = enc.unsqueeze(1).expand(b, k, enc.shape[-1]).reshape(b * k, -1)  # (B*K, E)
-    g_bar = model.network.head.cvae.latent_decoder(torch.cat([enc_k, z.reshape(b * k, -1)], dim=-1))  # (B*K, 2)
+    g_bar = model.network.head.cvae.latent_decoder(
+        torch.cat([enc_k, z.reshape(b * k, -1)], dim=-1)
+    )  # (B*K, 2)
     g_hat = g_bar
     if model.network.head.applies_correction:
         g_in = g_bar.detach() if model.network.head.correction_detach else g_bar

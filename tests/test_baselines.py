@@ -163,7 +163,9 @@ def test_lateral_decay_in_the_module_and_its_refusals() -> None:
     assert nw.network.prior.lane_keeping.lateral_decay_steps == pytest.approx(8.0)
     with pytest.raises(ValueError, match="model.net.lateral_decay_s: expected a time constant"):
         TrajectoryModule("epn", net={"residual_prior": "lane_keeping", "lateral_decay_s": -1.0})
-    assert TrajectoryModule("epn").network.prior.lateral_decay_steps == pytest.approx(6.0)  # the default, 1.2 s
+    assert TrajectoryModule("epn").network.prior.lateral_decay_steps == pytest.approx(
+        6.0
+    )  # the default, 1.2 s
 
 
 def test_newell_lateral_gate_by_hand() -> None:

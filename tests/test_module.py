@@ -15,8 +15,10 @@ from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.data.config import GridConfig
 from epn_lightning.models import VARIANTS, TrajectoryModule
 from epn_lightning.models.priors import residual_prior
+from epn_lightning.models.settings import shape_differences
 from epn_lightning.schemas import register_schemas
 from epn_lightning.testing import synthetic_batch
+from epn_lightning.testpass import TestPassValues
 
 CONF_DIR = Path(CONFIG_DIR)
 
@@ -218,9 +220,11 @@ def test_fast_dev_run_fit_and_test(variant: str) -> None:
         trainer.fit(model, _loader(train), _loader(evaluation))
         assert trainer.callback_metrics["train/loss"].item() > 0
         assert any(not torch.equal(before[n], p) for n, p in model.named_parameters())
+    values = TestPassValues()
+    trainer = _trainer(fast_dev_run=True, callbacks=[values])
     (result,) = trainer.test(model, _loader(evaluation), verbose=False)
     assert not any(key.startswith("test/breakdown") for key in result)  # not logged (ddp_spawn)
-    result = {**result, **model.extra_test_values}
+    result = {**result, **values.values}
     assert result["test/samples"] == 4
     keys = {f"test/{m}_{h}s" for m in ("rmse", "ade", "fde") for h in range(1, 6)} | {
         "test/miss_rate",
@@ -266,9 +270,12 @@ def test_checkpoint_keeps_variant_and_data_shape(tmp_path: Path) -> None:
     expected, _ = model(batch)
     torch.manual_seed(1)
     assert torch.equal(loaded(batch)[0], expected)
-    loaded.check_compatible(history_steps=15, grid_rows=13)
-    with pytest.raises(ValueError, match="grid_rows: model 13 vs data 25"):
-        loaded.check_compatible(grid_rows=25, grid_cols=3)
+    assert shape_differences(loaded.hparams, {"history_steps": 15, "grid_rows": 13}) == []
+    assert shape_differences(loaded.hparams, {"grid_rows": 25, "grid_cols": 3}) == [
+        "grid_rows: checkpoint 13, data 25"
+    ]
+    with pytest.raises(ValueError, match="unknown data-shape settings"):
+        shape_differences(loaded.hparams, {"rows": 25})
 
 
 def test_bad_settings_fail_early() -> None:

@@ -30,6 +30,7 @@ from epn_lightning.plans import (
 )
 from epn_lightning.report.metrics_json import build_metrics_json
 from epn_lightning.testing import synthetic_batch
+from epn_lightning.testpass import TestPassValues
 
 
 def test_braking_distance_by_hand() -> None:
@@ -85,13 +86,18 @@ def test_braking_plan_on_the_recorded_path() -> None:
 
 
 def _test(model: TrajectoryModule, batch) -> dict[str, float]:
+    values = TestPassValues()
     trainer = L.Trainer(
-        accelerator="cpu", logger=False, enable_progress_bar=False, enable_model_summary=False
+        accelerator="cpu",
+        logger=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        callbacks=[values],
     )
     (result,) = trainer.test(
         model, DataLoader([batch], batch_size=1, collate_fn=lambda x: x[0]), verbose=False
     )
-    return {**result, **model.extra_test_values}  # the breakdown and plan shift of the test pass
+    return {**result, **values.values}  # the breakdown and plan shift of the test pass
 
 
 def test_plan_shift_of_plan_following_under_brake() -> None:

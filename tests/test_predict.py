@@ -230,7 +230,7 @@ def test_bad_queries_are_clear_errors(scene: Scene) -> None:
         epn.predict(scene, np.full((1, 25, 2), np.nan))
     with pytest.raises(ValueError, match="only the CVAE"):
         Predictor(eval_module("pcs_lstm")).predict(scene, np.zeros((1, 25, 2)), k=3)
-    with pytest.raises(ValueError, match="grid_rows: model 13 vs data 25"):
+    with pytest.raises(ValueError, match="grid_rows: model 13, scene 25"):
         Predictor(eval_module("epn", grid_rows=13, grid_cols=3)).predict(scene, np.zeros((1, 25, 2)))
 
 

@@ -143,7 +143,7 @@ def test_a_future_horizon_other_than_the_models_is_refused(scene: Scene) -> None
         Predictor(eval_module("epn", future_steps=20)).predict(scene, np.zeros((1, 20, 2)))
     assert format_error("epn-predict", info.value).splitlines()[0] == (
         "epn-predict: error: scene: expected a scene of the data shape the model was trained on, found "
-        "model variant 'epn' was built for other data (future_steps: model 20 vs data 25)"
+        "model variant 'epn' was built for other data (future_steps: model 20, scene 25)"
     )
 
 

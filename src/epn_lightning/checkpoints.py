@@ -11,7 +11,7 @@ from epn_lightning.data.datamodule import DATA_IDENTITY_KEY
 from epn_lightning.errors import InputFileError, UserError
 from epn_lightning.models.build import variant_spec
 from epn_lightning.models.module import TrajectoryModule
-from epn_lightning.models.settings import SHAPE_HPARAMS
+from epn_lightning.models.settings import shape_differences
 from epn_lightning.runs import last_checkpoint
 
 SAMPLE_SETTINGS: tuple[str, ...] = (
@@ -245,11 +245,7 @@ def check_compatible(
     path: Path, hparams: dict[str, Any], data_shape: dict[str, Any], variant: str | None
 ) -> None:
     """Raise CheckpointMismatchError naming every setting that differs."""
-    problems = [
-        f"{key}: checkpoint {hparams.get(key)!r}, data config {data_shape[key]!r}"
-        for key in SHAPE_HPARAMS
-        if key in data_shape and hparams.get(key) != data_shape[key]
-    ]
+    problems = shape_differences(hparams, data_shape, theirs="data config")
     if variant is not None and hparams["variant"] != variant:
         problems.insert(0, f"variant: checkpoint {hparams['variant']!r}, requested {variant!r}")
     if problems:

@@ -3,8 +3,9 @@
 - `Scene` (scene.py): one time step t of one recording as the model sees it.
 - `Predictor.predict(scene, plans)`: trajectories of every target under each of P candidate
   plans, through the model's own two steps (models/net.py): `encode` once per scene (histories,
-  neighbours), `predict` under all plans at once, vectorised over plans x targets x modes. The CVAE's latent draws are made once per
-  target (from `seed`) and shared by all plans, so the plans' predictions differ by the plan only.
+  neighbours), `predict` under all plans at once, vectorised over plans x targets x modes. The
+  CVAE's latent draws are made once per target (from `seed`) and shared by all plans, so the
+  plans' predictions differ by the plan only.
 
 The scene's frame is the recording's canonical frame (metres; x lateral, + to the right; y
 along travel). Predictions come back in it, in float64.
@@ -27,6 +28,7 @@ from epn_lightning.data.grid import grid_half_extent_m
 from epn_lightning.errors import UserError
 from epn_lightning.extrapolation import constant_velocity
 from epn_lightning.models.module import TrajectoryModule
+from epn_lightning.models.settings import shape_differences
 from epn_lightning.plans import LANE_WIDTH_M, make_plan
 from epn_lightning.scene import TABLE_COLUMNS, Scene, SceneError, pick_scene
 
@@ -199,21 +201,22 @@ class Predictor:
     def check_scene(self, scene: Scene) -> None:
         """QueryError when the scene's data shape (T_h, T_f, rate, grid) is not the model's."""
         cfg = scene.preprocess
-        try:
-            self.module.check_compatible(
-                history_steps=cfg.history_steps,
-                future_steps=cfg.future_steps,
-                sample_rate_hz=cfg.sample_rate_hz,
-                grid_rows=cfg.grid.rows,
-                grid_cols=cfg.grid.cols,
-            )
-        except ValueError as error:
+        shape = {
+            "history_steps": cfg.history_steps,
+            "future_steps": cfg.future_steps,
+            "sample_rate_hz": cfg.sample_rate_hz,
+            "grid_rows": cfg.grid.rows,
+            "grid_cols": cfg.grid.cols,
+        }
+        differences = shape_differences(self.module.hparams, shape, ours="model", theirs="scene")
+        if differences:
             raise QueryError(
                 "scene",
                 "a scene of the data shape the model was trained on",
-                found=str(error),
+                found=f"model variant {self.module.variant!r} was built for other data "
+                f"({', '.join(differences)})",
                 hint="set data.preprocess as in the checkpoint's training run (its .hydra/config.yaml)",
-            ) from None
+            )
 
     def latent_samples(
         self, num_targets: int, k: int | None = None, seed: int | None = None

@@ -144,6 +144,29 @@ class FigureExamples(pl.Callback):
             write_examples(self.path, self.examples)
 
 
+class TestPassValues(pl.Callback):
+    """The breakdown and plan-shift values of a test pass (synchronised by compute()), as plain
+    floats in `values` and, on global rank 0, in the JSON file `path` if set.
+
+    They are not logged: hundreds of logged values make the results a ddp_spawn worker sends
+    back larger than the pipe the main process reads only after the worker ends (both then wait
+    forever). The file carries them out of spawned workers instead.
+    """
+
+    def __init__(self, path: Path | None = None) -> None:
+        self.path = path
+        self.values: dict[str, float] = {}
+
+    def on_test_epoch_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        values = {key: float(value) for key, value in pl_module.test_metrics.breakdown_values().items()}
+        if pl_module.plan_shift.update_count:  # the test batches carried a what-if plan
+            shifts = pl_module.plan_shift.compute()
+            values.update({f"test/plan_shift/{key}": float(value) for key, value in shifts.items()})
+        self.values = values
+        if self.path is not None and trainer.is_global_zero:
+            atomic_write_text(self.path, json.dumps(values))
+
+
 def write_examples(path: Path, examples: list[PredictionExample]) -> None:
     """The examples as JSON (arrays as nested lists), atomically."""
     plain = []
@@ -225,17 +248,16 @@ def evaluate_on_test(
     # verbose=False: the breakdown adds hundreds of values; the tables written below hold them all.
     extra_path = extra_values_path(out_dir)  # the breakdown, written by the test pass
     extra_path.unlink(missing_ok=True)
-    model.extra_values_path = extra_path
     examples_file = examples_path(out_dir)  # predictions.png's samples, picked by the test pass
     examples_file.unlink(missing_ok=True)
-    collector = FigureExamples(examples_file)
-    trainer.callbacks.append(collector)
+    pass_callbacks = [FigureExamples(examples_file), TestPassValues(extra_path)]
+    trainer.callbacks.extend(pass_callbacks)
     try:
         results = trainer.test(
             model, datamodule=datamodule, ckpt_path=ckpt_path, verbose=False, weights_only=True
         )
-    finally:  # the trainer may test again (another plan): one collector per pass
-        trainer.callbacks = [c for c in trainer.callbacks if c is not collector]
+    finally:  # the trainer may test again (another plan): these callbacks belong to this pass
+        trainer.callbacks = [c for c in trainer.callbacks if not any(c is own for own in pass_callbacks)]
     values = {key: float(value) for key, value in results[0].items()}
     if trainer.is_global_zero and extra_path.exists():  # also from ddp_spawn workers
         values.update(json.loads(extra_path.read_text()))

@@ -14,9 +14,7 @@ the network holds everything a prediction is (encode once, predict under any pla
   moved under `network.` on load (`move_legacy_state`).
 """
 
-import json
 from collections.abc import Mapping
-from pathlib import Path
 from typing import Any
 
 import torch
@@ -25,7 +23,6 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from torch import Tensor
 
 from epn_lightning import units
-from epn_lightning.atomic import atomic_write_text
 from epn_lightning.conf_path import yaml_defaults
 from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.metrics.breakdown import breakdown_groups
@@ -34,7 +31,7 @@ from epn_lightning.metrics.plan_shift import PlanShift
 from epn_lightning.models.baselines import BaselineConfig
 from epn_lightning.models.build import build_network, check_model_settings, variant_spec
 from epn_lightning.models.net import EPNNet
-from epn_lightning.models.settings import SHAPE_HPARAMS, DataShape, HeadSettings
+from epn_lightning.models.settings import DataShape, HeadSettings
 from epn_lightning.models.variants import NetConfig
 from epn_lightning.plans import apply_plan, check_plan
 
@@ -140,7 +137,6 @@ class TrajectoryModule(LightningModule):
             rate_hz=sample_rate_hz, prefix="test/", breakdown=True, **metric_args
         )
         self.eval_plan = "recorded"  # set_eval_plan: the ego plan the test pass shows the model
-        self.extra_values_path: Path | None = None  # where on_test_epoch_end writes the breakdown
         self.plan_shift = PlanShift(
             units.horizon_step(horizons[-1], sample_rate_hz), horizon_key(horizons[-1])
         )
@@ -149,18 +145,6 @@ class TrajectoryModule(LightningModule):
     def num_modes(self) -> int:
         """Trajectories per sample the head predicts (k for the CVAE, 6 manoeuvres, 1 for a rule)."""
         return self.network.head.num_modes
-
-    def check_compatible(self, **data_shape: Any) -> None:
-        """Raise ValueError if any given data-shape setting (SHAPE_HPARAMS) differs from the checkpoint's."""
-        unknown = sorted(set(data_shape) - set(SHAPE_HPARAMS))
-        if unknown:
-            raise ValueError(f"unknown data-shape settings {unknown}; known: {list(SHAPE_HPARAMS)}")
-        diff = {
-            key: (self.hparams[key], value) for key, value in data_shape.items() if self.hparams[key] != value
-        }
-        if diff:
-            detail = ", ".join(f"{key}: model {m!r} vs data {d!r}" for key, (m, d) in diff.items())
-            raise ValueError(f"model variant {self.variant!r} was built for other data ({detail})")
 
     def set_sampling(
         self, k: int | None = None, sigma_t: float | None = None, correction: bool | None = None
@@ -234,19 +218,6 @@ class TrajectoryModule(LightningModule):
         # as the SAME tensors; reset() gives each process its own before any update.
         self.test_metrics.reset()
         self.plan_shift.reset()
-
-    def on_test_epoch_end(self) -> None:
-        """The breakdown and plan-shift values (synchronised by compute()) as plain floats in
-        `extra_test_values`, and, on global rank 0, in the JSON file `extra_values_path` if set.
-        They are not logged: hundreds of logged values make the results a ddp_spawn worker
-        sends back larger than the pipe the main process reads only after the worker ends."""
-        values = {key: float(value) for key, value in self.test_metrics.breakdown_values().items()}
-        if self.eval_plan != "recorded":
-            shifts = self.plan_shift.compute()
-            values.update({f"test/plan_shift/{key}": float(value) for key, value in shifts.items()})
-        self.extra_test_values = values
-        if self.extra_values_path is not None and self.trainer.is_global_zero:
-            atomic_write_text(self.extra_values_path, json.dumps(values))
 
     def validation_step(self, batch: TrajectoryBatch, batch_idx: int) -> None:
         self._evaluate("val", batch)

@@ -1,6 +1,8 @@
 """The settings a model is built from, as typed values: the data shape and the head's settings."""
 
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
+from typing import Any
 
 from epn_lightning.models.baselines import BaselineConfig
 from epn_lightning.models.variants import NetConfig
@@ -18,7 +20,22 @@ class DataShape:
 
 
 SHAPE_HPARAMS: tuple[str, ...] = tuple(f.name for f in fields(DataShape))
-"""Data-shape settings stored in every checkpoint; `TrajectoryModule.check_compatible` compares them."""
+"""Data-shape settings stored in every checkpoint; `shape_differences` compares them."""
+
+
+def shape_differences(
+    stored: Mapping[str, Any], data_shape: Mapping[str, Any], ours: str = "checkpoint", theirs: str = "data"
+) -> list[str]:
+    """One line per data-shape setting (SHAPE_HPARAMS) given in `data_shape` that differs from
+    the model's `stored` one: "grid_rows: checkpoint 13, data 25". An unknown key is a ValueError."""
+    unknown = sorted(set(data_shape) - set(SHAPE_HPARAMS))
+    if unknown:
+        raise ValueError(f"unknown data-shape settings {unknown}; known: {list(SHAPE_HPARAMS)}")
+    return [
+        f"{key}: {ours} {stored.get(key)!r}, {theirs} {value!r}"
+        for key, value in data_shape.items()
+        if stored.get(key) != value
+    ]
 
 
 @dataclass(frozen=True)
