@@ -280,8 +280,6 @@ def test_train_refused_setting_is_recorded_in_the_run_directory(tmp_path: Path) 
         "logger=csv",
         "model.recon_weight=-1",
     )
-    assert_refused(
-        result, "epn-train", "config model.recon_weight: expected a loss weight >= 0, found -1.0"
-    )
+    assert_refused(result, "epn-train", "config model.recon_weight: expected a loss weight >= 0, found -1.0")
     assert "model.recon_weight" in (run_dir / "error.txt").read_text()
     assert not (tmp_path / "cache").exists()
