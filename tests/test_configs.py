@@ -101,6 +101,7 @@ def expected_data(data: str) -> dict:
         "shuffle_seed": 7,
         "sampler": "group_target",
         "limit_samples": None,
+        "test_plan": "recorded",
         "preprocess": {**PAPER_PREPROCESS, **own.get("preprocess", {})},
     }
 
@@ -199,6 +200,7 @@ def test_plan_is_a_setting_of_train_and_eval() -> None:
     """`make ablation ARGS="plan=brake"` = epn-train --multirun experiment=ablation plan=brake."""
     assert compose_train([]).plan == "recorded"
     assert compose_train(["experiment=ablation", "plan=brake"]).plan == "brake"
+    assert compose_train(["plan=brake"]).data.test_plan == "brake"  # the test loader's plan
     assert compose_train(["plan=constant_velocity"], config_name="eval").plan == "constant_velocity"
 
 

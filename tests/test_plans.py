@@ -9,9 +9,10 @@ import pytest
 import torch
 from torch.utils.data import DataLoader
 
+from epn_lightning.data.batch import WhatIfBatch
 from epn_lightning.data.errors import DataFormatError
 from epn_lightning.data.relations import FOLLOWER, SIDE
-from epn_lightning.errors import InputFileError
+from epn_lightning.errors import ConfigValueError, InputFileError
 from epn_lightning.models import TrajectoryModule
 from epn_lightning.models.plan.causal import REACTION_GATE_M, causal_plan, reacts_to_plan
 from epn_lightning.plans import (
@@ -112,8 +113,7 @@ def test_plan_shift_of_plan_following_under_brake() -> None:
     braked = model(apply_plan(batch, "brake", 5.0))[0]
     expected = float(braked[0, 0, 24, 1] - recorded[0, 0, 24, 1])
     assert expected < -10.0
-    model.set_eval_plan("brake")
-    result = _test(model, batch)
+    result = _test(model, apply_plan(batch, "brake", 5.0))
     assert result["test/plan_shift/follower/longitudinal_5s"] == pytest.approx(expected, rel=1e-5)
     assert result["test/plan_shift/side/longitudinal_5s"] == 0.0
     assert math.isnan(result["test/plan_shift/leader/longitudinal_5s"])
@@ -133,9 +133,8 @@ def test_a_plan_equal_to_the_recorded_one_shifts_nothing() -> None:
     model = TrajectoryModule("epn")
     torch.manual_seed(0)
     recorded = _test(model, batch)
-    model.set_eval_plan("constant_velocity")
     torch.manual_seed(0)
-    changed = _test(model, batch)
+    changed = _test(model, apply_plan(batch, "constant_velocity", 5.0))
     assert changed["test/plan_shift/follower/longitudinal_5s"] == 0.0 or math.isnan(
         changed["test/plan_shift/follower/longitudinal_5s"]
     )
@@ -143,6 +142,28 @@ def test_a_plan_equal_to_the_recorded_one_shifts_nothing() -> None:
     assert shifts and all(v == 0.0 for v in shifts)
     assert changed["test/rmse_5s"] == recorded["test/rmse_5s"]
     assert "test/plan_shift/side/longitudinal_5s" not in recorded
+
+
+def test_the_test_loader_shows_the_plan_of_the_run_and_keeps_the_recorded_one(shared_cache_dir) -> None:
+    """`plan=brake` is the datamodule's test_plan: its test batches show the braking plan, with the
+    recorded plan beside it (WhatIfBatch); validation batches and plan=recorded keep the recorded one."""
+    from epn_lightning.data.datamodule import HighDDataModule
+
+    braking = HighDDataModule(cache_dir=str(shared_cache_dir), limit_samples=64, test_plan="brake")
+    braking.setup()
+    recorded = HighDDataModule(cache_dir=str(shared_cache_dir), limit_samples=64)
+    recorded.setup()
+    shown = next(iter(braking.test_dataloader()))
+    plain = next(iter(recorded.test_dataloader()))
+    assert not isinstance(plain, WhatIfBatch) and not isinstance(
+        next(iter(braking.val_dataloader())), WhatIfBatch
+    )
+    torch.testing.assert_close(shown.recorded_plan, plain.plan, rtol=0, atol=0)
+    torch.testing.assert_close(shown.recorded().plan, plain.plan, rtol=0, atol=0)
+    torch.testing.assert_close(shown.plan, apply_plan(plain, "brake", 5.0).plan, rtol=0, atol=0)
+    assert not torch.equal(shown.plan, plain.plan)
+    with pytest.raises(ConfigValueError, match="plan: expected an ego plan of the test pass"):
+        HighDDataModule(cache_dir=str(shared_cache_dir), test_plan="stop")
 
 
 def test_the_follower_example_is_drawn_under_both_plans() -> None:

@@ -101,6 +101,7 @@ SCHEMA_FIELDS: dict[str, list[tuple[str, str, list[str] | None, Any]]] = {
         ("name", "optional[str]", None, None),
         ("shuffle_seed", "int", None, 0),
         ("sampler", "str", None, "group_target"),
+        ("test_plan", "str", None, "recorded"),
     ],
     "trainer": [
         ("accelerator", "any", None, "auto"),

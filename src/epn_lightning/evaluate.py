@@ -116,7 +116,6 @@ def main(cfg: DictConfig) -> None:
             output_dir,
             str(cfg.data.name),
             provenance=provenance,
-            plan=str(cfg.plan),
         )
     finally:
         finish_wandb()

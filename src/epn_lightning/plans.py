@@ -20,7 +20,7 @@ steps 1..T_f): `read_plans_csv` / `write_plans_csv`.
 """
 
 from collections.abc import Mapping
-from dataclasses import replace
+from dataclasses import fields
 from pathlib import Path
 from typing import Final
 
@@ -29,7 +29,7 @@ import pandas as pd
 import torch
 from torch import Tensor
 
-from epn_lightning.data.batch import TrajectoryBatch
+from epn_lightning.data.batch import TrajectoryBatch, WhatIfBatch
 from epn_lightning.data.errors import DataFormatError
 from epn_lightning.data.rawio import FLOAT32_MAX
 from epn_lightning.errors import InputFileError
@@ -166,14 +166,27 @@ def make_plan(
 
 
 def apply_plan(batch: TrajectoryBatch, plan: str, rate_hz: float) -> TrajectoryBatch:
-    """The batch with its plan replaced by the named one (`recorded` returns the batch itself)."""
+    """The batch showing the named plan, the recorded one kept beside it (a WhatIfBatch;
+    `recorded` returns the batch itself)."""
     check_plan(plan)
     if plan == "recorded":
         return batch
-    return replace(
-        batch,
-        plan=make_plan(plan, batch.ego_hist, batch.ego_speed, batch.plan.shape[1], rate_hz, batch.plan),
-    )
+    plain = batch.recorded() if isinstance(batch, WhatIfBatch) else batch
+    shown = make_plan(plan, plain.ego_hist, plain.ego_speed, plain.plan.shape[1], rate_hz, plain.plan)
+    values = {f.name: getattr(plain, f.name) for f in fields(plain)}
+    return WhatIfBatch(**{**values, "plan": shown, "recorded_plan": plain.plan})
+
+
+class WithPlan:
+    """A collate function that shows the model the named plan (`apply_plan`): the test loader's
+    under `plan=...`. Picklable, so DataLoader workers and ddp_spawn can take it."""
+
+    def __init__(self, plan: str, rate_hz: float) -> None:
+        self.plan = check_plan(plan)
+        self.rate_hz = float(rate_hz)
+
+    def __call__(self, batch: TrajectoryBatch) -> TrajectoryBatch:
+        return apply_plan(batch, self.plan, self.rate_hz)
 
 
 def write_plans_csv(path: Path, plans: Mapping[str, np.ndarray | Tensor]) -> Path:

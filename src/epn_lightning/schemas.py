@@ -242,6 +242,12 @@ def _check_data(values: dict[str, Any]) -> None:
             raise ConfigValueError(f"data.{key}", "an integer >= 1", values[key])
     if values["num_workers"] < 0:
         raise ConfigValueError("data.num_workers", "an integer >= 0", values["num_workers"])
+    from epn_lightning.plans import PLANS
+
+    if values.get("test_plan", "recorded") not in PLANS:
+        raise ConfigValueError(
+            "plan", f"an ego plan of the test pass: {choice_text(PLANS)}", values["test_plan"]
+        )
     frame_rate = NOMINAL_FRAME_RATE_HZ.get(str(values.get("name")))
     rate = values["preprocess"]["sample_rate_hz"]
     if frame_rate is not None and rate > 0:

@@ -234,17 +234,16 @@ def evaluate_on_test(
     out_dir: Path,
     dataset: str,
     ckpt_path: str | None = None,
-    plan: str = "recorded",
     provenance: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Run the test split under the ego plan `plan` (plans.py), write every output file (on
+    """Run the test split (under the datamodule's `test_plan`, plans.py), write every output file (on
     global rank 0; predictions.png from the samples FigureExamples picked in that test pass), log
     figures to wandb; returns metrics.json (with `provenance`'s entries, e.g. `trained_on` /
     `evaluated_on`, added). On a counterfactual root (data/counterfactual.py) rank 0 also runs the
     counterfactual evaluation: metrics.json's `counterfactual`, counterfactual.md/csv and
     counterfactual_shift.png."""
     manifest = counterfactual_manifest(datamodule)  # a bad manifest is refused before the test pass
-    model.set_eval_plan(plan)
+    plan = str(getattr(datamodule, "test_plan", "recorded"))  # metrics.json's `plan`
     # verbose=False: the breakdown adds hundreds of values; the tables written below hold them all.
     extra_path = extra_values_path(out_dir)  # the breakdown, written by the test pass
     extra_path.unlink(missing_ok=True)

@@ -179,7 +179,6 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], float | None]:
         str(cfg.data.name),
         ckpt_path=test_ckpt,
         provenance=provenance,
-        plan=str(cfg.plan),
     )
     return payload, objective
 

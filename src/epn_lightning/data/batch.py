@@ -44,11 +44,11 @@ class TrajectoryBatch:
 
     def to(self, device: torch.device | str) -> "TrajectoryBatch":
         """Move every tensor to `device` (Lightning calls this through transfer_batch_to_device)."""
-        return TrajectoryBatch(**{f.name: getattr(self, f.name).to(device) for f in fields(self)})
+        return type(self)(**{f.name: getattr(self, f.name).to(device) for f in fields(self)})
 
     def pin_memory(self) -> "TrajectoryBatch":
         """Page-locked copy (the DataLoader calls this when `pin_memory=True`)."""
-        return TrajectoryBatch(**{f.name: getattr(self, f.name).pin_memory() for f in fields(self)})
+        return type(self)(**{f.name: getattr(self, f.name).pin_memory() for f in fields(self)})
 
     def select(self, index: torch.Tensor) -> "TrajectoryBatch":
         """The sub-batch of samples `index` (B',), neighbours re-indexed accordingly."""
@@ -62,7 +62,7 @@ class TrajectoryBatch:
             tensor = getattr(self, f.name)
             values[f.name] = tensor[nbr_keep] if f.name.startswith("nbr_") else tensor[index]
         values["nbr_sample"] = remap[self.nbr_sample[nbr_keep]]
-        return TrajectoryBatch(**values)
+        return type(self)(**values)
 
     def repeat(self, times: int) -> "TrajectoryBatch":
         """`times` copies of the batch one after another: sample b of copy c is sample c * B + b,
@@ -74,4 +74,17 @@ class TrajectoryBatch:
         copies = torch.arange(times, device=self.nbr_sample.device)  # (times,)
         offset = copies.repeat_interleave(self.nbr_sample.shape[0]) * self.batch_size  # (times * N,)
         values["nbr_sample"] = values["nbr_sample"] + offset
-        return TrajectoryBatch(**values)
+        return type(self)(**values)
+
+
+@dataclass
+class WhatIfBatch(TrajectoryBatch):
+    """A batch that shows the model a what-if ego plan in `plan` (plans.apply_plan: the test split
+    under `plan=...`), with the ego's recorded future beside it."""
+
+    recorded_plan: torch.Tensor  # (B, Tf, 2) the ego's recorded future
+
+    def recorded(self) -> TrajectoryBatch:
+        """The same samples under the recorded plan."""
+        values = {f.name: getattr(self, f.name) for f in fields(TrajectoryBatch)}
+        return TrajectoryBatch(**{**values, "plan": self.recorded_plan})

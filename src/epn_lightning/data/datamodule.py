@@ -23,7 +23,8 @@ from epn_lightning.data.resume import ResumeSampler, consumed_batches
 from epn_lightning.data.sampler import EpochShuffleSampler, GroupedShuffleSampler, ShardSampler
 from epn_lightning.data.schema import Recording
 from epn_lightning.data.split import SPLIT_NAMES
-from epn_lightning.errors import ConfigValueError, EmptySplitError
+from epn_lightning.errors import ConfigValueError, EmptySplitError, choice_text
+from epn_lightning.plans import PLANS, WithPlan
 
 __all__ = [
     "DATA_IDENTITY_KEY",
@@ -73,6 +74,7 @@ class TrajectoryDataModule(CachedSamples, pl.LightningDataModule):
         name: str | None = None,
         shuffle_seed: int = 0,
         sampler: str = _DATA["sampler"],
+        test_plan: str = "recorded",
     ) -> None:
         super().__init__()
         if name is not None and name != self.dataset_name:
@@ -90,6 +92,9 @@ class TrajectoryDataModule(CachedSamples, pl.LightningDataModule):
         if sampler not in TRAIN_SAMPLERS:
             raise ValueError(f"data.sampler must be one of {TRAIN_SAMPLERS}, got {sampler!r}")
         self.sampler = sampler
+        if test_plan not in PLANS:
+            raise ConfigValueError("plan", f"an ego plan of the test pass: {choice_text(PLANS)}", test_plan)
+        self.test_plan = test_plan
         self.arrays: dict[str, np.ndarray] | None = None
         self.datasets: dict[str, TrajectoryDataset] = {}
         self.recording_names: list[str] = []
@@ -167,7 +172,9 @@ class TrajectoryDataModule(CachedSamples, pl.LightningDataModule):
             return ShardSampler(dataset, trainer.global_rank, trainer.world_size)
         return None
 
-    def _loader(self, split: str, shuffle: bool) -> DataLoader:
+    def _loader(self, split: str, shuffle: bool, plan: str = "recorded") -> DataLoader:
+        """The split's loader; under a `plan` other than recorded its batches show the model that
+        plan, the recorded one kept beside it (plans.WithPlan)."""
         if not self.datasets:
             self.setup()
         dataset = self.datasets[split]
@@ -176,7 +183,9 @@ class TrajectoryDataModule(CachedSamples, pl.LightningDataModule):
             batch_size=self.batch_size,
             sampler=self._sampler(dataset, shuffle),
             num_workers=self.num_workers,
-            collate_fn=collate_batch,
+            collate_fn=collate_batch
+            if plan == "recorded"
+            else WithPlan(plan, self.preprocess.sample_rate_hz),
             pin_memory=self.pin_memory,
             persistent_workers=self.num_workers > 0,
         )
@@ -198,7 +207,8 @@ class TrajectoryDataModule(CachedSamples, pl.LightningDataModule):
         return self._loader("val", shuffle=False)
 
     def test_dataloader(self) -> DataLoader:
-        return self._loader("test", shuffle=False)
+        """The test split under `test_plan` (the config's `plan`)."""
+        return self._loader("test", shuffle=False, plan=self.test_plan)
 
     def predict_dataloader(self) -> DataLoader:
         return self._loader("test", shuffle=False)

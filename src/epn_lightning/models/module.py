@@ -24,7 +24,7 @@ from torch import Tensor
 
 from epn_lightning import units
 from epn_lightning.conf_path import yaml_defaults
-from epn_lightning.data.batch import TrajectoryBatch
+from epn_lightning.data.batch import TrajectoryBatch, WhatIfBatch
 from epn_lightning.metrics.breakdown import breakdown_groups
 from epn_lightning.metrics.displacement import horizon_key, trajectory_metrics
 from epn_lightning.metrics.plan_shift import PlanShift
@@ -33,7 +33,6 @@ from epn_lightning.models.build import build_network, check_model_settings, vari
 from epn_lightning.models.net import EPNNet
 from epn_lightning.models.settings import DataShape, HeadSettings
 from epn_lightning.models.variants import NetConfig
-from epn_lightning.plans import apply_plan, check_plan
 
 _MODEL = yaml_defaults("model/_base.yaml")
 """The model settings' defaults: conf/model/_base.yaml (the one place they are written)."""
@@ -136,7 +135,6 @@ class TrajectoryModule(LightningModule):
         self.test_metrics = trajectory_metrics(
             rate_hz=sample_rate_hz, prefix="test/", breakdown=True, **metric_args
         )
-        self.eval_plan = "recorded"  # set_eval_plan: the ego plan the test pass shows the model
         self.plan_shift = PlanShift(
             units.horizon_step(horizons[-1], sample_rate_hz), horizon_key(horizons[-1])
         )
@@ -187,18 +185,13 @@ class TrajectoryModule(LightningModule):
             return None
         return self._log_loss("train", batch)
 
-    def set_eval_plan(self, plan: str) -> None:
-        """The ego plan of the test pass (plans.py: recorded, constant_velocity, brake); with
-        another than `recorded`, the test also measures `plan_shift` against the recorded plan."""
-        self.eval_plan = check_plan(plan)
-
     def _evaluate(self, stage: str, batch: TrajectoryBatch) -> None:
-        recorded = batch
-        if stage == "test":
-            batch = apply_plan(batch, self.eval_plan, self.hparams.sample_rate_hz)
+        """Loss and metrics of a batch; one that shows a what-if plan (a WhatIfBatch: the
+        test loader under `plan=...`) also measures `plan_shift` against its recorded plan."""
         self._log_loss(stage, batch)
         reference = None
-        if batch is not recorded:  # the same latent samples under the recorded plan
+        if isinstance(batch, WhatIfBatch):  # the same latent samples under the recorded plan
+            recorded = batch.recorded()
             cuda = [self.device.index or 0] if self.device.type == "cuda" else []
             with torch.random.fork_rng(devices=cuda):
                 reference, _ = self(recorded)
