@@ -14,7 +14,7 @@ import pytest
 
 from epn_lightning import atomic
 from epn_lightning.atomic import _temporary_sibling, atomic_write_bytes, atomic_write_text
-from epn_lightning.data import cached_samples as datamodule_module
+from epn_lightning.data import cached_samples
 from epn_lightning.data.cache import (
     CACHE_VERSION,
     ENTRY_DATASET,
@@ -104,7 +104,7 @@ def test_second_build_is_a_cache_hit(tmp_path: Path, monkeypatch: pytest.MonkeyP
     def no_rebuild(*args, **kwargs):
         raise AssertionError("a cache hit must not rebuild")
 
-    monkeypatch.setattr(datamodule_module, "build_arrays", no_rebuild)
+    monkeypatch.setattr(cached_samples, "build_arrays", no_rebuild)
     second = scene_module(tmp_path).build_cache()
     assert second["cache_hit"] is True and second["cache_file"] == first["cache_file"]
     assert second["samples"] == first["samples"] > 0
@@ -128,7 +128,7 @@ def test_failing_build_leaves_no_cache(tmp_path: Path, monkeypatch: pytest.Monke
 
         atomic_write_bytes(path, write)
 
-    monkeypatch.setattr(datamodule_module, "save_entry", broken_save)
+    monkeypatch.setattr(cached_samples, "save_entry", broken_save)
     with pytest.raises(OSError, match="no space"):
         scene_module(tmp_path / "cache").build_cache()
     cache = tmp_path / "cache"
@@ -152,7 +152,7 @@ def test_the_sample_format_is_part_of_the_cache_file_name(
     """A change of what a sample holds (SAMPLE_FORMAT) gives another cache file."""
     dm = NGSIMDataModule(cache_dir=str(tmp_path))
     before = dm.cache_file()
-    monkeypatch.setattr(datamodule_module, "SAMPLE_FORMAT", "samples-changed")
+    monkeypatch.setattr(cached_samples, "SAMPLE_FORMAT", "samples-changed")
     assert NGSIMDataModule(cache_dir=str(tmp_path)).cache_file() != before
 
 
