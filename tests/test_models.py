@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from epn_lightning.data.config import GridConfig
+from epn_lightning.errors import ConfigValueError
 from epn_lightning.models import (
     VARIANTS,
     ConstantVelocity,
@@ -23,6 +24,8 @@ from epn_lightning.models import (
     scatter_to_grid,
 )
 from epn_lightning.models.build import variant_spec
+from epn_lightning.models.heads import RuleHead
+from epn_lightning.models.module import TrajectoryModule
 from epn_lightning.testing import synthetic_batch
 
 LANE_GRID = GridConfig(kind="lane", rows=13, cols=3)
@@ -187,3 +190,29 @@ def test_variant_and_net_errors() -> None:
     with pytest.raises(ValueError, match=r"unknown model.net settings \['hidden'\]"):
         NetConfig.from_dict({"hidden": 3})
     assert NetConfig.from_dict({"end_hidden": [4, 4]}).end_hidden == (4, 4)
+
+
+class StandStill(RuleHead):
+    """A head of a user's own package: every target stays where it is at t."""
+
+    def predict(self, inputs, z=None):  # noqa: ANN001, ANN201 - the TrajectoryHead interface
+        batch = inputs.batch
+        return torch.zeros_like(batch.fut).unsqueeze(1), None  # (B, 1, Tf, 2)
+
+
+def test_a_head_is_found_by_its_target_even_outside_the_package() -> None:
+    """head._target_ is imported as Hydra would: a TrajectoryHead of the user's own module works;
+    anything else is refused naming the key."""
+    model = TrajectoryModule(
+        "stand_still",
+        inputs={"speed": False, "accel": False, "plan": False},
+        head={"_target_": f"{__name__}.StandStill"},
+        protocol="unimodal",
+    )
+    batch = synthetic_batch(4, 2)
+    pred, probs = model(batch)
+    assert isinstance(model.network.head, StandStill) and probs is None
+    assert torch.equal(pred, torch.zeros(4, 1, 25, 2))
+    for target in ("os.path.join", "epn_lightning.models.heads.Nothing", "nosuchmodule.Head", "EndpointHead"):
+        with pytest.raises(ConfigValueError, match="model.head._target_"):
+            TrajectoryModule("x", inputs={}, head={"_target_": target}, protocol="unimodal")

@@ -413,6 +413,8 @@ def test_set_sampling_changes_k_sigma_and_correction() -> None:
         TrajectoryModule("epn_r").set_sampling(correction=True)
     with pytest.raises(ValueError, match="k, sigma_t: only the CVAE"):
         TrajectoryModule("pcs_lstm").set_sampling(k=3, sigma_t=1.0)
-    with pytest.raises(ValueError, match="k must be >= 1"):
+    with pytest.raises(ValueError, match="config sampling.k: expected an integer >= 1"):
         epn.set_sampling(k=0)
+    with pytest.raises(ValueError, match="config sampling.sigma_t: expected a latent std >= 0"):
+        epn.set_sampling(sigma_t=-1.0)
     TrajectoryModule("constant_velocity").set_sampling()  # nothing asked, nothing to refuse

@@ -155,17 +155,22 @@ def test_fresh_venv_imports_the_wheel_not_the_checkout(venv: Path, tmp_path: Pat
     assert not any(Path(p).is_relative_to(REPO / "src") for p in seen["path"] if p), seen["path"]
 
 
-def test_wheel_trains_from_an_empty_directory(venv: Path, tmp_path: Path) -> None:
-    workdir = tmp_path / "empty"
-    workdir.mkdir()
-    result = subprocess.run(
-        [str(venv / "bin" / "epn-train"), "debug=fast"],
-        cwd=workdir,
+def _run_installed(venv: Path, script: str, *args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    """The venv's console script `script` with `args`, in `cwd`, with the fresh venv's environment."""
+    return subprocess.run(
+        [str(venv / "bin" / script), *args],
+        cwd=cwd,
         capture_output=True,
         text=True,
         env=_fresh_env(venv),
         timeout=600,
     )
+
+
+def test_wheel_trains_from_an_empty_directory(venv: Path, tmp_path: Path) -> None:
+    workdir = tmp_path / "empty"
+    workdir.mkdir()
+    result = _run_installed(venv, "epn-train", "debug=fast", cwd=workdir)
     assert result.returncode == 0, result.stdout[-4000:] + result.stderr[-4000:]
     # debug=fast: outputs/debug/train/<data>/<variant>/<run id> (conf/hydra/default.yaml)
     run_dirs = list((workdir / "outputs" / "debug" / "train" / "highd" / "epn").iterdir())
@@ -188,14 +193,7 @@ def test_wheel_trains_from_an_empty_directory(venv: Path, tmp_path: Path) -> Non
 
 
 def test_wheel_eval_help(venv: Path, tmp_path: Path) -> None:
-    result = subprocess.run(
-        [str(venv / "bin" / "epn-eval"), "--help"],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        env=_fresh_env(venv),
-        timeout=300,
-    )
+    result = _run_installed(venv, "epn-eval", "--help", cwd=tmp_path)
     assert result.returncode == 0, result.stdout[-4000:] + result.stderr[-4000:]
     assert "task_name: eval" in result.stdout
     assert "ckpt_path: ???" in result.stdout

@@ -197,12 +197,8 @@ def _check_net(values: dict[str, Any]) -> None:
 
 
 def _check_model(values: dict[str, Any]) -> None:
-    from epn_lightning.models.build import (
-        check_model_settings,
-        check_prior_inputs,
-        head_arguments,
-        variant_spec,
-    )
+    from epn_lightning.models.build import check_prior_inputs, head_arguments, variant_spec
+    from epn_lightning.models.settings import check_model_settings
     from epn_lightning.models.variants import NetConfig
 
     given = {key: values.get(key) for key in ("label", "row", "inputs", "head", "protocol")}

@@ -2,13 +2,13 @@
 (run once at the door by schemas.py, and again when a module is built outside Hydra), and
 `build_network`."""
 
+import importlib
 import inspect
 import typing
 from collections.abc import Mapping
 from typing import Any
 
 from epn_lightning.errors import ConfigValueError
-from epn_lightning.models import heads as head_classes
 from epn_lightning.models.heads import TrajectoryHead
 from epn_lightning.models.net import EPNNet
 from epn_lightning.models.plan.newell import newell_delay_steps
@@ -33,10 +33,19 @@ def variant_spec(variant: str, given: Mapping[str, Any]) -> VariantSpec:
 
 
 def head_class(spec: VariantSpec) -> type[TrajectoryHead]:
-    """The models/heads.py class the spec's head._target_ names (nothing else is imported)."""
-    cls = getattr(head_classes, spec.head_class, None)
+    """The class `head._target_` names (imported as Hydra would), which must be a TrajectoryHead:
+    models/heads.py's EndpointHead, ManeuverHead, RuleHead, or a head of your own package."""
+    module_name, _, name = spec.head_target.rpartition(".")
+    try:
+        cls = getattr(importlib.import_module(module_name), name, None)
+    except ImportError:
+        cls = None
     if not (isinstance(cls, type) and issubclass(cls, TrajectoryHead)):
-        raise ValueError(f"model.head._target_: {spec.head_class!r} is not a head of models/heads.py")
+        raise ConfigValueError(
+            "model.head._target_",
+            "an importable TrajectoryHead class (e.g. epn_lightning.models.heads.EndpointHead)",
+            spec.head_target,
+        )
     return cls
 
 
@@ -64,29 +73,6 @@ def _is_plain(value: Any, wanted: type) -> bool:
     if isinstance(value, bool):
         return wanted is bool
     return isinstance(value, wanted) or (wanted is float and isinstance(value, int))
-
-
-MODEL_RULES: dict[str, tuple[Any, str]] = {
-    "k": (lambda v: v >= 1, "an integer >= 1 (endpoint samples)"),
-    "sigma_t": (lambda v: v >= 0, "a latent std >= 0"),
-    "selection": (lambda v: v in ("ade", "fde"), "'ade' or 'fde' (the best-of-k rule)"),
-    "kl_weight": (lambda v: v >= 0, "a loss weight >= 0"),
-    "recon_weight": (lambda v: v >= 0, "a loss weight >= 0"),
-    "lr": (lambda v: v >= 0, "a learning rate >= 0"),
-    "loss_axis_weights": (
-        lambda v: len(v) == 2 and min(v) > 0,
-        "two positive numbers (lateral, longitudinal)",
-    ),
-}
-"""model.<key> -> (what a valid value satisfies, what is expected)."""
-
-
-def check_model_settings(values: Mapping[str, Any]) -> None:
-    """Refuse model settings that cannot work (ConfigValueError naming `model.<key>`); `values`
-    holds some of MODEL_RULES' keys."""
-    for key, (ok, expected) in MODEL_RULES.items():
-        if key in values and not ok(values[key]):
-            raise ConfigValueError(f"model.{key}", expected, values[key])
 
 
 def check_prior_inputs(spec: VariantSpec, net: NetConfig, history_steps: int, sample_rate_hz: float) -> None:

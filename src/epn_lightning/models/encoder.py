@@ -91,10 +91,6 @@ class FeatureFusionEncoder(nn.Module):
         )
         self.out_features = self.social.out_features + net.dyn_size
 
-    @property
-    def uses_plan(self) -> bool:
-        return self.plan is not None
-
     def encode_targets(self, batch: TrajectoryBatch, distinct: bool = False) -> TargetContext:
         """The plan-independent part, once per distinct target row of the batch. `distinct`: the
         caller knows every sample is its own row (a scene's targets), so none is searched for

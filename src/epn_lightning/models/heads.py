@@ -30,7 +30,7 @@ from epn_lightning.models.baselines import BASELINE_HEADS, build_baseline
 from epn_lightning.models.correction import EndpointCorrection
 from epn_lightning.models.cvae import EndpointCVAE, kl_to_standard_normal
 from epn_lightning.models.decoders import ManeuverDecoder, TrajectoryDecoder
-from epn_lightning.models.settings import HeadSettings
+from epn_lightning.models.settings import HeadSettings, check_model_settings
 
 
 @dataclass(frozen=True)
@@ -139,13 +139,11 @@ class EndpointHead(TrajectoryHead):
     ) -> None:
         """k samples, their latent std, or the correction off / on (None keeps the setting);
         `owner` names the model in the errors."""
+        given = {key: value for key, value in (("k", k), ("sigma_t", sigma_t)) if value is not None}
+        check_model_settings(given, prefix="sampling")
         if k is not None:
-            if k < 1:
-                raise ValueError(f"k must be >= 1, got {k}")
             self.k = int(k)
         if sigma_t is not None:
-            if sigma_t < 0:
-                raise ValueError(f"sigma_t must be >= 0, got {sigma_t}")
             self.sigma_t = float(sigma_t)
         if correction is True and self.correction is None:
             raise ValueError(f"correction=true: {owner} has no correction stage")

@@ -29,9 +29,9 @@ from epn_lightning.metrics.breakdown import breakdown_groups
 from epn_lightning.metrics.displacement import horizon_key, trajectory_metrics
 from epn_lightning.metrics.plan_shift import PlanShift
 from epn_lightning.models.baselines import BaselineConfig
-from epn_lightning.models.build import build_network, check_model_settings, variant_spec
+from epn_lightning.models.build import build_network, variant_spec
 from epn_lightning.models.net import EPNNet
-from epn_lightning.models.settings import DataShape, HeadSettings
+from epn_lightning.models.settings import DataShape, HeadSettings, check_model_settings
 from epn_lightning.models.variants import NetConfig
 
 _MODEL = yaml_defaults("model/_base.yaml")

@@ -4,6 +4,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from typing import Any
 
+from epn_lightning.errors import ConfigValueError
 from epn_lightning.models.baselines import BaselineConfig
 from epn_lightning.models.variants import NetConfig
 
@@ -51,3 +52,26 @@ class HeadSettings:
     correction_detach: bool
     loss_axis_weights: tuple[float, float]
     baseline: BaselineConfig
+
+
+MODEL_RULES: dict[str, tuple[Any, str]] = {
+    "k": (lambda v: v >= 1, "an integer >= 1 (endpoint samples)"),
+    "sigma_t": (lambda v: v >= 0, "a latent std >= 0"),
+    "selection": (lambda v: v in ("ade", "fde"), "'ade' or 'fde' (the best-of-k rule)"),
+    "kl_weight": (lambda v: v >= 0, "a loss weight >= 0"),
+    "recon_weight": (lambda v: v >= 0, "a loss weight >= 0"),
+    "lr": (lambda v: v >= 0, "a learning rate >= 0"),
+    "loss_axis_weights": (
+        lambda v: len(v) == 2 and min(v) > 0,
+        "two positive numbers (lateral, longitudinal)",
+    ),
+}
+"""model.<key> -> (what a valid value satisfies, what is expected)."""
+
+
+def check_model_settings(values: Mapping[str, Any], prefix: str = "model") -> None:
+    """Refuse model settings that cannot work (ConfigValueError naming `<prefix>.<key>`, e.g.
+    `model.k`, or `sampling.k` for epn-eval's sampling); `values` holds some of MODEL_RULES' keys."""
+    for key, (ok, expected) in MODEL_RULES.items():
+        if key in values and not ok(values[key]):
+            raise ConfigValueError(f"{prefix}.{key}", expected, values[key])

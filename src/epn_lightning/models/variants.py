@@ -24,7 +24,6 @@ _NET = yaml_defaults("model/_base.yaml", "net")
 
 EvalProtocol = Literal["best_of_k", "most_likely", "unimodal"]
 PROTOCOLS: tuple[str, ...] = get_args(EvalProtocol)
-HEAD_PACKAGE = "epn_lightning.models.heads."
 
 
 @dataclass(frozen=True)
@@ -39,12 +38,17 @@ class VariantSpec:
     row: int = 0  # position in Table 4 and the report tables
 
     @property
-    def head_class(self) -> str:
-        """The head's class name in models/heads.py (EndpointHead, ManeuverHead, RuleHead)."""
+    def head_target(self) -> str:
+        """The head's class as `head._target_` names it (module.Class)."""
         target = str(self.head_config.get("_target_", ""))
-        if not target.startswith(HEAD_PACKAGE):
-            raise ConfigValueError("model.head._target_", f"a class of {HEAD_PACKAGE[:-1]}", target)
-        return target[len(HEAD_PACKAGE) :]
+        if "." not in target:
+            raise ConfigValueError("model.head._target_", "a head class, as module.Class", target)
+        return target
+
+    @property
+    def head_class(self) -> str:
+        """The head's class name (EndpointHead, ManeuverHead, RuleHead, or a head of your own)."""
+        return self.head_target.rpartition(".")[2]
 
     @property
     def head_name(self) -> str:
