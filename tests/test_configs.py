@@ -246,3 +246,18 @@ def test_experiment_plan_configs_set_the_plan_switches(experiment: str, switches
         1.2,
     )
     assert plain.net.plan_gain is True
+
+
+def test_the_causal_experiments_switch_only_the_plan_conditioning() -> None:
+    """experiment=causal is the default EPN with plan_conditioning=causal; causal_informed is
+    experiment=plan_informed with it (the two candidates of docs/results.md's causal comparison)."""
+    plain, informed = compose_train([]).model, compose_train(["experiment=plan_informed"]).model
+    causal = compose_train(["experiment=causal"])
+    both = compose_train(["experiment=causal_informed"])
+    assert plain.net.plan_conditioning == informed.net.plan_conditioning == "paper"
+    assert causal.task_name == "causal" and both.task_name == "causal_informed"
+    for cfg, base in ((causal, plain), (both, informed)):
+        assert cfg.model.net.plan_conditioning == "causal"
+        changed = {k for k in base.net if base.net[k] != cfg.model.net[k]}
+        assert changed == {"plan_conditioning"}
+        assert cfg.model.kl_weight == base.kl_weight
