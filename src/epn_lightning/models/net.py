@@ -139,15 +139,15 @@ class EPNNet(nn.Module):
         if self.encoder is None:  # a rule without parameters: it reads whole samples in metres
             batch = context.batch if plans is None else tile_plans(context.batch, plans)
             return HeadInputs(enc=None, prior=None, scaled=None, batch=batch)
-        tiled = scaled if p == 1 else scaled.repeat(p)  # only what the prior and the plan path read
-        if context.prior is None:
-            prior = self.trajectory_prior(tiled, plan)  # (P*B, 1, Tf, 2): the newell prior reads the plan
+        if context.prior is None:  # the newell prior reads the plan: one per plan, from whole samples
+            prior = self.trajectory_prior(scaled if p == 1 else scaled.repeat(p), plan)  # (P*B, 1, Tf, 2)
         else:
             prior = context.prior if p == 1 else context.prior.repeat(p, 1, 1, 1)
-        targets = context.targets
-        if p > 1:
+        targets, ego_cell, ego_hist = context.targets, scaled.ego_cell, scaled.ego_hist
+        if p > 1:  # only what the plan path reads is tiled, not the neighbours
             targets = TargetContext(targets.social_nei, targets.enc_dyn, targets.row.repeat(p))
-        enc, prior = self.plan(self.encoder, targets, plan, tiled.ego_cell, prior, tiled.ego_hist)
+            ego_cell, ego_hist = ego_cell.repeat(p), ego_hist.repeat(p, 1, 1)
+        enc, prior = self.plan(self.encoder, targets, plan, ego_cell, prior, ego_hist)
         if p == 1:
             return HeadInputs(enc=enc, prior=prior, scaled=scaled, batch=context.batch)
         return HeadInputs(enc=enc, prior=prior, scaled=None, batch=None)
