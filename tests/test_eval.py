@@ -34,13 +34,15 @@ def trained_checkpoint(tmp_path_factory: pytest.TempPathFactory, shared_cache_di
     return run_dir / "checkpoints" / "last.ckpt"
 
 
-def run_eval(run_dir: Path, cache: Path, *overrides: str) -> subprocess.CompletedProcess:
+def run_eval(run_dir: Path, cache: Path, checkpoint: Path, *overrides: str) -> subprocess.CompletedProcess:
+    """`epn-eval` of `checkpoint` into `run_dir` (1500 samples, 4 test batches) with `overrides`."""
     command = [
         sys.executable,
         "-m",
         "epn_lightning.evaluate",
         f"hydra.run.dir={run_dir}",
         f"paths.cache_dir={cache}",
+        f"ckpt_path={checkpoint}",
         "data.limit_samples=1500",
         "trainer.limit_test_batches=4",
         *overrides,
@@ -50,7 +52,7 @@ def run_eval(run_dir: Path, cache: Path, *overrides: str) -> subprocess.Complete
 
 def test_eval_writes_every_output(tmp_path: Path, shared_cache_dir: Path, trained_checkpoint: Path) -> None:
     out = tmp_path / "eval"
-    result = run_eval(out, shared_cache_dir, f"ckpt_path={trained_checkpoint}")
+    result = run_eval(out, shared_cache_dir, trained_checkpoint)
     assert result.returncode == 0, result.stderr[-4000:]
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["model"] == "pcs_lstm_vam" and metrics["k"] == 6
@@ -66,7 +68,7 @@ def test_eval_writes_every_output(tmp_path: Path, shared_cache_dir: Path, traine
     assert png_size(out / "rmse_over_horizon.png") == RMSE_SIZE_PX
     # the same directory again: refused in one line before any work, the first results kept
     written = (out / "metrics.json").read_bytes()
-    again = run_eval(out, shared_cache_dir, f"ckpt_path={trained_checkpoint}")
+    again = run_eval(out, shared_cache_dir, trained_checkpoint)
     assert again.returncode == 2 and "Traceback" not in again.stderr, again.stderr[-3000:]
     assert f"epn-eval: error: {out}: expected a new or empty run directory" in again.stderr
     assert (out / "metrics.json").read_bytes() == written
@@ -76,10 +78,7 @@ def test_eval_rejects_other_data_shape(
     tmp_path: Path, shared_cache_dir: Path, trained_checkpoint: Path
 ) -> None:
     result = run_eval(
-        tmp_path / "bad",
-        shared_cache_dir,
-        f"ckpt_path={trained_checkpoint}",
-        "data.preprocess.future_steps=20",
+        tmp_path / "bad", shared_cache_dir, trained_checkpoint, "data.preprocess.future_steps=20"
     )
     assert result.returncode != 0
     assert (
@@ -123,7 +122,7 @@ def test_eval_sampling_overrides(tmp_path: Path, shared_cache_dir: Path) -> None
     result = run_eval(
         out,
         shared_cache_dir,
-        f"ckpt_path={ckpt}",
+        ckpt,
         "sampling.k=3",
         "sampling.sigma_t=0",
         "sampling.correction=false",
@@ -137,7 +136,7 @@ def test_eval_sampling_overrides(tmp_path: Path, shared_cache_dir: Path) -> None
 def test_eval_sampling_of_a_manoeuvre_model_is_refused(
     tmp_path: Path, shared_cache_dir: Path, trained_checkpoint: Path
 ) -> None:
-    result = run_eval(tmp_path / "bad", shared_cache_dir, f"ckpt_path={trained_checkpoint}", "sampling.k=3")
+    result = run_eval(tmp_path / "bad", shared_cache_dir, trained_checkpoint, "sampling.k=3")
     assert result.returncode == 2 and "Traceback" not in result.stderr
     assert (
         "epn-eval: error: config sampling: expected sampling settings 'pcs_lstm_vam' accepts" in result.stderr
@@ -156,7 +155,7 @@ def test_eval_of_the_tested_checkpoint_repeats_the_training_test_pass(
     run_train(train_dir, shared_cache_dir, *FAST, *common, "logger=csv", "model=epn", "trainer.max_epochs=2")
     (best,) = (train_dir / "checkpoints").glob("best-*.ckpt")
     out = tmp_path / "eval"
-    result = run_eval(out, shared_cache_dir, f"ckpt_path={best}", *common)
+    result = run_eval(out, shared_cache_dir, best, *common)
     assert result.returncode == 0, result.stderr[-4000:]
     trained = json.loads((train_dir / "metrics.json").read_text())
     assert json.loads((out / "metrics.json").read_text()) == trained
@@ -204,10 +203,7 @@ def test_eval_refuses_other_preprocessing_and_states_other_split(
     tmp_path: Path, shared_cache_dir: Path, trained_checkpoint: Path
 ) -> None:
     refused = run_eval(
-        tmp_path / "smoothed",
-        shared_cache_dir,
-        f"ckpt_path={trained_checkpoint}",
-        "data.preprocess.kinematics=smoothed",
+        tmp_path / "smoothed", shared_cache_dir, trained_checkpoint, "data.preprocess.kinematics=smoothed"
     )
     assert refused.returncode == 2 and "Traceback" not in refused.stderr
     assert (
@@ -216,9 +212,7 @@ def test_eval_refuses_other_preprocessing_and_states_other_split(
         in refused.stderr
     )
     out = tmp_path / "resplit"
-    result = run_eval(
-        out, shared_cache_dir, f"ckpt_path={trained_checkpoint}", "data.preprocess.split_seed=3"
-    )
+    result = run_eval(out, shared_cache_dir, trained_checkpoint, "data.preprocess.split_seed=3")
     assert result.returncode == 0, result.stderr[-4000:]
     assert (
         "epn-eval: warning: evaluating on other data than trained on: "
