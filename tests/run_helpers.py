@@ -41,6 +41,21 @@ def run_train(
     return result
 
 
+def run_predict(run_dir: Path, checkpoint: Path, cache: Path, *overrides: str) -> subprocess.CompletedProcess:
+    """`epn-predict` of `checkpoint` into `run_dir` with `overrides`; the result unchecked (the
+    tests of refusals read its exit status and stderr)."""
+    command = [
+        sys.executable,
+        "-m",
+        "epn_lightning.predict_cli",
+        f"ckpt_path={checkpoint}",
+        f"paths.cache_dir={cache}",
+        f"hydra.run.dir={run_dir}",
+        *overrides,
+    ]
+    return subprocess.run(command, capture_output=True, text=True, timeout=600)
+
+
 def read_csv(path: Path) -> tuple[list[str], list[dict[str, str]]]:
     """A CSV file's header and its rows as dicts."""
     with path.open(newline="") as file:

@@ -1,8 +1,6 @@
 """`epn-predict` end to end on the bundled highD-format sample."""
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +12,7 @@ from epn_lightning.hydra_app import CONFIG_DIR
 from epn_lightning.plans import read_plans_csv, write_plans_csv
 from epn_lightning.predict import PREDICTION_COLUMNS, SceneError
 from epn_lightning.predict_cli import run
-from tests.run_helpers import PNG_SIGNATURE
+from tests.run_helpers import PNG_SIGNATURE, run_predict
 
 
 def config(checkpoint: Path, cache: Path, *overrides: str):
@@ -22,21 +20,16 @@ def config(checkpoint: Path, cache: Path, *overrides: str):
         return compose("predict", [f"ckpt_path={checkpoint}", f"paths.cache_dir={cache}", *overrides])
 
 
+def write_mine_plan(path: Path) -> Path:
+    """A plan CSV at `path` holding plan 'mine': 25 steps at x = 6.9 m, y = 250 m + 4 m per step."""
+    write_plans_csv(path, {"mine": np.stack([np.full(25, 6.9), 250.0 + 4.0 * np.arange(1, 26)], -1)})
+    return path
+
+
 def test_epn_predict_writes_every_file(tmp_path: Path, checkpoint: Path, shared_cache_dir: Path) -> None:
-    own = tmp_path / "own.csv"
-    write_plans_csv(own, {"mine": np.stack([np.full(25, 6.9), 250.0 + 4.0 * np.arange(1, 26)], -1)})
+    own = write_mine_plan(tmp_path / "own.csv")
     out = tmp_path / "run"
-    command = [
-        sys.executable,
-        "-m",
-        "epn_lightning.predict_cli",
-        f"ckpt_path={checkpoint}",
-        f"paths.cache_dir={shared_cache_dir}",
-        f"hydra.run.dir={out}",
-        "plans=[recorded,brake,left]",
-        f"plans_csv={own}",
-    ]
-    result = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    result = run_predict(out, checkpoint, shared_cache_dir, "plans=[recorded,brake,left]", f"plans_csv={own}")
     assert result.returncode == 0, result.stderr[-3000:]
     said = result.stdout + result.stderr  # Hydra's console log
     assert "auto-picked the test-split scene with the most targets" in said
@@ -89,18 +82,8 @@ def test_an_unknown_scene_is_a_clear_error(tmp_path: Path, checkpoint: Path, sha
         run(config(checkpoint, shared_cache_dir, "scene.frame=5"), tmp_path)
     with pytest.raises(ValueError, match=r"config plans: expected plan rules, one of .*, found 'zigzag'"):
         run(config(checkpoint, shared_cache_dir, "plans=[zigzag]"), tmp_path)
-    command = [
-        sys.executable,
-        "-m",
-        "epn_lightning.predict_cli",
-        f"ckpt_path={checkpoint}",
-        f"paths.cache_dir={shared_cache_dir}",
-        f"hydra.run.dir={tmp_path / 'bad'}",
-        "scene.recording=01_upper",
-        "scene.frame=3",
-        "scene.ego=1",
-    ]
-    result = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    scene = ("scene.recording=01_upper", "scene.frame=3", "scene.ego=1")
+    result = run_predict(tmp_path / "bad", checkpoint, shared_cache_dir, *scene)
     assert (
         result.returncode == 2 and "epn-predict: error: no vehicle 1 in recording '01_upper'" in result.stderr
     )

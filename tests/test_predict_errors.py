@@ -1,8 +1,6 @@
 """`Predictor` and `epn-predict` under bad queries: plan CSVs, plan values beyond float32, plan
 names, k and query sizes are one `epn-predict: error:` line, exit status 2."""
 
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -11,11 +9,13 @@ import pytest
 from epn_lightning.data.datamodule import HighDDataModule
 from epn_lightning.data.errors import DataFormatError
 from epn_lightning.errors import ConfigValueError, UserError, format_error
-from epn_lightning.plans import read_plans_csv, write_plans_csv
+from epn_lightning.plans import read_plans_csv
 from epn_lightning.predict import MAX_K, Predictor, QueryError, Scene, check_query_size, pick_scene
 from epn_lightning.predict_cli import check_k
+from tests.run_helpers import run_predict
 from tests.test_cli_errors import assert_refused
 from tests.test_predict import eval_module
+from tests.test_predict_cli import write_mine_plan
 
 HEADER = "plan,step,x_m,y_m\n"
 
@@ -172,20 +172,9 @@ def test_epn_predict_refuses_a_nan_plan_in_one_line(
     checkpoint: Path,
     shared_cache_dir: Path,
 ) -> None:
-    own = tmp_path / "own.csv"
-    write_plans_csv(own, {"mine": np.stack([np.full(25, 6.9), 250.0 + 4.0 * np.arange(1, 26)], -1)})
+    own = write_mine_plan(tmp_path / "own.csv")
     own.write_text(own.read_text().replace("6.900000", "nan", 1))
-    command = [
-        sys.executable,
-        "-m",
-        "epn_lightning.predict_cli",
-        f"ckpt_path={checkpoint}",
-        f"paths.cache_dir={shared_cache_dir}",
-        f"hydra.run.dir={tmp_path / 'run'}",
-        "plans=[brake]",
-        f"plans_csv={own}",
-    ]
-    result = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    result = run_predict(tmp_path / "run", checkpoint, shared_cache_dir, "plans=[brake]", f"plans_csv={own}")
     line = assert_refused(result, "epn-predict", str(own))
     assert line == (
         f"epn-predict: error: {own}, line 2, column x_m: expected a number finite in float32 "
