@@ -64,6 +64,22 @@ def autocast(precision: str, device: torch.device) -> contextlib.AbstractContext
     raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
 
 
+def train_step(
+    model: TrajectoryModule,
+    optimizer: torch.optim.Optimizer,
+    batch: TrajectoryBatch,
+    precision: str,
+    device: torch.device,
+) -> None:
+    """One training step on `batch`: forward and loss under `precision`'s autocast, backward,
+    optimizer step."""
+    optimizer.zero_grad(set_to_none=True)
+    with autocast(precision, device):
+        loss, _ = model.compute_loss(batch)
+    loss.backward()
+    optimizer.step()
+
+
 def bundled_batch(
     dataset: str = "ngsim", batch_size: int = 64, seed: int = 0, cache_dir: str = ".cache/epn"
 ) -> TrajectoryBatch:
@@ -127,11 +143,7 @@ def run_train_benchmark(
         for name, batch in batches.items():
 
             def step(batch: TrajectoryBatch = batch, precision: str = precision) -> None:
-                optimizer.zero_grad(set_to_none=True)
-                with autocast(precision, dev):
-                    loss, _ = model.compute_loss(batch)
-                loss.backward()
-                optimizer.step()
+                train_step(model, optimizer, batch, precision, dev)
 
             seconds = _timed(step, dev, warmup, repeats, steps)
             rates = [steps * batch.batch_size / s for s in seconds]

@@ -6,7 +6,7 @@ from typing import Any
 import torch
 from torch.profiler import ProfilerActivity, profile
 
-from epn_lightning.benchmarks.model import autocast, bundled_batch
+from epn_lightning.benchmarks.model import _device, autocast, bundled_batch, train_step
 from epn_lightning.models.module import TrajectoryModule
 
 
@@ -25,26 +25,22 @@ def run_profile(
     warmup: int = 3,
 ) -> dict[str, str]:
     """Profiler tables (text) of one training step and one inference call, after `warmup` untimed ones."""
-    dev = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
+    dev = _device(device)
     torch.manual_seed(0)
     model = TrajectoryModule(variant).to(dev)
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
     batch = bundled_batch(dataset, batch_size).to(dev)
     activities = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if dev.type == "cuda" else [])
 
-    def train_step() -> None:
-        optimizer.zero_grad(set_to_none=True)
-        with autocast(precision, dev):
-            loss, _ = model.compute_loss(batch)
-        loss.backward()
-        optimizer.step()
+    def train() -> None:
+        train_step(model, optimizer, batch, precision, dev)
 
     def infer() -> None:
         with torch.no_grad(), autocast(precision, dev):
             model(batch)
 
     tables = {}
-    for name, work, mode in (("train_step", train_step, True), ("inference", infer, False)):
+    for name, work, mode in (("train_step", train, True), ("inference", infer, False)):
         model.train(mode)
         for _ in range(warmup):
             work()
