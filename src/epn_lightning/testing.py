@@ -8,6 +8,8 @@
 - `scene_recording`: a hand-made scene of vehicles at constant speed, for exact sample tests.
 """
 
+from typing import Any
+
 import numpy as np
 import pandas as pd
 import torch
@@ -18,6 +20,13 @@ from epn_lightning.data.config import GridConfig
 from epn_lightning.data.schema import Recording, canonical_tracks
 
 LANE_WIDTH_M = 3.7
+
+
+def _cars_recording(name: str, frame_rate: float, columns: dict[str, Any], source: str) -> Recording:
+    """A Recording of `columns` (vehicle_id, frame, x, y, speed, accel, lane: arrays of one row
+    per vehicle and frame, or scalars), every vehicle a car (vclass 2) of 4.5 m x 1.8 m."""
+    table = pd.DataFrame({**columns, "vclass": 2, "length": 4.5, "width": 1.8})
+    return Recording(name=name, frame_rate=frame_rate, tracks=canonical_tracks(table), source=source)
 
 
 def synthetic_recording(
@@ -49,21 +58,16 @@ def synthetic_recording(
     x0 = (np.repeat(lane0, length) - 0.5) * LANE_WIDTH_M
     x1 = (np.repeat(lane1, length) - 0.5) * LANE_WIDTH_M
     lane = np.where(ramp >= 0.5, np.repeat(lane1, length), np.repeat(lane0, length))
-    table = pd.DataFrame(
-        {
-            "vehicle_id": vid,
-            "frame": np.repeat(entry, length) + k + 1,
-            "x": x0 + (x1 - x0) * ramp + rng.normal(0.0, 0.05, k.shape[0]),
-            "y": v * t,
-            "speed": v,
-            "accel": np.zeros(k.shape[0]),
-            "lane": lane,
-            "vclass": 2,
-            "length": 4.5,
-            "width": 1.8,
-        }
-    )
-    return Recording(name=name, frame_rate=frame_rate, tracks=canonical_tracks(table), source="synthetic")
+    columns = {
+        "vehicle_id": vid,
+        "frame": np.repeat(entry, length) + k + 1,
+        "x": x0 + (x1 - x0) * ramp + rng.normal(0.0, 0.05, k.shape[0]),
+        "y": v * t,
+        "speed": v,
+        "accel": np.zeros(k.shape[0]),
+        "lane": lane,
+    }
+    return _cars_recording(name, frame_rate, columns, "synthetic")
 
 
 def scene_recording(
@@ -80,21 +84,16 @@ def scene_recording(
     n, f = len(vehicles), frames.shape[0]
     ids, lanes, xs, ys = (np.array(c) for c in zip(*vehicles, strict=True))
     t = np.tile((frames - first_frame) / frame_rate, n)
-    table = pd.DataFrame(
-        {
-            "vehicle_id": np.repeat(ids, f),
-            "frame": np.tile(frames, n),
-            "x": np.repeat(xs.astype(float), f),
-            "y": np.repeat(ys.astype(float), f) + speed * t,
-            "speed": speed,
-            "accel": 0.0,
-            "lane": np.repeat(lanes, f),
-            "vclass": 2,
-            "length": 4.5,
-            "width": 1.8,
-        }
-    )
-    return Recording(name=name, frame_rate=frame_rate, tracks=canonical_tracks(table), source="scene")
+    columns = {
+        "vehicle_id": np.repeat(ids, f),
+        "frame": np.tile(frames, n),
+        "x": np.repeat(xs.astype(float), f),
+        "y": np.repeat(ys.astype(float), f) + speed * t,
+        "speed": speed,
+        "accel": 0.0,
+        "lane": np.repeat(lanes, f),
+    }
+    return _cars_recording(name, frame_rate, columns, "scene")
 
 
 def _steps(first: int, last: int, dt: float) -> torch.Tensor:
