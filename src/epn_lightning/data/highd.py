@@ -29,6 +29,7 @@ from epn_lightning.data.plausibility import (
     MAX_LONGITUDINAL_M,
     MAX_SPEED_M_S,
     count_and_warn,
+    position_jumps,
     require_within,
     split_track_ids,
 )
@@ -222,9 +223,8 @@ def _split_position_jumps(
     vid, frame = vid[order], frame[order]
     x, y = tracks["x"].to_numpy()[order], tracks["y"].to_numpy()[order]
     same = vid[1:] == vid[:-1]  # (R-1,)
-    limit = MAX_SPEED_M_S * np.diff(frame) / frame_rate + JUMP_SLACK_M
     new = np.zeros(vid.shape[0], dtype=bool)
-    new[1:] = same & (np.hypot(np.diff(x), np.diff(y)) > limit)
+    new[1:] = position_jumps(frame, x, y, same, frame_rate, MAX_SPEED_M_S, JUMP_SLACK_M)
     jumps = np.zeros(vid.shape[0], dtype=bool)
     jumps[order] = new
     count = int(np.count_nonzero(new))

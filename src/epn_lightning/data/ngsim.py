@@ -21,6 +21,7 @@ from epn_lightning.data.plausibility import (
     MAX_LONGITUDINAL_M,
     MAX_SPEED_M_S,
     count_and_warn,
+    position_jumps,
     require_within,
     split_track_ids,
 )
@@ -312,10 +313,9 @@ def _split_reused_ids(src: TextSource, values: pd.DataFrame) -> tuple[pd.DataFra
     frame = values["Frame_ID"].to_numpy()[order]
     x, y = values["Local_X"].to_numpy()[order], values["Local_Y"].to_numpy()[order]
     same = vid[1:] == vid[:-1]  # (R-1,)
-    gap = np.diff(frame)
-    limit = MAX_SPEED_M_S / FT_TO_M * gap / NGSIM_FRAME_RATE_HZ + JUMP_SLACK_FT
+    jump = position_jumps(frame, x, y, same, NGSIM_FRAME_RATE_HZ, MAX_SPEED_M_S / FT_TO_M, JUMP_SLACK_FT)
     new = np.zeros(vid.shape[0], dtype=bool)
-    new[1:] = same & ((gap > 1) | (np.hypot(np.diff(x), np.diff(y)) > limit))
+    new[1:] = (same & (np.diff(frame) > 1)) | jump
     reused = int(np.count_nonzero(new))
     if reused == 0:
         return values, 0

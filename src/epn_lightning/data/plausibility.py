@@ -54,6 +54,22 @@ def total_checks(checks: Iterable[Mapping[str, int]]) -> dict[str, int]:
     return dict(sorted(out.items()))
 
 
+def position_jumps(
+    frame: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    same: np.ndarray,
+    frame_rate: float,
+    speed_limit: float,
+    slack: float,
+) -> np.ndarray:
+    """(R-1,) True where row i+1 continues row i's vehicle (`same`, (R-1,)) but lies farther from
+    it than `speed_limit` allows in the elapsed frames plus `slack`: rows (R,) sorted by (vehicle,
+    frame), positions, speed limit and slack in the file's units."""
+    limit = speed_limit * np.diff(frame) / frame_rate + slack  # (R-1,)
+    return same & (np.hypot(np.diff(x), np.diff(y)) > limit)
+
+
 def split_track_ids(vid: np.ndarray, same: np.ndarray, new: np.ndarray, top: int) -> np.ndarray:
     """(R,) vehicle ids after splitting tracks: rows sorted by (vehicle, time), `same` (R-1,)
     whether row i+1 continues row i's vehicle, `new` (R,) where a split-off track starts. Each
