@@ -49,3 +49,41 @@ def test_argparse_app_help_imports_no_torch(prog: str) -> None:
 def test_stored_schema_fields_match_the_signatures() -> None:
     """`python -m epn_lightning.schemas` regenerates _schema_fields.py when a signature changes."""
     assert signature_fields() == SCHEMA_FIELDS
+
+
+HYDRAS_OWN_HELP = """
+import sys
+import importlib
+sys.argv = ["{prog}", "--help", *{overrides!r}]
+importlib.import_module("{module}").main.__wrapped__()  # hydra.main's app, without fast_help
+"""
+
+
+@pytest.mark.parametrize("prog", sorted(HYDRA_APPS))
+def test_fast_help_prints_hydras_own_help(prog: str) -> None:
+    """fast_help's `--help` (the config groups listed from one repository) is, to the character,
+    what Hydra prints by itself, with and without an override."""
+    for overrides in ([], ["+probe=3"]):
+        ours = subprocess.run(
+            [sys.executable, "-m", HYDRA_APPS[prog], "--help", *overrides],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        code = HYDRAS_OWN_HELP.format(prog=prog, module=HYDRA_APPS[prog], overrides=overrides)
+        hydras = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+        assert ours.returncode == hydras.returncode == 0, ours.stderr[-2000:] + hydras.stderr[-2000:]
+        assert "== Configuration groups ==" in ours.stdout and "model: _base" in ours.stdout
+        assert ours.stdout == hydras.stdout
+
+
+def test_fast_help_leaves_hydra_as_it_was() -> None:
+    """After a `--help` the loader builds its repositories as before (the shim is undone)."""
+    from hydra._internal.config_loader_impl import ConfigLoaderImpl
+
+    from epn_lightning.hydra_app import shared_group_listing
+
+    build = ConfigLoaderImpl._parse_overrides_and_create_caching_repo
+    with shared_group_listing():
+        assert ConfigLoaderImpl._parse_overrides_and_create_caching_repo is not build
+    assert ConfigLoaderImpl._parse_overrides_and_create_caching_repo is build

@@ -20,7 +20,7 @@ from omegaconf import DictConfig
 
 from epn_lightning.ckpt_variant import register_resolver
 from epn_lightning.errors import ConfigValueError, reports_user_errors
-from epn_lightning.hydra_app import CONFIG_DIR, finish_wandb
+from epn_lightning.hydra_app import CONFIG_DIR, fast_help, finish_wandb
 from epn_lightning.quiet import lightning_logs_once, setup_console
 from epn_lightning.schemas import validate_config
 
@@ -49,6 +49,7 @@ def announce(lines: list[str]) -> None:
         warnings.warn(f"evaluating on other data than trained on: {line}", OtherDataWarning, stacklevel=2)
 
 
+@fast_help
 @hydra.main(config_path=CONFIG_DIR, config_name="eval", version_base="1.3")
 @reports_user_errors("epn-eval")
 def main(cfg: DictConfig) -> None:

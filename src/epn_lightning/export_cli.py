@@ -8,7 +8,7 @@ import hydra
 from omegaconf import DictConfig
 
 from epn_lightning.errors import ConfigValueError, reports_user_errors
-from epn_lightning.hydra_app import CONFIG_DIR
+from epn_lightning.hydra_app import CONFIG_DIR, fast_help
 from epn_lightning.quiet import setup_console
 
 
@@ -19,6 +19,7 @@ def check_plans(plans: object) -> int:
     return plans
 
 
+@fast_help
 @hydra.main(config_path=CONFIG_DIR, config_name="export", version_base="1.3")
 @reports_user_errors("epn-export")
 def main(cfg: DictConfig) -> None:

@@ -6,8 +6,11 @@ or wandb (the console scripts' `--help` stays fast).
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import os
 import sys
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -24,6 +27,50 @@ from epn_lightning.schemas import register_schemas
 
 if TYPE_CHECKING:
     import lightning.pytorch as pl
+
+
+HELP_FLAGS: tuple[str, ...] = ("--help", "-h")
+"""Hydra's flags for the application's help."""
+
+
+@contextlib.contextmanager
+def shared_group_listing() -> Iterator[None]:
+    """Within it, Hydra's listings of config-group options (what `--help` prints) share one config
+    repository. Hydra 1.3 builds, and deep-copies, its whole repository for each listing: about
+    100 copies for these configs, most of `--help`'s time. A listing takes no overrides and changes
+    nothing in the repository, so one copy gives every listing the same answer; composing a config
+    (with overrides) still builds its own."""
+    from hydra._internal.config_loader_impl import ConfigLoaderImpl
+
+    build = ConfigLoaderImpl._parse_overrides_and_create_caching_repo
+    shared: dict[int, Any] = {}
+
+    def listing_repository(loader: ConfigLoaderImpl, config_name: str | None, overrides: list[str]) -> Any:
+        if config_name is not None or overrides:
+            return build(loader, config_name, overrides)
+        if id(loader) not in shared:
+            shared[id(loader)] = build(loader, config_name, overrides)
+        return shared[id(loader)]
+
+    ConfigLoaderImpl._parse_overrides_and_create_caching_repo = listing_repository  # type: ignore[method-assign]
+    try:
+        yield
+    finally:
+        ConfigLoaderImpl._parse_overrides_and_create_caching_repo = build  # type: ignore[method-assign]
+
+
+def fast_help(app: Callable[..., Any]) -> Callable[..., Any]:
+    """A Hydra app (the `hydra.main` function) whose `--help` lists the config groups from one
+    repository (`shared_group_listing`): the same text, faster. Every other call is the app's."""
+
+    @functools.wraps(app)
+    def run(*args: Any, **kwargs: Any) -> Any:
+        if not any(flag in sys.argv[1:] for flag in HELP_FLAGS):
+            return app(*args, **kwargs)
+        with shared_group_listing():
+            return app(*args, **kwargs)
+
+    return run
 
 
 def cpu_default_precision() -> str:

@@ -22,7 +22,7 @@ from epn_lightning.atomic import atomic_write_text
 from epn_lightning.ckpt_variant import register_resolver
 from epn_lightning.data.relations import RELATION_NAMES
 from epn_lightning.errors import ConfigValueError, choice_text, reports_user_errors
-from epn_lightning.hydra_app import CONFIG_DIR
+from epn_lightning.hydra_app import CONFIG_DIR, fast_help
 from epn_lightning.quiet import setup_console
 from epn_lightning.schemas import validate_config
 
@@ -183,6 +183,7 @@ def run(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
     return summary
 
 
+@fast_help
 @hydra.main(config_path=CONFIG_DIR, config_name="predict", version_base="1.3")
 @reports_user_errors("epn-predict")
 def main(cfg: DictConfig) -> None:

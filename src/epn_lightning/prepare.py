@@ -22,7 +22,7 @@ from omegaconf import DictConfig
 
 from epn_lightning.atomic import WriteError
 from epn_lightning.errors import reports_user_errors
-from epn_lightning.hydra_app import CONFIG_DIR, instantiate_config
+from epn_lightning.hydra_app import CONFIG_DIR, fast_help, instantiate_config
 from epn_lightning.quiet import setup_console
 from epn_lightning.schemas import validate_config
 
@@ -113,6 +113,7 @@ def save_summaries(datamodule: TrajectoryDataModule, summary: dict[str, Any]) ->
         return None
 
 
+@fast_help
 @hydra.main(config_path=CONFIG_DIR, config_name="prepare", version_base="1.3")
 @reports_user_errors("epn-prepare")
 def main(cfg: DictConfig) -> None:

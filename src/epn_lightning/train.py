@@ -20,7 +20,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from epn_lightning.errors import ConfigValueError, reports_user_errors
-from epn_lightning.hydra_app import CONFIG_DIR, finish_wandb
+from epn_lightning.hydra_app import CONFIG_DIR, fast_help, finish_wandb
 from epn_lightning.quiet import lightning_logs_once, setup_console
 from epn_lightning.runs import AUTO_CHECKPOINT, checkpoint_dir, clear_error, last_checkpoint, write_error
 from epn_lightning.schemas import validate_config
@@ -183,6 +183,7 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], float | None]:
     return payload, objective
 
 
+@fast_help
 @hydra.main(config_path=CONFIG_DIR, config_name="train", version_base="1.3")
 @reports_user_errors("epn-train")
 def main(cfg: DictConfig) -> float | None:
