@@ -185,7 +185,7 @@ class NetConfig:
     plan_frame: PlanFrame = _NET["plan_frame"]  # PLAN_FRAMES: origin of the plan LSTM's input; target = paper
     plan_gain: bool = _NET[
         "plan_gain"
-    ]  # a learned gain on the ego's deviation added to the prior (plan_gain.py)
+    ]  # a learned gain on the ego's deviation added to the prior (models/plan/gain.py)
     plan_conditioning: PlanConditioning = _NET[
         "plan_conditioning"
     ]  # PLAN_CONDITIONINGS: paper (every target sees the plan) | causal (only those it can reach)
