@@ -72,7 +72,7 @@ net:
                           # an encoder have it; the others ignore it (docs/results.md, "A learned plan gain").
                           # false = the paper's model
   plan_conditioning: paper  # who is conditioned on the plan: paper (every target) | causal (only a target the ego
-                          # is ahead of at t and whose lane the plan enters, models/plan/causal.py; every other
+                          # is ahead of at t and whose lane the plan enters, `reacts_to_plan`; every other
                           # target sees the ego's constant-velocity extrapolation instead, so a what-if plan
                           # moves only the vehicles that can react to it; models/plan/causal.py). Ours
   position_scale_m: 10.0  # networks see positions / 10 m, predictions are scaled back to metres
