@@ -171,7 +171,7 @@ def test_plans_change_predictions_only_for_plan_using_models(scene: Scene) -> No
 
 
 def test_causal_conditioning_moves_only_the_targets_that_can_react(scene: Scene) -> None:
-    """plan_conditioning=causal: a target that cannot react to the plans (models/plan/causal.py reacts_to_plan)
+    """plan_conditioning=causal: a target that cannot react to the plans (causal.reacts_to_plan)
     gets the same trajectories under every plan (exactly, same draws); one that can, moves. The
     plans are moved sideways onto the scene's follower, so that it lies in their lane."""
     module = eval_module("epn", net={"plan_gain": True, "plan_conditioning": "causal"})
