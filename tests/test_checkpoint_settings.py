@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from epn_lightning.checkpoints import NET_SETTINGS_ADDED, load_module
+from epn_lightning.checkpoints import NET_SETTINGS_ADDED, load_module, spec_with_legacy_switches
 from epn_lightning.models.module import TrajectoryModule
 
 
@@ -47,3 +47,31 @@ def test_a_checkpoint_with_the_settings_keeps_its_own(tmp_path: Path) -> None:
     assert loaded.network.prior.lane_keeping.lateral_decay_steps == pytest.approx(2.0)
     for name, value in trained.state_dict().items():
         torch.testing.assert_close(loaded.state_dict()[name], value)
+
+
+def test_a_checkpoint_with_legacy_switches_loads_them_as_its_spec(tmp_path: Path) -> None:
+    """`model.switches` (since removed) overrode a variant's inputs, correction and protocol: a
+    checkpoint that stored them loads as the model it was, not as its variant's file says."""
+    trained = TrajectoryModule(
+        "epn",
+        inputs={"speed": False, "accel": True, "plan": True},
+        head={"_target_": "epn_lightning.models.heads.EndpointHead", "correction": False},
+        protocol="most_likely",
+    )
+    path = tmp_path / "switched.ckpt"
+    hparams = {**dict(trained.hparams), "inputs": None, "head": None, "protocol": None}
+    hparams["switches"] = {"use_speed": False, "correction": False, "protocol": "most_likely"}
+    torch.save(
+        {
+            "hyper_parameters": hparams,
+            "state_dict": trained.state_dict(),
+            "pytorch-lightning_version": "2.5.0",
+        },
+        path,
+    )
+    loaded = load_module(path)
+    assert (loaded.spec.use_speed, loaded.spec.use_accel, loaded.spec.correction) == (False, True, False)
+    assert loaded.protocol == "most_likely" and loaded.network.head.correction is None
+    for name, value in trained.state_dict().items():
+        torch.testing.assert_close(loaded.state_dict()[name], value)
+    assert spec_with_legacy_switches({"variant": "epn", "switches": None}) == {}

@@ -63,6 +63,14 @@ def test_a_prior_that_reads_the_plan_is_refused() -> None:
         ScenePrediction(module)
 
 
+def test_causal_conditioning_is_refused() -> None:
+    """Causal conditioning reads the ego's history, which the program's inputs leave out (it would
+    silently condition on the wrong history)."""
+    module = TrajectoryModule("epn", net={"plan_conditioning": "causal"}).eval()
+    with pytest.raises(ExportError, match="model.net.plan_conditioning: expected paper"):
+        ScenePrediction(module)
+
+
 @pytest.mark.slow
 def test_epn_export_writes_a_program_that_loads(tmp_path: Path, checkpoint: Path) -> None:
     """The console script as a user runs it, from an empty directory: one line naming the file,
