@@ -13,8 +13,8 @@ from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.models.plan.newell import NewellPrior, behind_ego, checked_gate, newell_delay_steps
 from epn_lightning.models.priors import ConstantVelocity, SmoothedVelocity, least_squares_step
 
-_BASELINE = yaml_defaults("model/plan_following.yaml", "baseline")
-"""The rules' defaults: conf/model/plan_following.yaml `baseline` (the one place they are written)."""
+_BASELINE = yaml_defaults("model/_base.yaml", "baseline")
+"""The rules' defaults: conf/model/_base.yaml `baseline` (the one place they are written)."""
 _IDM = _BASELINE["idm"]
 
 

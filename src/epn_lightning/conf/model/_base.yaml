@@ -93,4 +93,13 @@ loss_axis_weights: [1.0, 1.0]   # factors on the (lateral, longitudinal) squared
                       # longitudinal ones (the lateral errors are metres, the longitudinal ones tens)
 lr: 1.0e-3            # Adam (paper)
 selection: ade        # best-of-k rule: ade | fde
-baseline: null        # settings of the lane_keeping / plan_following baselines (see their conf/model files)
+baseline:               # the rules without parameters (lane_keeping, newell_following, plan_following); learned models ignore it
+  fit_window_s: 1.0       # a target's current velocity: the least-squares slope over this much history (6 positions at 5 Hz)
+  idm:                    # plan_following: Intelligent Driver Model (Treiber et al. 2000), textbook motorway values
+    max_accel_mps2: 1.0         # a
+    comfortable_decel_mps2: 1.5 # b
+    min_gap_m: 2.0              # s0, bumper to bumper at standstill
+    time_headway_s: 1.5         # T
+    exponent: 4.0               # delta
+    vehicle_length_m: 5.0       # the ego's length: gap = centre distance - this
+    min_desired_speed_mps: 1.0  # desired speed = the follower's current speed, at least this

@@ -9,5 +9,3 @@ head:
   _target_: epn_lightning.models.heads.RuleHead
   rule: lane_keeping
 protocol: unimodal
-baseline:
-  fit_window_s: 1.0       # least-squares velocity over this much history (6 positions at 5 Hz)

@@ -13,5 +13,3 @@ head:
   _target_: epn_lightning.models.heads.RuleHead
   rule: newell_following
 protocol: unimodal
-baseline:
-  fit_window_s: 1.0       # lane keeping's least-squares velocity over this much history (6 positions at 5 Hz)
