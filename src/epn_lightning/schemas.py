@@ -23,7 +23,7 @@ import pprint
 import types
 import typing
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import field, fields, is_dataclass, make_dataclass
+from dataclasses import field, fields, make_dataclass
 from pathlib import Path
 from typing import Any, Literal, Optional, Union
 
@@ -31,6 +31,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 from epn_lightning.errors import ConfigValueError, choice_text
+from epn_lightning.plain_values import plain
 
 SCHEMA_NAME = "_schema"
 """Name of each group's schema in the ConfigStore (`defaults: [_schema, _self_]`)."""
@@ -117,19 +118,9 @@ def _schema(
             if value is not None and str(value) not in allowed:
                 raise ConfigValueError(f"{prefix}{key}", choice_text(allowed), value)
         if check is not None:
-            check({f.name: _plain(getattr(self, f.name)) for f in fields(self)})
+            check({f.name: plain(getattr(self, f.name)) for f in fields(self)})
 
     return make_dataclass(name, specs, namespace={"__post_init__": post_init})
-
-
-def _plain(value: Any) -> Any:
-    if is_dataclass(value) and not isinstance(value, type):
-        return {f.name: _plain(getattr(value, f.name)) for f in fields(value)}
-    if isinstance(value, DictConfig):
-        return OmegaConf.to_container(value, resolve=True)
-    if isinstance(value, list):
-        return [_plain(v) for v in value]
-    return value
 
 
 def _field_spec(key: str, annotation: Any, default: Any) -> FieldSpec:

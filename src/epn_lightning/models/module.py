@@ -19,7 +19,6 @@ from typing import Any
 
 import torch
 from lightning import LightningModule
-from omegaconf import DictConfig, ListConfig, OmegaConf
 from torch import Tensor
 
 from epn_lightning import units
@@ -33,6 +32,7 @@ from epn_lightning.models.build import build_network, variant_spec
 from epn_lightning.models.net import EPNNet
 from epn_lightning.models.settings import DataShape, HeadSettings, check_model_settings
 from epn_lightning.models.variants import NetConfig
+from epn_lightning.plain_values import plain
 
 _MODEL = yaml_defaults("model/_base.yaml")
 """The model settings' defaults: conf/model/_base.yaml (the one place they are written)."""
@@ -48,15 +48,6 @@ LEGACY_STATE_PREFIXES: dict[str, str] = {
     "maneuver.": "network.head.maneuver.",
 }
 """state_dict prefixes of earlier checkpoints -> where those weights are now."""
-
-
-def plain(value: Any) -> Any:
-    """OmegaConf containers -> plain dicts / lists (for hparams and dataclass construction)."""
-    if isinstance(value, DictConfig | ListConfig):
-        return OmegaConf.to_container(value, resolve=True)
-    if isinstance(value, Mapping):
-        return {k: plain(v) for k, v in value.items()}
-    return value
 
 
 def move_legacy_state(module: Any, state_dict: dict[str, Any], prefix: str, *args: Any) -> None:
