@@ -86,9 +86,21 @@ def _evaluate_pairs(
         relation.append(factual.relation.numpy())
         true.append(shift[:, 1].numpy())
         predicted.append(shift_pred[:, 1].numpy())
-    if not relation:
-        return [np.zeros(0, np.int64), np.zeros(0, np.float32), np.zeros(0, np.float32)]
-    return [np.concatenate(parts) for parts in (relation, true, predicted)]
+    return shift_columns([(relation, true, predicted)])
+
+
+def shift_columns(chunks: list[tuple[list[np.ndarray], ...]]) -> list[np.ndarray]:
+    """(relation (N,) int64, true shift (N,) float32, predicted shift (N,) float32), the chunks'
+    (relation, true, predicted) lists joined in order; empty columns when there are none."""
+    columns: list[list[np.ndarray]] = [[], [], []]
+    for chunk in chunks:
+        for column, arrays in zip(columns, chunk, strict=True):
+            column.extend(arrays)
+    dtypes = (np.int64, np.float32, np.float32)
+    return [
+        np.concatenate(column).astype(dtype, copy=False) if column else np.zeros(0, dtype)
+        for column, dtype in zip(columns, dtypes, strict=True)
+    ]
 
 
 @torch.no_grad()
@@ -127,9 +139,5 @@ def evaluate_counterfactual(
     finally:
         model.train(training)
     block = {"root": str(manifest.root), "horizon": list(steps)[-1], "interventions": interventions}
-    relation, true, predicted = (
-        [np.concatenate([p[i] for p in parts]) for i in range(3)]
-        if parts
-        else [np.zeros(0, np.int64), np.zeros(0), np.zeros(0)]
-    )
+    relation, true, predicted = shift_columns([([p[0]], [p[1]], [p[2]]) for p in parts])
     return CounterfactualResult(block, ShiftPoints(kinds, relation, true, predicted))
