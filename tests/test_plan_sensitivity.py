@@ -212,11 +212,17 @@ def test_paired_rows_by_hand() -> None:
 
 
 def test_list_config_weights_are_stored_as_a_plain_list(tmp_path) -> None:
-    """Hydra passes loss_axis_weights as a ListConfig; checkpoints must still load with weights_only."""
+    """Hydra passes loss_axis_weights as a ListConfig and baseline as a DictConfig; checkpoints
+    must still load with weights_only."""
     from omegaconf import OmegaConf
 
-    model = TrajectoryModule("epn", loss_axis_weights=OmegaConf.create([2.0, 1.0]))
+    model = TrajectoryModule(
+        "epn",
+        loss_axis_weights=OmegaConf.create([2.0, 1.0]),
+        baseline=OmegaConf.create({"fit_window_s": 1.0, "idm": {"min_gap_m": 2.0}}),
+    )
     assert type(model.hparams.loss_axis_weights) is list
+    assert type(model.hparams.baseline) is dict and type(model.hparams.baseline["idm"]) is dict
     path = tmp_path / "m.ckpt"
     torch.save({"hyper_parameters": dict(model.hparams), "state_dict": model.state_dict()}, path)
     torch.load(path, weights_only=True)

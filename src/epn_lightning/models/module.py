@@ -88,7 +88,8 @@ class TrajectoryModule(LightningModule):
         """`label` .. `protocol`: the variant's spec (default: its conf/model file); `baseline`
         sets the no-learning baselines (models/baselines.py BaselineConfig)."""
         super().__init__()
-        inputs, head = plain(inputs), plain(head)  # plain in hparams (weights_only loading)
+        # plain containers in hparams, so that checkpoints load with weights_only
+        inputs, head, baseline = plain(inputs), plain(head), plain(baseline)
         spec = variant_spec(
             variant, {"label": label, "row": row, "inputs": inputs, "head": head, "protocol": protocol}
         )
@@ -113,7 +114,7 @@ class TrajectoryModule(LightningModule):
             recon_weight=recon_weight,
             correction_detach=correction_detach,
             loss_axis_weights=(loss_axis_weights[0], loss_axis_weights[1]),
-            baseline=BaselineConfig.from_dict(plain(baseline)),
+            baseline=BaselineConfig.from_dict(baseline),
         )
         self.network: EPNNet = build_network(spec, settings)
         self.trainable = any(p.requires_grad for p in self.parameters())
