@@ -133,6 +133,17 @@ def test_eval_sampling_overrides(tmp_path: Path, shared_cache_dir: Path) -> None
     assert metrics["endpoint_spread"] == pytest.approx(0.0, abs=1e-5)
 
 
+def test_eval_sampling_out_of_range_names_its_key(
+    tmp_path: Path, shared_cache_dir: Path, checkpoint: Path
+) -> None:
+    """sampling.k=0 is refused in one line naming sampling.k (the model settings' own rule)."""
+    result = run_eval(tmp_path / "bad", shared_cache_dir, checkpoint, "sampling.k=0")
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert "epn-eval: error: config sampling.k: expected an integer >= 1 (endpoint samples), found 0" in (
+        result.stderr
+    )
+
+
 def test_eval_sampling_of_a_manoeuvre_model_is_refused(
     tmp_path: Path, shared_cache_dir: Path, trained_checkpoint: Path
 ) -> None:

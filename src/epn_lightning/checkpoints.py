@@ -271,13 +271,10 @@ def load_module(
     )
 
 
-LEGACY_SWITCHES: tuple[str, ...] = ("use_speed", "use_accel", "use_plan", "correction", "protocol")
-"""`model.switches` of checkpoints written before the spec keys (inputs, head, protocol) replaced it."""
-
-
 def spec_with_legacy_switches(hparams: dict[str, Any]) -> dict[str, Any]:
-    """The spec keys (inputs, head, protocol) of a checkpoint whose `switches` overrode its
-    variant's, with those switches folded in; {} for a checkpoint without switches."""
+    """The spec keys (inputs, head, protocol) of a checkpoint whose `model.switches` (use_speed,
+    use_accel, use_plan, correction, protocol; since removed) overrode its variant's, with those
+    switches folded in; {} for a checkpoint without switches."""
     switches = dict(hparams.get("switches") or {})
     if not switches:
         return {}

@@ -70,9 +70,9 @@ class CounterfactualResult:
 
 def _evaluate_pairs(
     model: pl.LightningModule, pairs: Pairs, metrics: CounterfactualMetrics, batch_size: int, smoothed: bool
-) -> list[np.ndarray]:
+) -> tuple[list[np.ndarray], ...]:
     """Update `metrics` with every pair; returns the pairs' (relation, true, predicted
-    longitudinal shift), each (n,)."""
+    longitudinal shift), each a list of one array per batch (`shift_columns` joins them)."""
     device = model.device
     relation, true, predicted = [], [], []
     for number, start in enumerate(range(0, len(pairs), batch_size)):
@@ -86,7 +86,7 @@ def _evaluate_pairs(
         relation.append(factual.relation.numpy())
         true.append(shift[:, 1].numpy())
         predicted.append(shift_pred[:, 1].numpy())
-    return shift_columns([(relation, true, predicted)])
+    return relation, true, predicted
 
 
 def shift_columns(chunks: list[tuple[list[np.ndarray], ...]]) -> list[np.ndarray]:
@@ -121,7 +121,7 @@ def evaluate_counterfactual(
     devices = [model.device.index or 0] if model.device.type == "cuda" else []
     interventions: dict[str, Any] = {}
     kinds: list[str] = []
-    parts: list[list[np.ndarray]] = []
+    parts: list[tuple[list[np.ndarray], ...]] = []
     training = model.training
     model.eval()
     try:
@@ -139,5 +139,5 @@ def evaluate_counterfactual(
     finally:
         model.train(training)
     block = {"root": str(manifest.root), "horizon": list(steps)[-1], "interventions": interventions}
-    relation, true, predicted = shift_columns([([p[0]], [p[1]], [p[2]]) for p in parts])
+    relation, true, predicted = shift_columns(parts)
     return CounterfactualResult(block, ShiftPoints(kinds, relation, true, predicted))

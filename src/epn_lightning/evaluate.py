@@ -101,6 +101,8 @@ def main(cfg: DictConfig) -> None:
     model = load_module(path)
     try:
         model.set_sampling(**cfg.get("sampling", {}))
+    except ConfigValueError:  # a value out of range names its own key (sampling.k, ...)
+        raise
     except ValueError as error:
         raise ConfigValueError(
             "sampling", f"sampling settings {model.variant!r} accepts", str(error)

@@ -20,7 +20,6 @@ steps 1..T_f): `read_plans_csv` / `write_plans_csv`.
 """
 
 from collections.abc import Mapping
-from dataclasses import fields
 from pathlib import Path
 from typing import Final
 
@@ -173,8 +172,7 @@ def apply_plan(batch: TrajectoryBatch, plan: str, rate_hz: float) -> TrajectoryB
         return batch
     plain = batch.recorded() if isinstance(batch, WhatIfBatch) else batch
     shown = make_plan(plan, plain.ego_hist, plain.ego_speed, plain.plan.shape[1], rate_hz, plain.plan)
-    values = {f.name: getattr(plain, f.name) for f in fields(plain)}
-    return WhatIfBatch(**{**values, "plan": shown, "recorded_plan": plain.plan})
+    return WhatIfBatch.showing(plain, shown)
 
 
 class WithPlan:

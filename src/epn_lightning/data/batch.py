@@ -84,6 +84,12 @@ class WhatIfBatch(TrajectoryBatch):
 
     recorded_plan: torch.Tensor  # (B, Tf, 2) the ego's recorded future
 
+    @classmethod
+    def showing(cls, batch: TrajectoryBatch, plan: torch.Tensor) -> "WhatIfBatch":
+        """`batch` (under its recorded plan) showing `plan` (B, Tf, 2) instead."""
+        values = {f.name: getattr(batch, f.name) for f in fields(TrajectoryBatch)}
+        return cls(**{**values, "plan": plan, "recorded_plan": batch.plan})
+
     def recorded(self) -> TrajectoryBatch:
         """The same samples under the recorded plan."""
         values = {f.name: getattr(self, f.name) for f in fields(TrajectoryBatch)}

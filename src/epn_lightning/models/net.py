@@ -35,7 +35,9 @@ class Context:
     batch: TrajectoryBatch  # B samples in metres
     scaled: TrajectoryBatch  # the same in network units
     targets: TargetContext | None  # encoded histories and neighbours; None for the rules
-    prior: Tensor | None  # (B, 1, Tf, 2) the plan-free trajectory prior; None if the prior reads the plan
+    prior: (
+        Tensor | None
+    )  # (B, 1, Tf, 2) the plan-free trajectory prior; None if it reads the plan, or for a rule
 
 
 def tile_plans(batch: TrajectoryBatch, plans: Tensor) -> TrajectoryBatch:
@@ -77,8 +79,7 @@ class EPNNet(nn.Module):
         super().__init__()
         net, shape = settings.net, settings.shape
         self.shape = shape
-        self.position_scale_m = net.position_scale_m
-        self.scales = (net.position_scale_m, net.speed_scale_mps, net.accel_scale_mps2)
+        self.scales = (net.position_scale_m, net.speed_scale_mps, net.accel_scale_mps2)  # models/scaling.py
         self.prior = build_prior(settings)
         self.encoder: FeatureFusionEncoder | None = None
         self.plan: PlanPath | None = None
@@ -92,6 +93,11 @@ class EPNNet(nn.Module):
             )
             enc_size = self.plan.enc_size
         self.head: TrajectoryHead = head_class(settings, enc_size, **head_config)
+
+    @property
+    def position_scale_m(self) -> float:
+        """Networks see positions / this (m)."""
+        return self.scales[0]
 
     @property
     def prior_reads_plan(self) -> bool:
@@ -126,7 +132,8 @@ class EPNNet(nn.Module):
         self.check_batch(batch)
         scaled = self.scaled(batch)
         targets = None if self.encoder is None else self.encoder.encode_targets(scaled, distinct=distinct)
-        prior = None if self.prior_reads_plan else self.trajectory_prior(scaled)  # (B, 1, Tf, 2)
+        # (B, 1, Tf, 2); the rules read whole samples, the newell prior the plan: none here
+        prior = None if targets is None or self.prior_reads_plan else self.trajectory_prior(scaled)
         return Context(batch=batch, scaled=scaled, targets=targets, prior=prior)
 
     def condition(self, context: Context, plans: Tensor | None = None) -> HeadInputs:
