@@ -102,6 +102,8 @@ SCHEMA_FIELDS: dict[str, list[tuple[str, str, list[str] | None, Any]]] = {
         ("shuffle_seed", "int", None, 0),
         ("sampler", "str", None, "group_target"),
         ("test_plan", "str", None, "recorded"),
+        ("counterfactual_mix", "list[str]", None, "???"),
+        ("counterfactual_repeat", "int", None, 1),
     ],
     "trainer": [
         ("accelerator", "any", None, "auto"),

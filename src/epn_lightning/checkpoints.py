@@ -190,6 +190,9 @@ def check_resume_data(
     if trained is None:
         return [f"{path} does not record its training data (written before epn-lightning stored it)"]
     refusals, notes = compare_data(trained, current, now="resuming on")
+    mix, mix_now = trained.get("counterfactual_mix"), current.get("counterfactual_mix")
+    if mix != mix_now:
+        notes.append(f"data.counterfactual_mix: trained with {mix!r}, data config {mix_now!r}")
     if refusals:
         raise CheckpointMismatchError(
             path,

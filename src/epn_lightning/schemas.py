@@ -128,7 +128,8 @@ def _field_spec(key: str, annotation: Any, default: Any) -> FieldSpec:
     if default is inspect.Parameter.empty:
         value: Any = MISSING
     else:
-        value = default if isinstance(default, (int, float, bool, str, type(None))) else None
+        scalar = isinstance(default, (int, float, bool, str, type(None)))
+        value = default if scalar else (MISSING if code.startswith("list[") else None)
     return key, code, allowed, value
 
 
@@ -235,6 +236,9 @@ def _check_data(values: dict[str, Any]) -> None:
         raise ConfigValueError(
             "plan", f"an ego plan of the test pass: {choice_text(PLANS)}", values["test_plan"]
         )
+    from epn_lightning.data.counterfactual_mix import check_mix_roots
+
+    check_mix_roots(values.get("counterfactual_mix"), values.get("counterfactual_repeat", 1))
     frame_rate = NOMINAL_FRAME_RATE_HZ.get(str(values.get("name")))
     rate = values["preprocess"]["sample_rate_hz"]
     if frame_rate is not None and rate > 0:

@@ -64,6 +64,18 @@ class TrajectoryBatch:
         values["nbr_sample"] = remap[self.nbr_sample[nbr_keep]]
         return type(self)(**values)
 
+    @classmethod
+    def concat(cls, batches: "list[TrajectoryBatch]") -> "TrajectoryBatch":
+        """The samples of `batches` one batch after another, each batch's neighbours re-indexed
+        to their samples' new positions. `recording` keeps each batch's own index (into its own
+        dataset's recording names)."""
+        starts = torch.tensor([0, *[b.batch_size for b in batches[:-1]]]).cumsum(0)  # (len,)
+        values = {f.name: torch.cat([getattr(b, f.name) for b in batches]) for f in fields(cls)}
+        values["nbr_sample"] = torch.cat(
+            [b.nbr_sample + int(start) for b, start in zip(batches, starts, strict=True)]
+        )
+        return cls(**values)
+
     def repeat(self, times: int) -> "TrajectoryBatch":
         """`times` copies of the batch one after another: sample b of copy c is sample c * B + b,
         its neighbours re-indexed accordingly."""

@@ -4,7 +4,9 @@ The raw files and their cache are CachedSamples' (data/cached_samples.py); `data
 coerced and checked by data/preprocess_settings.py.
 """
 
+import logging
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -17,7 +19,9 @@ from torch.utils.data import DataLoader, Sampler
 from epn_lightning.conf_path import yaml_defaults
 from epn_lightning.data.cached_samples import CachedSamples, SmallSplitWarning, bundled_root
 from epn_lightning.data.config import PreprocessConfig
+from epn_lightning.data.counterfactual_mix import MixedSamples, check_mix_roots, counterfactual_parts
 from epn_lightning.data.dataset import TrajectoryDataset, collate_batch
+from epn_lightning.data.pairing import world_datamodule
 from epn_lightning.data.preprocess_settings import as_preprocess_config, validate_preprocess
 from epn_lightning.data.resume import ResumeSampler, consumed_batches
 from epn_lightning.data.sampler import EpochShuffleSampler, GroupedShuffleSampler, ShardSampler
@@ -49,6 +53,8 @@ SPLIT_SETTINGS: tuple[str, ...] = ("split", "split_seed", "split_by")
 """Preprocessing settings that choose the split, not the samples' content."""
 
 
+log = logging.getLogger(__name__)
+
 _DATA = yaml_defaults("data/_base.yaml")
 """The datamodule settings' defaults: conf/data/_base.yaml (the one place they are written)."""
 
@@ -75,6 +81,8 @@ class TrajectoryDataModule(CachedSamples, pl.LightningDataModule):
         shuffle_seed: int = 0,
         sampler: str = _DATA["sampler"],
         test_plan: str = "recorded",
+        counterfactual_mix: Sequence[str] = (),
+        counterfactual_repeat: int = _DATA["counterfactual_repeat"],
     ) -> None:
         super().__init__()
         if name is not None and name != self.dataset_name:
@@ -95,8 +103,10 @@ class TrajectoryDataModule(CachedSamples, pl.LightningDataModule):
         if test_plan not in PLANS:
             raise ConfigValueError("plan", f"an ego plan of the test pass: {choice_text(PLANS)}", test_plan)
         self.test_plan = test_plan
+        self.counterfactual_mix = check_mix_roots(counterfactual_mix, counterfactual_repeat)
+        self.counterfactual_repeat = int(counterfactual_repeat)
         self.arrays: dict[str, np.ndarray] | None = None
-        self.datasets: dict[str, TrajectoryDataset] = {}
+        self.datasets: dict[str, TrajectoryDataset | MixedSamples] = {}
         self.recording_names: list[str] = []
         self.summary: dict[str, Any] = {}
         self._cache_file: Path | None = None
@@ -116,7 +126,16 @@ class TrajectoryDataModule(CachedSamples, pl.LightningDataModule):
             "preprocess": settings,
             "split": {key: list(v) if isinstance(v, tuple) else v for key, v in split.items()},
             "cache_key": self.cache_file().stem,
+            **self._mix_identity(),
         }
+
+    def _mix_identity(self) -> dict[str, Any]:
+        """The counterfactual mix of the training split, when there is one (else nothing, so an
+        identity without a mix is what it was before the mix existed)."""
+        if not self.counterfactual_mix:
+            return {}
+        roots = [str(root) for root in self.counterfactual_mix]
+        return {"counterfactual_mix": {"roots": roots, "repeat": self.counterfactual_repeat}}
 
     def state_dict(self) -> dict[str, Any]:
         """Checkpoint state: the data identity (plain types, loadable with weights_only=True)."""
@@ -140,6 +159,42 @@ class TrajectoryDataModule(CachedSamples, pl.LightningDataModule):
         self.summary = self._entry_summary(path, self.arrays, self.cache_entry_key())
         self.summary["cache_file"] = str(path)
         self.datasets = {split: self._dataset(split) for split in SPLIT_NAMES}
+        if self.counterfactual_mix:
+            self.datasets["train"] = self._mixed_train()
+
+    def _mixed_train(self) -> MixedSamples:
+        """The train split followed by the scene samples of every `counterfactual_mix` root's
+        worlds, those `counterfactual_repeat` times (data/counterfactual_mix.py)."""
+        parts = [
+            part
+            for root in self.counterfactual_mix
+            for part in counterfactual_parts(root, self._world_arrays)
+        ]
+        train = self.datasets["train"]
+        assert isinstance(train, TrajectoryDataset)
+        mixed = MixedSamples(
+            [train, *[p.dataset for p in parts]], [1] + [self.counterfactual_repeat] * len(parts)
+        )
+        scenes = {f"{p.root}/{p.world}": len(p.dataset) for p in parts}
+        self.summary["counterfactual_mix"] = {
+            "repeat": self.counterfactual_repeat,
+            "samples": scenes,
+            "train_samples_per_epoch": len(mixed),
+        }
+        log.info(
+            "training split: %d samples and %d counterfactual scene samples x %d from %d root(s)",
+            len(train),
+            sum(scenes.values()),
+            self.counterfactual_repeat,
+            len(self.counterfactual_mix),
+        )
+        return mixed
+
+    def _world_arrays(self, world: Path) -> dict[str, np.ndarray]:
+        """Every sample of the world directory `world`, with this datamodule's preprocessing."""
+        arrays = world_datamodule(self, world).arrays
+        assert arrays is not None
+        return arrays
 
     def _dataset(self, split: str) -> TrajectoryDataset:
         assert self.arrays is not None
@@ -149,13 +204,12 @@ class TrajectoryDataModule(CachedSamples, pl.LightningDataModule):
             ids = np.sort(rng.choice(ids, self.limit_samples, replace=False))
         return TrajectoryDataset(self.arrays, split, ids)
 
-    def _sampler(self, dataset: TrajectoryDataset, shuffle: bool) -> Sampler[int] | None:
+    def _sampler(self, dataset: TrajectoryDataset | MixedSamples, shuffle: bool) -> Sampler[int] | None:
         """Train: (seed, epoch)-determined shuffle (resuming mid-epoch: without the batches the
         interrupted run trained on, one process only). Eval under DDP: unpadded shards."""
         if shuffle:
             if self.sampler == "group_target":
-                groups = dataset.arrays["smp_target"][dataset.sample_ids]
-                sampler: EpochShuffleSampler = GroupedShuffleSampler(groups, self.shuffle_seed)
+                sampler: EpochShuffleSampler = GroupedShuffleSampler(dataset.groups(), self.shuffle_seed)
             else:
                 sampler = EpochShuffleSampler(len(dataset), self.shuffle_seed)
             epoch, batches = consumed_batches(self.trainer)

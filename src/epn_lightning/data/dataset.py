@@ -47,6 +47,11 @@ class TrajectoryDataset(Dataset[TrajectoryBatch]):
     def __len__(self) -> int:
         return int(self.sample_ids.shape[0])
 
+    def groups(self) -> np.ndarray:
+        """(n,) the target row of each sample: the samples of one target at one time (one per
+        ego) share it (GroupedShuffleSampler)."""
+        return self.arrays["smp_target"][self.sample_ids].astype(np.int64)
+
     def __getitem__(self, index: int) -> TrajectoryBatch:
         return self.__getitems__([index])
 

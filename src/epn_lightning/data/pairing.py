@@ -11,6 +11,7 @@ of the same (recording, frame, ego_id, target_id) in that world.
 import re
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
@@ -18,10 +19,12 @@ import torch
 
 from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.data.counterfactual import MANIFEST, Manifest, world_root
-from epn_lightning.data.datamodule import TrajectoryDataModule
 from epn_lightning.data.dataset import TrajectoryDataset
 from epn_lightning.data.errors import DataFormatError
 from epn_lightning.errors import UserError
+
+if TYPE_CHECKING:  # the datamodule imports this module's users
+    from epn_lightning.data.datamodule import TrajectoryDataModule
 
 SCENE_KEY: tuple[str, ...] = ("recording", "frame", "ego_id")
 PAIR_KEY: tuple[str, ...] = (*SCENE_KEY, "target_id")
@@ -84,7 +87,7 @@ def scene_samples(keys: pd.DataFrame, scenes: pd.DataFrame) -> pd.DataFrame:
     return found.drop_duplicates(subset=["sample"]).sort_values("sample", ignore_index=True)
 
 
-def world_datamodule(datamodule: TrajectoryDataModule, world: Path) -> TrajectoryDataModule:
+def world_datamodule(datamodule: "TrajectoryDataModule", world: Path) -> "TrajectoryDataModule":
     """A datamodule of `datamodule`'s class and preprocessing on the world directory `world`,
     every sample in its test split (set up)."""
     preprocess = replace(datamodule.preprocess, split=(0.0, 0.0, 1.0), split_by="vehicle")
@@ -130,7 +133,7 @@ def pair_samples(
 
 
 def intervention_pairs(
-    datamodule: TrajectoryDataModule, manifest: Manifest, intervention: str, split: str = "test"
+    datamodule: "TrajectoryDataModule", manifest: Manifest, intervention: str, split: str = "test"
 ) -> Pairs:
     """The pairs of `intervention`'s scenes in the evaluated `split` of `datamodule` (set up)."""
     world = world_root(manifest.root, intervention)

@@ -11,6 +11,9 @@ shuffle_seed: ${oc.select:seed,0}   # training shuffle order = f(seed, epoch): r
 sampler: group_target            # group_target: a target row's samples (one per ego) in one batch; shuffle: plain shuffle
 limit_samples: null              # cap every split at this many samples (deterministic subset), null = all
 test_plan: ${oc.select:plan,recorded}   # the ego plan the test split shows the model: the run's `plan` (plans.py)
+counterfactual_mix: []           # counterfactual roots (sim/counterfactual.py) whose scenes, in every world,
+                                 #   join the training split: plans imposed, with the reactions they caused
+counterfactual_repeat: 1         # copies of each such sample per epoch
 preprocess:
   history_steps: 15              # T_h: 3 s of history up to and including t at 5 Hz (paper §V-A)
   future_steps: 25               # T_f: 5 s of future, t+0.2 .. t+5 s (paper §V-A)
