@@ -57,7 +57,9 @@ class MixedSamples(Dataset[TrajectoryBatch]):
 
     Index i < copies[0] * len(parts[0]) is sample i mod len(parts[0]) of part 0, and so on. A
     batch holds the requested samples grouped by part (the order within a batch does not matter
-    to a loss that averages over it)."""
+    to a loss that averages over it). A batch's `recording` indexes `recording_names`, the
+    parts' names one part after another, so that the samples of two parts never share a
+    (recording, target_id, frame): the vehicle ids of two worlds are the same."""
 
     def __init__(self, parts: Sequence[TrajectoryDataset], copies: Sequence[int]) -> None:
         if len(parts) != len(copies) or any(int(c) < 1 for c in copies):
@@ -66,6 +68,9 @@ class MixedSamples(Dataset[TrajectoryBatch]):
         self.copies = [int(c) for c in copies]
         sizes = [len(part) * c for part, c in zip(self.parts, self.copies, strict=True)]
         self.offsets = np.cumsum([0, *sizes]).astype(np.int64)  # (P + 1,)
+        names = [[str(n) for n in part.arrays["recording_names"]] for part in self.parts]
+        self.recording_names = [name for part_names in names for name in part_names]
+        self.recording_offsets = np.cumsum([0, *[len(n) for n in names[:-1]]]).astype(np.int64)  # (P,)
 
     def __len__(self) -> int:
         return int(self.offsets[-1])
@@ -83,7 +88,11 @@ class MixedSamples(Dataset[TrajectoryBatch]):
 
     def __getitems__(self, indices: list[int]) -> TrajectoryBatch:
         part, position = self.locate(np.asarray(indices, dtype=np.int64))
-        batches = [self.parts[p].__getitems__(position[part == p].tolist()) for p in np.unique(part)]
+        batches = []
+        for p in np.unique(part):
+            batch = self.parts[p].__getitems__(position[part == p].tolist())
+            batch.recording += int(self.recording_offsets[p])
+            batches.append(batch)
         return batches[0] if len(batches) == 1 else TrajectoryBatch.concat(batches)
 
     def groups(self) -> np.ndarray:
