@@ -9,7 +9,7 @@ ARGS ?=
 CKPT ?=
 
 .DEFAULT_GOAL := help
-.PHONY: help install test test-slow test-all lint format wheel prepare train ablation eval predict export bench simulate simulate-eval simulate-counterfactual clean clean-outputs
+.PHONY: help install test test-slow test-all lint format wheel prepare train ablation eval predict export bench simulate simulate-eval simulate-counterfactual simulate-counterfactual-train clean clean-outputs
 
 help: ## Show this help
 	@grep -hE '^[a-zA-Z_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  \033[36m%-14s\033[0m %s\n", $$1, $$2}'
@@ -74,8 +74,12 @@ simulate: install ## Regenerate the bundled SIMULATED sample data with SUMO (fre
 simulate-eval: install ## Simulate the larger highD-format evaluation recording (data=highd_sim_eval) into data/sim/
 	$(BIN)/python -m epn_lightning.sim.simulate --preset highd-eval --out data/sim
 
-simulate-counterfactual: install ## Counterfactual scenes of a preset's whole recording into data/sim/: make simulate-counterfactual PRESET=ngsim-interaction SEED=8
-	$(BIN)/python -m epn_lightning.sim.counterfactual --preset $(or $(PRESET),highd-interaction) --seed $(or $(SEED),7) --out data/sim/$(or $(PRESET),highd-interaction)-counterfactual-$(or $(SEED),7)
+simulate-counterfactual: install ## Counterfactual scenes of a preset's whole recording into data/sim/: make simulate-counterfactual PRESET=ngsim-interaction SEED=8 [DURATION=420]
+	$(BIN)/python -m epn_lightning.sim.counterfactual --preset $(or $(PRESET),highd-interaction) --seed $(or $(SEED),7) $(if $(DURATION),--duration $(DURATION)) --out data/sim/$(or $(PRESET),highd-interaction)-counterfactual-$(or $(SEED),7)
+
+simulate-counterfactual-train: install ## Counterfactual training scenes (SUMO seeds 9, 10; 420 s each) for experiment=causal_mix: make simulate-counterfactual-train [PRESET=ngsim-interaction]
+	$(MAKE) simulate-counterfactual PRESET=$(or $(PRESET),highd-interaction) SEED=9 DURATION=420
+	$(MAKE) simulate-counterfactual PRESET=$(or $(PRESET),highd-interaction) SEED=10 DURATION=420
 
 clean: ## Remove caches and the virtual environment; keeps outputs/ (see clean-outputs)
 	rm -rf .cache .pytest_cache .ruff_cache $(VENV)

@@ -261,3 +261,28 @@ def test_the_causal_experiments_switch_only_the_plan_conditioning() -> None:
         changed = {k for k in base.net if base.net[k] != cfg.model.net[k]}
         assert changed == {"plan_conditioning"}
         assert cfg.model.kl_weight == base.kl_weight
+
+
+def test_the_mix_experiment_is_causal_with_the_roots_make_writes(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """experiment=causal_mix = experiment=causal plus the counterfactual roots that `make
+    simulate-counterfactual-train` writes under the launch directory's data/sim/."""
+    from epn_lightning.data.datamodule import bundled_root
+    from epn_lightning.errors import ConfigValueError
+    from epn_lightning.schemas import validate_config
+
+    monkeypatch.setenv("EPN_ROOT", str(tmp_path))
+    causal, mixed = compose_train(["experiment=causal"]), compose_train(["experiment=causal_mix"])
+    assert mixed.task_name == "causal_mix" and mixed.model == causal.model
+    HydraConfig.instance().set_config(mixed)
+    sim = tmp_path / "data" / "sim"
+    assert list(mixed.data.counterfactual_mix) == [
+        str(sim / "highd-interaction-counterfactual-9"),
+        str(sim / "highd-interaction-counterfactual-10"),
+    ]
+    assert mixed.data.counterfactual_repeat > 1 and compose_train([]).data.counterfactual_mix == []
+    with pytest.raises(ConfigValueError, match="data.counterfactual_mix"):
+        validate_config(mixed)
+    bundled = bundled_root("highd-counterfactual")
+    validate_config(compose_train(["experiment=causal_mix", f"data.counterfactual_mix=[{bundled}]"]))

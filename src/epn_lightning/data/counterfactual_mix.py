@@ -45,7 +45,8 @@ def check_mix_roots(roots: Sequence[str] | str | None, repeat: int) -> list[Path
                 f"counterfactual roots (directories with {MANIFEST}, as `python -m "
                 "epn_lightning.sim.counterfactual --out DIR` writes)",
                 str(path),
-                hint="no such directory" if not path.exists() else f"{path / MANIFEST} is missing",
+                hint=("no such directory" if not path.exists() else f"{path / MANIFEST} is missing")
+                + "; `make simulate-counterfactual-train` writes two (docs/guide.md)",
             )
     if int(repeat) < 1:
         raise ConfigValueError("data.counterfactual_repeat", "an integer >= 1", repeat)
