@@ -102,6 +102,8 @@ def expected_data(data: str) -> dict:
         "sampler": "group_target",
         "limit_samples": None,
         "test_plan": "recorded",
+        "counterfactual_mix": [],
+        "counterfactual_repeat": 1,
         "preprocess": {**PAPER_PREPROCESS, **own.get("preprocess", {})},
     }
 
@@ -238,6 +240,7 @@ def test_experiment_plan_configs_set_the_plan_switches(experiment: str, switches
     net = cfg.model.net
     assert (cfg.model.kl_weight, net.residual_prior, net.plan_frame, net.plan_fusion) == switches
     assert cfg.model.variant == "epn" and cfg.task_name == experiment and net.plan_gain is False
+    assert net.plan_conditioning == "paper"  # as the settings were measured
     plain = compose_train([]).model
     assert (plain.kl_weight, plain.net.residual_prior, plain.net.plan_frame, plain.net.lateral_decay_s) == (
         0.01,
@@ -248,19 +251,21 @@ def test_experiment_plan_configs_set_the_plan_switches(experiment: str, switches
     assert plain.net.plan_gain is True
 
 
-def test_the_causal_experiments_switch_only_the_plan_conditioning() -> None:
-    """experiment=causal is the default EPN with plan_conditioning=causal; causal_informed is
-    experiment=plan_informed with it (the two candidates of docs/results.md's causal comparison)."""
-    plain, informed = compose_train([]).model, compose_train(["experiment=plan_informed"]).model
-    causal = compose_train(["experiment=causal"])
+def test_epn_conditions_causally_and_epn_paper_as_the_paper_does() -> None:
+    """The default EPN conditions causally; model=epn_paper is the same model with the paper's
+    conditioning (its row of the ablation). experiment=causal states the default explicitly (the
+    candidate of docs/results.md's causal comparison); experiment=causal_informed is
+    experiment=plan_informed with it."""
+    plain, paper = compose_train([]).model, compose_train(["model=epn_paper"]).model
+    assert plain.net.plan_conditioning == "causal" and paper.net.plan_conditioning == "paper"
+    assert {k for k in plain.net if plain.net[k] != paper.net[k]} == {"plan_conditioning"}
+    assert paper.label == "EPN (paper conditioning)" and (paper.inputs, paper.head) == (plain.inputs, plain.head)
+    assert compose_train(["experiment=causal"]).model == plain
+    informed = compose_train(["experiment=plan_informed"]).model
     both = compose_train(["experiment=causal_informed"])
-    assert plain.net.plan_conditioning == informed.net.plan_conditioning == "paper"
-    assert causal.task_name == "causal" and both.task_name == "causal_informed"
-    for cfg, base in ((causal, plain), (both, informed)):
-        assert cfg.model.net.plan_conditioning == "causal"
-        changed = {k for k in base.net if base.net[k] != cfg.model.net[k]}
-        assert changed == {"plan_conditioning"}
-        assert cfg.model.kl_weight == base.kl_weight
+    assert both.task_name == "causal_informed" and both.model.net.plan_conditioning == "causal"
+    assert informed.net.plan_conditioning == "paper"  # as it was measured
+    assert {k for k in informed.net if informed.net[k] != both.model.net[k]} == {"plan_conditioning"}
 
 
 def test_the_mix_experiment_is_causal_with_the_roots_make_writes(

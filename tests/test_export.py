@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from epn_lightning.benchmarks.whatif import candidate_plans, synthetic_scene
-from epn_lightning.export import ExportError, ScenePrediction, example_inputs, export_program
+from epn_lightning.export import INPUT_NAMES, ExportError, ScenePrediction, example_inputs, export_program
 from epn_lightning.models import TrajectoryModule
 from epn_lightning.predict import Predictor
 
@@ -47,7 +47,7 @@ def test_exported_program_gives_the_eager_outputs(tmp_path: Path, variant: str) 
         f"p = torch.export.load({str(path)!r}); print(len(p.graph_signature.user_inputs))"
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
-    assert result.returncode == 0 and result.stdout.strip() == "13", result.stderr[-2000:]
+    assert result.returncode == 0 and result.stdout.strip() == str(len(INPUT_NAMES)), result.stderr[-2000:]
 
 
 def test_a_rule_without_parameters_is_refused_by_name() -> None:
@@ -63,18 +63,34 @@ def test_a_prior_that_reads_the_plan_is_refused() -> None:
         ScenePrediction(module)
 
 
-def test_causal_conditioning_is_refused() -> None:
-    """Causal conditioning reads the ego's history, which the program's inputs leave out (it would
-    silently condition on the wrong history)."""
-    module = TrajectoryModule("epn", net={"plan_conditioning": "causal"}).eval()
-    with pytest.raises(ExportError, match="model.net.plan_conditioning: expected paper"):
-        ScenePrediction(module)
+def test_the_program_conditions_causally_on_the_ego_history_it_takes() -> None:
+    """Causal conditioning (the default) reads the ego's history, an input of the program: in the
+    benchmark scene some targets react to the plans and some do not, and the program gives the
+    eager outputs for both (as the paper's conditioning, model=epn_paper, does)."""
+    from epn_lightning.models.plan.causal import REACTION_GATE_M, reacts_to_plan
+
+    scene = synthetic_scene()
+    plans = candidate_plans(scene, 3)
+    rel = plans.float().unsqueeze(1) - scene.origin.float().view(1, -1, 1, 2)  # (P, U, Tf, 2)
+    reacts = torch.stack([reacts_to_plan(p, scene.batch.ego_hist, REACTION_GATE_M) for p in rel])  # (P, U)
+    assert bool(reacts.any()) and not bool(reacts.all())
+    for variant in ("epn", "epn_paper"):
+        module = TrajectoryModule(variant).eval()
+        assert module.net_config.plan_conditioning == ("causal" if variant == "epn" else "paper")
+        predictor = Predictor(module)
+        z = predictor.latent_samples(scene.num_targets, seed=3)
+        program = export_program(module, example_inputs(scene, plans, z, module)).module()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            eager = predictor.predict(scene, plans, seed=3).trajectories
+        exported = program(*example_inputs(scene, plans, z, module))
+        torch.testing.assert_close(exported.double(), eager, atol=1e-5, rtol=1e-6)
 
 
 @pytest.mark.slow
 def test_epn_export_writes_a_program_that_loads(tmp_path: Path, checkpoint: Path) -> None:
     """The console script as a user runs it, from an empty directory: one line naming the file,
-    nothing else written, and a program whose inputs are the 13 documented tensors."""
+    nothing else written, and a program whose inputs are the 14 documented tensors."""
     out = tmp_path / "programs" / "epn.pt2"
     work = tmp_path / "work"
     work.mkdir()
@@ -92,7 +108,7 @@ def test_epn_export_writes_a_program_that_loads(tmp_path: Path, checkpoint: Path
     assert "Warning" not in result.stderr, result.stderr[-2000:]
     assert list(work.iterdir()) == [] and sorted(p.name for p in out.parent.iterdir()) == ["epn.pt2"]
     program = torch.export.load(out)
-    assert len(program.graph_signature.user_inputs) == 13
+    assert len(program.graph_signature.user_inputs) == len(INPUT_NAMES) == 14
 
 
 @pytest.mark.parametrize(

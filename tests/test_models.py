@@ -165,8 +165,10 @@ def test_constant_velocity_hand_example() -> None:
 
 
 def test_variant_table() -> None:
-    assert len(VARIANTS) == 12
+    assert len(VARIANTS) == 13
     ablation = [name for name, spec in VARIANTS.items() if spec.use_plan and not spec.is_baseline]
+    assert ablation[-1] == "epn_paper" and VARIANTS["epn_paper"].net == {"plan_conditioning": "paper"}
+    ablation = ablation[:-1]  # the paper's six rows of Table 4 (EPN conditioned causally)
     labels = {name: spec.label for name, spec in VARIANTS.items()}
     assert labels["pcs_lstm_vam"] == "PCS-LSTM (V+A+M)" and labels["epn_r"] == "EPN (R)"
     protocols = {name: spec.protocol for name, spec in VARIANTS.items()}
@@ -182,6 +184,7 @@ def test_variant_table() -> None:
     assert inputs["pcs_lstm"] == (False, False, True) and inputs["pcs_lstm_v"] == (True, False, True)
     assert inputs["cs_lstm"] == (False, False, False) and inputs["epn_no_plan"] == (True, True, False)
     assert VARIANTS["epn"].correction and not VARIANTS["epn_r"].correction
+    assert VARIANTS["epn"].net == {} and VARIANTS["epn_paper"].correction
 
 
 def test_variant_and_net_errors() -> None:

@@ -51,7 +51,7 @@ def test_the_module_adds_the_gain_to_the_prior_under_every_plan() -> None:
     """head_inputs' prior = the rule's prior + g * d of the scaled plan (d by hand), and a braking
     plan moves the prior by g times the change of d."""
     batch = synthetic_batch(8, 3, seed=4)
-    model = TrajectoryModule("epn", net={"plan_gain": True, "newell_delay_s": 0.4})  # 2 steps at 5 Hz
+    model = TrajectoryModule("epn_paper", net={"plan_gain": True, "newell_delay_s": 0.4})  # 2 steps at 5 Hz
     assert model.network.plan.gain is not None and model.network.plan.gain.delay_steps == 2
     set_gains(model.network.plan.gain, now=0.5, later=0.0)
     scaled = model.network.scaled(batch)

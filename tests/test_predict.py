@@ -163,7 +163,7 @@ def test_plans_share_the_latent_draws_and_equal_the_naive_path(scene: Scene, net
 
 def test_plans_change_predictions_only_for_plan_using_models(scene: Scene) -> None:
     plans = scene_plans(scene, ["brake", "accelerate"])
-    moved = Predictor(eval_module("epn")).predict(scene, plans, seed=1).trajectories
+    moved = Predictor(eval_module("epn_paper")).predict(scene, plans, seed=1).trajectories
     assert float((moved[0] - moved[1]).abs().max()) > 1e-3
     for variant in ("epn_no_plan", "constant_velocity"):
         same = Predictor(eval_module(variant)).predict(scene, plans, seed=1).trajectories

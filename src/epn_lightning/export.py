@@ -3,6 +3,7 @@
 Inputs (U targets, N neighbours, P plans; target-relative metres as TrajectoryBatch, see
 data/batch.py): hist (U, Th, 2), hist_speed, hist_accel (U, Th), nbr_hist (N, Th, 2), nbr_speed,
 nbr_accel (N, Th), nbr_valid (N, Th) bool, nbr_sample, nbr_cell (N,) int64, ego_cell (U,) int64,
+ego_hist (U, Th, 2) (the ego's positions, relative to each target; causal conditioning reads it),
 origin (U, 2) float32 (each target's position at t in the scene's frame), plans (P, Tf, 2)
 float32 in the scene's frame, z (U, K, L) latent samples (CVAE variants; others ignore it).
 Output: trajectories (P, U, K, Tf, 2) float32 in the scene's frame (`Predictor.predict` returns
@@ -31,7 +32,7 @@ class ExportError(UserError, ValueError):
 
 INPUT_NAMES: tuple[str, ...] = (
     "hist", "hist_speed", "hist_accel", "nbr_hist", "nbr_speed", "nbr_accel", "nbr_valid",
-    "nbr_sample", "nbr_cell", "ego_cell", "origin", "plans", "z",
+    "nbr_sample", "nbr_cell", "ego_cell", "ego_hist", "origin", "plans", "z",
 )  # fmt: skip
 
 
@@ -47,14 +48,6 @@ class ScenePrediction(nn.Module):
                 "a learned variant (EPN, PCS-LSTM, CS-LSTM families)",
                 found="a rule without parameters",
                 hint="the baselines are a few lines of arithmetic (models/baselines.py); run them eagerly",
-            )
-        if module.net_config.plan_conditioning == "causal":
-            raise ExportError(
-                "model.net.plan_conditioning",
-                "paper (every target sees the plan)",
-                found="causal",
-                hint="causal conditioning reads the ego's history, which the exported program does not "
-                "take; use the eager Predictor",
             )
         if network.prior_reads_plan:
             raise ExportError(
@@ -81,6 +74,7 @@ class ScenePrediction(nn.Module):
         nbr_sample: Tensor,
         nbr_cell: Tensor,
         ego_cell: Tensor,
+        ego_hist: Tensor,
         origin: Tensor,
         plans: Tensor,
         z: Tensor,
@@ -94,7 +88,7 @@ class ScenePrediction(nn.Module):
             nbr_speed=nbr_speed, nbr_accel=nbr_accel, nbr_valid=nbr_valid, nbr_sample=nbr_sample,
             nbr_cell=nbr_cell, plan=future, ego_cell=ego_cell, lat_label=unused, lon_label=unused,
             recording=unused, target_id=ids, ego_id=unused, frame=unused, relation=unused,
-            ego_hist=hist, ego_speed=hist_speed[:, -1],
+            ego_hist=ego_hist, ego_speed=hist_speed[:, -1],
         )  # fmt: skip
         rel = plans.unsqueeze(1) - origin.view(1, -1, 1, 2)  # (P, U, Tf, 2)
         network = self.module.network
@@ -118,7 +112,7 @@ def export_program(module: TrajectoryModule, example: tuple[Tensor, ...]) -> tor
     shapes = {
         "hist": {0: u}, "hist_speed": {0: u}, "hist_accel": {0: u}, "nbr_hist": {0: n},
         "nbr_speed": {0: n}, "nbr_accel": {0: n}, "nbr_valid": {0: n}, "nbr_sample": {0: n},
-        "nbr_cell": {0: n}, "ego_cell": {0: u}, "origin": {0: u}, "plans": {0: p},
+        "nbr_cell": {0: n}, "ego_cell": {0: u}, "ego_hist": {0: u}, "origin": {0: u}, "plans": {0: p},
         "z": {0: u, 1: k} if module.network.head.samples_endpoints else {0: u},  # others ignore z
     }  # fmt: skip
     with torch.no_grad(), warnings.catch_warnings():
@@ -139,7 +133,7 @@ def example_inputs(
     origin = scene.origin.float()
     return (
         b.hist, b.hist_speed, b.hist_accel, b.nbr_hist, b.nbr_speed, b.nbr_accel, b.nbr_valid,
-        b.nbr_sample, b.nbr_cell, b.ego_cell, origin, plans.float(), z,
+        b.nbr_sample, b.nbr_cell, b.ego_cell, b.ego_hist, origin, plans.float(), z,
     )  # fmt: skip
 
 

@@ -6,6 +6,7 @@ import importlib
 import inspect
 import typing
 from collections.abc import Mapping
+from dataclasses import replace
 from typing import Any
 
 from epn_lightning.errors import ConfigValueError
@@ -29,7 +30,8 @@ def variant_spec(variant: str, given: Mapping[str, Any]) -> VariantSpec:
             f"unknown model variant {variant!r}; expected one of {sorted(VARIANTS)}, "
             "or a model config that sets inputs, head and protocol"
         )
-    return spec_from_config(variant, values)
+    spec = spec_from_config(variant, values)
+    return replace(spec, net=VARIANTS[variant].net) if variant in VARIANTS else spec
 
 
 def head_class(spec: VariantSpec) -> type[TrajectoryHead]:

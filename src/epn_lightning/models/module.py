@@ -93,7 +93,7 @@ class TrajectoryModule(LightningModule):
         spec = variant_spec(
             variant, {"label": label, "row": row, "inputs": inputs, "head": head, "protocol": protocol}
         )
-        net_config = NetConfig.from_dict(plain(net))
+        net_config = NetConfig.from_dict({**spec.net, **(plain(net) or {})})  # the variant's file, then `net`
         net = net_config.to_dict()
         loss_axis_weights = [float(w) for w in plain(loss_axis_weights)]  # a plain list in hparams
         rules = {"k": k, "sigma_t": sigma_t, "kl_weight": kl_weight, "recon_weight": recon_weight}

@@ -10,7 +10,7 @@ spec; a checkpoint written before the spec was stored gets it from the variant's
 """
 
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Literal, get_args
 
@@ -36,6 +36,7 @@ class VariantSpec:
     use_accel: bool = False
     use_plan: bool = False
     row: int = 0  # position in Table 4 and the report tables
+    net: Mapping[str, Any] = field(default_factory=dict)  # model.net settings its conf/model file sets
 
     @property
     def head_target(self) -> str:
@@ -116,7 +117,8 @@ def load_variants(model_dir: Path = Path(CONFIG_DIR) / "model") -> dict[str, Var
             raise ValueError(
                 f"{path}: variant must be the file's name {path.stem!r}, got {values.get('variant')!r}"
             )
-        specs.append(spec_from_config(path.stem, values))
+        net = dict(values.get("net") or {})
+        specs.append(replace(spec_from_config(path.stem, values), net=net))
     return {spec.name: spec for spec in sorted(specs, key=lambda s: (s.row, s.name))}
 
 

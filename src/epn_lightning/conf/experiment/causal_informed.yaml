@@ -9,4 +9,4 @@ defaults:
 task_name: causal_informed
 model:
   net:
-    plan_conditioning: causal   # default paper (every target sees the plan)
+    plan_conditioning: causal   # plan_informed sets paper (as it was measured)

@@ -71,10 +71,11 @@ net:
                           # learnt end to end (models/plan/gain.py; ours). Only variants with the plan input and
                           # an encoder have it; the others ignore it (docs/results.md, "A learned plan gain").
                           # false = the paper's model
-  plan_conditioning: paper  # who is conditioned on the plan: paper (every target) | causal (only a target the ego
-                          # is ahead of at t and whose lane the plan enters, `reacts_to_plan`; every other
-                          # target sees the ego's constant-velocity extrapolation instead, so a what-if plan
-                          # moves only the vehicles that can react to it; models/plan/causal.py). Ours
+  plan_conditioning: causal  # who is conditioned on the plan: causal (only a target the ego is ahead of at t and
+                          # whose lane the plan enters, `reacts_to_plan`; every other target sees the ego's
+                          # constant-velocity extrapolation instead, so a what-if plan moves only the vehicles
+                          # that can react to it; models/plan/causal.py; ours) | paper (every target: the
+                          # paper's model, model=epn_paper). docs/results.md, "Are the what-if answers causal?"
   position_scale_m: 10.0  # networks see positions / 10 m, predictions are scaled back to metres
   speed_scale_mps: 10.0   # networks see speeds / 10 m/s
   accel_scale_mps2: 1.0   # networks see accelerations / 1 m/s^2
