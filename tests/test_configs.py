@@ -259,7 +259,8 @@ def test_epn_conditions_causally_and_epn_paper_as_the_paper_does() -> None:
     plain, paper = compose_train([]).model, compose_train(["model=epn_paper"]).model
     assert plain.net.plan_conditioning == "causal" and paper.net.plan_conditioning == "paper"
     assert {k for k in plain.net if plain.net[k] != paper.net[k]} == {"plan_conditioning"}
-    assert paper.label == "EPN (paper conditioning)" and (paper.inputs, paper.head) == (plain.inputs, plain.head)
+    assert paper.label == "EPN (paper conditioning)"
+    assert (paper.inputs, paper.head) == (plain.inputs, plain.head)
     assert compose_train(["experiment=causal"]).model == plain
     informed = compose_train(["experiment=plan_informed"]).model
     both = compose_train(["experiment=causal_informed"])

@@ -164,7 +164,7 @@ def test_constant_velocity_is_exact_on_a_straight_line() -> None:
 
 
 def test_maneuver_loss_uses_the_true_manoeuvre() -> None:
-    model = TrajectoryModule("pcs_lstm", net={"plan_conditioning": "paper"})  # the encoder reads the plan as given
+    model = TrajectoryModule("pcs_lstm", net={"plan_conditioning": "paper"})  # the plan as given
     batch = small_batch()
     loss, parts = model.compute_loss(batch)
     batch = model.network.scaled(batch)  # the loss is computed in the networks' units
@@ -365,7 +365,7 @@ def test_endpoint_loss_parts_and_the_first_stage_reconstruction() -> None:
     """EPN: total = traj + end + recon_weight * MSE(G, G_bar) + kl_weight * KL; EPN (R) has no
     separate reconstruction (its G_bar is G_hat); recon_weight=0 gives eqs. 29-30 as printed."""
     batch = small_batch()
-    epn = TrajectoryModule("epn_paper", kl_weight=0.01, recon_weight=0.5)  # the encoder reads the plan as given
+    epn = TrajectoryModule("epn_paper", kl_weight=0.01, recon_weight=0.5)  # the plan as given
     torch.manual_seed(0)
     total, parts = epn.compute_loss(batch)
     assert set(parts) == {"traj_mse", "end_mse", "kl", "recon_mse"}
