@@ -190,6 +190,40 @@ def test_causal_conditioning_moves_only_the_targets_that_can_react(scene: Scene)
     assert float((moved[0][follower] - moved[1][follower]).abs().amax()) > 1e-3
 
 
+def test_causal_prediction_decodes_a_target_once_per_plan_it_can_tell_apart() -> None:
+    """Under causal conditioning (the default) the what-if path decodes a target that cannot react
+    to the plans once, not once per plan: in the benchmark scene 3 of 8 targets react to the 16
+    plans, so 3 x 16 + 5 rows are decoded instead of 128, with the outputs of decoding all 128."""
+    from epn_lightning.benchmarks.whatif import candidate_plans, synthetic_scene
+
+    module = eval_module("epn", net={"plan_gain": True})
+    network = module.network
+    scene = synthetic_scene()
+    plans = candidate_plans(scene, 16)
+    rel = plans.float().unsqueeze(1) - scene.origin.float().view(1, -1, 1, 2)  # (P, U, Tf, 2)
+    reacts = torch.stack([reacts_to_plan(p, scene.batch.ego_hist, REACTION_GATE_M) for p in rel])  # (P, U)
+    reacting = reacts.any(dim=0)  # (U,)
+    assert bool(reacts[:, reacting].all()) and int(reacting.sum()) == 3
+    z = Predictor(module).latent_samples(scene.num_targets, seed=2)
+    with torch.no_grad():
+        context = network.encode(scene.batch, distinct=True)
+        kept, inverse = network.distinct_rows(context, rel)
+        decoded: list[int] = []
+        predict = network.head.predict
+        network.head.predict = lambda inputs, z=None: decoded.append(inputs.enc.shape[0]) or predict(
+            inputs, z=z
+        )
+        fast, fast_probs = network.predict(context, rel, z, distinct_plans=True)
+        full, full_probs = network.predict(context, rel, z)
+    assert kept.numel() == 3 * 16 + 5 and decoded == [53, 128]
+    assert torch.equal(inverse.view(16, 8)[:, ~reacting], inverse.view(16, 8)[:1, ~reacting].expand(16, -1))
+    torch.testing.assert_close(fast, full, atol=1e-5, rtol=1e-6)
+    torch.testing.assert_close(fast_probs, full_probs, atol=1e-6, rtol=1e-6)
+    paper = eval_module("epn_paper").network
+    assert paper.distinct_rows(paper.encode(scene.batch, distinct=True), rel) is None  # every row its own
+    assert network.distinct_rows(context, rel[:1]) is None
+
+
 def test_a_plan_following_prior_needs_the_plan_input() -> None:
     """EPN (no plan) must not see the plan through its prior."""
     with pytest.raises(

@@ -292,7 +292,7 @@ class Predictor:
             network = self.module.network
             context = network.encode(scene.batch.to(self.device), distinct=True)  # one row per target
             pred, probs = network.predict(
-                context, rel.to(self.device), None if z is None else z.to(self.device)
+                context, rel.to(self.device), None if z is None else z.to(self.device), distinct_plans=True
             )  # (P, U, K, Tf, 2) metres relative to each target, (P, U, K) or None
         trajectories = pred.float().cpu().double() + scene.origin.view(1, -1, 1, 1, 2)  # (P, U, K, Tf, 2)
         if not torch.isfinite(trajectories).all():

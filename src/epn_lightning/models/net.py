@@ -15,11 +15,13 @@ caller goes down the same two steps:
 
 from dataclasses import dataclass, replace
 
+import torch
 from torch import Tensor, nn
 
 from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.models.encoder import FeatureFusionEncoder, TargetContext
 from epn_lightning.models.heads import HeadInputs, TrajectoryHead
+from epn_lightning.models.plan.causal import causal_plan
 from epn_lightning.models.plan.newell import newell_delay_steps
 from epn_lightning.models.plan.path import PlanPath
 from epn_lightning.models.priors import residual_prior
@@ -136,13 +138,46 @@ class EPNNet(nn.Module):
         prior = None if targets is None or self.prior_reads_plan else self.trajectory_prior(scaled)
         return Context(batch=batch, scaled=scaled, targets=targets, prior=prior)
 
-    def condition(self, context: Context, plans: Tensor | None = None) -> HeadInputs:
+    def distinct_rows(self, context: Context, plans: Tensor) -> tuple[Tensor, Tensor] | None:
+        """Under causal conditioning, the P x B rows of plans (P, B, Tf, 2) whose conditioned plan
+        is new for their sample: (kept (R,) row indices, inverse (P * B,): row i's outputs are kept
+        row inverse[i]'s). A target that cannot react to a plan sees the ego's constant-velocity
+        extrapolation under every such plan, so its rows repeat one another exactly. None where
+        every row is its own (paper conditioning, a prior that reads the plan, training, P = 1)."""
+        path = self.plan
+        if plans.shape[0] == 1 or path is None or path.gate is None or self.prior_reads_plan or self.training:
+            return None
+        p, b = plans.shape[:2]
+        scaled = plans.reshape(p * b, *plans.shape[2:]) / self.position_scale_m  # (P*B, Tf, 2)
+        sample = torch.arange(b, device=plans.device).repeat(p)  # (P*B,)
+        seen = causal_plan(scaled, context.scaled.ego_hist[sample], path.gate)  # (P*B, Tf, 2)
+        key = torch.cat([sample.unsqueeze(1).to(seen.dtype), seen.flatten(1)], dim=1)  # (P*B, 1 + 2Tf)
+        _, inverse = torch.unique(key, dim=0, return_inverse=True)  # (P*B,) into the R distinct keys
+        rows = torch.arange(p * b, device=plans.device)
+        kept = torch.full((int(inverse.max()) + 1,), p * b, dtype=rows.dtype, device=rows.device)
+        kept = kept.scatter_reduce(0, inverse, rows, reduce="amin")  # (R,) each key's first row
+        return kept, inverse
+
+    def condition(
+        self, context: Context, plans: Tensor | None = None, rows: Tensor | None = None
+    ) -> HeadInputs:
         """What the head reads under P plans (P, B, Tf, 2), metres relative to each target (None:
-        the batch's own plan, P = 1), for P x B rows: row p * B + b is sample b under plan p."""
+        the batch's own plan, P = 1), for P x B rows: row p * B + b is sample b under plan p;
+        `rows` (R,) (`distinct_rows`): only those."""
         scaled = context.scaled
         b = scaled.batch_size
         plan = scaled.plan if plans is None else plans.reshape(-1, *plans.shape[2:]) / self.position_scale_m
         p = plan.shape[0] // b if b else 1
+        if rows is not None:  # causal conditioning, a plan-free prior (distinct_rows)
+            sample = rows % b  # (R,)
+            targets = context.targets
+            assert targets is not None and context.prior is not None and self.plan is not None
+            targets = TargetContext(targets.social_nei, targets.enc_dyn, targets.row[sample])
+            enc, prior = self.plan(
+                self.encoder, targets, plan[rows], scaled.ego_cell[sample], context.prior[sample],
+                scaled.ego_hist[sample],
+            )  # fmt: skip
+            return HeadInputs(enc=enc, prior=prior, scaled=None, batch=None)
         if self.encoder is None:  # a rule without parameters: it reads whole samples in metres
             batch = context.batch if plans is None else tile_plans(context.batch, plans)
             return HeadInputs(enc=None, prior=None, scaled=None, batch=batch)
@@ -160,15 +195,32 @@ class EPNNet(nn.Module):
         return HeadInputs(enc=enc, prior=prior, scaled=None, batch=None)
 
     def predict(
-        self, context: Context, plans: Tensor | None = None, z: Tensor | None = None
+        self,
+        context: Context,
+        plans: Tensor | None = None,
+        z: Tensor | None = None,
+        distinct_plans: bool = False,
     ) -> tuple[Tensor, Tensor | None]:
         """Trajectories under P plans (P, B, Tf, 2), metres relative to each target (None: the
         batch's own), with latent draws z (B, K, L) shared by all plans (None: drawn here) ->
-        pred (P, B, K, Tf, 2) in metres relative to each target, probs (P, B, K) or None."""
+        pred (P, B, K, Tf, 2) in metres relative to each target, probs (P, B, K) or None.
+        `distinct_plans`: each target is decoded once per plan it can tell apart (`distinct_rows`;
+        the same outputs, for the rows the others repeat; not under torch.export)."""
         b = context.batch.batch_size
-        inputs = self.condition(context, plans)
         p = 1 if plans is None else plans.shape[0]
-        pred, probs = self.head.predict(inputs, z=None if z is None else z.repeat(p, 1, 1))
+        shared = z is not None or not self.head.samples_endpoints  # no draw of its own per row
+        found = (
+            self.distinct_rows(context, plans) if plans is not None and distinct_plans and shared else None
+        )
+        zs = None if z is None else z.repeat(p, 1, 1)  # (P*B, K, L)
+        if found is None:
+            pred, probs = self.head.predict(self.condition(context, plans), z=zs)
+        else:
+            kept, inverse = found
+            pred, probs = self.head.predict(
+                self.condition(context, plans, kept), z=None if zs is None else zs[kept]
+            )
+            pred, probs = pred[inverse], None if probs is None else probs[inverse]
         return pred.view(p, b, *pred.shape[1:]), None if probs is None else probs.view(p, b, -1)
 
     def loss(self, context: Context) -> tuple[Tensor, dict[str, Tensor]]:
