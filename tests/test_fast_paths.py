@@ -2,12 +2,16 @@
 split MLPs) against the straightforward references in tests/reference_models.py: same outputs
 and parameter gradients, float32 tolerance."""
 
+from dataclasses import replace
+
 import pytest
 import torch
 
+from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.models.decoders import ManeuverDecoder, TrajectoryDecoder
 from epn_lightning.models.encoder import FeatureFusionEncoder, distinct_target_rows
 from epn_lightning.models.module import TrajectoryModule
+from epn_lightning.models.plan.causal import causal_plan
 from epn_lightning.models.social import SocialConv, scatter_to_grid
 from epn_lightning.testing import synthetic_batch
 from tests.reference_models import (
@@ -156,8 +160,17 @@ def test_encoder_with_shared_rows_equals_per_sample_reference(use_plan: bool) ->
     _assert_same_grads(fast_grads, _grads(encoder))
 
 
+def _as_conditioned(model: TrajectoryModule, scaled: TrajectoryBatch) -> TrajectoryBatch:
+    """`scaled` with the plan each target is conditioned on: under causal conditioning (the
+    default) the ego's constant-velocity extrapolation for a target that cannot react."""
+    path = model.network.plan
+    if path is None or path.gate is None:
+        return scaled
+    return replace(scaled, plan=causal_plan(scaled.plan, scaled.ego_hist, path.gate))
+
+
 def _reference_forward(model: TrajectoryModule, batch, seed: int) -> tuple[torch.Tensor, torch.Tensor | None]:
-    scaled = model.network.scaled(batch)
+    scaled = _as_conditioned(model, model.network.scaled(batch))
     enc = encoder_reference(model.network.encoder, scaled)
     prior = model.network.trajectory_prior(scaled)
     if model.spec.head_name == "maneuver":
@@ -203,7 +216,8 @@ def test_training_loss_gradients_equal_reference(variant: str) -> None:
     fast_grads = _grads(model)
     model.zero_grad()
 
-    scaled = model.network.scaled(batch)
+    scaled = _as_conditioned(model, model.network.scaled(batch))
+    assert model.network.plan.gate is not None  # the default: causal conditioning
     enc = encoder_reference(model.network.encoder, scaled)
     prior = model.network.trajectory_prior(scaled)
     if (

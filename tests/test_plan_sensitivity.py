@@ -241,8 +241,8 @@ def test_input_reliance_is_zero_for_the_identity_and_blind_to_a_missing_plan() -
 
 def test_grid_direct_adds_the_plan_state_to_enc_and_no_parameters() -> None:
     batch = synthetic_batch(8, 3, seed=4)
-    plain = TrajectoryModule("epn")
-    direct = TrajectoryModule("epn", net={"plan_fusion": "grid_direct"})
+    plain = TrajectoryModule("epn_paper")  # every target reads the plan as given
+    direct = TrajectoryModule("epn_paper", net={"plan_fusion": "grid_direct"})
     assert plain.state_dict().keys() == direct.state_dict().keys()
     context = direct.network.encode(batch)
     enc = direct.network.condition(context).enc
