@@ -69,6 +69,7 @@ class MixedSamples(Dataset[TrajectoryBatch]):
         self.copies = [int(c) for c in copies]
         sizes = [len(part) * c for part, c in zip(self.parts, self.copies, strict=True)]
         self.offsets = np.cumsum([0, *sizes]).astype(np.int64)  # (P + 1,)
+        self.sizes = np.asarray([len(part) for part in self.parts], dtype=np.int64)  # (P,)
         names = [[str(n) for n in part.arrays["recording_names"]] for part in self.parts]
         self.recording_names = [name for part_names in names for name in part_names]
         self.recording_offsets = np.cumsum([0, *[len(n) for n in names[:-1]]]).astype(np.int64)  # (P,)
@@ -78,11 +79,10 @@ class MixedSamples(Dataset[TrajectoryBatch]):
 
     def locate(self, indices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(part (S,), position within the part (S,)) of the mixed indices `indices` (S,)."""
-        part = np.searchsorted(self.offsets, indices, side="right") - 1  # (S,)
         if indices.size and (indices.min() < 0 or indices.max() >= len(self)):
             raise IndexError(f"sample index out of range 0..{len(self) - 1}")
-        sizes = np.asarray([len(p) for p in self.parts], dtype=np.int64)  # (P,)
-        return part, (indices - self.offsets[part]) % sizes[part]
+        part = np.searchsorted(self.offsets, indices, side="right") - 1  # (S,)
+        return part, (indices - self.offsets[part]) % self.sizes[part]
 
     def __getitem__(self, index: int) -> TrajectoryBatch:
         return self.__getitems__([index])

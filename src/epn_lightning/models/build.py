@@ -6,7 +6,6 @@ import importlib
 import inspect
 import typing
 from collections.abc import Mapping
-from dataclasses import replace
 from typing import Any
 
 from epn_lightning.errors import ConfigValueError
@@ -30,8 +29,7 @@ def variant_spec(variant: str, given: Mapping[str, Any]) -> VariantSpec:
             f"unknown model variant {variant!r}; expected one of {sorted(VARIANTS)}, "
             "or a model config that sets inputs, head and protocol"
         )
-    spec = spec_from_config(variant, values)
-    return replace(spec, net=VARIANTS[variant].net) if variant in VARIANTS else spec
+    return spec_from_config(variant, values)
 
 
 def head_class(spec: VariantSpec) -> type[TrajectoryHead]:

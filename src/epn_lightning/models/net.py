@@ -168,29 +168,24 @@ class EPNNet(nn.Module):
         b = scaled.batch_size
         plan = scaled.plan if plans is None else plans.reshape(-1, *plans.shape[2:]) / self.position_scale_m
         p = plan.shape[0] // b if b else 1
-        if rows is not None:  # causal conditioning, a plan-free prior (distinct_rows)
-            sample = rows % b  # (R,)
-            targets = context.targets
-            assert targets is not None and context.prior is not None and self.plan is not None
-            targets = TargetContext(targets.social_nei, targets.enc_dyn, targets.row[sample])
-            enc, prior = self.plan(
-                self.encoder, targets, plan[rows], scaled.ego_cell[sample], context.prior[sample],
-                scaled.ego_hist[sample],
-            )  # fmt: skip
-            return HeadInputs(enc=enc, prior=prior, scaled=None, batch=None)
         if self.encoder is None:  # a rule without parameters: it reads whole samples in metres
             batch = context.batch if plans is None else tile_plans(context.batch, plans)
             return HeadInputs(enc=None, prior=None, scaled=None, batch=batch)
+        if rows is not None:  # only these rows (distinct_rows: a plan-free prior)
+            plan, sample = plan[rows], rows % b  # (R, Tf, 2), (R,)
+        else:  # row p * B + b is sample b
+            sample = torch.arange(b, device=plan.device).repeat(p) if p > 1 else None  # (P*B,)
         if context.prior is None:  # the newell prior reads the plan: one per plan, from whole samples
+            assert rows is None
             prior = self.trajectory_prior(scaled if p == 1 else scaled.repeat(p), plan)  # (P*B, 1, Tf, 2)
         else:
-            prior = context.prior if p == 1 else context.prior.repeat(p, 1, 1, 1)
+            prior = context.prior if sample is None else context.prior[sample]
         targets, ego_cell, ego_hist = context.targets, scaled.ego_cell, scaled.ego_hist
-        if p > 1:  # only what the plan path reads is tiled, not the neighbours
-            targets = TargetContext(targets.social_nei, targets.enc_dyn, targets.row.repeat(p))
-            ego_cell, ego_hist = ego_cell.repeat(p), ego_hist.repeat(p, 1, 1)
+        if sample is not None:  # only what the plan path reads is gathered, not the neighbours
+            targets = TargetContext(targets.social_nei, targets.enc_dyn, targets.row[sample])
+            ego_cell, ego_hist = ego_cell[sample], ego_hist[sample]
         enc, prior = self.plan(self.encoder, targets, plan, ego_cell, prior, ego_hist)
-        if p == 1:
+        if sample is None:
             return HeadInputs(enc=enc, prior=prior, scaled=scaled, batch=context.batch)
         return HeadInputs(enc=enc, prior=prior, scaled=None, batch=None)
 

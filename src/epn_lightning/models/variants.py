@@ -10,7 +10,7 @@ spec; a checkpoint written before the spec was stored gets it from the variant's
 """
 
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Literal, get_args
 
@@ -78,11 +78,13 @@ class VariantSpec:
             "inputs": {"speed": self.use_speed, "accel": self.use_accel, "plan": self.use_plan},
             "head": dict(self.head_config),
             "protocol": self.protocol,
+            "net": dict(self.net),
         }
 
 
 def spec_from_config(name: str, values: Mapping[str, Any]) -> VariantSpec:
-    """The spec of a variant from its model-config keys (label, row, inputs, head, protocol)."""
+    """The spec of a variant from its model-config keys (label, row, inputs, head, protocol, and
+    the `net` values its file sets)."""
     inputs = dict(values.get("inputs") or {})
     unknown = sorted(set(inputs) - {"speed", "accel", "plan"})
     if unknown:
@@ -100,6 +102,7 @@ def spec_from_config(name: str, values: Mapping[str, Any]) -> VariantSpec:
         use_accel=bool(inputs.get("accel", False)),
         use_plan=bool(inputs.get("plan", False)),
         row=int(values.get("row") or 0),
+        net=dict(values.get("net") or {}),
     )
     spec.head_class  # noqa: B018 - validates head._target_
     return spec
@@ -117,8 +120,7 @@ def load_variants(model_dir: Path = Path(CONFIG_DIR) / "model") -> dict[str, Var
             raise ValueError(
                 f"{path}: variant must be the file's name {path.stem!r}, got {values.get('variant')!r}"
             )
-        net = dict(values.get("net") or {})
-        specs.append(replace(spec_from_config(path.stem, values), net=net))
+        specs.append(spec_from_config(path.stem, values))
     return {spec.name: spec for spec in sorted(specs, key=lambda s: (s.row, s.name))}
 
 
