@@ -332,3 +332,7 @@ def test_lstm_constant_input_equals_nn_lstm_with_and_without_autograd(grad: bool
         got = lstm_constant_input(lstm, gates, 9)
     assert got.shape == (60, 9, 16) and got.requires_grad == grad
     torch.testing.assert_close(got, expected, atol=1e-6, rtol=1e-5)
+    if grad:  # the recurrent weights' gradient through the one-GEMM step equals nn.LSTM's
+        (w_hh_expected,) = torch.autograd.grad(expected.square().sum(), lstm.weight_hh_l0)
+        (w_hh_got,) = torch.autograd.grad(got.square().sum(), lstm.weight_hh_l0)
+        torch.testing.assert_close(w_hh_got, w_hh_expected, atol=1e-5, rtol=1e-4)

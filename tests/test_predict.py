@@ -249,6 +249,20 @@ def test_shapes_k_probs_and_frame(scene: Scene) -> None:
     assert out.to_frame()["prob"].isna().all()
 
 
+def test_predictions_are_ordinary_tensors_a_caller_may_write(scene: Scene) -> None:
+    """The network runs under inference mode, but what `predict` returns is ordinary tensors:
+    written in place and used with autograd after the call without an error."""
+    out = Predictor(eval_module("pcs_lstm")).predict(scene, scene_plans(scene, ["brake"]))
+    for tensor in (out.trajectories, out.probs):
+        assert not tensor.is_inference()
+        before = tensor.clone()
+        tensor.add_(1.0)
+        torch.testing.assert_close(tensor - 1.0, before)
+    weight = torch.ones((), dtype=out.trajectories.dtype, requires_grad=True)
+    (out.trajectories * weight).sum().backward()
+    assert float(weight.grad) == pytest.approx(float(out.trajectories.sum()))
+
+
 def test_seed_reproduces_and_differs(scene: Scene) -> None:
     predictor = Predictor(eval_module("epn"))
     plan = scene_plans(scene, ["brake"])

@@ -288,12 +288,16 @@ class Predictor:
         check_query_size(plans64.shape[0], scene.num_targets, 1 if z is None else int(z.shape[1]), tf)
         warn_plans_leaving(scene, plans64, names)
         rel = rel64.float()  # (P, U, Tf, 2)
-        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.precision == "bf16-mixed"):
-            network = self.module.network
+        network = self.module.network
+        bf16 = self.precision == "bf16-mixed"
+        # inference mode: no version counters or autograd bookkeeping per operator (call-bound at few targets)
+        with torch.inference_mode(), torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=bf16):
             context = network.encode(scene.batch.to(self.device), distinct=True)  # one row per target
             pred, probs = network.predict(
                 context, rel.to(self.device), None if z is None else z.to(self.device), distinct_plans=True
             )  # (P, U, K, Tf, 2) metres relative to each target, (P, U, K) or None
+        # ordinary tensors again, which a caller may write to
+        pred, probs = pred.clone(), None if probs is None else probs.clone()
         trajectories = pred.float().cpu().double() + scene.origin.view(1, -1, 1, 1, 2)  # (P, U, K, Tf, 2)
         if not torch.isfinite(trajectories).all():
             plan = int(torch.nonzero(~torch.isfinite(trajectories))[0, 0])

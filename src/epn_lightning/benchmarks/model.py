@@ -191,7 +191,7 @@ def run_infer_benchmark(
     if dev.type == "cuda":
         torch.cuda.reset_peak_memory_stats(dev)
     by_precision: dict[str, dict[str, Any]] = {}
-    with torch.no_grad():
+    with torch.inference_mode():  # as Lightning runs test and predict
         for precision in precisions:
             by_precision[precision] = {}
             sources = {"synthetic": None} | ({"real": real_batch} if real_batch is not None else {})

@@ -105,7 +105,7 @@ def run_whatif_benchmark(
                 low.predict(scene, plans, seed=0)
 
         def naive(batch: Any = tiled) -> None:
-            with torch.no_grad():
+            with torch.inference_mode():  # as Predictor runs its network
                 predictor.module(batch)
 
         row: dict[str, float] = {}

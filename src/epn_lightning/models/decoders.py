@@ -28,10 +28,16 @@ def lstm_constant_input(lstm: nn.LSTM, input_gates: Tensor, steps: int) -> Tenso
     if not torch.is_grad_enabled() and input_gates.device.type == "cpu":
         bf16 = torch.is_autocast_enabled("cpu") and torch.get_autocast_dtype("cpu") == torch.bfloat16
         return _lstm_constant_input_inference(input_gates, w_hh, steps, bf16)
+    autocast = torch.is_autocast_enabled(input_gates.device.type)
     h = c = None
     states = []
     for _ in range(steps):
-        gates = input_gates if h is None else input_gates + (h @ w_hh).float()  # (M, 4H)
+        if h is None:
+            gates = input_gates  # (M, 4H)
+        elif autocast:  # the product in autocast's precision, the sum in float32
+            gates = input_gates + (h @ w_hh).float()
+        else:  # one GEMM adds the recurrent product to the input gates
+            gates = torch.addmm(input_gates, h, w_hh)
         i, f, g, o = gates.chunk(4, dim=-1)  # (M, H) each
         i, g, o = torch.sigmoid(i), torch.tanh(g), torch.sigmoid(o)
         c = i * g if c is None else torch.sigmoid(f) * c + i * g  # (M, H)
