@@ -56,6 +56,12 @@ def main(argv: list[str] | None = None) -> None:
     )
     parser.add_argument("--batches", type=int, default=60, help="fit: training batches per run (default 60)")
     parser.add_argument(
+        "--profile",
+        action="store_true",
+        help="fit: also split each batch at Lightning's hooks (forward and loss, backward, optimiser, "
+        "between batches) and time the loader alone",
+    )
+    parser.add_argument(
         "--iterations",
         type=positive,
         default=30,
@@ -105,7 +111,7 @@ def main(argv: list[str] | None = None) -> None:
             iterations=args.iterations,
         )
     if args.what in ("fit", "all"):
-        from epn_lightning.benchmarks.fit import run_fit_benchmark
+        from epn_lightning.benchmarks.fit import format_phase_table, run_fit_benchmark
 
         trainer_precision = {"32": "32-true", "bf16": "bf16-mixed"}
         accelerator = (
@@ -120,9 +126,14 @@ def main(argv: list[str] | None = None) -> None:
                 args.batches,
                 precision=trainer_precision[p],
                 overrides=accelerator,
+                profile=args.profile,
             )
             for p in precisions
         }
+        for p, fit in figures["fit"].items():
+            if "profile" in fit:
+                title = f"== fit phases per batch ({args.variant}, {p}) =="
+                print(f"{title}\n{format_phase_table(fit['profile'])}")
     if args.what in ("whatif", "all"):
         from epn_lightning.benchmarks.whatif import run_whatif_benchmark
 
