@@ -62,6 +62,7 @@ SCHEMA_FIELDS: dict[str, list[tuple[str, str, list[str] | None, Any]]] = {
         ("lr", "float", None, 0.001),
         ("selection", "str", None, "ade"),
         ("baseline", "any", None, None),
+        ("compile", "bool", None, False),
     ],
     "grid": [
         ("kind", "str", ["metric", "lane"], "???"),

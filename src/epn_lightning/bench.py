@@ -80,6 +80,12 @@ def main(argv: list[str] | None = None) -> None:
         default=None,
         help="startup: a sweep directory for epn-report (default: build a two-job sweep of rules)",
     )
+    parser.add_argument(
+        "--compile",
+        action="store_true",
+        help="infer, whatif, profile: model.compile=true (the decoders' recurrence compiled at inference; "
+        "training steps are eager either way)",
+    )
     parser.add_argument("--device", default=None, help="cpu or cuda (default: cuda if available)")
     parser.add_argument("--json", type=Path, default=None, help="also write the figures to this JSON file")
     args = parser.parse_args(argv)
@@ -109,6 +115,7 @@ def main(argv: list[str] | None = None) -> None:
             precisions=precisions,
             real_batch=real,
             iterations=args.iterations,
+            compile=args.compile,
         )
     if args.what in ("fit", "all"):
         from epn_lightning.benchmarks.fit import format_phase_table, run_fit_benchmark
@@ -137,7 +144,9 @@ def main(argv: list[str] | None = None) -> None:
     if args.what in ("whatif", "all"):
         from epn_lightning.benchmarks.whatif import run_whatif_benchmark
 
-        figures["whatif"] = run_whatif_benchmark(args.variant, device=args.device, iterations=args.iterations)
+        figures["whatif"] = run_whatif_benchmark(
+            args.variant, device=args.device, iterations=args.iterations, compile=args.compile
+        )
     if args.what == "startup":
         from epn_lightning.benchmarks.startup import run_startup_benchmark
 
@@ -146,7 +155,10 @@ def main(argv: list[str] | None = None) -> None:
         from epn_lightning.benchmarks.profile import run_profile
 
         precision = "32" if args.precision == "both" else args.precision
-        tables = run_profile(args.variant, args.dataset or "ngsim", precision=precision, device=args.device)
+        dataset = args.dataset or "ngsim"
+        tables = run_profile(
+            args.variant, dataset, precision=precision, device=args.device, compile=args.compile
+        )
         for name, table in tables.items():
             print(f"== {name} ({args.variant}, {precision}) ==\n{table}")
         figures["profile"] = tables

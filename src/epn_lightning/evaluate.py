@@ -13,6 +13,7 @@ Lightning, torch and wandb are imported inside `main`, after Hydra has composed 
 
 import warnings
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
@@ -23,6 +24,9 @@ from epn_lightning.errors import ConfigValueError, reports_user_errors
 from epn_lightning.hydra_app import CONFIG_DIR, fast_help, finish_wandb
 from epn_lightning.quiet import lightning_logs_once, setup_console
 from epn_lightning.schemas import validate_config
+
+if TYPE_CHECKING:
+    from epn_lightning.models.module import TrajectoryModule
 
 register_resolver()  # ${epn_ckpt_variant:}: the run directory is named by the checkpoint's variant
 
@@ -47,6 +51,17 @@ def announce(lines: list[str]) -> None:
     training."""
     for line in lines:
         warnings.warn(f"evaluating on other data than trained on: {line}", OtherDataWarning, stacklevel=2)
+
+
+def apply_compile_setting(model: "TrajectoryModule", cfg: DictConfig) -> None:
+    """`model.compile` of conf/eval.yaml: true / false sets the checkpoint's model.compile for
+    this evaluation (`TrajectoryModule.set_compiled`), null keeps it as trained."""
+    setting = cfg.model.get("compile")
+    if setting is None:
+        return
+    if not isinstance(setting, bool):
+        raise ConfigValueError("model.compile", "true, false or null", setting)
+    model.set_compiled(setting)
 
 
 @fast_help
@@ -99,6 +114,7 @@ def main(cfg: DictConfig) -> None:
         announce(notes)
     datamodule.check_splits(["test"])
     model = load_module(path)
+    apply_compile_setting(model, cfg)
     try:
         model.set_sampling(**cfg.get("sampling", {}))
     except ConfigValueError:  # a value out of range names its own key (sampling.k, ...)

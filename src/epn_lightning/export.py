@@ -115,10 +115,15 @@ def export_program(module: TrajectoryModule, example: tuple[Tensor, ...]) -> tor
         "nbr_cell": {0: n}, "ego_cell": {0: u}, "ego_hist": {0: u}, "origin": {0: u}, "plans": {0: p},
         "z": {0: u, 1: k} if module.network.head.samples_endpoints else {0: u},  # others ignore z
     }  # fmt: skip
-    with torch.no_grad(), warnings.catch_warnings():
-        # nn.LSTM re-assigns its _flat_weights list while tracing; the program holds the weights
-        warnings.filterwarnings("ignore", EXPORT_LSTM_WARNING, UserWarning)
-        return torch.export.export(ScenePrediction(module), example, dynamic_shapes=shapes, strict=False)
+    compiled = module.compiled
+    module.set_compiled(False)  # traced from the eager steps, not torch.compile's
+    try:
+        with torch.no_grad(), warnings.catch_warnings():
+            # nn.LSTM re-assigns its _flat_weights list while tracing; the program holds the weights
+            warnings.filterwarnings("ignore", EXPORT_LSTM_WARNING, UserWarning)
+            return torch.export.export(ScenePrediction(module), example, dynamic_shapes=shapes, strict=False)
+    finally:
+        module.set_compiled(compiled)
 
 
 def example_inputs(

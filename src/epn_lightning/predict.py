@@ -178,21 +178,33 @@ class Predictor:
     """A trained model (any EPN-family variant or a baseline) answering plan queries on scenes."""
 
     def __init__(
-        self, module: TrajectoryModule, device: str | torch.device | None = None, precision: str = "32-true"
+        self,
+        module: TrajectoryModule,
+        device: str | torch.device | None = None,
+        precision: str = "32-true",
+        compile: bool | None = None,
     ) -> None:
         """`precision`: 32-true (float32; equals the ordinary forward to 1e-5) or bf16-mixed
-        (bfloat16 autocast of the matrix products: faster on CPUs with AMX, not bit-equal)."""
+        (bfloat16 autocast of the matrix products: faster on CPUs with AMX, not bit-equal).
+        `compile`: set the module's model.compile (`TrajectoryModule.set_compiled`; float32
+        only); None keeps it as trained."""
         if precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
         self.device = torch.device(device) if device is not None else torch.device("cpu")
         self.module = module.to(self.device).eval()
+        if compile is not None:
+            self.module.set_compiled(compile)
         self.precision = precision
 
     @classmethod
     def from_checkpoint(
-        cls, path: str | Path, device: str | torch.device | None = None, precision: str = "32-true"
+        cls,
+        path: str | Path,
+        device: str | torch.device | None = None,
+        precision: str = "32-true",
+        compile: bool | None = None,
     ) -> "Predictor":
-        return cls(load_module(Path(path), {}), device, precision)
+        return cls(load_module(Path(path), {}), device, precision, compile)
 
     @property
     def future_steps(self) -> int:

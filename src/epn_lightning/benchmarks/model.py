@@ -51,8 +51,16 @@ def _timed(
     return seconds
 
 
-def _module(variant: str, k: int, device: torch.device, grid: GridConfig) -> TrajectoryModule:
-    return TrajectoryModule(variant, grid_rows=grid.rows, grid_cols=grid.cols, k=k).to(device)
+def _module(
+    variant: str, k: int, device: torch.device, grid: GridConfig, compile: bool = False
+) -> TrajectoryModule:
+    module = TrajectoryModule(variant, grid_rows=grid.rows, grid_cols=grid.cols, k=k, compile=compile)
+    return module.to(device)
+
+
+def first_call_ms(work: Callable[[], object], dev: torch.device) -> float:
+    """Wall milliseconds of one call of `work` (the first: it compiles under model.compile)."""
+    return _timed(work, dev, 0, 1)[0] * 1e3
 
 
 def autocast(precision: str, device: torch.device) -> contextlib.AbstractContextManager[Any]:
@@ -177,8 +185,10 @@ def run_infer_benchmark(
     seed: int = 0,
     precisions: tuple[str, ...] = PRECISIONS,
     real_batch: TrajectoryBatch | None = None,
+    compile: bool = False,
 ) -> dict[str, Any]:
-    """Inference latency p50/p95 (ms) per batch size with k modes, and peak memory (MB).
+    """Inference latency p50/p95 (ms) per batch size with k modes, the first call's (ms; it
+    compiles under `compile`, model.compile), and peak memory (MB).
 
     The top-level `latency` is float32 on synthetic batches (earlier versions' keys);
     `by_precision.<p>.<synthetic|real>.latency.batch_<n>` has every precision, and the first
@@ -187,7 +197,7 @@ def run_infer_benchmark(
     dev = _device(device)
     grid = GridConfig()
     torch.manual_seed(seed)
-    model = _module(variant, k, dev, grid).eval()
+    model = _module(variant, k, dev, grid, compile).eval()
     if dev.type == "cuda":
         torch.cuda.reset_peak_memory_stats(dev)
     by_precision: dict[str, dict[str, Any]] = {}
@@ -208,9 +218,10 @@ def run_infer_benchmark(
                         with autocast(precision, dev):
                             model(batch)
 
+                    first = first_call_ms(work, dev)
                     times = [s * 1e3 for s in _timed(work, dev, warmup, iterations)]
                     q = torch.tensor(times).quantile(torch.tensor([0.5, 0.95])).tolist()
-                    latency[f"batch_{size}"] = {"p50_ms": q[0], "p95_ms": q[1]}
+                    latency[f"batch_{size}"] = {"p50_ms": q[0], "p95_ms": q[1], "first_call_ms": first}
                 by_precision[precision][name] = {"latency": latency}
     peak, how = _peak_memory_mb(dev)
     return {
@@ -223,4 +234,5 @@ def run_infer_benchmark(
         "peak_memory_mb": peak,
         "peak_memory_source": how,
         "torch_threads": torch.get_num_threads(),
+        "compile": compile,
     }

@@ -23,11 +23,17 @@ def run_profile(
     precision: str = "32",
     device: str | None = None,
     warmup: int = 3,
+    compile: bool = False,
 ) -> dict[str, str]:
-    """Profiler tables (text) of one training step and one inference call, after `warmup` untimed ones."""
+    """Profiler tables (text) of one training step and one inference call, after `warmup`
+    untimed ones; `compile`: model.compile (the inference table then shows inductor's kernels)."""
     dev = _device(device)
     torch.manual_seed(0)
-    model = TrajectoryModule(variant).to(dev)
+    if compile:  # each of inductor's C++ kernels as its own row of the table
+        import torch._inductor.config as inductor_config
+
+        inductor_config.cpp.enable_kernel_profile = True
+    model = TrajectoryModule(variant, compile=compile).to(dev)
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
     batch = bundled_batch(dataset, batch_size).to(dev)
     activities = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if dev.type == "cuda" else [])

@@ -19,7 +19,7 @@ from typing import Any
 import pandas as pd
 import torch
 
-from epn_lightning.benchmarks.model import _device, _module, _timed
+from epn_lightning.benchmarks.model import _device, _module, _timed, first_call_ms
 from epn_lightning.data.config import GridConfig, PreprocessConfig
 from epn_lightning.models.net import tile_plans
 from epn_lightning.predict import Predictor, Scene
@@ -79,17 +79,25 @@ def run_whatif_benchmark(
     warmup: int = 3,
     k: int = 6,
     plan_counts: tuple[int, ...] = PLAN_COUNTS,
+    compile: bool = False,
 ) -> dict[str, Any]:
     """p50 / p95 (ms) of the shared and the naive path per plan count, and their ratio, over
-    `iterations` timed calls after `warmup` untimed ones."""
+    `iterations` timed calls after `warmup` untimed ones; `compile`: model.compile (the first
+    shared call of each count, which compiles, is `shared_first_call_ms`)."""
     started = time.perf_counter()
     steps = len(plan_counts) * len(PATHS)
     dev = _device(device)
     torch.manual_seed(0)
-    predictor = Predictor(_module(variant, k, dev, GridConfig()), dev)
+    predictor = Predictor(_module(variant, k, dev, GridConfig(), compile), dev)
     low = Predictor(predictor.module, dev, precision="bf16-mixed")  # the same weights, bf16 autocast
     scene = synthetic_scene()
-    figures: dict[str, Any] = {"variant": variant, "device": str(dev), "targets": scene.num_targets, "k": k}
+    figures: dict[str, Any] = {
+        "variant": variant,
+        "device": str(dev),
+        "targets": scene.num_targets,
+        "k": k,
+        "compile": compile,
+    }
     for index, count in enumerate(plan_counts):
         plans = candidate_plans(scene, count)
         rel = (plans.unsqueeze(1) - scene.origin.view(1, -1, 1, 2)).float()  # (P, U, Tf, 2)
@@ -108,7 +116,7 @@ def run_whatif_benchmark(
             with torch.inference_mode():  # as Predictor runs its network
                 predictor.module(batch)
 
-        row: dict[str, float] = {}
+        row: dict[str, float] = {"shared_first_call_ms": first_call_ms(shared, dev)}
 
         def naive_unshared(batch: Any = unshared) -> None:
             naive(batch)

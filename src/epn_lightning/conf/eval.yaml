@@ -19,6 +19,8 @@ plan: recorded             # ego plan shown to the model: recorded | constant_ve
 model:
   variant: ${epn_ckpt_variant:}   # the run dir's name: the checkpoint's variant (from_checkpoint when it
                                   # cannot be read); informative only, the checkpoint decides the model
+  compile: null                   # true / false: model.compile for this evaluation (the decoders' recurrence
+                                  # compiled at inference); null = as trained
 expect_variant: null       # set to a variant name to fail unless the checkpoint is that variant
 sampling:                  # CVAE (EPN) variants only; null = as trained
   k: null                  # endpoint samples per target (trained: 6)

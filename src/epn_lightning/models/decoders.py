@@ -9,25 +9,39 @@ projection is computed once per sample rather than once per mode.
 """
 
 import contextlib
+from collections.abc import Callable
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
 
-def lstm_constant_input(lstm: nn.LSTM, input_gates: Tensor, steps: int) -> Tensor:
+def lstm_constant_input(lstm: nn.LSTM, input_gates: Tensor, steps: int, compiled: bool = False) -> Tensor:
     """Hidden states of a one-layer LSTM whose input is the same at every step.
 
     input_gates (M, 4H) = W_ih·x + b_ih + b_hh, computed once; zero initial state, PyTorch's
     gate order (i, f, g, o). Returns (M, steps, H), equal to `lstm` over `steps` copies of x.
     Under bfloat16 autocast only the matrix products run in bfloat16: the gates, the cell and
     the hidden state are kept in float32, so rounding does not accumulate over the steps.
+    `compiled`: without autograd or autocast, the steps run as one torch.compile (inductor)
+    program (`compiled_states`; model.compile).
     """
     w_hh = lstm.weight_hh_l0.t()  # (H, 4H)
     input_gates = input_gates.float()
-    if not torch.is_grad_enabled() and input_gates.device.type == "cpu":
-        bf16 = torch.is_autocast_enabled("cpu") and torch.get_autocast_dtype("cpu") == torch.bfloat16
+    if torch.is_grad_enabled():
+        return _states(input_gates, w_hh, steps)
+    autocast = torch.is_autocast_enabled(input_gates.device.type)
+    if compiled and not autocast:
+        return compiled_states()(input_gates, w_hh, steps)
+    if input_gates.device.type == "cpu":
+        bf16 = autocast and torch.get_autocast_dtype("cpu") == torch.bfloat16
         return _lstm_constant_input_inference(input_gates, w_hh, steps, bf16)
+    return _states(input_gates, w_hh, steps)
+
+
+def _states(input_gates: Tensor, w_hh: Tensor, steps: int) -> Tensor:
+    """The steps one by one, out of place (autograd, CUDA, torch.compile): input_gates (M, 4H)
+    float32, w_hh (H, 4H) -> (M, steps, H)."""
     autocast = torch.is_autocast_enabled(input_gates.device.type)
     h = c = None
     states = []
@@ -44,6 +58,18 @@ def lstm_constant_input(lstm: nn.LSTM, input_gates: Tensor, steps: int) -> Tenso
         h = o * torch.tanh(c)  # (M, H)
         states.append(h)
     return torch.stack(states, dim=1)  # (M, steps, H)
+
+
+_COMPILED: list[Callable[[Tensor, Tensor, int], Tensor]] = []
+
+
+def compiled_states() -> Callable[[Tensor, Tensor, int], Tensor]:
+    """`_states` compiled once per process (torch.compile, inductor, dynamic in M): the gate
+    arithmetic of a step fuses into one kernel beside its GEMM. The first call of each hidden
+    size compiles (seconds); later ones reuse it."""
+    if not _COMPILED:
+        _COMPILED.append(torch.compile(_states, dynamic=True))
+    return _COMPILED[0]
 
 
 def _lstm_constant_input_inference(input_gates: Tensor, w_hh: Tensor, steps: int, bf16: bool) -> Tensor:
@@ -83,6 +109,7 @@ class TrajectoryDecoder(nn.Module):
     def __init__(self, input_size: int, hidden: int = 128, future_steps: int = 25):
         super().__init__()
         self.future_steps = future_steps
+        self.compiled = False  # model.compile: the recurrence at inference as one compiled program
         self.lstm = nn.LSTM(input_size, hidden, batch_first=True)
         self.output = nn.Linear(hidden, 2)
 
@@ -95,7 +122,7 @@ class TrajectoryDecoder(nn.Module):
     runs instead."""
 
     def _decode_gates(self, input_gates: Tensor) -> Tensor:
-        states = lstm_constant_input(self.lstm, input_gates, self.future_steps)  # (M, T_f, H)
+        states = lstm_constant_input(self.lstm, input_gates, self.future_steps, self.compiled)  # (M, T_f, H)
         return self._trajectory(states)
 
     def _trajectory(self, states: Tensor) -> Tensor:

@@ -29,6 +29,7 @@ from epn_lightning.metrics.displacement import horizon_key, trajectory_metrics
 from epn_lightning.metrics.plan_shift import PlanShift
 from epn_lightning.models.baselines import BaselineConfig
 from epn_lightning.models.build import build_network, variant_spec
+from epn_lightning.models.decoders import TrajectoryDecoder
 from epn_lightning.models.net import EPNNet
 from epn_lightning.models.settings import DataShape, HeadSettings, check_model_settings
 from epn_lightning.models.variants import NetConfig
@@ -84,9 +85,11 @@ class TrajectoryModule(LightningModule):
         lr: float = _MODEL["lr"],
         selection: str = _MODEL["selection"],
         baseline: Mapping[str, Any] | None = None,
+        compile: bool = _MODEL["compile"],
     ):
         """`label` .. `protocol`: the variant's spec (default: its conf/model file); `baseline`
-        sets the no-learning baselines (models/baselines.py BaselineConfig)."""
+        sets the no-learning baselines (models/baselines.py BaselineConfig); `compile`: the
+        decoders' recurrence runs compiled at inference (`set_compiled`)."""
         super().__init__()
         # plain containers in hparams, so that checkpoints load with weights_only
         inputs, head, baseline = plain(inputs), plain(head), plain(baseline)
@@ -117,6 +120,7 @@ class TrajectoryModule(LightningModule):
             baseline=BaselineConfig.from_dict(baseline),
         )
         self.network: EPNNet = build_network(spec, settings)
+        self.set_compiled(compile)
         self.trainable = any(p.requires_grad for p in self.parameters())
         self.automatic_optimization = self.trainable
         self.register_load_state_dict_pre_hook(move_legacy_state)
@@ -130,6 +134,19 @@ class TrajectoryModule(LightningModule):
         self.plan_shift = PlanShift(
             units.horizon_step(horizons[-1], sample_rate_hz), horizon_key(horizons[-1])
         )
+
+    def set_compiled(self, compiled: bool) -> None:
+        """model.compile: the decoders' recurrence, without autograd or autocast (validation,
+        test, what-if), runs as one torch.compile program, compiled on its first call; training
+        steps stay eager (docs/results.md, "Speed and memory")."""
+        for decoder in self.network.modules():
+            if isinstance(decoder, TrajectoryDecoder):
+                decoder.compiled = bool(compiled)
+
+    @property
+    def compiled(self) -> bool:
+        """Whether model.compile is on (`set_compiled`)."""
+        return any(d.compiled for d in self.network.modules() if isinstance(d, TrajectoryDecoder))
 
     @property
     def num_modes(self) -> int:

@@ -94,6 +94,9 @@ loss_axis_weights: [1.0, 1.0]   # factors on the (lateral, longitudinal) squared
                       # longitudinal ones (the lateral errors are metres, the longitudinal ones tens)
 lr: 1.0e-3            # Adam (paper)
 selection: ade        # best-of-k rule: ade | fde
+compile: false        # true: the decoders' recurrence runs as one torch.compile (inductor) program without autograd
+                      # (validation, test, what-if; compiled on the first call, seconds); training stays eager.
+                      # docs/results.md, "Speed and memory", says where it pays
 baseline:               # the rules without parameters (lane_keeping, newell_following, plan_following); learned models ignore it
   fit_window_s: 1.0       # a target's current velocity: the least-squares slope over this much history (6 positions at 5 Hz)
   idm:                    # plan_following: Intelligent Driver Model (Treiber et al. 2000), textbook motorway values
