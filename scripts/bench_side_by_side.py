@@ -1,11 +1,13 @@
 """Speed of whichever epn_lightning is on PYTHONPATH, so that an older checkout can be measured
 beside this one (`epn-bench` itself needs the current code):
 
-    PYTHONPATH=<checkout>/src python scripts/bench_side_by_side.py NAME [THREADS]
+    PYTHONPATH=<checkout>/src python scripts/bench_side_by_side.py NAME [THREADS] [PRECISIONS]
 
 Prints one JSON line: wall-clock medians of a training step (samples/s) and of inference at
-batch 64 and 1 (ms), float32 and bfloat16 autocast, on a synthetic 15-neighbour batch and on a
-training batch of the bundled NGSIM-format sample (cached under ./.cache/epn-bench)."""
+batch 64 and 1 (ms; under torch.no_grad, and batch 1 also under torch.inference_mode: `im`),
+float32 and bfloat16 autocast (PRECISIONS: 32,bf16 by default), on a synthetic 15-neighbour
+batch and on a training batch of the bundled NGSIM-format sample (cached under
+./.cache/epn-bench)."""
 
 import contextlib
 import json
@@ -53,7 +55,7 @@ model = TrajectoryModule("epn")
 opt = model.configure_optimizers()
 batches = {"synthetic": synthetic_batch(64, 15), "real": real()}
 out = {"impl": sys.argv[1]}
-for p in ("32", "bf16"):
+for p in (sys.argv[3] if len(sys.argv) > 3 else "32,bf16").split(","):
     for name, b in batches.items():
 
         def step():
@@ -79,4 +81,6 @@ for p in ("32", "bf16"):
 
             out[f"infer64_ms {p} {name}"] = 1e3 * med(inf64, 25)
             out[f"infer1_ms {p} {name}"] = 1e3 * med(inf1, 40)
+        with torch.inference_mode():
+            out[f"infer1_im_ms {p} {name}"] = 1e3 * med(inf1, 40)
 print(json.dumps({k: (round(v, 2) if isinstance(v, float) else v) for k, v in out.items()}))
