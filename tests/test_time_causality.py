@@ -1,0 +1,107 @@
+"""The temporal-independence test (analysis/time_causality.py): the changed plan by hand, a rule
+that passes it exactly, the paper conditioning and causal conditioning that do not, the CLI."""
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from epn_lightning.analysis.time_causality import brake_after, dependence, main, summarise
+from epn_lightning.data.batch import TrajectoryBatch
+from epn_lightning.data.relations import FOLLOWER
+from epn_lightning.models import TrajectoryModule
+from epn_lightning.models.plan.causal import REACTION_GATE_M, reacts_to_plan
+from epn_lightning.testing import synthetic_batch
+
+RATE_HZ = 5.0
+
+
+def straight_ahead(batch: TrajectoryBatch, lateral_m: list[float]) -> TrajectoryBatch:
+    """Each ego 20 m ahead of its target at t and `lateral_m` to its side, driving along +y at
+    10 m/s (2 m per 0.2 s step), history and plan."""
+    b = batch.batch_size
+    side = torch.tensor(lateral_m).view(b, 1)
+    k, tau = torch.arange(-15, 1, dtype=torch.float32), torch.arange(1, 26, dtype=torch.float32)
+    batch.ego_hist = torch.stack([side.expand(b, 16), 20.0 + 2.0 * k.expand(b, 16)], dim=-1)  # (B, Th, 2)
+    batch.plan = torch.stack([side.expand(b, 25), 20.0 + 2.0 * tau.expand(b, 25)], dim=-1)  # (B, Tf, 2)
+    batch.ego_speed = torch.full((b,), 10.0)
+    return batch
+
+
+def test_brake_after_keeps_the_plan_then_brakes_from_its_speed_by_hand() -> None:
+    plan = torch.stack([torch.zeros(25), 2.0 * torch.arange(1, 26.0)], dim=-1).unsqueeze(0)  # 10 m/s
+    ego_hist = torch.zeros(1, 16, 2)
+    changed = brake_after(plan, ego_hist, 5, RATE_HZ)  # kept to step 5 (y = 10 m), then -3 m/s^2
+    assert torch.equal(changed[:, :5], plan[:, :5])
+    assert changed[0, 9, 1].item() == pytest.approx(10.0 + 10.0 - 1.5)  # 1 s later: v t - a t^2 / 2
+    assert changed[0, 24, 1].item() == pytest.approx(10.0 + 100.0 / 6.0)  # stopped after 10/3 s
+    assert torch.equal(changed[..., 0], plan[..., 0])  # along the planned path
+    with pytest.raises(ValueError, match="steps kept must be in 1 .. 24"):
+        brake_after(plan, ego_hist, 25, RATE_HZ)
+
+
+def test_newell_following_is_time_causal_with_its_delay_and_epn_paper_is_not() -> None:
+    """Newell's follower repeats the ego's plan 1 s (5 steps) later: kept for h steps, nothing
+    moves before h + 5, while a braking plan moves the follower back by the end. The paper's
+    conditioning reads the whole plan into enc: every target moves before h."""
+    batch = straight_ahead(synthetic_batch(4, 3, seed=2), [0.0, 0.0, 0.5, -0.5])
+    batch.relation = torch.full((4,), FOLLOWER)
+    rule = TrajectoryModule("newell_following").eval()
+    for steps in (5, 10, 15):
+        out = dependence(rule, batch, steps, delay_steps=5, rate_hz=RATE_HZ, seed=0)
+        assert torch.equal(out["before"], torch.zeros(4))
+        assert (out["after"] < -1.0).all()  # the followers brake
+        early = dependence(rule, batch, steps, delay_steps=6, rate_hz=RATE_HZ, seed=0)
+        assert (early["before"] > 0).all()  # one step more and the reaction shows
+    torch.manual_seed(0)
+    paper = TrajectoryModule("epn_paper").eval()
+    rows = summarise(paper, [batch], kept_s=[1.0, 3.0], delay_s=0.0, rate_hz=RATE_HZ)
+    assert set(rows) == {"1", "3"} and all(row["targets"] == 4 for row in rows.values())
+    # untrained, its answers move by millimetres, but they move: the plan after h reaches step 1
+    assert all(row["before_max_m"] >= row["before_mean_m"] > 0 for row in rows.values())
+    assert all(0.0 <= row["violating"] <= 1.0 for row in rows.values())
+
+
+def test_causal_conditioning_moves_only_the_targets_that_can_react_and_them_before_h() -> None:
+    """Targets 0, 1: the ego ahead in their lane (they react); 2, 3: the ego a lane aside (they
+    see its constant-velocity extrapolation under both plans and do not move at all)."""
+    lane = 2 * REACTION_GATE_M + 0.5
+    batch = straight_ahead(synthetic_batch(4, 3, seed=3), [0.0, 0.3, lane, -lane])
+    changed = brake_after(batch.plan, batch.ego_hist, 10, RATE_HZ)
+    reacts = reacts_to_plan(batch.plan, batch.ego_hist, REACTION_GATE_M)
+    assert reacts.tolist() == [True, True, False, False]
+    assert torch.equal(reacts, reacts_to_plan(changed, batch.ego_hist, REACTION_GATE_M))
+    torch.manual_seed(0)
+    causal = TrajectoryModule("epn").eval()
+    assert causal.net_config.plan_conditioning == "causal"
+    out = dependence(causal, batch, 10, delay_steps=0, rate_hz=RATE_HZ, seed=0)
+    assert torch.equal(out["before"][2:], torch.zeros(2)) and torch.equal(out["after"][2:], torch.zeros(2))
+    assert (out["before"][:2] > 0).all()  # not time-causal: they move before the plan changes
+
+
+def test_the_command_prints_and_writes_the_rows(
+    checkpoint: Path, shared_cache_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "tc"
+    code = main(
+        [
+            "--ckpt", str(checkpoint), "--data", "highd", "--limit", "40", "--kept-s", "2", "3",
+            "--delay-s", "1", "--out", str(out), f"paths.cache_dir={shared_cache_dir}",
+        ]
+    )  # fmt: skip
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert "reaction delay 1 s" in printed and "| 2 | 40 |" in printed and "| 3 | 40 |" in printed
+    payload = json.loads(out.with_suffix(".json").read_text())
+    assert payload["delay_s"] == 1.0 and set(payload["rows"]) == {"2", "3"}
+    assert set(payload["rows"]["2"]) == {
+        "targets",
+        "before_mean_m",
+        "before_max_m",
+        "violating",
+        "after_mean_m",
+    }
+    with pytest.raises(SystemExit):
+        main(["--ckpt", str(checkpoint), "--data", "highd", "--kept-s", "5"])
+    assert "--kept-s must be within one step and 5 s, found [5.0]" in capsys.readouterr().err
