@@ -105,3 +105,6 @@ def test_the_command_prints_and_writes_the_rows(
     with pytest.raises(SystemExit):
         main(["--ckpt", str(checkpoint), "--data", "highd", "--kept-s", "5"])
     assert "--kept-s must be within one step and 5 s, found [5.0]" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["--run", str(tmp_path)])  # a directory without checkpoints: one line, no traceback
+    assert f"error: no checkpoints/best-*.ckpt under {tmp_path}" in capsys.readouterr().err

@@ -255,14 +255,46 @@ def load_dataset(data: str, split: str, overrides: Sequence[str] = ()) -> Trajec
     return datamodule.datasets[split]
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+def add_run_arguments(parser: argparse.ArgumentParser) -> None:
+    """The arguments every checkpoint analysis takes: --run or --ckpt, --data, --split, --seed,
+    --out and trailing config overrides."""
     parser.add_argument("--run", type=Path, help="run directory (its best checkpoint and data preset)")
     parser.add_argument("--ckpt", type=Path, help="checkpoint (instead of --run)")
     parser.add_argument("--data", choices=group_options("data"), help="data preset (default: the run's)")
     parser.add_argument("--split", default="test", choices=("train", "val", "test"))
-    parser.add_argument("--limit", type=int, default=None, help="first N samples of the split")
     parser.add_argument("--seed", type=int, default=0, help="seed of the latent samples")
+    parser.add_argument("--out", type=Path, help="write <out>.json and <out>.md")
+    parser.add_argument(
+        "overrides",
+        nargs="*",
+        help="key=value config overrides, e.g. data.root=/data/highD paths.cache_dir=/scratch/epn",
+    )
+
+
+def checkpoint_and_data(
+    parser: argparse.ArgumentParser, run: Path | None, ckpt: Path | None, data: str | None
+) -> tuple[Path, str]:
+    """The checkpoint and data preset of `--run` / `--ckpt` / `--data`: the run's best checkpoint
+    and training preset unless given; a missing one is the parser's one-line error."""
+    if ckpt is None and run is None:
+        parser.error("one of --run or --ckpt is needed")
+    try:
+        path = ckpt or find_checkpoint(run)
+    except FileNotFoundError as error:
+        parser.error(str(error))
+    if data is None:
+        if run is None:
+            parser.error("--data is needed with --ckpt")
+        data = run_data_preset(run)
+    if not Path(path).is_file():
+        parser.error(f"{path}: expected a checkpoint file, found none")
+    return Path(path), data
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    add_run_arguments(parser)
+    parser.add_argument("--limit", type=int, default=None, help="first N samples of the split")
     parser.add_argument("--k", type=int, default=None, help="modes per target (default: the model's k)")
     parser.add_argument(
         "--sigma-t",
@@ -270,23 +302,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         default=None,
         help="latent std at test (default: the model's; 0 = the prior mean)",
     )
-    parser.add_argument("--out", type=Path, help="write <out>.json and <out>.md")
-    parser.add_argument(
-        "overrides",
-        nargs="*",
-        help="key=value config overrides, e.g. data.root=/data/highD paths.cache_dir=/scratch/epn",
-    )
     args = parser.parse_args(argv)
     from epn_lightning.checkpoints import load_module
 
-    ckpt = args.ckpt or find_checkpoint(args.run)
-    data = args.data
-    if data is None:
-        if args.run is None:
-            parser.error("--data is needed with --ckpt")
-        data = run_data_preset(args.run)
-    if not Path(ckpt).is_file():
-        parser.error(f"{ckpt}: expected a checkpoint file, found none")
+    ckpt, data = checkpoint_and_data(parser, args.run, args.ckpt, args.data)
     model = load_module(Path(ckpt))
     try:
         model.network.head.set_sampling(args.k, args.sigma_t, None, owner=str(ckpt))

@@ -25,19 +25,17 @@ script says by how much); the `newell_following` rule is, with d its delay.
 import argparse
 import json
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
 import torch
 from torch import Tensor
 
 from epn_lightning.analysis.plan_sensitivity import (
-    find_checkpoint,
+    add_run_arguments,
+    checkpoint_and_data,
     load_dataset,
     predict_under_plans,
-    run_data_preset,
 )
-from epn_lightning.conf_path import group_options
 from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.plans import braking_plan
 
@@ -119,10 +117,7 @@ def to_markdown(rows: dict[str, dict[str, float]], title: str) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--run", type=Path, help="run directory (its best checkpoint and data preset)")
-    parser.add_argument("--ckpt", type=Path, help="checkpoint (instead of --run)")
-    parser.add_argument("--data", choices=group_options("data"), help="data preset (default: the run's)")
-    parser.add_argument("--split", default="test", choices=("train", "val", "test"))
+    add_run_arguments(parser)
     parser.add_argument("--limit", type=int, default=2048, help="first N samples of the split (default 2048)")
     parser.add_argument("--delay-s", type=float, default=0.0, help="reaction delay d in seconds (default 0)")
     parser.add_argument(
@@ -132,27 +127,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         default=[1.0, 2.0, 3.0, 4.0],
         help="how long the plan is kept before it brakes, seconds (default 1 2 3 4)",
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed of the latent samples")
-    parser.add_argument("--out", type=Path, help="write <out>.json and <out>.md")
-    parser.add_argument(
-        "overrides",
-        nargs="*",
-        help="key=value config overrides, e.g. data.root=/data/highD paths.cache_dir=/scratch/epn",
-    )
     args = parser.parse_args(argv)
     from epn_lightning.checkpoints import load_module
 
-    if args.ckpt is None and args.run is None:
-        parser.error("one of --run or --ckpt is needed")
-    ckpt = args.ckpt or find_checkpoint(args.run)
-    data = args.data
-    if data is None:
-        if args.run is None:
-            parser.error("--data is needed with --ckpt")
-        data = run_data_preset(args.run)
-    if not Path(ckpt).is_file():
-        parser.error(f"{ckpt}: expected a checkpoint file, found none")
-    model = load_module(Path(ckpt)).eval()
+    ckpt, data = checkpoint_and_data(parser, args.run, args.ckpt, args.data)
+    model = load_module(ckpt).eval()
     rate_hz = float(model.hparams.sample_rate_hz)
     horizon_s = int(model.hparams.future_steps) / rate_hz
     bad = [s for s in args.kept_s if not 1 <= round(s * rate_hz) < int(model.hparams.future_steps)]
