@@ -108,3 +108,22 @@ def test_the_command_prints_and_writes_the_rows(
     with pytest.raises(SystemExit):
         main(["--run", str(tmp_path)])  # a directory without checkpoints: one line, no traceback
     assert f"error: no checkpoints/best-*.ckpt under {tmp_path}" in capsys.readouterr().err
+
+
+def test_time_causal_conditioning_passes_with_its_delay_and_still_reacts() -> None:
+    """`plan_conditioning=time_causal`: enc reads the ego's constant velocity, the plan reaches
+    the prior through the delayed gain g1 d(h - 1 s) only. With a gain of 0.5 at every step
+    (the zero-initialised last layer set by hand), a target that can react does not move before
+    h + 5 steps and moves after; one a lane aside never moves."""
+    lane = 2 * REACTION_GATE_M + 0.5
+    batch = straight_ahead(synthetic_batch(3, 3, seed=4), [0.0, 0.2, lane])
+    torch.manual_seed(0)
+    module = TrajectoryModule("epn", net={"plan_conditioning": "time_causal"}).eval()
+    gain = module.network.plan.gain
+    assert not gain.instant and gain.gains[-1].out_features == 25  # g1 only, one per step
+    torch.nn.init.constant_(gain.gains[-1].bias, 0.5)
+    for steps in (5, 10, 15):
+        out = dependence(module, batch, steps, delay_steps=5, rate_hz=RATE_HZ, seed=0)
+        assert torch.equal(out["before"], torch.zeros(3))
+        assert (out["after"][:2] < -0.1).all() and out["after"][2] == 0
+        assert (dependence(module, batch, steps, 6, RATE_HZ, 0)["before"][:2] > 0).all()

@@ -132,7 +132,7 @@ parameters."""
 ResidualPrior = Literal["constant_velocity", "smoothed", "lane_keeping", "newell"]
 PlanFusion = Literal["grid", "grid_direct"]
 PlanFrame = Literal["target", "residual", "ego_deviation"]
-PlanConditioning = Literal["paper", "causal"]
+PlanConditioning = Literal["paper", "causal", "time_causal"]
 RESIDUAL_PRIORS: tuple[str, ...] = get_args(ResidualPrior)
 """What decoded trajectories are added to with `cv_residual` (models/baselines.py `residual_prior`)."""
 PLAN_FUSIONS: tuple[str, ...] = get_args(PlanFusion)

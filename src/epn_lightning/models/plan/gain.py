@@ -34,11 +34,22 @@ class PlanGain(nn.Module):
     """(enc (B, E), plan (B, Tf, 2)) -> the prior's addition (B, 1, Tf, 2), plan and output in
     the same units; only the longitudinal coordinate is non-zero."""
 
-    def __init__(self, enc_size: int, future_steps: int, delay_steps: int, hidden: int, slope: float):
+    def __init__(
+        self,
+        enc_size: int,
+        future_steps: int,
+        delay_steps: int,
+        hidden: int,
+        slope: float,
+        instant: bool = True,
+    ):
+        """`instant=False`: only the delayed term g1 d(h - delay), so step h reads the plan at
+        h - delay and earlier (time-causal with that delay)."""
         super().__init__()
         self.future_steps = future_steps
         self.delay_steps = delay_steps
-        last = nn.Linear(hidden, 2 * future_steps)
+        self.instant = instant
+        last = nn.Linear(hidden, (2 if instant else 1) * future_steps)
         nn.init.zeros_(last.weight)
         nn.init.zeros_(last.bias)
         self.gains = nn.Sequential(nn.Linear(enc_size, hidden), nn.LeakyReLU(slope), last)
@@ -46,7 +57,10 @@ class PlanGain(nn.Module):
     def forward(self, enc: Tensor, plan: Tensor) -> Tensor:
         dev = ego_deviation(plan)[..., LONGITUDINAL]  # (B, Tf)
         lagged = delayed(dev, self.delay_steps)  # (B, Tf)
-        gains = self.gains(enc).view(-1, 2, self.future_steps)  # (B, 2, Tf)
-        longitudinal = gains[:, 0] * dev + gains[:, 1] * lagged  # (B, Tf)
+        if self.instant:
+            gains = self.gains(enc).view(-1, 2, self.future_steps)  # (B, 2, Tf)
+            longitudinal = gains[:, 0] * dev + gains[:, 1] * lagged  # (B, Tf)
+        else:
+            longitudinal = self.gains(enc) * lagged  # (B, Tf)
         added = torch.stack([torch.zeros_like(longitudinal), longitudinal], dim=-1)  # (B, Tf, 2)
         return added.unsqueeze(1)  # (B, 1, Tf, 2)

@@ -4,6 +4,7 @@
 import torch
 from torch import Tensor, nn
 
+from epn_lightning.extrapolation import constant_velocity
 from epn_lightning.models.encoder import FeatureFusionEncoder, TargetContext
 from epn_lightning.models.plan.causal import REACTION_GATE_M, causal_plan
 from epn_lightning.models.plan.frames import plan_in_frame
@@ -15,7 +16,9 @@ from epn_lightning.models.variants import NetConfig
 class PlanPath(nn.Module):
     """(encoded targets, plan) -> (enc, prior), network units, in four steps:
 
-    1. who sees the plan (`net.plan_conditioning`, causal.py);
+    1. who sees the plan (`net.plan_conditioning`, causal.py); under time_causal the targets
+       that can react see it only through the delayed gain (step 4), so the prediction at step
+       h reads the plan up to h - newell_delay_s;
     2. the plan in `net.plan_frame` (frames.py) into the encoder's plan LSTM and t_plan branch;
     3. with `net.plan_fusion=grid_direct`, the plan LSTM's state also enters enc, before enc_dyn;
     4. with `net.plan_gain`, the learned gain on the ego's deviation is added to the prior (gain.py).
@@ -34,7 +37,9 @@ class PlanPath(nn.Module):
     ) -> None:
         super().__init__()
         self.frame = net.plan_frame
-        self.gate = REACTION_GATE_M / net.position_scale_m if net.plan_conditioning == "causal" else None
+        gated = net.plan_conditioning in ("causal", "time_causal")
+        self.gate = REACTION_GATE_M / net.position_scale_m if gated else None
+        self.time_causal = net.plan_conditioning == "time_causal"
         self.direct = uses_plan and net.plan_fusion == "grid_direct"
         self.enc_size = encoder_features + (net.plan_hidden if self.direct else 0)
         self.gain = (
@@ -44,6 +49,7 @@ class PlanPath(nn.Module):
                 newell_delay_steps(net.newell_delay_s, sample_rate_hz),
                 net.plan_hidden,
                 net.leaky_slope,
+                instant=not self.time_causal,
             )
             if uses_plan and net.plan_gain
             else None
@@ -62,7 +68,10 @@ class PlanPath(nn.Module):
         same B rows (targets.row) -> enc (B, enc_size), prior (B, 1, Tf, 2)."""
         if self.gate is not None:
             plan = causal_plan(plan, ego_hist, self.gate)
-        plan_in = plan_in_frame(self.frame, plan, prior)  # (B, Tf, 2)
+        # time_causal: enc reads what the ego's history says (its constant velocity), the plan
+        # reaches the prior through the delayed gain only
+        seen = constant_velocity(ego_hist, plan.shape[1]) if self.time_causal else plan  # (B, Tf, 2)
+        plan_in = plan_in_frame(self.frame, seen, prior)  # (B, Tf, 2)
         enc = encoder.encode_plan(targets, plan_in, ego_cell)  # (B, E): [t_nei, t_plan branches, enc_dyn]
         if self.direct:
             dyn = targets.enc_dyn.shape[1]
