@@ -127,3 +127,27 @@ def test_time_causal_conditioning_passes_with_its_delay_and_still_reacts() -> No
         assert torch.equal(out["before"], torch.zeros(3))
         assert (out["after"][:2] < -0.1).all() and out["after"][2] == 0
         assert (dependence(module, batch, steps, 6, RATE_HZ, 0)["before"][:2] > 0).all()
+
+
+def test_reacts_by_step_decides_from_the_plan_so_far_and_time_causal_passes_on_a_cut_in() -> None:
+    """An ego a lane aside (4.5 m) that cuts into the target's lane from step 6 on: the target can
+    react from the step the plan is within half a lane (step 8 here) on, and the time-causal
+    model's prediction up to h + 5 steps does not move when the cut-in is braked after step h,
+    even where the braked plan never enters the lane (whole-plan gating would flip)."""
+    from epn_lightning.models.plan.causal import reacts_by_step
+
+    batch = straight_ahead(synthetic_batch(2, 3, seed=5), [4.5, 4.5])
+    lateral = (4.5 - 0.9 * (torch.arange(1, 26.0) - 5).clamp(min=0)).clamp(min=0.0)  # (Tf,) 4.5 .. 0
+    batch.plan[..., 0] = lateral
+    reacting = reacts_by_step(batch.plan, batch.ego_hist, REACTION_GATE_M)
+    first = int(torch.nonzero(lateral.abs() < REACTION_GATE_M)[0])  # 0-based step index
+    assert first == 7 and reacting[0].tolist() == [False] * first + [True] * (25 - first)
+    behind = batch.ego_hist.clone()
+    behind[..., 1] -= 40.0  # the ego behind the target at t: never reacting
+    assert not reacts_by_step(batch.plan, behind, REACTION_GATE_M).any()
+    torch.manual_seed(0)
+    module = TrajectoryModule("epn", net={"plan_conditioning": "time_causal"}).eval()
+    torch.nn.init.constant_(module.network.plan.gain.gains[-1].bias, 0.5)
+    for steps in (3, 6, 12):
+        out = dependence(module, batch, steps, delay_steps=5, rate_hz=RATE_HZ, seed=0)
+        assert torch.equal(out["before"], torch.zeros(2))

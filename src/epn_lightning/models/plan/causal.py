@@ -5,6 +5,8 @@
   the plan enters its lane) sees the plan; every other target sees the ego's constant-velocity
   extrapolation, what its history already says. A what-if plan then moves only the vehicles that
   can react to it.
+- time_causal: the same decision step by step (`reacts_by_step`: the plan has entered the
+  target's lane by step h), so that it reads no step of the plan after h (models/plan/path.py).
 """
 
 from typing import Final
@@ -28,6 +30,15 @@ def reacts_to_plan(plan: Tensor, ego_hist: Tensor, gate: float) -> Tensor:
     ahead = ego_hist[:, -1, 1] > 0  # (B,)
     in_lane = (plan[..., 0].abs() < gate).any(dim=1)  # (B,)
     return ahead & in_lane
+
+
+def reacts_by_step(plan: Tensor, ego_hist: Tensor, gate: float) -> Tensor:
+    """(B, Tf) bool: `reacts_to_plan` decided step by step, from the plan up to that step only:
+    the ego is ahead of the target at t and the plan has come within `gate` of its lateral
+    position at t by step h (time_causal conditioning)."""
+    ahead = ego_hist[:, -1, 1] > 0  # (B,)
+    entered = (plan[..., 0].abs() < gate).int().cummax(dim=1).values.bool()  # (B, Tf)
+    return ahead.unsqueeze(1) & entered
 
 
 def causal_plan(plan: Tensor, ego_hist: Tensor, gate: float) -> Tensor:

@@ -54,8 +54,12 @@ class PlanGain(nn.Module):
         nn.init.zeros_(last.bias)
         self.gains = nn.Sequential(nn.Linear(enc_size, hidden), nn.LeakyReLU(slope), last)
 
-    def forward(self, enc: Tensor, plan: Tensor) -> Tensor:
+    def forward(self, enc: Tensor, plan: Tensor, reacting: Tensor | None = None) -> Tensor:
+        """`reacting` (B, Tf) bool: the deviation counts only from the steps where the target
+        can react (time_causal, `reacts_by_step`); None: at every step."""
         dev = ego_deviation(plan)[..., LONGITUDINAL]  # (B, Tf)
+        if reacting is not None:
+            dev = dev * reacting.to(dev.dtype)
         lagged = delayed(dev, self.delay_steps)  # (B, Tf)
         if self.instant:
             gains = self.gains(enc).view(-1, 2, self.future_steps)  # (B, 2, Tf)

@@ -6,7 +6,7 @@ from torch import Tensor, nn
 
 from epn_lightning.extrapolation import constant_velocity
 from epn_lightning.models.encoder import FeatureFusionEncoder, TargetContext
-from epn_lightning.models.plan.causal import REACTION_GATE_M, causal_plan
+from epn_lightning.models.plan.causal import REACTION_GATE_M, causal_plan, reacts_by_step
 from epn_lightning.models.plan.frames import plan_in_frame
 from epn_lightning.models.plan.gain import PlanGain
 from epn_lightning.models.plan.newell import newell_delay_steps
@@ -16,9 +16,9 @@ from epn_lightning.models.variants import NetConfig
 class PlanPath(nn.Module):
     """(encoded targets, plan) -> (enc, prior), network units, in four steps:
 
-    1. who sees the plan (`net.plan_conditioning`, causal.py); under time_causal the targets
-       that can react see it only through the delayed gain (step 4), so the prediction at step
-       h reads the plan up to h - newell_delay_s;
+    1. who sees the plan (`net.plan_conditioning`, causal.py); under time_causal a target sees
+       it only through the delayed gain (step 4), from the steps by which the plan has entered
+       its lane, so the prediction at step h reads the plan up to h - newell_delay_s;
     2. the plan in `net.plan_frame` (frames.py) into the encoder's plan LSTM and t_plan branch;
     3. with `net.plan_fusion=grid_direct`, the plan LSTM's state also enters enc, before enc_dyn;
     4. with `net.plan_gain`, the learned gain on the ego's deviation is added to the prior (gain.py).
@@ -66,16 +66,18 @@ class PlanPath(nn.Module):
     ) -> tuple[Tensor, Tensor]:
         """plan (B, Tf, 2), ego_cell (B,), prior (B, 1, Tf, 2), ego_hist (B, Th, 2), all of the
         same B rows (targets.row) -> enc (B, enc_size), prior (B, 1, Tf, 2)."""
-        if self.gate is not None:
-            plan = causal_plan(plan, ego_hist, self.gate)
-        # time_causal: enc reads what the ego's history says (its constant velocity), the plan
-        # reaches the prior through the delayed gain only
-        seen = constant_velocity(ego_hist, plan.shape[1]) if self.time_causal else plan  # (B, Tf, 2)
+        reacting = None
+        if self.time_causal:  # enc reads what the ego's history says; the plan enters the gain only
+            reacting = reacts_by_step(plan, ego_hist, self.gate)  # (B, Tf)
+            seen = constant_velocity(ego_hist, plan.shape[1])  # (B, Tf, 2)
+        else:
+            plan = plan if self.gate is None else causal_plan(plan, ego_hist, self.gate)
+            seen = plan
         plan_in = plan_in_frame(self.frame, seen, prior)  # (B, Tf, 2)
         enc = encoder.encode_plan(targets, plan_in, ego_cell)  # (B, E): [t_nei, t_plan branches, enc_dyn]
         if self.direct:
             dyn = targets.enc_dyn.shape[1]
             enc = torch.cat([enc[:, :-dyn], encoder.plan(plan_in), enc[:, -dyn:]], dim=-1)
         if self.gain is not None:
-            prior = prior + self.gain(enc, plan)  # (B, 1, Tf, 2)
+            prior = prior + self.gain(enc, plan, reacting)  # (B, 1, Tf, 2)
         return enc, prior
