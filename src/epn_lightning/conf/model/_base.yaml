@@ -74,9 +74,9 @@ net:
   plan_conditioning: causal  # who is conditioned on the plan: causal (only a target the ego is ahead of at t and
                           # whose lane the plan enters, `reacts_to_plan`; every other target sees the ego's
                           # constant-velocity extrapolation instead, so a what-if plan moves only the vehicles
-                          # that can react to it; models/plan/causal.py; ours) | time_causal (the same gate, but
-                          # enc reads the ego's constant velocity and the plan reaches the prior only through the
-                          # plan gain's delayed term, so step h reads the plan up to h - newell_delay_s; ours)
+                          # that can react to it; models/plan/causal.py; ours) | time_causal (the same gate decided
+                          # step by step, enc from the ego's constant velocity, the plan reaching the prior only
+                          # through the plan gain's delayed term: step h reads the plan up to h - newell_delay_s; ours)
                           # | paper (every target: the paper's model, model=epn_paper).
                           # docs/results.md, "Are the what-if answers causal?"
   position_scale_m: 10.0  # networks see positions / 10 m, predictions are scaled back to metres
