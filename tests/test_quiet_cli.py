@@ -151,6 +151,11 @@ def test_epn_bench_all_skips_the_simulation_and_passes_iterations(
     with pytest.raises(SystemExit):
         bench.main(["whatif", "--iterations", "0"])
     assert "expected an integer >= 1" in capsys.readouterr().err
+    calls.clear()
+    with pytest.raises(SystemExit):  # refused before any measurement runs
+        bench.main(["all", "--batches", "5"])
+    assert "--batches must exceed the 5 warm-up batches, found 5" in capsys.readouterr().err
+    assert not calls
 
 
 def test_whatif_prints_a_line_per_measurement(capsys: pytest.CaptureFixture[str]) -> None:

@@ -89,6 +89,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--device", default=None, help="cpu or cuda (default: cuda if available)")
     parser.add_argument("--json", type=Path, default=None, help="also write the figures to this JSON file")
     args = parser.parse_args(argv)
+    if args.what in ("fit", "all"):
+        from epn_lightning.benchmarks.fit import WARMUP_BATCHES
+
+        if args.batches <= WARMUP_BATCHES:
+            parser.error(f"--batches must exceed the {WARMUP_BATCHES} warm-up batches, found {args.batches}")
     setup_console("epn-bench")
     precisions = PRECISIONS if args.precision == "both" else (args.precision,)
     figures: dict[str, object] = {}

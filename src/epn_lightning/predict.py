@@ -308,9 +308,9 @@ class Predictor:
             pred, probs = network.predict(
                 context, rel.to(self.device), None if z is None else z.to(self.device), distinct_plans=True
             )  # (P, U, K, Tf, 2) metres relative to each target, (P, U, K) or None
-        # ordinary tensors again, which a caller may write to
-        pred, probs = pred.clone(), None if probs is None else probs.clone()
+        # new tensors made outside inference mode are ordinary ones, which a caller may write to
         trajectories = pred.float().cpu().double() + scene.origin.view(1, -1, 1, 1, 2)  # (P, U, K, Tf, 2)
+        probs = None if probs is None else probs.float().cpu().clone()
         if not torch.isfinite(trajectories).all():
             plan = int(torch.nonzero(~torch.isfinite(trajectories))[0, 0])
             raise QueryError(
@@ -321,7 +321,7 @@ class Predictor:
             )
         return Prediction(
             trajectories=trajectories,
-            probs=None if probs is None else probs.float().cpu(),
+            probs=probs,
             target_ids=scene.target_ids,
             plan_names=names,
             plans=plans64,

@@ -64,12 +64,10 @@ def dependence(
     plan brakes after step h (`brake_after`) instead of following the batch's plan."""
     changed = brake_after(batch.plan, batch.ego_hist, steps_kept, rate_hz)
     recorded, braked = predict_under_plans(model, batch, [batch.plan, changed], seed)  # (B, K, Tf, 2)
+    shift = braked - recorded  # (B, K, Tf, 2)
     limit = min(steps_kept + delay_steps, batch.plan.shape[1])
-    moved = (braked - recorded)[:, :, :limit].norm(dim=-1)  # (B, K, h + d)
-    return {
-        "before": moved.flatten(1).amax(dim=1),  # (B,)
-        "after": (braked - recorded)[:, :, -1, 1].mean(dim=1),  # (B,)
-    }
+    moved = shift[:, :, :limit].norm(dim=-1)  # (B, K, h + d)
+    return {"before": moved.flatten(1).amax(dim=1), "after": shift[:, :, -1, 1].mean(dim=1)}  # (B,) each
 
 
 def summarise(

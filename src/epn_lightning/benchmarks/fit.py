@@ -24,6 +24,9 @@ from hydra.utils import instantiate
 
 from epn_lightning.hydra_app import CONFIG_DIR, build_callbacks, build_loggers, build_trainer
 
+WARMUP_BATCHES = 5
+"""Training batches `run_fit_benchmark` runs before it counts (one-off costs of the first steps)."""
+
 PHASES = ("between_batches", "forward_loss", "backward", "after_backward", "optimizer_and_batch_end")
 """A training batch's phases, in order, as `StepPhases` splits them."""
 
@@ -140,7 +143,7 @@ def run_fit_benchmark(
     dataset: str = "highd",
     variant: str = "epn",
     batches: int = 60,
-    warmup: int = 5,
+    warmup: int = WARMUP_BATCHES,
     precision: str = "32-true",
     overrides: tuple[str, ...] = (),
     seed: int = 42,

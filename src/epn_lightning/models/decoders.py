@@ -9,6 +9,7 @@ projection is computed once per sample rather than once per mode.
 """
 
 import contextlib
+import functools
 from collections.abc import Callable
 
 import torch
@@ -60,16 +61,12 @@ def _states(input_gates: Tensor, w_hh: Tensor, steps: int) -> Tensor:
     return torch.stack(states, dim=1)  # (M, steps, H)
 
 
-_COMPILED: list[Callable[[Tensor, Tensor, int], Tensor]] = []
-
-
+@functools.cache
 def compiled_states() -> Callable[[Tensor, Tensor, int], Tensor]:
     """`_states` compiled once per process (torch.compile, inductor, dynamic in M): the gate
     arithmetic of a step fuses into one kernel beside its GEMM. The first call of each hidden
     size compiles (seconds); later ones reuse it."""
-    if not _COMPILED:
-        _COMPILED.append(torch.compile(_states, dynamic=True))
-    return _COMPILED[0]
+    return torch.compile(_states, dynamic=True)
 
 
 def _lstm_constant_input_inference(input_gates: Tensor, w_hh: Tensor, steps: int, bf16: bool) -> Tensor:

@@ -27,9 +27,7 @@ def reacts_to_plan(plan: Tensor, ego_hist: Tensor, gate: float) -> Tensor:
     (ego_hist (B, Th, 2), target-relative) and the plan comes within `gate` of the target's
     lateral position at t at some step (its lane). Vehicles ahead of the ego, and those behind
     it in lanes the plan does not enter, do not react to what the ego will do."""
-    ahead = ego_hist[:, -1, 1] > 0  # (B,)
-    in_lane = (plan[..., 0].abs() < gate).any(dim=1)  # (B,)
-    return ahead & in_lane
+    return reacts_by_step(plan, ego_hist, gate)[:, -1]  # entered by the last step: at any step
 
 
 def reacts_by_step(plan: Tensor, ego_hist: Tensor, gate: float) -> Tensor:
