@@ -13,13 +13,17 @@ import pytest
 from epn_lightning.data.counterfactual import FACTUAL_WORLD, read_manifest
 from epn_lightning.data.datamodule import bundled_root
 from epn_lightning.data.highd import read_highd
+from epn_lightning.sim import simulate as sim
 from epn_lightning.sim.counterfactual import (
     INTERVENTION_SETTINGS,
     PARTNER_GAP_M,
     Scene,
     SceneLayout,
+    UnreadableWorldError,
+    check_readable,
     close_partner,
     replay_noise,
+    scene_futures,
     scene_rows,
 )
 
@@ -51,6 +55,38 @@ def test_scene_rows_take_history_from_before_and_future_from_after_t() -> None:
     assert before["time"].max() == 100.0 and before["time"].min() == pytest.approx(100.0 - 4.1)
     assert after["time"].min() == pytest.approx(100.1) and after["time"].max() == pytest.approx(105.4)
     assert before["step"].max() == layout.t_step(2) and after["step"].min() == layout.t_step(2) + 1
+
+
+def test_a_scene_whose_lane_change_was_not_carried_out_keeps_its_factual_future() -> None:
+    """An aborted lane change can jump sideways in one step; the world then holds the factual
+    future for that scene, and its own run for the scenes the manifest names."""
+    first = Scene(10.0, Path("a.xml"), "e1", "main", ("e1",), 1, 0)
+    second = Scene(16.0, Path("b.xml"), "e2", "main", ("e2",), 1, 0)
+    runs = {
+        world: {time: pd.DataFrame({"run": [f"{world}@{time:g}"]}) for time in (10.0, 16.0)}
+        for world in (FACTUAL_WORLD, "left")
+    }
+    carried = {FACTUAL_WORLD: {"10.0:e1": True, "16.0:e2": True}, "left": {"10.0:e1": True, "16.0:e2": False}}
+    chosen = scene_futures(runs, carried, "left", [first, second])
+    assert [frame["run"].item() for frame in chosen] == ["left@10", "F@16"]
+    factual = scene_futures(runs, carried, FACTUAL_WORLD, [first, second])
+    assert [frame["run"].item() for frame in factual] == ["F@10", "F@16"]
+
+
+def test_a_world_the_reader_refuses_is_one_error_naming_world_file_and_line(tmp_path: Path) -> None:
+    world = tmp_path / "left"
+    world.mkdir()
+    for path in (BUNDLED / "left").iterdir():
+        (world / path.name).write_bytes(path.read_bytes())
+    tracks = pd.read_csv(world / "01_tracks.csv.gz")
+    tracks.loc[7, "yAcceleration"] = -38.65
+    tracks.to_csv(world / "01_tracks.csv.gz", index=False)
+    check_readable(BUNDLED, sim.PRESETS["highd-interaction"], [FACTUAL_WORLD, "left"])
+    with pytest.raises(UnreadableWorldError) as error:
+        check_readable(tmp_path, sim.PRESETS["highd-interaction"], ["left"])
+    message = str(error.value)
+    assert message.startswith("world left does not read back: ") and "01_tracks.csv.gz, line 9" in message
+    assert "column yAcceleration" in message and "-38.65" in message
 
 
 def test_a_partner_must_exist_and_be_close() -> None:

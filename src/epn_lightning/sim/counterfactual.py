@@ -19,10 +19,12 @@ world's own future after t, for the vehicles in view near the ego at t; vehicle 
 per scene, so they are the same in every world. manifest.csv (data/counterfactual.py) names
 each scene's recording, frame of t, ego id and intervention; replay.json gives the noise floor,
 the distance between two untouched replays of the same saved states. Interventions the road does
-not allow (no lane to the left) or that SUMO did not carry out (a refused lane change) are left
-out of the manifest. So that histories are the same in every world up to and including t,
-no speed or acceleration reads a later row (highD: backward differences of the velocity;
-NGSIM: SUMO's own speed and acceleration) and NGSIM-format worlds carry no measurement noise.
+not allow (no lane to the left) or that SUMO did not carry out (a refused or aborted lane
+change) are left out of the manifest, and that scene keeps its factual future in the world.
+So that histories are the same in every world up to and including t, no speed or acceleration
+reads a later row (highD: backward differences of the velocity; NGSIM: SUMO's own speed and
+acceleration) and NGSIM-format worlds carry no measurement noise. Every world is read back with
+the project's reader before the root is written.
 The same seed gives the same scenes, egos and histories; after t SUMO does not replay a loaded
 state bit for bit, and the worlds of two runs agree to within replay.json's noise floor.
 """
@@ -44,6 +46,9 @@ import pandas as pd
 
 from epn_lightning.atomic import atomic_write_text
 from epn_lightning.data.counterfactual import FACTUAL_WORLD, INTERVENTIONS, MANIFEST, MANIFEST_COLUMNS
+from epn_lightning.data.errors import DataFormatError
+from epn_lightning.data.highd import read_highd
+from epn_lightning.data.ngsim import read_ngsim
 from epn_lightning.sim import simulate as sim
 from epn_lightning.sim import writers
 
@@ -73,6 +78,10 @@ LANE_CHANGE_DONE_M = 2.0
 
 class NoSceneError(RuntimeError):
     """The simulation offered no scene to intervene on (nothing is written)."""
+
+
+class UnreadableWorldError(RuntimeError):
+    """A written world does not read back through the project's reader (nothing is kept)."""
 
 
 @dataclass(frozen=True)
@@ -391,15 +400,33 @@ def scene_rows(
 
 
 def world_table(
-    history: pd.DataFrame, futures: dict[float, pd.DataFrame], scenes: list[Scene], layout: SceneLayout
+    history: pd.DataFrame, futures: list[pd.DataFrame], scenes: list[Scene], layout: SceneLayout
 ) -> pd.DataFrame:
-    """The FCD table of one world: every scene's history and its future in this world."""
+    """The FCD table of one world: every scene's history and its future (futures[i]: the FCD rows
+    of the run that scene i's future is taken from)."""
     parts = []
-    for index, scene in enumerate(scenes):
+    for index, (scene, future) in enumerate(zip(scenes, futures, strict=True)):
         parts.append(scene_rows(history, scene, index, layout, after=False))
-        parts.append(scene_rows(futures[scene.time], scene, index, layout, after=True))
+        parts.append(scene_rows(future, scene, index, layout, after=True))
     table = pd.concat(parts, ignore_index=True)[list(sim.FCD_COLUMNS)]
     return table.sort_values(["vid", "step"], kind="stable").reset_index(drop=True)
+
+
+def scene_futures(
+    futures: dict[str, dict[float, pd.DataFrame]],
+    carried: dict[str, dict[str, bool]],
+    world: str,
+    scenes: list[Scene],
+) -> list[pd.DataFrame]:
+    """The run each scene's future is taken from in `world`: the world's own run where its
+    intervention was carried out for the scene's ego, the factual run otherwise (a lane change
+    the road does not allow, or one SUMO refused or aborted half-way, which can jump sideways
+    in one step), so no world holds a manoeuvre the manifest does not name."""
+    chosen = []
+    for scene in scenes:
+        own = world == FACTUAL_WORLD or carried[world][f"{scene.time}:{scene.ego}"]
+        chosen.append(futures[world if own else FACTUAL_WORLD][scene.time])
+    return chosen
 
 
 def write_world(
@@ -505,8 +532,8 @@ def generate(
                       f"{number + 1}/{len(by_time)} times", flush=True)  # fmt: skip
         ordered = [s for _, group in sorted(by_time.items()) for s in group]
         manifest_rows = []
-        for name, world_futures in futures.items():
-            table = world_table(history, world_futures, ordered, layout)
+        for name in futures:
+            table = world_table(history, scene_futures(futures, carried, name, ordered), ordered, layout)
             write_world(table, preset, setup.net, staging / name, recording)
             if name == FACTUAL_WORLD:
                 continue
@@ -529,9 +556,27 @@ def generate(
         "future_s": FUTURE_S,
     }
     atomic_write_text(staging / "replay.json", json.dumps(summary, indent=2) + "\n")
+    try:
+        check_readable(staging, preset, list(futures))
+    except UnreadableWorldError:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
     shutil.rmtree(out_dir, ignore_errors=True)
     staging.rename(out_dir)
     return manifest
+
+
+def check_readable(root: Path, preset: sim.Preset, worlds: list[str]) -> None:
+    """Read every world back with the reader that training and evaluation use; a value it
+    refuses (a physical bound) raises UnreadableWorldError with the reader's message."""
+    for world in worlds:
+        try:
+            if preset.kind == "highd":
+                read_highd(root / world, sample_rate_hz=5.0)
+            else:
+                read_ngsim(root / world)
+        except DataFormatError as error:
+            raise UnreadableWorldError(f"world {world} does not read back: {error}") from error
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -558,7 +603,7 @@ def main(argv: list[str] | None = None) -> None:
         preset = replace(preset, duration_s=args.duration)
     try:
         manifest = generate(preset, args.out, kinds, args.every, args.seed, args.replays, not args.quiet)
-    except NoSceneError as error:
+    except (NoSceneError, UnreadableWorldError) as error:
         parser.exit(2, f"{parser.prog}: error: {error}\n")
     print(f"{args.out}: {manifest['scene'].nunique()} scenes, {len(manifest)} interventions")
 
