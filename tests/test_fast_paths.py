@@ -80,6 +80,34 @@ def test_decoder_paths_for_few_and_many_sequences_agree(
     )
 
 
+@pytest.mark.parametrize("modes", [1, 6])
+def test_one_sample_without_autograd_folds_its_shared_input_into_the_weights(
+    modes: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Batch 1 at inference: nn.LSTM over [1, per_mode] with the shared projection as a weight
+    column equals the decoder over the concatenated input; with autograd it is not taken."""
+    torch.manual_seed(3)
+    dec = TrajectoryDecoder(input_size=40 + 5, hidden=16, future_steps=25)
+    monkeypatch.setattr(TrajectoryDecoder, "few_sequences", 48)
+    taken: list[int] = []
+    one_sample = TrajectoryDecoder._decode_one_sample
+    monkeypatch.setattr(
+        TrajectoryDecoder, "_decode_one_sample", lambda self, *a: taken.append(1) or one_sample(self, *a)
+    )
+    shared, per_mode = torch.randn(1, 40), torch.randn(1, modes, 5)  # (1, S), (1, K, F)
+    concatenated = torch.cat([shared.unsqueeze(1).expand(-1, modes, -1), per_mode], dim=-1)[0]
+    expected = decoder_reference(dec, concatenated).view(1, modes, 25, 2)
+    with torch.no_grad():
+        got = dec.forward_modes(shared, per_mode)
+    assert taken == [1]
+    torch.testing.assert_close(got, expected.detach(), atol=ATOL, rtol=1e-5)
+    with torch.inference_mode():
+        torch.testing.assert_close(
+            dec.forward_modes(shared, per_mode), expected.detach(), atol=ATOL, rtol=1e-5
+        )
+    assert dec.forward_modes(shared, per_mode).requires_grad and taken == [1, 1]
+
+
 def test_forward_modes_equals_concatenated_inputs() -> None:
     torch.manual_seed(1)
     dec = TrajectoryDecoder(input_size=30 + 4, hidden=16, future_steps=10)

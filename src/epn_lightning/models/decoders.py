@@ -135,9 +135,32 @@ class TrajectoryDecoder(nn.Module):
             return self._decode_repeated(x)
         return self._decode_gates(torch.addmm(self._input_bias(), x, self.lstm.weight_ih_l0.t()))
 
+    def _decode_one_sample(self, shared: Tensor, per_mode: Tensor) -> Tensor:
+        """forward_modes for one sample without autograd: (1, S), (1, K, F) -> (1, K, T_f, 2).
+
+        The sample's shared input is folded into the input weights: nn.LSTM's recurrence runs
+        over the input [1, per_mode] (K, T_f, 1 + F), whose first weight column is
+        W_ih[:, :S]·shared + b_ih + b_hh, rather than over the repeated (K, T_f, S + F) input,
+        so the input projection of T_f copies of the shared part is not made (the same numbers
+        up to the order of additions)."""
+        k = per_mode.shape[1]
+        w_ih = self.lstm.weight_ih_l0  # (4H, S + F)
+        s = shared.shape[-1]
+        column = torch.addmm(self._input_bias(), shared, w_ih[:, :s].t())  # (1, 4H)
+        weights = torch.cat([column.t(), w_ih[:, s:]], dim=1)  # (4H, 1 + F)
+        x = torch.cat([per_mode.new_ones(k, 1), per_mode[0]], dim=-1)  # (K, 1 + F)
+        steps = x.unsqueeze(1).expand(-1, self.future_steps, -1)  # (K, T_f, 1 + F)
+        zero_state = x.new_zeros(1, k, self.lstm.hidden_size)  # (1, K, H)
+        no_bias = w_ih.new_zeros(w_ih.shape[0])  # (4H,): both biases are in the first column
+        params = [weights, self.lstm.weight_hh_l0, no_bias, no_bias]
+        states = torch.lstm(steps, (zero_state, zero_state), params, True, 1, 0.0, False, False, True)[0]
+        return self._trajectory(states).unsqueeze(0)  # (1, K, T_f, 2)
+
     def forward_modes(self, shared: Tensor, per_mode: Tensor) -> Tensor:
         """forward(concat(shared, per_mode)) for K modes: (B, S), (B, K, F) -> (B, K, T_f, 2)."""
         b, k = per_mode.shape[:2]
+        if b * k < self.few_sequences and b == 1 and not torch.is_grad_enabled():
+            return self._decode_one_sample(shared, per_mode)
         if b * k < self.few_sequences:
             x = torch.cat([shared.unsqueeze(1).expand(-1, k, -1), per_mode], dim=-1)  # (B, K, S + F)
             return self._decode_repeated(x.reshape(b * k, -1)).view(b, k, self.future_steps, 2)
