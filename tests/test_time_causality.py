@@ -151,3 +151,49 @@ def test_reacts_by_step_decides_from_the_plan_so_far_and_time_causal_passes_on_a
     for steps in (3, 6, 12):
         out = dependence(module, batch, steps, delay_steps=5, rate_hz=RATE_HZ, seed=0)
         assert torch.equal(out["before"], torch.zeros(2))
+
+
+def test_the_cut_in_term_moves_a_target_only_from_the_lane_entry_plus_the_delay() -> None:
+    """`plan_gain_cut_in`: g2 c(h - 5 steps), c = 1 from the step the plan enters the target's
+    lane (step index 7 here). With g2 = -0.1 network units (-1 m) and g1 = 0, a cut-in moves the
+    prediction by -1 m longitudinally from step 12 on and by nothing before, against the same
+    ego staying a lane aside; a follower whose lane the plan is in from its start has c = 0; the
+    model stays causal in time on the cut-in."""
+    from epn_lightning.models.plan.causal import cut_in_steps, reacts_by_step
+
+    entered = torch.tensor([[False, False, True, True], [True, True, True, True]])
+    assert cut_in_steps(entered).tolist() == [[False, False, True, True], [False] * 4]
+    aside = straight_ahead(synthetic_batch(2, 3, seed=5), [4.5, 4.5])
+    cut_in = straight_ahead(synthetic_batch(2, 3, seed=5), [4.5, 4.5])
+    cut_in.plan[..., 0] = (4.5 - 0.9 * (torch.arange(1, 26.0) - 5).clamp(min=0)).clamp(min=0.0)
+    assert cut_in_steps(reacts_by_step(cut_in.plan, cut_in.ego_hist, REACTION_GATE_M))[0].tolist() == (
+        [False] * 7 + [True] * 18
+    )
+    torch.manual_seed(0)
+    net = {"plan_conditioning": "time_causal", "plan_gain_cut_in": True}
+    module = TrajectoryModule("epn", net=net).eval()
+    gain = module.network.plan.gain
+    assert gain.cut_in and gain.gains[-1].out_features == 2 * 25  # g1, g2 per step
+    torch.nn.init.zeros_(gain.gains[-1].bias)
+    torch.nn.init.constant_(gain.gains[-1].bias[25:], -0.1)
+    with torch.no_grad():
+        torch.manual_seed(3)
+        kept, _ = module(aside)  # (B, K, Tf, 2) m
+        torch.manual_seed(3)
+        moved, _ = module(cut_in)
+    shift = (moved - kept)[..., 1]  # (B, K, Tf) longitudinal
+    torch.testing.assert_close(shift[..., :12], torch.zeros_like(shift[..., :12]))
+    torch.testing.assert_close(shift[..., 12:], torch.full_like(shift[..., 12:], -1.0), atol=1e-4, rtol=0)
+    for steps in (3, 6, 12):
+        assert torch.equal(dependence(module, cut_in, steps, 5, RATE_HZ, 0)["before"], torch.zeros(2))
+    follower = straight_ahead(synthetic_batch(2, 3, seed=5), [0.0, 0.2])
+    assert not cut_in_steps(reacts_by_step(follower.plan, follower.ego_hist, REACTION_GATE_M)).any()
+
+
+def test_the_cut_in_term_needs_a_gated_conditioning() -> None:
+    from epn_lightning.errors import ConfigValueError
+
+    with pytest.raises(ConfigValueError, match=r"model\.net\.plan_gain_cut_in.*plan_conditioning=paper"):
+        TrajectoryModule("epn", net={"plan_conditioning": "paper", "plan_gain_cut_in": True})
+    causal = TrajectoryModule("epn", net={"plan_gain_cut_in": True})
+    assert causal.network.plan.gain.instant and causal.network.plan.gain.gains[-1].out_features == 3 * 25

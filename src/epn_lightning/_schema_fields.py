@@ -33,6 +33,7 @@ SCHEMA_FIELDS: dict[str, list[tuple[str, str, list[str] | None, Any]]] = {
         ("plan_fusion", "str", ["grid", "grid_direct"], "???"),
         ("plan_frame", "str", ["target", "residual", "ego_deviation"], "???"),
         ("plan_gain", "bool", None, "???"),
+        ("plan_gain_cut_in", "bool", None, "???"),
         ("plan_conditioning", "str", ["paper", "causal", "time_causal"], "???"),
         ("position_scale_m", "float", None, "???"),
         ("speed_scale_mps", "float", None, "???"),

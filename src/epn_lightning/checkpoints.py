@@ -37,10 +37,12 @@ NET_SETTINGS_ADDED: dict[str, Any] = {
     "follower_gate_lateral_m": None,
     "plan_gain": False,
     "plan_conditioning": "paper",
+    "plan_gain_cut_in": False,
 }
 """`model.net` settings added after checkpoints were first written, with the value that gives
 what a checkpoint without them was trained with (the lateral position held; every follower
-following; no plan gain; every target conditioned on the plan), so an older checkpoint predicts as it did."""
+following; no plan gain, nor its cut-in term; every target conditioned on the plan), so an older
+checkpoint predicts as it did."""
 
 
 class CheckpointMismatchError(UserError, ValueError):

@@ -190,6 +190,9 @@ class NetConfig:
     plan_gain: bool = _NET[
         "plan_gain"
     ]  # a learned gain on the ego's deviation added to the prior (models/plan/gain.py)
+    plan_gain_cut_in: bool = _NET[
+        "plan_gain_cut_in"
+    ]  # the gain also reacts to the plan entering the target's lane (gated conditionings only)
     plan_conditioning: PlanConditioning = _NET[
         "plan_conditioning"
     ]  # PLAN_CONDITIONINGS: paper (every target sees the plan) | causal (only those it can reach)
@@ -210,6 +213,13 @@ class NetConfig:
         ):
             if getattr(self, key) not in allowed:
                 raise ConfigValueError(f"model.net.{key}", choice_text(allowed), getattr(self, key))
+        if self.plan_gain_cut_in and self.plan_conditioning == "paper":
+            raise ConfigValueError(
+                "model.net.plan_gain_cut_in",
+                "false under plan_conditioning=paper (the cut-in term needs the reaction gate of "
+                "causal or time_causal)",
+                self.plan_gain_cut_in,
+            )
         if self.newell_delay_s < 0:
             raise ConfigValueError("model.net.newell_delay_s", "a delay in seconds >= 0", self.newell_delay_s)
         if self.follower_gate_lateral_m is not None and not self.follower_gate_lateral_m > 0:

@@ -71,6 +71,10 @@ net:
                           # learnt end to end (models/plan/gain.py; ours). Only variants with the plan input and
                           # an encoder have it; the others ignore it (docs/results.md, "A learned plan gain").
                           # false = the paper's model
+  plan_gain_cut_in: false # with plan_gain under causal or time_causal: a third term g2[h] c(h - newell_delay_s),
+                          # c = 1 from the step by which the plan has entered the target's lane when it was not
+                          # there at its first step (a cut-in ahead of the target); a learnt reaction to a lane
+                          # change that time_causal's enc cannot see (models/plan/gain.py; ours)
   plan_conditioning: causal  # who is conditioned on the plan: causal (only a target the ego is ahead of at t and
                           # whose lane the plan enters, `reacts_to_plan`; every other target sees the ego's
                           # constant-velocity extrapolation instead, so a what-if plan moves only the vehicles

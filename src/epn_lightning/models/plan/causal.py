@@ -39,6 +39,13 @@ def reacts_by_step(plan: Tensor, ego_hist: Tensor, gate: float) -> Tensor:
     return ahead.unsqueeze(1) & entered
 
 
+def cut_in_steps(entered: Tensor) -> Tensor:
+    """(B, Tf) bool: the steps from which the plan has entered the target's lane (`entered`,
+    `reacts_by_step`) when it was not in that lane at its first step: a cut-in ahead of the
+    target (`model.net.plan_gain_cut_in`). A follower of the ego in its lane has none."""
+    return entered & ~entered[:, :1]
+
+
 def causal_plan(plan: Tensor, ego_hist: Tensor, gate: float) -> Tensor:
     """The plan each target is conditioned on (B, Tf, 2) under causal conditioning: the plan for
     a target that can react to it (`reacts_to_plan`), the ego's constant-velocity extrapolation

@@ -11,6 +11,10 @@ with per-sample, per-step gains from a small MLP of enc, so the network decides 
 plan counts and how much. It starts at zero (the last layer is zero-initialised), so an
 untrained gain leaves the prior as it was, and it is linear in the plan, so a plan unlike any in
 training (a hard brake) moves the prediction in proportion rather than saturating.
+
+With `model.net.plan_gain_cut_in` a third term, g2(enc)[h] * c(h - delay), adds a learnt
+reaction to a lane change: c is 1 from the step by which the plan has entered the target's lane
+when it was not there at the plan's first step (a cut-in ahead of the target), else 0.
 """
 
 import torch
@@ -42,29 +46,36 @@ class PlanGain(nn.Module):
         hidden: int,
         slope: float,
         instant: bool = True,
+        cut_in: bool = False,
     ):
         """`instant=False`: only the delayed term g1 d(h - delay), so step h reads the plan at
-        h - delay and earlier (time-causal with that delay)."""
+        h - delay and earlier (time-causal with that delay). `cut_in`: also g2 c(h - delay)."""
         super().__init__()
         self.future_steps = future_steps
         self.delay_steps = delay_steps
         self.instant = instant
-        last = nn.Linear(hidden, (2 if instant else 1) * future_steps)
+        self.cut_in = cut_in
+        self.terms = int(instant) + 1 + int(cut_in)  # gains per step: [g0,] g1[, g2]
+        last = nn.Linear(hidden, self.terms * future_steps)
         nn.init.zeros_(last.weight)
         nn.init.zeros_(last.bias)
         self.gains = nn.Sequential(nn.Linear(enc_size, hidden), nn.LeakyReLU(slope), last)
 
-    def forward(self, enc: Tensor, plan: Tensor, reacting: Tensor | None = None) -> Tensor:
+    def forward(
+        self, enc: Tensor, plan: Tensor, reacting: Tensor | None = None, cut_in: Tensor | None = None
+    ) -> Tensor:
         """`reacting` (B, Tf) bool: the deviation counts only from the steps where the target
-        can react (time_causal, `reacts_by_step`); None: at every step."""
+        can react (time_causal, `reacts_by_step`); None: at every step. `cut_in` (B, Tf) bool:
+        c of the cut-in term (`cut_in_steps`), required exactly when the gain has that term."""
+        if (cut_in is None) == self.cut_in:
+            raise ValueError("PlanGain: cut_in steps are required exactly when the gain has the cut-in term")
         dev = ego_deviation(plan)[..., LONGITUDINAL]  # (B, Tf)
         if reacting is not None:
             dev = dev * reacting.to(dev.dtype)
-        lagged = delayed(dev, self.delay_steps)  # (B, Tf)
-        if self.instant:
-            gains = self.gains(enc).view(-1, 2, self.future_steps)  # (B, 2, Tf)
-            longitudinal = gains[:, 0] * dev + gains[:, 1] * lagged  # (B, Tf)
-        else:
-            longitudinal = self.gains(enc) * lagged  # (B, Tf)
+        inputs = ([dev] if self.instant else []) + [delayed(dev, self.delay_steps)]
+        if cut_in is not None:
+            inputs.append(delayed(cut_in.to(dev.dtype), self.delay_steps))
+        gains = self.gains(enc).view(-1, self.terms, self.future_steps)  # (B, terms, Tf)
+        longitudinal = (gains * torch.stack(inputs, dim=1)).sum(dim=1)  # (B, Tf)
         added = torch.stack([torch.zeros_like(longitudinal), longitudinal], dim=-1)  # (B, Tf, 2)
         return added.unsqueeze(1)  # (B, 1, Tf, 2)

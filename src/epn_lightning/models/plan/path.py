@@ -6,7 +6,7 @@ from torch import Tensor, nn
 
 from epn_lightning.extrapolation import constant_velocity
 from epn_lightning.models.encoder import FeatureFusionEncoder, TargetContext
-from epn_lightning.models.plan.causal import REACTION_GATE_M, causal_plan, reacts_by_step
+from epn_lightning.models.plan.causal import REACTION_GATE_M, causal_plan, cut_in_steps, reacts_by_step
 from epn_lightning.models.plan.frames import plan_in_frame
 from epn_lightning.models.plan.gain import PlanGain
 from epn_lightning.models.plan.newell import newell_delay_steps
@@ -21,7 +21,8 @@ class PlanPath(nn.Module):
        its lane, so the prediction at step h reads the plan up to h - newell_delay_s;
     2. the plan in `net.plan_frame` (frames.py) into the encoder's plan LSTM and t_plan branch;
     3. with `net.plan_fusion=grid_direct`, the plan LSTM's state also enters enc, before enc_dyn;
-    4. with `net.plan_gain`, the learned gain on the ego's deviation is added to the prior (gain.py).
+    4. with `net.plan_gain`, the learned gain on the ego's deviation is added to the prior (gain.py),
+       with `net.plan_gain_cut_in` also a learnt reaction to the plan entering the target's lane.
 
     A variant without the plan input has neither the fusion nor the gain; its enc is the
     encoder's (the plan is not read).
@@ -50,6 +51,7 @@ class PlanPath(nn.Module):
                 net.plan_hidden,
                 net.leaky_slope,
                 instant=not self.time_causal,
+                cut_in=net.plan_gain_cut_in,
             )
             if uses_plan and net.plan_gain
             else None
@@ -66,7 +68,9 @@ class PlanPath(nn.Module):
     ) -> tuple[Tensor, Tensor]:
         """plan (B, Tf, 2), ego_cell (B,), prior (B, 1, Tf, 2), ego_hist (B, Th, 2), all of the
         same B rows (targets.row) -> enc (B, enc_size), prior (B, 1, Tf, 2)."""
-        reacting = None
+        reacting = cut_in = None
+        if self.gain is not None and self.gain.cut_in:  # the gate is on (NetConfig checks)
+            cut_in = cut_in_steps(reacts_by_step(plan, ego_hist, self.gate))  # (B, Tf)
         if self.time_causal:  # enc reads what the ego's history says; the plan enters the gain only
             reacting = reacts_by_step(plan, ego_hist, self.gate)  # (B, Tf)
             seen = constant_velocity(ego_hist, plan.shape[1])  # (B, Tf, 2)
@@ -79,5 +83,5 @@ class PlanPath(nn.Module):
             dyn = targets.enc_dyn.shape[1]
             enc = torch.cat([enc[:, :-dyn], encoder.plan(plan_in), enc[:, -dyn:]], dim=-1)
         if self.gain is not None:
-            prior = prior + self.gain(enc, plan, reacting)  # (B, 1, Tf, 2)
+            prior = prior + self.gain(enc, plan, reacting, cut_in)  # (B, 1, Tf, 2)
         return enc, prior
