@@ -66,7 +66,8 @@ def test_a_prior_that_reads_the_plan_is_refused() -> None:
 def test_the_program_conditions_causally_on_the_ego_history_it_takes() -> None:
     """Causal conditioning (the default) reads the ego's history, an input of the program: in the
     benchmark scene some targets react to the plans and some do not, and the program gives the
-    eager outputs for both (as the paper's conditioning, model=epn_paper, does)."""
+    eager outputs for both (as the paper's conditioning, model=epn_paper, and time_causal with the
+    plan gain's cut-in term do)."""
     from epn_lightning.models.plan.causal import REACTION_GATE_M, reacts_to_plan
 
     scene = synthetic_scene()
@@ -74,9 +75,14 @@ def test_the_program_conditions_causally_on_the_ego_history_it_takes() -> None:
     rel = plans.float().unsqueeze(1) - scene.origin.float().view(1, -1, 1, 2)  # (P, U, Tf, 2)
     reacts = torch.stack([reacts_to_plan(p, scene.batch.ego_hist, REACTION_GATE_M) for p in rel])  # (P, U)
     assert bool(reacts.any()) and not bool(reacts.all())
-    for variant in ("epn", "epn_paper"):
-        module = TrajectoryModule(variant).eval()
-        assert module.net_config.plan_conditioning == ("causal" if variant == "epn" else "paper")
+    cut_in = {"plan_conditioning": "time_causal", "plan_gain_cut_in": True}
+    for variant, net in (("epn", {}), ("epn_paper", {}), ("epn", cut_in)):
+        module = TrajectoryModule(variant, net=net).eval()
+        assert module.net_config.plan_conditioning == net.get(
+            "plan_conditioning", "causal" if variant == "epn" else "paper"
+        )
+        if net:  # the cut-in term on: three targets see a cut-in under plans 1 and 2
+            torch.nn.init.constant_(module.network.plan.gain.gains[-1].bias, -0.1)
         predictor = Predictor(module)
         z = predictor.latent_samples(scene.num_targets, seed=3)
         program = export_program(module, example_inputs(scene, plans, z, module)).module()
