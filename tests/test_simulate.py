@@ -347,6 +347,29 @@ def test_brakers_are_waypoints_on_their_departure_lane_and_seeded() -> None:
     assert "<vehicle" not in plain and "<stop" not in plain
 
 
+def test_a_longer_duration_repeats_the_demand_profile_instead_of_an_empty_road() -> None:
+    """highd-interaction's demand ends at 300 s (90 s warm-up + 210 s): its own duration keeps
+    the profile as given; 420 s repeats it from 300 s on, cut at 510 s, and the routes file then
+    has flows there (before, SUMO's road emptied after 300 s whatever --duration said)."""
+    import xml.etree.ElementTree as ET
+    from dataclasses import replace
+
+    from epn_lightning.sim import simulate as sim
+
+    preset = sim.PRESETS["highd-interaction"]
+    windows = [(d.begin, d.end) for d in sim.demand_periods(preset)]
+    assert (
+        windows == [(d.begin, d.end) for d in preset.demand] == [(0.0, 105.0), (105.0, 210.0), (210.0, 300.0)]
+    )
+    longer = replace(preset, duration_s=420.0)
+    periods = sim.demand_periods(longer)
+    assert [(d.begin, d.end) for d in periods][3:] == [(300.0, 405.0), (405.0, 510.0)]
+    assert periods[3].vph == preset.demand[0].vph and periods[4].vph == preset.demand[1].vph
+    flows = ET.fromstring(sim._routes_xml(sim.HIGHD_TYPES, sim.HIGHD_ROUTES, longer, seed=3)).findall("flow")
+    assert max(float(f.attrib["end"]) for f in flows) == 510.0
+    assert len({f.attrib["id"] for f in flows}) == len(flows)
+
+
 def test_sample_readme_says_simulated() -> None:
     text = (SAMPLE / "README.md").read_text()
     assert "SIMULATED" in text and "SUMO" in text

@@ -271,13 +271,29 @@ def _braker_vehicles(preset: Preset, rng: np.random.Generator) -> list[tuple[flo
     return out
 
 
-def _routes_xml(types: tuple[VehicleType, ...], routes: dict[str, str], preset: Preset, seed: int) -> str:
+def demand_periods(preset: Preset) -> list[Demand]:
+    """The preset's demand over its whole run (warm-up and recording): the profile as given, and
+    repeated after its last end as often as a longer `duration_s` needs (so a longer recording
+    has more of the same traffic, not an empty road), each window cut at the run's end."""
     end = preset.warmup_s + preset.duration_s
+    span = max(d.end for d in preset.demand)
+    windows: list[Demand] = []
+    offset = 0.0
+    while offset < end:
+        for d in preset.demand:
+            begin, stop = d.begin + offset, min(d.end + offset, end)
+            if stop > begin:
+                windows.append(Demand(begin, stop, d.vph))
+        offset += span
+    return windows
+
+
+def _routes_xml(types: tuple[VehicleType, ...], routes: dict[str, str], preset: Preset, seed: int) -> str:
     parts = ["<routes>\n", _vtypes_xml(types)]
     parts += [f'<route id="{rid}" edges="{edges}"/>\n' for rid, edges in routes.items()]
     flows = []
-    for k, d in enumerate(preset.demand):
-        begin, stop = d.begin, min(d.end, end)
+    for k, d in enumerate(demand_periods(preset)):
+        begin, stop = d.begin, d.end
         for rid, vph in d.vph.items():
             if stop > begin and vph > 0:
                 lane = "best" if rid.startswith("ramp") else "random"
