@@ -606,7 +606,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--preset", default="all", choices=[*PRESETS, "all"])
     parser.add_argument("--out", type=Path, default=SAMPLE_DATA_DIR, help="root; files go to OUT/<preset>/")
     parser.add_argument("--seed", type=int, default=None, help="SUMO seed (default: the preset's)")
-    parser.add_argument("--duration", type=float, default=None, help="recorded seconds (default: preset's)")
+    parser.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        help="recorded seconds (default: preset's); a longer run repeats its traffic profile",
+    )
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
     names = list(COMMITTED_PRESETS) if args.preset == "all" else [args.preset]
