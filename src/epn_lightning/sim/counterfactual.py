@@ -588,7 +588,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, required=True, help="the counterfactual root to write")
     parser.add_argument("--every", type=float, default=6.0, help="seconds between saved times")
     parser.add_argument(
-        "--duration", type=float, default=None, help="recorded seconds (default: preset's; longer repeats its traffic)"
+        "--duration",
+        type=float,
+        default=None,
+        help="recorded seconds (default: preset's; longer repeats its demand)",
     )
     parser.add_argument("--seed", type=int, default=None, help=f"SUMO seed (default {DEFAULT_SEED})")
     parser.add_argument("--replays", type=int, default=3, help="saved times replayed twice (noise floor)")
