@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from epn_lightning.atomic import atomic_write_bytes
+from epn_lightning.data.plausibility import MAX_ACCEL_M_S2
 from epn_lightning.units import FT_TO_M
 
 HIGHD_TRACK_COLUMNS = [
@@ -230,7 +231,11 @@ def highd_tables(
     length, width = f["length"].to_numpy(), f["width"].to_numpy()
     speed, h = f["speed"].to_numpy(), f["heading"].to_numpy()
     vx, vy = speed * np.cos(h), -speed * np.sin(h)  # image y points down
-    ax, ay = per_vehicle_gradient(vx, ids, dt, backward), per_vehicle_gradient(vy, ids, dt, backward)
+    # differences over one 25 Hz frame of a heading SUMO's sublane model turns within a step can
+    # pass the readers' physical bound; such a value is cut to it, so every written file reads
+    ax, ay = (
+        np.clip(per_vehicle_gradient(v, ids, dt, backward), -MAX_ACCEL_M_S2, MAX_ACCEL_M_S2) for v in (vx, vy)
+    )
     upper, lower = np.asarray(geo.upper_markings), np.asarray(geo.lower_markings)
     lane_up = np.clip(np.searchsorted(upper, y_img) + 1, 2, len(upper))
     lane_low = np.clip(
