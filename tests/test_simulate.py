@@ -123,6 +123,31 @@ def test_highd_tables_image_axes_top_left_box_and_lanes() -> None:
     assert (rec.loc[0, "numCars"], rec.loc[0, "numTrucks"]) == (1, 1)
 
 
+@pytest.mark.parametrize("backward", [False, True])
+def test_a_heading_turned_within_one_frame_gives_an_acceleration_within_the_readers_bound(
+    backward: bool,
+) -> None:
+    """A 10 m/s car whose heading SUMO turns between two 25 Hz frames: 10 sin(turn) m/s of
+    lateral velocity over one frame (backward differences) or two (central). 0.1 rad gives
+    25.0 or 12.5 m/s² (kept); 0.3 rad gives 73.9 or 36.9 m/s², written as the bound, 30."""
+    import math
+
+    from epn_lightning.data.plausibility import MAX_ACCEL_M_S2
+
+    geo = sw.HighDGeometry(490.0, 910.0, 20.0, (8.0, 11.75, 15.5, 19.25), (21.0, 24.75, 28.5, 32.25))
+    frames = 1 if backward else 2
+    for turn in (0.1, 0.3):
+        rows = [
+            (1, k, 600.0 + 0.4 * k, -2.875, -turn if k >= 2 else 0.0, 10.0, 0.0, "east_2", 2, 4.0, 2.0)
+            for k in range(4)
+        ]
+        tracks, _, _ = sw.highd_tables(_fcd(rows), geo, frame_rate=25.0, backward=backward)
+        difference = 10.0 * math.sin(turn) / (frames * 0.04)
+        expected = min(difference, MAX_ACCEL_M_S2)
+        assert tracks["yAcceleration"].abs().max() == pytest.approx(expected, abs=0.006), (turn, backward)
+        assert (difference > MAX_ACCEL_M_S2) == (turn == 0.3)
+
+
 def test_ngsim_table_feet_front_bumper_and_lane(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(sw, "NGSIM_POSITION_NOISE_FT", 0.0)
     w = 12 * FT_TO_M
