@@ -278,3 +278,19 @@ def test_epn_train_newell_following_writes_the_counterfactual_block(root: Root, 
     assert f"{brake['by_relation']['follower']['pred_shift_m']:.2f}" in markdown
     assert png_size(run_dir / "counterfactual_shift.png") == SHIFT_SIZE_PX
     assert json.loads((run_dir / "metrics.json").read_text())["samples"] > 0
+    pairs = pd.read_csv(run_dir / "counterfactual_pairs.csv")  # one row per pair, the block's values
+    assert list(pairs.columns) == [
+        "intervention",
+        "scene",
+        "target_id",
+        "relation",
+        "true_shift_m",
+        "pred_shift_m",
+    ]
+    assert len(pairs) == brake["samples"] and not pairs.duplicated(["scene", "target_id"]).any()
+    assert set(pairs["scene"]) <= set(read_manifest(root.path).scenes("brake")["scene"])
+    for name, group in pairs.groupby("relation"):
+        values = brake["by_relation"][name]
+        assert len(group) == values["samples"]
+        assert group["true_shift_m"].mean() == pytest.approx(values["true_shift_m"], abs=1e-3)
+        assert group["pred_shift_m"].mean() == pytest.approx(values["pred_shift_m"], abs=1e-3)

@@ -65,16 +65,17 @@ def paired_forward(
 @dataclass
 class CounterfactualResult:
     block: dict[str, Any]  # metrics.json `counterfactual`
-    points: ShiftPoints  # per pair, for counterfactual_shift.png
+    points: ShiftPoints  # per pair, for counterfactual_shift.png and counterfactual_pairs.csv
 
 
 def _evaluate_pairs(
     model: pl.LightningModule, pairs: Pairs, metrics: CounterfactualMetrics, batch_size: int, smoothed: bool
 ) -> tuple[list[np.ndarray], ...]:
     """Update `metrics` with every pair; returns the pairs' (relation, true, predicted
-    longitudinal shift), each a list of one array per batch (`shift_columns` joins them)."""
+    longitudinal shift, scene, target id), each a list of one array per batch (`shift_columns`
+    joins them)."""
     device = model.device
-    relation, true, predicted = [], [], []
+    relation, true, predicted, scene, target = [], [], [], [], []
     for number, start in enumerate(range(0, len(pairs), batch_size)):
         index = list(range(start, min(start + batch_size, len(pairs))))
         factual = pairs.factual.__getitems__(index)
@@ -86,17 +87,21 @@ def _evaluate_pairs(
         relation.append(factual.relation.numpy())
         true.append(shift[:, 1].numpy())
         predicted.append(shift_pred[:, 1].numpy())
-    return relation, true, predicted
+        keys = pairs.keys.iloc[index]
+        scene.append(keys["scene"].to_numpy())
+        target.append(keys["target_id"].to_numpy())
+    return relation, true, predicted, scene, target
 
 
 def shift_columns(chunks: list[tuple[list[np.ndarray], ...]]) -> list[np.ndarray]:
-    """(relation (N,) int64, true shift (N,) float32, predicted shift (N,) float32), the chunks'
-    (relation, true, predicted) lists joined in order; empty columns when there are none."""
-    columns: list[list[np.ndarray]] = [[], [], []]
+    """(relation (N,) int64, true shift (N,) float32, predicted shift (N,) float32, scene (N,)
+    int64, target id (N,) int64), the chunks' lists joined in order; empty columns when there
+    are none."""
+    columns: list[list[np.ndarray]] = [[], [], [], [], []]
     for chunk in chunks:
         for column, arrays in zip(columns, chunk, strict=True):
             column.extend(arrays)
-    dtypes = (np.int64, np.float32, np.float32)
+    dtypes = (np.int64, np.float32, np.float32, np.int64, np.int64)
     return [
         np.concatenate(column).astype(dtype, copy=False) if column else np.zeros(0, dtype)
         for column, dtype in zip(columns, dtypes, strict=True)
@@ -139,5 +144,5 @@ def evaluate_counterfactual(
     finally:
         model.train(training)
     block = {"root": str(manifest.root), "horizon": list(steps)[-1], "interventions": interventions}
-    relation, true, predicted = shift_columns(parts)
-    return CounterfactualResult(block, ShiftPoints(kinds, relation, true, predicted))
+    relation, true, predicted, scene, target = shift_columns(parts)
+    return CounterfactualResult(block, ShiftPoints(kinds, relation, true, predicted, scene, target))

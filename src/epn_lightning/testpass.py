@@ -26,7 +26,7 @@ from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.data.relations import FOLLOWER
 from epn_lightning.plans import apply_plan
 from epn_lightning.report.breakdown import breakdown_table
-from epn_lightning.report.counterfactual import counterfactual_table
+from epn_lightning.report.counterfactual import counterfactual_table, pairs_csv
 from epn_lightning.report.figures import (
     PredictionExample,
     plot_counterfactual_shift,
@@ -240,8 +240,8 @@ def evaluate_on_test(
     global rank 0; predictions.png from the samples FigureExamples picked in that test pass), log
     figures to wandb; returns metrics.json (with `provenance`'s entries, e.g. `trained_on` /
     `evaluated_on`, added). On a counterfactual root (data/counterfactual.py) rank 0 also runs the
-    counterfactual evaluation: metrics.json's `counterfactual`, counterfactual.md/csv and
-    counterfactual_shift.png."""
+    counterfactual evaluation: metrics.json's `counterfactual`, counterfactual.md/csv,
+    counterfactual_pairs.csv and counterfactual_shift.png."""
     manifest = counterfactual_manifest(datamodule)  # a bad manifest is refused before the test pass
     plan = str(getattr(datamodule, "test_plan", "recorded"))  # metrics.json's `plan`
     # verbose=False: the breakdown adds hundreds of values; the tables written below hold them all.
@@ -280,6 +280,7 @@ def evaluate_on_test(
         figures.append(out_dir / "counterfactual_shift.png")
         out_dir.mkdir(parents=True, exist_ok=True)
         plot_counterfactual_shift(figures[-1], counterfactual.points, counterfactual.block["horizon"])
+        atomic_write_text(out_dir / "counterfactual_pairs.csv", pairs_csv(counterfactual.points))
     write_report_files(payload, out_dir, model.label)
     figure = out_dir / "predictions.png"
     examples = read_examples(examples_file) if examples_file.exists() else []

@@ -167,9 +167,12 @@ def _number(value: Tensor) -> float | None:
 
 @dataclass
 class ShiftPoints:
-    """Per pair, the longitudinal endpoint shifts of the figure (m), in pair order."""
+    """Per pair, the longitudinal endpoint shifts of the figure and of counterfactual_pairs.csv
+    (m), in pair order, with the pair's manifest scene and target id."""
 
     intervention: list[str]
     relation: np.ndarray  # (n,) int64 RELATION_NAMES index
     true_m: np.ndarray  # (n,)
     pred_m: np.ndarray  # (n,)
+    scene: np.ndarray  # (n,) int64 manifest scene
+    target_id: np.ndarray  # (n,) int64

@@ -2,11 +2,14 @@
 one row per intervention and relation (all pairs first)."""
 
 from collections.abc import Mapping
-from typing import Any, Final
+from typing import TYPE_CHECKING, Any, Final
 
 from epn_lightning.data.relations import RELATION_NAMES
 from epn_lightning.metrics.names import SHIFT_KEYS
 from epn_lightning.report.cells import DASH, _csv, _md, fmt
+
+if TYPE_CHECKING:
+    from epn_lightning.metrics.counterfactual import ShiftPoints
 
 SHIFT_HEADERS: Final[tuple[str, ...]] = ("true shift", "predicted shift", "shift RMSE", "no-reaction RMSE")
 """Headers of SHIFT_KEYS, in that order."""
@@ -67,3 +70,32 @@ def counterfactual_table(payload: Mapping[str, Any]) -> tuple[str, str]:
         "RMSE is the error of predicting no shift; RMSE is the protocol's, in each world on the same pairs."
     )
     return caption + "\n\n" + _md(header, body_md), _csv(csv_keys, body_csv)
+
+
+PAIR_COLUMNS: Final[tuple[str, ...]] = (
+    "intervention",
+    "scene",
+    "target_id",
+    "relation",
+    "true_shift_m",
+    "pred_shift_m",
+)
+"""Columns of counterfactual_pairs.csv: one row per pair, its manifest scene and target id, and
+the longitudinal shifts at the block's horizon (m) that counterfactual.csv averages."""
+
+
+def pairs_csv(points: "ShiftPoints") -> str:
+    """counterfactual_pairs.csv of the evaluation's per-pair shifts, in pair order, to four decimals."""
+    columns = (
+        points.intervention,
+        points.scene,
+        points.target_id,
+        points.relation,
+        points.true_m,
+        points.pred_m,
+    )
+    body = [
+        (kind, int(scene), int(target), RELATION_NAMES[int(relation)], f"{true:.4f}", f"{pred:.4f}")
+        for kind, scene, target, relation, true, pred in zip(*columns, strict=True)
+    ]
+    return _csv(PAIR_COLUMNS, body)
