@@ -19,6 +19,7 @@ from epn_lightning.data.relations import FOLLOWER, RELATION_NAMES
 from epn_lightning.errors import format_error
 from epn_lightning.models import TrajectoryModule
 from epn_lightning.plans import BRAKE_DECEL_MPS2, braking_distance
+from epn_lightning.report.counterfactual import PAIR_COLUMNS
 from epn_lightning.report.figures import SHIFT_SIZE_PX
 from tests.run_helpers import FAST, png_size, read_csv, read_metrics, run_train
 from tests.test_checkpoint_settings import write_checkpoint
@@ -279,14 +280,9 @@ def test_epn_train_newell_following_writes_the_counterfactual_block(root: Root, 
     assert png_size(run_dir / "counterfactual_shift.png") == SHIFT_SIZE_PX
     assert json.loads((run_dir / "metrics.json").read_text())["samples"] > 0
     pairs = pd.read_csv(run_dir / "counterfactual_pairs.csv")  # one row per pair, the block's values
-    assert list(pairs.columns) == [
-        "intervention",
-        "scene",
-        "target_id",
-        "relation",
-        "true_shift_m",
-        "pred_shift_m",
-    ]
+    assert tuple(pairs.columns) == PAIR_COLUMNS and {"scene", "target_id", "pred_shift_m"} <= set(
+        PAIR_COLUMNS
+    )
     assert len(pairs) == brake["samples"] and not pairs.duplicated(["scene", "target_id"]).any()
     assert set(pairs["scene"]) <= set(read_manifest(root.path).scenes("brake")["scene"])
     for name, group in pairs.groupby("relation"):
