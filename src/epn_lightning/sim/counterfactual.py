@@ -44,6 +44,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from epn_lightning import units
 from epn_lightning.atomic import atomic_write_text
 from epn_lightning.data.counterfactual import FACTUAL_WORLD, INTERVENTIONS, MANIFEST, MANIFEST_COLUMNS
 from epn_lightning.data.errors import DataFormatError
@@ -412,6 +413,11 @@ def world_table(
     return table.sort_values(["vid", "step"], kind="stable").reset_index(drop=True)
 
 
+def carried_key(time: float, ego: str) -> str:
+    """The key of one ego at one saved time in `generate`'s record of carried-out interventions."""
+    return f"{time}:{ego}"
+
+
 def scene_futures(
     futures: dict[str, dict[float, pd.DataFrame]],
     carried: dict[str, dict[str, bool]],
@@ -424,7 +430,7 @@ def scene_futures(
     in one step), so no world holds a manoeuvre the manifest does not name."""
     chosen = []
     for scene in scenes:
-        own = world == FACTUAL_WORLD or carried[world][f"{scene.time}:{scene.ego}"]
+        own = world == FACTUAL_WORLD or carried[world][carried_key(scene.time, scene.ego)]
         chosen.append(futures[world if own else FACTUAL_WORLD][scene.time])
     return chosen
 
@@ -520,7 +526,7 @@ def generate(
                 done = branch_run(setup, road, time, state, applicable, intervention, fcd)
                 futures.setdefault(name, {})[time] = sim.read_fcd_rows(fcd, setup.types)
                 for scene in egos:
-                    carried.setdefault(name, {})[f"{time}:{scene.ego}"] = done.get(scene.ego, False)
+                    carried.setdefault(name, {})[carried_key(time, scene.ego)] = done.get(scene.ego, False)
             if number < replays:
                 again = work / f"F_again_{time:.2f}.csv"
                 branch_run(setup, road, time, state, egos, None, again)
@@ -539,7 +545,7 @@ def generate(
                 continue
             setting = INTERVENTION_SETTINGS[name]
             for index, scene in enumerate(ordered):
-                if carried[name][f"{scene.time}:{scene.ego}"]:
+                if carried[name][carried_key(scene.time, scene.ego)]:
                     ego_id = 1000 * (index + 1) + scene.kept.index(scene.ego) + 1
                     frame = layout.frame(index)
                     row = (index, name, recording, frame, ego_id, setting.accel_mps2, setting.lane_offset)
@@ -572,7 +578,7 @@ def check_readable(root: Path, preset: sim.Preset, worlds: list[str]) -> None:
     for world in worlds:
         try:
             if preset.kind == "highd":
-                read_highd(root / world, sample_rate_hz=5.0)
+                read_highd(root / world, sample_rate_hz=units.SAMPLE_RATE_HZ)
             else:
                 read_ngsim(root / world)
         except DataFormatError as error:

@@ -68,11 +68,11 @@ class PlanPath(nn.Module):
     ) -> tuple[Tensor, Tensor]:
         """plan (B, Tf, 2), ego_cell (B,), prior (B, 1, Tf, 2), ego_hist (B, Th, 2), all of the
         same B rows (targets.row) -> enc (B, enc_size), prior (B, 1, Tf, 2)."""
-        reacting = cut_in = None
-        if self.gain is not None and self.gain.cut_in:  # the gate is on (NetConfig checks)
-            cut_in = cut_in_steps(reacts_by_step(plan, ego_hist, self.gate))  # (B, Tf)
+        needs_cut_in = self.gain is not None and self.gain.cut_in  # the gate is on (NetConfig checks)
+        entered = reacts_by_step(plan, ego_hist, self.gate) if self.time_causal or needs_cut_in else None
+        cut_in = cut_in_steps(entered) if needs_cut_in else None  # (B, Tf)
+        reacting = entered if self.time_causal else None  # (B, Tf): the gain's deviation counts from here
         if self.time_causal:  # enc reads what the ego's history says; the plan enters the gain only
-            reacting = reacts_by_step(plan, ego_hist, self.gate)  # (B, Tf)
             seen = constant_velocity(ego_hist, plan.shape[1])  # (B, Tf, 2)
         else:
             plan = plan if self.gate is None else causal_plan(plan, ego_hist, self.gate)
