@@ -38,11 +38,13 @@ NET_SETTINGS_ADDED: dict[str, Any] = {
     "plan_gain": False,
     "plan_conditioning": "paper",
     "plan_gain_cut_in": False,
+    "plan_gain_signal": "deviation",
+    "newell_spacing_m": 7.5,
 }
 """`model.net` settings added after checkpoints were first written, with the value that gives
 what a checkpoint without them was trained with (the lateral position held; every follower
-following; no plan gain, nor its cut-in term; every target conditioned on the plan), so an older
-checkpoint predicts as it did."""
+following; no plan gain, nor its cut-in term, its delayed term on the ego's deviation; every
+target conditioned on the plan), so an older checkpoint predicts as it did."""
 
 
 class CheckpointMismatchError(UserError, ValueError):

@@ -77,7 +77,8 @@ def _is_plain(value: Any, wanted: type) -> bool:
 
 def check_prior_inputs(spec: VariantSpec, net: NetConfig, history_steps: int, sample_rate_hz: float) -> None:
     """A variant without the plan input must not see the plan through its trajectory prior, and
-    Newell's delay (the newell prior, the newell_following rule) must fall inside the history."""
+    Newell's delay (the newell prior, the newell_following rule, the gain's Newell reaction) must
+    fall inside the history."""
     reads_plan = net.cv_residual and net.residual_prior in PLAN_PRIORS
     if reads_plan and not spec.use_plan:
         raise ConfigValueError(
@@ -86,7 +87,8 @@ def check_prior_inputs(spec: VariantSpec, net: NetConfig, history_steps: int, sa
             net.residual_prior,
             hint="compare against lane_keeping, the same rule without the plan",
         )
-    uses_newell = reads_plan or spec.head_config.get("rule") == "newell_following"
+    newell_gain = spec.use_plan and net.plan_gain and net.plan_gain_signal == "newell"
+    uses_newell = reads_plan or newell_gain or spec.head_config.get("rule") == "newell_following"
     if uses_newell and newell_delay_steps(net.newell_delay_s, sample_rate_hz) >= history_steps:
         raise ConfigValueError(
             "model.net.newell_delay_s",

@@ -133,6 +133,7 @@ ResidualPrior = Literal["constant_velocity", "smoothed", "lane_keeping", "newell
 PlanFusion = Literal["grid", "grid_direct"]
 PlanFrame = Literal["target", "residual", "ego_deviation"]
 PlanConditioning = Literal["paper", "causal", "time_causal"]
+PlanGainSignal = Literal["deviation", "newell"]
 RESIDUAL_PRIORS: tuple[str, ...] = get_args(ResidualPrior)
 """What decoded trajectories are added to with `cv_residual` (models/baselines.py `residual_prior`)."""
 PLAN_FUSIONS: tuple[str, ...] = get_args(PlanFusion)
@@ -142,6 +143,9 @@ PLAN_CONDITIONINGS: tuple[str, ...] = get_args(PlanConditioning)
 """Origin of the plan positions the plan LSTM sees: the target at t (paper), the target's
 trajectory prior, or the ego's own constant-velocity extrapolation (models/plan/frames.py).
 Who sees the plan: every target (paper) or those that can react to it (models/plan/causal.py)."""
+PLAN_GAIN_SIGNALS: tuple[str, ...] = get_args(PlanGainSignal)
+"""What the plan gain's delayed term reads: the ego's deviation a delay later, or Newell's reaction
+to it (models/plan/gain.py)."""
 
 
 @dataclass(frozen=True)
@@ -193,6 +197,12 @@ class NetConfig:
     plan_gain_cut_in: bool = _NET[
         "plan_gain_cut_in"
     ]  # the gain also reacts to the plan entering the target's lane (gated conditionings only)
+    plan_gain_signal: PlanGainSignal = _NET[
+        "plan_gain_signal"
+    ]  # PLAN_GAIN_SIGNALS: what the gain's delayed term reads: deviation | newell (Newell's reaction)
+    newell_spacing_m: float = _NET[
+        "newell_spacing_m"
+    ]  # plan_gain_signal=newell: the ego-target spacing at which Newell's follower is held (m)
     plan_conditioning: PlanConditioning = _NET[
         "plan_conditioning"
     ]  # PLAN_CONDITIONINGS: paper (every target sees the plan) | causal (only those it can reach)
@@ -210,6 +220,7 @@ class NetConfig:
             ("plan_frame", PLAN_FRAMES),
             ("plan_fusion", PLAN_FUSIONS),
             ("plan_conditioning", PLAN_CONDITIONINGS),
+            ("plan_gain_signal", PLAN_GAIN_SIGNALS),
         ):
             if getattr(self, key) not in allowed:
                 raise ConfigValueError(f"model.net.{key}", choice_text(allowed), getattr(self, key))
@@ -219,6 +230,10 @@ class NetConfig:
                 "false under plan_conditioning=paper (the cut-in term needs the reaction gate of "
                 "causal or time_causal)",
                 self.plan_gain_cut_in,
+            )
+        if not self.newell_spacing_m > 0:
+            raise ConfigValueError(
+                "model.net.newell_spacing_m", "a spacing in metres > 0", self.newell_spacing_m
             )
         if self.newell_delay_s < 0:
             raise ConfigValueError("model.net.newell_delay_s", "a delay in seconds >= 0", self.newell_delay_s)
@@ -259,6 +274,7 @@ __all__ = [
     "PLAN_FRAMES",
     "PLAN_CONDITIONINGS",
     "PLAN_FUSIONS",
+    "PLAN_GAIN_SIGNALS",
     "RESIDUAL_PRIORS",
     "VARIANTS",
     "NetConfig",

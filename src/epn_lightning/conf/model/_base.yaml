@@ -75,6 +75,12 @@ net:
                           # c = 1 from the step by which the plan has entered the target's lane when it was not
                           # there at its first step (a cut-in ahead of the target); a learnt reaction to a lane
                           # change that time_causal's enc cannot see (models/plan/gain.py; ours)
+  plan_gain_signal: deviation  # what the gain's delayed term reads: deviation (d(h - newell_delay_s) above) | newell
+                          # (the shift Newell's car-following model gives the target under the plan against
+                          # under the ego's constant velocity: min(own path, ego(h - newell_delay_s) - spacing)
+                          # where the ego is ahead in the target's lane, so 0 behind a long gap; newell.py; ours)
+  newell_spacing_m: 7.5   # plan_gain_signal=newell: the spacing Newell's follower keeps to the ego's delayed path
+                          # (m, centre to centre: a 5 m car and SUMO's 2.5 m minimum gap)
   plan_conditioning: causal  # who is conditioned on the plan: causal (only a target the ego is ahead of at t and
                           # whose lane the plan enters, `reacts_to_plan`; every other target sees the ego's
                           # constant-velocity extrapolation instead, so a what-if plan moves only the vehicles

@@ -12,6 +12,13 @@ plan counts and how much. It starts at zero (the last layer is zero-initialised)
 untrained gain leaves the prior as it was, and it is linear in the plan, so a plan unlike any in
 training (a hard brake) moves the prediction in proportion rather than saturating.
 
+With `model.net.plan_gain_signal=newell` the delayed term reads, instead of d(h - delay), the
+shift n(h) that Newell's car-following model gives the target under the plan against under the
+ego's constant velocity (`newell.newell_reaction`): 0 for a target that the ego, ahead, does not
+hold back under either (a long gap), the delayed deviation for one it holds under both, a
+slowdown behind a close cut-in. The gain then scales a physical reaction rather than find who
+reacts from enc.
+
 With `model.net.plan_gain_cut_in` a third term, g2(enc)[h] * c(h - delay), adds a learnt
 reaction to a lane change: c is 1 from the step by which the plan has entered the target's lane
 when it was not there at the plan's first step (a cut-in ahead of the target), else 0.
@@ -47,14 +54,17 @@ class PlanGain(nn.Module):
         slope: float,
         instant: bool = True,
         cut_in: bool = False,
+        newell: bool = False,
     ):
         """`instant=False`: only the delayed term g1 d(h - delay), so step h reads the plan at
-        h - delay and earlier (time-causal with that delay). `cut_in`: also g2 c(h - delay)."""
+        h - delay and earlier (time-causal with that delay). `cut_in`: also g2 c(h - delay).
+        `newell`: the delayed term is g1 n(h), Newell's reaction (given to `forward`)."""
         super().__init__()
         self.future_steps = future_steps
         self.delay_steps = delay_steps
         self.instant = instant
         self.cut_in = cut_in
+        self.newell = newell
         self.terms = int(instant) + 1 + int(cut_in)  # gains per step: [g0,] g1[, g2]
         last = nn.Linear(hidden, self.terms * future_steps)
         nn.init.zeros_(last.weight)
@@ -62,17 +72,26 @@ class PlanGain(nn.Module):
         self.gains = nn.Sequential(nn.Linear(enc_size, hidden), nn.LeakyReLU(slope), last)
 
     def forward(
-        self, enc: Tensor, plan: Tensor, reacting: Tensor | None = None, cut_in: Tensor | None = None
+        self,
+        enc: Tensor,
+        plan: Tensor,
+        reacting: Tensor | None = None,
+        cut_in: Tensor | None = None,
+        reaction: Tensor | None = None,
     ) -> Tensor:
         """`reacting` (B, Tf) bool: the deviation counts only from the steps where the target
         can react (time_causal, `reacts_by_step`); None: at every step. `cut_in` (B, Tf) bool:
-        c of the cut-in term (`cut_in_steps`), required exactly when the gain has that term."""
+        c of the cut-in term (`cut_in_steps`), required exactly when the gain has that term.
+        `reaction` (B, Tf): Newell's n(h) (`newell_reaction`), required exactly when `newell`."""
         if (cut_in is None) == self.cut_in:
             raise ValueError("PlanGain: cut_in steps are required exactly when the gain has the cut-in term")
+        if (reaction is None) == self.newell:
+            raise ValueError("PlanGain: Newell's reaction is required exactly when the gain reads it")
         dev = ego_deviation(plan)[..., LONGITUDINAL]  # (B, Tf)
         if reacting is not None:
             dev = dev * reacting.to(dev.dtype)
-        inputs = ([dev] if self.instant else []) + [delayed(dev, self.delay_steps)]
+        later = reaction if reaction is not None else delayed(dev, self.delay_steps)  # (B, Tf)
+        inputs = ([dev] if self.instant else []) + [later]
         if cut_in is not None:
             inputs.append(delayed(cut_in.to(dev.dtype), self.delay_steps))
         gains = self.gains(enc).view(-1, self.terms, self.future_steps)  # (B, terms, Tf)

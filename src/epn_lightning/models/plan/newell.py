@@ -1,5 +1,6 @@
-"""Newell's car-following model on the ego's plan: the `newell` trajectory prior and the
-`newell_following` rule, and who counts as the ego's follower."""
+"""Newell's car-following model on the ego's plan: the `newell` trajectory prior, the
+`newell_following` rule, the reaction the plan gain reads under `net.plan_gain_signal=newell`
+(`newell_reaction`), and who counts as the ego's follower."""
 
 import torch
 from torch import Tensor, nn
@@ -70,3 +71,43 @@ class NewellPrior(nn.Module):
         behind = behind_ego(batch, self.gate_lateral)  # (B,)
         y = torch.where(behind.view(-1, 1), follow, keep[:, 0, :, 1])  # (B, T_f)
         return torch.stack([keep[:, 0, :, 0], y], dim=-1).unsqueeze(1)  # (B, 1, T_f, 2)
+
+
+def newell_position(
+    ego: Tensor, free: Tensor, ahead: Tensor, gate: float, delay_steps: int, spacing: float
+) -> Tensor:
+    """Newell's longitudinal position of a target (B, Tf) behind the ego's path: min(free(h),
+    ego_y(h - delay) - spacing) where the ego is ahead of it at t (`ahead` (B,)) and within `gate`
+    of its lateral position at t at h - delay, free(h) elsewhere. ego (B, Th + Tf, 2): the
+    ego's history then its path, target-relative; free (B, Tf): the target's own path; gate
+    and spacing in the same units. Step h reads the ego's path up to h - delay only."""
+    total, future = ego.shape[1], free.shape[1]
+    if not 0 <= delay_steps <= total - future:
+        raise ValueError(f"a Newell delay of {delay_steps} steps needs at least that many history steps")
+    lagged = ego[:, total - future - delay_steps : total - delay_steps]  # (B, Tf, 2): the ego at h - delay
+    near = ahead.unsqueeze(1) & (lagged[..., 0].abs() < gate)  # (B, Tf)
+    return torch.minimum(free, torch.where(near, lagged[..., 1] - spacing, free))
+
+
+def newell_reaction(
+    path: Tensor,
+    ego_cv: Tensor,
+    ego_hist: Tensor,
+    free: Tensor,
+    gate: float,
+    delay_steps: int,
+    spacing: float,
+) -> Tensor:
+    """The longitudinal shift (B, Tf) Newell's model gives a target when the ego follows `path`
+    instead of its constant-velocity extrapolation `ego_cv` (both (B, Tf, 2), target-relative,
+    after its history ego_hist (B, Th, 2)): `newell_position` under the one minus under the
+    other. 0 for a target the ego is not ahead of, and for one that stays free of the ego under
+    both (a long gap); the ego's deviation delayed where it is held by the ego under both; a
+    braking cut-in close ahead slows it. Reads each path up to h - delay."""
+    ahead = ego_hist[:, -1, 1] > 0  # (B,)
+
+    def position(future: Tensor) -> Tensor:
+        ego = torch.cat([ego_hist, future], dim=1)  # (B, Th + Tf, 2)
+        return newell_position(ego, free, ahead, gate, delay_steps, spacing)
+
+    return position(path) - position(ego_cv)  # (B, Tf)

@@ -9,7 +9,7 @@ from epn_lightning.models.encoder import FeatureFusionEncoder, TargetContext
 from epn_lightning.models.plan.causal import REACTION_GATE_M, causal_plan, cut_in_steps, reacts_by_step
 from epn_lightning.models.plan.frames import plan_in_frame
 from epn_lightning.models.plan.gain import PlanGain
-from epn_lightning.models.plan.newell import newell_delay_steps
+from epn_lightning.models.plan.newell import newell_delay_steps, newell_reaction
 from epn_lightning.models.variants import NetConfig
 
 
@@ -22,7 +22,9 @@ class PlanPath(nn.Module):
     2. the plan in `net.plan_frame` (frames.py) into the encoder's plan LSTM and t_plan branch;
     3. with `net.plan_fusion=grid_direct`, the plan LSTM's state also enters enc, before enc_dyn;
     4. with `net.plan_gain`, the learned gain on the ego's deviation is added to the prior (gain.py),
-       with `net.plan_gain_cut_in` also a learnt reaction to the plan entering the target's lane.
+       with `net.plan_gain_cut_in` also a learnt reaction to the plan entering the target's lane;
+       with `net.plan_gain_signal=newell` its delayed term reads Newell's reaction to the plan
+       that the target sees (newell.py) instead of the delayed deviation.
 
     A variant without the plan input has neither the fusion nor the gain; its enc is the
     encoder's (the plan is not read).
@@ -41,6 +43,10 @@ class PlanPath(nn.Module):
         gated = net.plan_conditioning in ("causal", "time_causal")
         self.gate = REACTION_GATE_M / net.position_scale_m if gated else None
         self.time_causal = net.plan_conditioning == "time_causal"
+        self.lane_gate = (
+            REACTION_GATE_M / net.position_scale_m
+        )  # Newell's reaction: the ego in the target's lane
+        self.spacing = net.newell_spacing_m / net.position_scale_m
         self.direct = uses_plan and net.plan_fusion == "grid_direct"
         self.enc_size = encoder_features + (net.plan_hidden if self.direct else 0)
         self.gain = (
@@ -52,6 +58,7 @@ class PlanPath(nn.Module):
                 net.leaky_slope,
                 instant=not self.time_causal,
                 cut_in=net.plan_gain_cut_in,
+                newell=net.plan_gain_signal == "newell",
             )
             if uses_plan and net.plan_gain
             else None
@@ -72,8 +79,9 @@ class PlanPath(nn.Module):
         entered = reacts_by_step(plan, ego_hist, self.gate) if self.time_causal or needs_cut_in else None
         cut_in = cut_in_steps(entered) if needs_cut_in else None  # (B, Tf)
         reacting = entered if self.time_causal else None  # (B, Tf): the gain's deviation counts from here
+        ego_cv = constant_velocity(ego_hist, plan.shape[1])  # (B, Tf, 2)
         if self.time_causal:  # enc reads what the ego's history says; the plan enters the gain only
-            seen = constant_velocity(ego_hist, plan.shape[1])  # (B, Tf, 2)
+            seen = ego_cv
         else:
             plan = plan if self.gate is None else causal_plan(plan, ego_hist, self.gate)
             seen = plan
@@ -83,5 +91,11 @@ class PlanPath(nn.Module):
             dyn = targets.enc_dyn.shape[1]
             enc = torch.cat([enc[:, :-dyn], encoder.plan(plan_in), enc[:, -dyn:]], dim=-1)
         if self.gain is not None:
-            prior = prior + self.gain(enc, plan, reacting, cut_in)  # (B, 1, Tf, 2)
+            reaction = None
+            if self.gain.newell:  # what the target sees of the plan: step by step under time_causal
+                path = torch.where(entered.unsqueeze(-1), plan, ego_cv) if self.time_causal else plan
+                free = prior[:, 0, :, 1]  # (B, Tf) the target's own longitudinal path
+                delay = self.gain.delay_steps
+                reaction = newell_reaction(path, ego_cv, ego_hist, free, self.lane_gate, delay, self.spacing)
+            prior = prior + self.gain(enc, plan, reacting, cut_in, reaction)  # (B, 1, Tf, 2)
         return enc, prior
