@@ -67,7 +67,7 @@ def test_the_program_conditions_causally_on_the_ego_history_it_takes() -> None:
     """Causal conditioning (the default) reads the ego's history, an input of the program: in the
     benchmark scene some targets react to the plans and some do not, and the program gives the
     eager outputs for both (as the paper's conditioning, model=epn_paper, and time_causal with the
-    plan gain's cut-in term do)."""
+    plan gain's cut-in term or Newell's reaction do)."""
     from epn_lightning.models.plan.causal import REACTION_GATE_M, reacts_to_plan
 
     scene = synthetic_scene()
@@ -76,12 +76,13 @@ def test_the_program_conditions_causally_on_the_ego_history_it_takes() -> None:
     reacts = torch.stack([reacts_to_plan(p, scene.batch.ego_hist, REACTION_GATE_M) for p in rel])  # (P, U)
     assert bool(reacts.any()) and not bool(reacts.all())
     cut_in = {"plan_conditioning": "time_causal", "plan_gain_cut_in": True}
-    for variant, net in (("epn", {}), ("epn_paper", {}), ("epn", cut_in)):
+    newell = {"plan_conditioning": "time_causal", "plan_gain_signal": "newell"}
+    for variant, net in (("epn", {}), ("epn_paper", {}), ("epn", cut_in), ("epn", newell)):
         module = TrajectoryModule(variant, net=net).eval()
         assert module.net_config.plan_conditioning == net.get(
             "plan_conditioning", "causal" if variant == "epn" else "paper"
         )
-        if net:  # the cut-in term on: three targets see a cut-in under plans 1 and 2
+        if net:  # the gain on: three targets see a cut-in under plans 1 and 2
             torch.nn.init.constant_(module.network.plan.gain.gains[-1].bias, -0.1)
         predictor = Predictor(module)
         z = predictor.latent_samples(scene.num_targets, seed=3)
