@@ -112,3 +112,27 @@ def test_the_signal_is_a_checked_choice_and_older_checkpoints_read_the_deviation
         TrajectoryModule("epn", net={"plan_gain_signal": "newell", "newell_spacing_m": 0.0})
     plain = TrajectoryModule("epn")
     assert plain.net_config.plan_gain_signal == "deviation" and not plain.network.plan.gain.newell
+
+
+def test_both_signals_are_two_gains_on_the_delayed_deviation_and_newells_reaction() -> None:
+    """signal=both, time-causal (no g0): gains [g1, gN] per step. A plan y = 10 + 2j - 0.1 j^2
+    deviates from the speed of its first step by d(j) = -0.1 j (j - 1); with g1 = 0.5 on
+    d(j - 5) and gN = 0.25 on a reaction of -1 at every step, the addition is
+    -0.05 (j - 5)(j - 6) - 0.25 from step 5 and -0.25 before; Newell's reaction is required."""
+    from epn_lightning.models.plan.gain import PlanGain
+
+    gain = PlanGain(
+        enc_size=3, future_steps=TF, delay_steps=DELAY, hidden=4, slope=0.1, instant=False, signal="both"
+    )
+    assert gain.delayed_deviation and gain.newell and gain.gains[-1].out_features == 2 * TF
+    with torch.no_grad():
+        gain.gains[-1].bias[:TF] = 0.5
+        gain.gains[-1].bias[TF:] = 0.25
+    j = torch.arange(TF, dtype=torch.float32)  # the plan's own steps 0 .. 24
+    plan = torch.stack([torch.zeros(TF), 10.0 + 2.0 * j - 0.1 * j.square()], dim=-1).unsqueeze(0)
+    added = gain(torch.randn(1, 3), plan, reaction=-torch.ones(1, TF))[0, 0]  # (Tf, 2)
+    expected = torch.where(j >= DELAY, -0.05 * (j - DELAY) * (j - DELAY - 1), torch.zeros(TF)) - 0.25
+    torch.testing.assert_close(added[:, 1], expected)
+    assert torch.equal(added[:, 0], torch.zeros(TF))
+    with pytest.raises(ValueError, match="Newell's reaction is required exactly when the gain reads it"):
+        gain(torch.randn(1, 3), plan)

@@ -133,7 +133,7 @@ ResidualPrior = Literal["constant_velocity", "smoothed", "lane_keeping", "newell
 PlanFusion = Literal["grid", "grid_direct"]
 PlanFrame = Literal["target", "residual", "ego_deviation"]
 PlanConditioning = Literal["paper", "causal", "time_causal"]
-PlanGainSignal = Literal["deviation", "newell"]
+PlanGainSignal = Literal["deviation", "newell", "both"]
 RESIDUAL_PRIORS: tuple[str, ...] = get_args(ResidualPrior)
 """What decoded trajectories are added to with `cv_residual` (models/baselines.py `residual_prior`)."""
 PLAN_FUSIONS: tuple[str, ...] = get_args(PlanFusion)
@@ -144,8 +144,8 @@ PLAN_CONDITIONINGS: tuple[str, ...] = get_args(PlanConditioning)
 trajectory prior, or the ego's own constant-velocity extrapolation (models/plan/frames.py).
 Who sees the plan: every target (paper) or those that can react to it (models/plan/causal.py)."""
 PLAN_GAIN_SIGNALS: tuple[str, ...] = get_args(PlanGainSignal)
-"""What the plan gain's delayed term reads: the ego's deviation a delay later, or Newell's reaction
-to it (models/plan/gain.py)."""
+"""What the plan gain's delayed terms read: the ego's deviation a delay later, Newell's reaction
+to it, or both (models/plan/gain.py)."""
 
 
 @dataclass(frozen=True)
@@ -199,7 +199,7 @@ class NetConfig:
     ]  # the gain also reacts to the plan entering the target's lane (gated conditionings only)
     plan_gain_signal: PlanGainSignal = _NET[
         "plan_gain_signal"
-    ]  # PLAN_GAIN_SIGNALS: what the gain's delayed term reads: deviation | newell (Newell's reaction)
+    ]  # PLAN_GAIN_SIGNALS: what the gain's delayed terms read: deviation | newell (Newell's reaction) | both
     newell_spacing_m: float = _NET[
         "newell_spacing_m"
     ]  # plan_gain_signal=newell: the ego-target spacing at which Newell's follower is held (m)

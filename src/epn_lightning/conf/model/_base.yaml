@@ -79,6 +79,7 @@ net:
                           # (the shift Newell's car-following model gives the target under the plan against
                           # under the ego's constant velocity: min(own path, ego(h - newell_delay_s) - spacing)
                           # where the ego is ahead in the target's lane, so 0 behind a long gap; newell.py; ours)
+                          # | both (the two delayed terms, each with its own learnt gain)
   newell_spacing_m: 7.5   # plan_gain_signal=newell: the spacing Newell's follower keeps to the ego's delayed path
                           # (m, centre to centre: a 5 m car and SUMO's 2.5 m minimum gap)
   plan_conditioning: causal  # who is conditioned on the plan: causal (only a target the ego is ahead of at t and

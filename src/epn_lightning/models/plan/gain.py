@@ -17,7 +17,8 @@ shift n(h) that Newell's car-following model gives the target under the plan aga
 ego's constant velocity (`newell.newell_reaction`): 0 for a target that the ego, ahead, does not
 hold back under either (a long gap), the delayed deviation for one it holds under both, a
 slowdown behind a close cut-in. The gain then scales a physical reaction rather than find who
-reacts from enc.
+reacts from enc. `both` keeps the delayed deviation and adds gN(enc)[h] n(h), so the gain can
+weigh the two per target.
 
 With `model.net.plan_gain_cut_in` a third term, g2(enc)[h] * c(h - delay), adds a learnt
 reaction to a lane change: c is 1 from the step by which the plan has entered the target's lane
@@ -54,18 +55,21 @@ class PlanGain(nn.Module):
         slope: float,
         instant: bool = True,
         cut_in: bool = False,
-        newell: bool = False,
+        signal: str = "deviation",
     ):
-        """`instant=False`: only the delayed term g1 d(h - delay), so step h reads the plan at
-        h - delay and earlier (time-causal with that delay). `cut_in`: also g2 c(h - delay).
-        `newell`: the delayed term is g1 n(h), Newell's reaction (given to `forward`)."""
+        """`instant=False`: no term g0 d(h), so step h reads the plan at h - delay and earlier
+        (time-causal with that delay). `cut_in`: also g2 c(h - delay). `signal`
+        (`net.plan_gain_signal`): the delayed terms, g1 d(h - delay) (deviation), gN n(h) with
+        Newell's reaction n given to `forward` (newell), or both."""
         super().__init__()
         self.future_steps = future_steps
         self.delay_steps = delay_steps
         self.instant = instant
         self.cut_in = cut_in
-        self.newell = newell
-        self.terms = int(instant) + 1 + int(cut_in)  # gains per step: [g0,] g1[, g2]
+        self.delayed_deviation = signal in ("deviation", "both")
+        self.newell = signal in ("newell", "both")
+        # gains per step, in this order: [g0,] [g1,] [gN,] [g2]
+        self.terms = int(instant) + int(self.delayed_deviation) + int(self.newell) + int(cut_in)
         last = nn.Linear(hidden, self.terms * future_steps)
         nn.init.zeros_(last.weight)
         nn.init.zeros_(last.bias)
@@ -90,8 +94,11 @@ class PlanGain(nn.Module):
         dev = ego_deviation(plan)[..., LONGITUDINAL]  # (B, Tf)
         if reacting is not None:
             dev = dev * reacting.to(dev.dtype)
-        later = reaction if reaction is not None else delayed(dev, self.delay_steps)  # (B, Tf)
-        inputs = ([dev] if self.instant else []) + [later]
+        inputs = [dev] if self.instant else []
+        if self.delayed_deviation:
+            inputs.append(delayed(dev, self.delay_steps))
+        if reaction is not None:
+            inputs.append(reaction)
         if cut_in is not None:
             inputs.append(delayed(cut_in.to(dev.dtype), self.delay_steps))
         gains = self.gains(enc).view(-1, self.terms, self.future_steps)  # (B, terms, Tf)

@@ -58,7 +58,7 @@ class PlanPath(nn.Module):
                 net.leaky_slope,
                 instant=not self.time_causal,
                 cut_in=net.plan_gain_cut_in,
-                newell=net.plan_gain_signal == "newell",
+                signal=net.plan_gain_signal,
             )
             if uses_plan and net.plan_gain
             else None
