@@ -76,7 +76,7 @@ def test_the_program_conditions_causally_on_the_ego_history_it_takes() -> None:
     reacts = torch.stack([reacts_to_plan(p, scene.batch.ego_hist, REACTION_GATE_M) for p in rel])  # (P, U)
     assert bool(reacts.any()) and not bool(reacts.all())
     cut_in = {"plan_conditioning": "time_causal", "plan_gain_cut_in": True}
-    newell = {"plan_conditioning": "time_causal", "plan_gain_signal": "newell"}
+    newell = {"plan_conditioning": "time_causal", "plan_gain_signal": "both", "newell_reaction_fixed": True}
     for variant, net in (("epn", {}), ("epn_paper", {}), ("epn", cut_in), ("epn", newell)):
         module = TrajectoryModule(variant, net=net).eval()
         assert module.net_config.plan_conditioning == net.get(

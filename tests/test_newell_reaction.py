@@ -136,3 +136,24 @@ def test_both_signals_are_two_gains_on_the_delayed_deviation_and_newells_reactio
     assert torch.equal(added[:, 0], torch.zeros(TF))
     with pytest.raises(ValueError, match="Newell's reaction is required exactly when the gain reads it"):
         gain(torch.randn(1, 3), plan)
+
+
+def test_a_fixed_newell_reaction_moves_an_untrained_model_by_the_hand_reaction_in_time_order() -> None:
+    """`newell_reaction_fixed`: Newell's reaction enters the prior at gain 1, outside the learnt
+    gain (zero at the start): under the half-speed plan the close follower moves by exactly
+    -(h - 5), the one 60 m behind not at all, and nothing moves before h + 5 steps."""
+    batch = straight(synthetic_batch(2, 3, seed=6), [8.0, 60.0])
+    torch.manual_seed(0)
+    net = {"plan_conditioning": "time_causal", "newell_reaction_fixed": True}
+    module = TrajectoryModule("epn", net=net).eval()
+    assert module.network.plan.fixed_newell and not module.network.plan.gain.newell
+    slow = batch.plan.clone()
+    slow[..., 1] = torch.tensor([8.0, 60.0]).view(2, 1) + H
+    kept, slowed = predict_under_plans(module, batch, [batch.plan, slow], seed=0)  # (B, K, Tf, 2)
+    shift = (slowed - kept)[..., 1]  # (B, K, Tf)
+    torch.testing.assert_close(shift[0], (-(H - DELAY).clamp(min=0)).expand_as(shift[0]), atol=1e-4, rtol=0)
+    torch.testing.assert_close(shift[1], torch.zeros_like(shift[1]), atol=1e-5, rtol=0)
+    for steps in (3, 6, 12):
+        assert torch.equal(dependence(module, batch, steps, DELAY, 5.0, 0)["before"], torch.zeros(2))
+    without_plan = TrajectoryModule("epn_no_plan", net={"newell_reaction_fixed": True})
+    assert without_plan.network.plan is None or not without_plan.network.plan.fixed_newell

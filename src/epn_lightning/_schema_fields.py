@@ -35,6 +35,7 @@ SCHEMA_FIELDS: dict[str, list[tuple[str, str, list[str] | None, Any]]] = {
         ("plan_gain", "bool", None, "???"),
         ("plan_gain_cut_in", "bool", None, "???"),
         ("plan_gain_signal", "str", ["deviation", "newell", "both"], "???"),
+        ("newell_reaction_fixed", "bool", None, "???"),
         ("newell_spacing_m", "float", None, "???"),
         ("plan_conditioning", "str", ["paper", "causal", "time_causal"], "???"),
         ("position_scale_m", "float", None, "???"),

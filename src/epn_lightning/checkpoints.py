@@ -40,6 +40,7 @@ NET_SETTINGS_ADDED: dict[str, Any] = {
     "plan_gain_cut_in": False,
     "plan_gain_signal": "deviation",
     "newell_spacing_m": 7.5,
+    "newell_reaction_fixed": False,
 }
 """`model.net` settings added after checkpoints were first written, with the value that gives
 what a checkpoint without them was trained with (the lateral position held; every follower

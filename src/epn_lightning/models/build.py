@@ -87,7 +87,9 @@ def check_prior_inputs(spec: VariantSpec, net: NetConfig, history_steps: int, sa
             net.residual_prior,
             hint="compare against lane_keeping, the same rule without the plan",
         )
-    newell_gain = spec.use_plan and net.plan_gain and net.plan_gain_signal != "deviation"
+    newell_gain = spec.use_plan and (
+        net.newell_reaction_fixed or (net.plan_gain and net.plan_gain_signal != "deviation")
+    )
     uses_newell = reads_plan or newell_gain or spec.head_config.get("rule") == "newell_following"
     if uses_newell and newell_delay_steps(net.newell_delay_s, sample_rate_hz) >= history_steps:
         raise ConfigValueError(

@@ -200,6 +200,9 @@ class NetConfig:
     plan_gain_signal: PlanGainSignal = _NET[
         "plan_gain_signal"
     ]  # PLAN_GAIN_SIGNALS: what the gain's delayed terms read: deviation | newell (Newell's reaction) | both
+    newell_reaction_fixed: bool = _NET[
+        "newell_reaction_fixed"
+    ]  # Newell's reaction also added to the prior at gain 1, outside the learnt gain
     newell_spacing_m: float = _NET[
         "newell_spacing_m"
     ]  # plan_gain_signal=newell: the ego-target spacing at which Newell's follower is held (m)

@@ -80,6 +80,8 @@ net:
                           # under the ego's constant velocity: min(own path, ego(h - newell_delay_s) - spacing)
                           # where the ego is ahead in the target's lane, so 0 behind a long gap; newell.py; ours)
                           # | both (the two delayed terms, each with its own learnt gain)
+  newell_reaction_fixed: false  # also add that Newell reaction to the prior at gain 1, outside the learnt gain: a
+                          # physical reaction the networks correct rather than learn (variants with the plan input)
   newell_spacing_m: 7.5   # plan_gain_signal=newell: the spacing Newell's follower keeps to the ego's delayed path
                           # (m, centre to centre: a 5 m car and SUMO's 2.5 m minimum gap)
   plan_conditioning: causal  # who is conditioned on the plan: causal (only a target the ego is ahead of at t and

@@ -42,6 +42,12 @@ def delayed(series: Tensor, steps: int) -> Tensor:
     return F.pad(series, (steps, 0))[:, : series.shape[1]]
 
 
+def longitudinal_addition(longitudinal: Tensor) -> Tensor:
+    """An addition to the trajectory prior that moves only the longitudinal coordinate:
+    (B, Tf) -> (B, 1, Tf, 2)."""
+    return torch.stack([torch.zeros_like(longitudinal), longitudinal], dim=-1).unsqueeze(1)
+
+
 class PlanGain(nn.Module):
     """(enc (B, E), plan (B, Tf, 2)) -> the prior's addition (B, 1, Tf, 2), plan and output in
     the same units; only the longitudinal coordinate is non-zero."""
@@ -103,5 +109,4 @@ class PlanGain(nn.Module):
             inputs.append(delayed(cut_in.to(dev.dtype), self.delay_steps))
         gains = self.gains(enc).view(-1, self.terms, self.future_steps)  # (B, terms, Tf)
         longitudinal = (gains * torch.stack(inputs, dim=1)).sum(dim=1)  # (B, Tf)
-        added = torch.stack([torch.zeros_like(longitudinal), longitudinal], dim=-1)  # (B, Tf, 2)
-        return added.unsqueeze(1)  # (B, 1, Tf, 2)
+        return longitudinal_addition(longitudinal)  # (B, 1, Tf, 2)

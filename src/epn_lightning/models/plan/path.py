@@ -8,7 +8,7 @@ from epn_lightning.extrapolation import constant_velocity
 from epn_lightning.models.encoder import FeatureFusionEncoder, TargetContext
 from epn_lightning.models.plan.causal import REACTION_GATE_M, causal_plan, cut_in_steps, reacts_by_step
 from epn_lightning.models.plan.frames import plan_in_frame
-from epn_lightning.models.plan.gain import PlanGain
+from epn_lightning.models.plan.gain import PlanGain, longitudinal_addition
 from epn_lightning.models.plan.newell import newell_delay_steps, newell_reaction
 from epn_lightning.models.variants import NetConfig
 
@@ -24,7 +24,8 @@ class PlanPath(nn.Module):
     4. with `net.plan_gain`, the learned gain on the ego's deviation is added to the prior (gain.py),
        with `net.plan_gain_cut_in` also a learnt reaction to the plan entering the target's lane;
        with `net.plan_gain_signal=newell` its delayed term reads Newell's reaction to the plan
-       that the target sees (newell.py) instead of the delayed deviation.
+       that the target sees (newell.py) instead of the delayed deviation; with
+       `net.newell_reaction_fixed` that reaction is also added at gain 1, outside the gain.
 
     A variant without the plan input has neither the fusion nor the gain; its enc is the
     encoder's (the plan is not read).
@@ -43,17 +44,17 @@ class PlanPath(nn.Module):
         gated = net.plan_conditioning in ("causal", "time_causal")
         self.gate = REACTION_GATE_M / net.position_scale_m if gated else None
         self.time_causal = net.plan_conditioning == "time_causal"
-        self.lane_gate = (
-            REACTION_GATE_M / net.position_scale_m
-        )  # Newell's reaction: the ego in the target's lane
+        self.lane_gate = REACTION_GATE_M / net.position_scale_m  # Newell: the ego in the target's lane
         self.spacing = net.newell_spacing_m / net.position_scale_m
+        self.delay_steps = newell_delay_steps(net.newell_delay_s, sample_rate_hz)
+        self.fixed_newell = uses_plan and net.newell_reaction_fixed
         self.direct = uses_plan and net.plan_fusion == "grid_direct"
         self.enc_size = encoder_features + (net.plan_hidden if self.direct else 0)
         self.gain = (
             PlanGain(
                 self.enc_size,
                 future_steps,
-                newell_delay_steps(net.newell_delay_s, sample_rate_hz),
+                self.delay_steps,
                 net.plan_hidden,
                 net.leaky_slope,
                 instant=not self.time_causal,
@@ -90,12 +91,18 @@ class PlanPath(nn.Module):
         if self.direct:
             dyn = targets.enc_dyn.shape[1]
             enc = torch.cat([enc[:, :-dyn], encoder.plan(plan_in), enc[:, -dyn:]], dim=-1)
+        learnt = self.gain is not None and self.gain.newell
+        reaction = None
+        if learnt or self.fixed_newell:  # what the target sees of the plan: step by step under time_causal
+            path = torch.where(entered.unsqueeze(-1), plan, ego_cv) if self.time_causal else plan
+            free = prior[:, 0, :, 1]  # (B, Tf) the target's own longitudinal path
+            reaction = newell_reaction(
+                path, ego_cv, ego_hist, free, self.lane_gate, self.delay_steps, self.spacing
+            )
         if self.gain is not None:
-            reaction = None
-            if self.gain.newell:  # what the target sees of the plan: step by step under time_causal
-                path = torch.where(entered.unsqueeze(-1), plan, ego_cv) if self.time_causal else plan
-                free = prior[:, 0, :, 1]  # (B, Tf) the target's own longitudinal path
-                delay = self.gain.delay_steps
-                reaction = newell_reaction(path, ego_cv, ego_hist, free, self.lane_gate, delay, self.spacing)
-            prior = prior + self.gain(enc, plan, reacting, cut_in, reaction)  # (B, 1, Tf, 2)
+            prior = prior + self.gain(
+                enc, plan, reacting, cut_in, reaction if learnt else None
+            )  # (B, 1, Tf, 2)
+        if self.fixed_newell:
+            prior = prior + longitudinal_addition(reaction)  # (B, 1, Tf, 2)
         return enc, prior
