@@ -252,44 +252,35 @@ def test_experiment_plan_configs_set_the_plan_switches(experiment: str, switches
 
 
 def test_epn_conditions_causally_and_epn_paper_as_the_paper_does() -> None:
-    """The default EPN conditions time-causally with Newell's reaction at gain 1; model=epn_paper
-    is the same model with the paper's conditioning and no fixed reaction (its row of the
-    ablation). experiment=causal is the earlier default (causal, no fixed reaction);
-    experiment=causal_informed is experiment=plan_informed with causal conditioning."""
+    """The default EPN conditions causally; model=epn_paper is the same model with the paper's
+    conditioning (its row of the ablation). experiment=causal states the default explicitly (the
+    candidate of docs/results.md's causal comparison); experiment=causal_informed is
+    experiment=plan_informed with it."""
     plain, paper = compose_train([]).model, compose_train(["model=epn_paper"]).model
-    assert plain.net.plan_conditioning == "time_causal" and plain.net.newell_reaction_fixed is True
-    assert paper.net.plan_conditioning == "paper" and paper.net.newell_reaction_fixed is False
-    changed = {"plan_conditioning", "newell_reaction_fixed"}
-    assert {k for k in plain.net if plain.net[k] != paper.net[k]} == changed
+    assert plain.net.plan_conditioning == "causal" and paper.net.plan_conditioning == "paper"
+    assert {k for k in plain.net if plain.net[k] != paper.net[k]} == {"plan_conditioning"}
     assert paper.label == "EPN (paper conditioning)"
     assert (paper.inputs, paper.head) == (plain.inputs, plain.head)
-    causal = compose_train(["experiment=causal"]).model
-    assert causal.net.plan_conditioning == "causal" and causal.net.newell_reaction_fixed is False
-    assert {k for k in plain.net if plain.net[k] != causal.net[k]} == changed
+    assert compose_train(["experiment=causal"]).model == plain
     informed = compose_train(["experiment=plan_informed"]).model
     both = compose_train(["experiment=causal_informed"])
     assert both.task_name == "causal_informed" and both.model.net.plan_conditioning == "causal"
     assert informed.net.plan_conditioning == "paper"  # as it was measured
-    assert informed.net.newell_reaction_fixed is False and both.model.net.newell_reaction_fixed is False
     assert {k for k in informed.net if informed.net[k] != both.model.net[k]} == {"plan_conditioning"}
 
 
 def test_the_mix_experiment_is_causal_with_the_roots_make_writes(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """experiment=causal_mix = the default EPN with the plan gain on both signals and no fixed
-    Newell reaction (as it was chosen), plus the counterfactual roots that `make
+    """experiment=causal_mix = experiment=causal plus the counterfactual roots that `make
     simulate-counterfactual-train` writes under the launch directory's data/sim/."""
     from epn_lightning.data.datamodule import bundled_root
     from epn_lightning.errors import ConfigValueError
     from epn_lightning.schemas import validate_config
 
     monkeypatch.setenv("EPN_ROOT", str(tmp_path))
-    plain, mixed = compose_train([]), compose_train(["experiment=causal_mix"])
-    assert mixed.task_name == "causal_mix" and mixed.model.net.plan_conditioning == "time_causal"
-    assert mixed.model.net.plan_gain_signal == "both" and mixed.model.net.newell_reaction_fixed is False
-    changed = {k for k in plain.model.net if plain.model.net[k] != mixed.model.net[k]}
-    assert changed == {"plan_gain_signal", "newell_reaction_fixed"}
+    causal, mixed = compose_train(["experiment=causal"]), compose_train(["experiment=causal_mix"])
+    assert mixed.task_name == "causal_mix" and mixed.model == causal.model
     HydraConfig.instance().set_config(mixed)
     sim = tmp_path / "data" / "sim"
     assert list(mixed.data.counterfactual_mix) == [

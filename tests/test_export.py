@@ -80,7 +80,7 @@ def test_the_program_conditions_causally_on_the_ego_history_it_takes() -> None:
     for variant, net in (("epn", {}), ("epn_paper", {}), ("epn", cut_in), ("epn", newell)):
         module = TrajectoryModule(variant, net=net).eval()
         assert module.net_config.plan_conditioning == net.get(
-            "plan_conditioning", "time_causal" if variant == "epn" else "paper"
+            "plan_conditioning", "causal" if variant == "epn" else "paper"
         )
         if net:  # the gain on: three targets see a cut-in under plans 1 and 2
             torch.nn.init.constant_(module.network.plan.gain.gains[-1].bias, -0.1)

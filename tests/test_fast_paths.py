@@ -188,14 +188,9 @@ def test_encoder_with_shared_rows_equals_per_sample_reference(use_plan: bool) ->
     _assert_same_grads(fast_grads, _grads(encoder))
 
 
-CAUSAL: dict[str, object] = {"plan_conditioning": "causal", "newell_reaction_fixed": False}
-"""The conditioning the references implement (experiment=causal, the default before the Newell
-round); the time-causal plan path has its own tests (test_time_causality, test_newell_reaction)."""
-
-
 def _as_conditioned(model: TrajectoryModule, scaled: TrajectoryBatch) -> TrajectoryBatch:
-    """`scaled` with the plan each target is conditioned on: under causal conditioning the ego's
-    constant-velocity extrapolation for a target that cannot react."""
+    """`scaled` with the plan each target is conditioned on: under causal conditioning (the
+    default) the ego's constant-velocity extrapolation for a target that cannot react."""
     path = model.network.plan
     if path is None or path.gate is None:
         return scaled
@@ -219,7 +214,7 @@ def _reference_forward(model: TrajectoryModule, batch, seed: int) -> tuple[torch
 @pytest.mark.parametrize("variant", ["epn", "epn_r", "epn_no_plan", "pcs_lstm_vam", "cs_lstm"])
 def test_module_inference_equals_reference(variant: str) -> None:
     torch.manual_seed(5)
-    model = TrajectoryModule(variant, net=CAUSAL).eval()
+    model = TrajectoryModule(variant).eval()
     batch = repeat_samples(
         shuffled_ids(synthetic_batch(8, 15, seed=2)), torch.tensor([0, 1, 2, 3, 4, 5, 6, 7, 0, 3])
     )
@@ -239,7 +234,7 @@ def test_training_loss_gradients_equal_reference(variant: str) -> None:
     """The training objective through the fast paths and through the references: same loss and
     the same gradient for every parameter."""
     torch.manual_seed(6)
-    model = TrajectoryModule(variant, net=CAUSAL).train()
+    model = TrajectoryModule(variant).train()
     batch = repeat_samples(
         shuffled_ids(synthetic_batch(8, 15, seed=3)), torch.tensor([0, 1, 2, 2, 3, 4, 5, 6, 7, 7])
     )
@@ -250,7 +245,7 @@ def test_training_loss_gradients_equal_reference(variant: str) -> None:
     model.zero_grad()
 
     scaled = _as_conditioned(model, model.network.scaled(batch))
-    assert model.network.plan.gate is not None  # causal conditioning
+    assert model.network.plan.gate is not None  # the default: causal conditioning
     enc = encoder_reference(model.network.encoder, scaled)
     prior = model.network.trajectory_prior(scaled)
     if (
@@ -342,7 +337,7 @@ def test_inference_on_a_bundled_sample_batch_equals_reference(shared_cache_dir) 
     dm.setup()
     batch = next(iter(dm.train_dataloader()))
     torch.manual_seed(42)
-    model = TrajectoryModule("epn", net=CAUSAL).eval()
+    model = TrajectoryModule("epn").eval()
     with torch.no_grad():
         torch.manual_seed(8)
         pred, _ = model(batch)

@@ -167,9 +167,8 @@ def test_constant_velocity_hand_example() -> None:
 def test_variant_table() -> None:
     assert len(VARIANTS) == 13
     ablation = [name for name, spec in VARIANTS.items() if spec.use_plan and not spec.is_baseline]
-    paper_net = {"plan_conditioning": "paper", "newell_reaction_fixed": False}
-    assert ablation[-1] == "epn_paper" and VARIANTS["epn_paper"].net == paper_net
-    ablation = ablation[:-1]  # the paper's six rows of Table 4 (EPN conditioned time-causally)
+    assert ablation[-1] == "epn_paper" and VARIANTS["epn_paper"].net == {"plan_conditioning": "paper"}
+    ablation = ablation[:-1]  # the paper's six rows of Table 4 (EPN conditioned causally)
     labels = {name: spec.label for name, spec in VARIANTS.items()}
     assert labels["pcs_lstm_vam"] == "PCS-LSTM (V+A+M)" and labels["epn_r"] == "EPN (R)"
     protocols = {name: spec.protocol for name, spec in VARIANTS.items()}

@@ -164,11 +164,7 @@ def test_constant_velocity_is_exact_on_a_straight_line() -> None:
 
 
 def test_maneuver_loss_uses_the_true_manoeuvre() -> None:
-    plain = {
-        "plan_conditioning": "paper",
-        "newell_reaction_fixed": False,
-    }  # the plan as given, the rule's prior
-    model = TrajectoryModule("pcs_lstm", net=plain)
+    model = TrajectoryModule("pcs_lstm", net={"plan_conditioning": "paper"})  # the plan as given
     batch = small_batch()
     loss, parts = model.compute_loss(batch)
     batch = model.network.scaled(batch)  # the loss is computed in the networks' units
@@ -312,16 +308,14 @@ def test_model_configs_compose_and_instantiate() -> None:
 @pytest.mark.parametrize("variant", ["epn", "pcs_lstm_va"])
 def test_cv_residual_decodes_deviations_from_constant_velocity(variant: str) -> None:
     """With a zero decoder output layer, every mode is exactly the prior: the constant-velocity
-    trajectory with `residual_prior=constant_velocity`, the lane-keeping prior by default (without
-    the default's Newell reaction to the plan, which tests/test_newell_reaction.py checks)."""
-    rule_only = {"newell_reaction_fixed": False}
-    model = TrajectoryModule(variant, net={"residual_prior": "constant_velocity", **rule_only}).eval()
+    trajectory with `residual_prior=constant_velocity`, the lane-keeping prior by default."""
+    model = TrajectoryModule(variant, net={"residual_prior": "constant_velocity"}).eval()
     decoder = model.network.head  # its decoder (EPN) or manoeuvre decoder (PCS-LSTM)
     output_layers = [m for m in decoder.modules() if isinstance(m, torch.nn.Linear) and m.out_features == 2]
     for layer in output_layers:
         torch.nn.init.zeros_(layer.weight)
         torch.nn.init.zeros_(layer.bias)
-    default = TrajectoryModule(variant, net=rule_only).eval()
+    default = TrajectoryModule(variant).eval()
     default.load_state_dict(model.state_dict())  # the same zeroed layers, the default prior
     batch = small_batch()
     pred, _ = model(batch)  # (B, K, T, 2)

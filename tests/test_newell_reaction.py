@@ -84,7 +84,7 @@ def test_under_time_causal_the_gain_scales_newells_reaction_and_stays_causal_in_
     behind not at all; braking the plan after step h moves nothing before h + 5 steps."""
     batch = straight(synthetic_batch(2, 3, seed=6), [8.0, 60.0])
     torch.manual_seed(0)
-    net = {"plan_conditioning": "time_causal", "plan_gain_signal": "newell", "newell_reaction_fixed": False}
+    net = {"plan_conditioning": "time_causal", "plan_gain_signal": "newell"}
     module = TrajectoryModule("epn", net=net).eval()
     gain = module.network.plan.gain
     assert gain.newell and not gain.instant and gain.gains[-1].out_features == TF
@@ -144,7 +144,8 @@ def test_a_fixed_newell_reaction_moves_an_untrained_model_by_the_hand_reaction_i
     -(h - 5), the one 60 m behind not at all, and nothing moves before h + 5 steps."""
     batch = straight(synthetic_batch(2, 3, seed=6), [8.0, 60.0])
     torch.manual_seed(0)
-    module = TrajectoryModule("epn").eval()  # the default: time_causal, newell_reaction_fixed
+    net = {"plan_conditioning": "time_causal", "newell_reaction_fixed": True}
+    module = TrajectoryModule("epn", net=net).eval()
     assert module.network.plan.fixed_newell and not module.network.plan.gain.newell
     slow = batch.plan.clone()
     slow[..., 1] = torch.tensor([8.0, 60.0]).view(2, 1) + H

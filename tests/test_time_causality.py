@@ -73,7 +73,8 @@ def test_causal_conditioning_moves_only_the_targets_that_can_react_and_them_befo
     assert reacts.tolist() == [True, True, False, False]
     assert torch.equal(reacts, reacts_to_plan(changed, batch.ego_hist, REACTION_GATE_M))
     torch.manual_seed(0)
-    causal = TrajectoryModule("epn", net={"plan_conditioning": "causal"}).eval()  # experiment=causal
+    causal = TrajectoryModule("epn").eval()
+    assert causal.net_config.plan_conditioning == "causal"
     out = dependence(causal, batch, 10, delay_steps=0, rate_hz=RATE_HZ, seed=0)
     assert torch.equal(out["before"][2:], torch.zeros(2)) and torch.equal(out["after"][2:], torch.zeros(2))
     assert (out["before"][:2] > 0).all()  # not time-causal: they move before the plan changes
@@ -169,7 +170,7 @@ def test_the_cut_in_term_moves_a_target_only_from_the_lane_entry_plus_the_delay(
         [False] * 7 + [True] * 18
     )
     torch.manual_seed(0)
-    net = {"plan_conditioning": "time_causal", "plan_gain_cut_in": True, "newell_reaction_fixed": False}
+    net = {"plan_conditioning": "time_causal", "plan_gain_cut_in": True}
     module = TrajectoryModule("epn", net=net).eval()
     gain = module.network.plan.gain
     assert gain.cut_in and gain.gains[-1].out_features == 2 * 25  # g1, g2 per step
@@ -194,5 +195,5 @@ def test_the_cut_in_term_needs_a_gated_conditioning() -> None:
 
     with pytest.raises(ConfigValueError, match=r"model\.net\.plan_gain_cut_in.*plan_conditioning=paper"):
         TrajectoryModule("epn", net={"plan_conditioning": "paper", "plan_gain_cut_in": True})
-    causal = TrajectoryModule("epn", net={"plan_conditioning": "causal", "plan_gain_cut_in": True})
+    causal = TrajectoryModule("epn", net={"plan_gain_cut_in": True})
     assert causal.network.plan.gain.instant and causal.network.plan.gain.gains[-1].out_features == 3 * 25

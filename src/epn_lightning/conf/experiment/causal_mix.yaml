@@ -1,6 +1,5 @@
 # @package _global_
-# EPN with time-causal plan conditioning, the plan gain reading both the ego's delayed deviation and
-# Newell's reaction (models/plan/gain.py), trained with counterfactual augmentation:
+# EPN with causal plan conditioning (experiment=causal), trained with counterfactual augmentation:
 # the scenes of the counterfactual roots named in data.counterfactual_mix, in every world (the
 # untouched replay and each intervention), join the training split, so the model also sees plans
 # that were imposed and the reactions SUMO simulated (data/counterfactual_mix.py). The roots must
@@ -12,12 +11,9 @@
 #   epn-train experiment=causal_mix data=ngsim_interaction \
 #     data.counterfactual_mix=[data/sim/ngsim-interaction-counterfactual-9,data/sim/ngsim-interaction-counterfactual-10]
 # Measured in docs/results.md, "Are the what-if answers causal?".
+defaults:
+  - causal
 task_name: causal_mix
-model:
-  net:
-    plan_conditioning: time_causal  # as the default; chosen in the Newell round (it was causal before)
-    plan_gain_signal: both          # default deviation: also a learnt gain on Newell's reaction
-    newell_reaction_fixed: false    # default true; the learnt gains carry the reaction, as measured
 data:
   counterfactual_mix:           # the counterfactual roots to mix in
     - ${paths.root_dir}/data/sim/highd-interaction-counterfactual-9

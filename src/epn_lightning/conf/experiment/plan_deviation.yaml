@@ -13,5 +13,4 @@ model:
     plan_frame: ego_deviation   # default target (paper)
     plan_fusion: grid_direct    # default grid (paper)
     plan_gain: false            # default true; off, as the setting was measured before the gain existed
-    plan_conditioning: paper    # default time_causal; every target sees the plan, as the setting was measured
-    newell_reaction_fixed: false  # default true; off, as the setting was measured
+    plan_conditioning: paper    # default causal; every target sees the plan, as the setting was measured

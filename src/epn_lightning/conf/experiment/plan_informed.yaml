@@ -15,5 +15,4 @@ model:
     plan_frame: residual     # default target (paper)
     plan_fusion: grid_direct # default grid (paper)
     plan_gain: false         # default true; off, as the setting was measured before the gain existed (the Newell prior is the plan's path here)
-    plan_conditioning: paper # default time_causal; every target sees the plan, as the setting was measured
-    newell_reaction_fixed: false  # default true; no reaction rule beside the Newell prior, as measured
+    plan_conditioning: paper # default causal; every target sees the plan, as the setting was measured

@@ -80,19 +80,17 @@ net:
                           # under the ego's constant velocity: min(own path, ego(h - newell_delay_s) - spacing)
                           # where the ego is ahead in the target's lane, so 0 behind a long gap; newell.py; ours)
                           # | both (the two delayed terms, each with its own learnt gain)
-  newell_reaction_fixed: true  # also add that Newell reaction to the prior at gain 1, outside the learnt gain: a
-                          # physical reaction the networks correct rather than learn (variants with the plan input;
-                          # the default since the Newell round of docs/results.md, "Are the what-if answers causal?";
-                          # false = the default before it)
+  newell_reaction_fixed: false  # also add that Newell reaction to the prior at gain 1, outside the learnt gain: a
+                          # physical reaction the networks correct rather than learn (variants with the plan input)
   newell_spacing_m: 7.5   # plan_gain_signal=newell: the spacing Newell's follower keeps to the ego's delayed path
                           # (m, centre to centre: a 5 m car and SUMO's 2.5 m minimum gap)
-  plan_conditioning: time_causal  # who is conditioned on the plan: causal (only a target the ego is ahead of at t and
+  plan_conditioning: causal  # who is conditioned on the plan: causal (only a target the ego is ahead of at t and
                           # whose lane the plan enters, `reacts_to_plan`; every other target sees the ego's
                           # constant-velocity extrapolation instead, so a what-if plan moves only the vehicles
                           # that can react to it; models/plan/causal.py; ours) | time_causal (the same gate decided
                           # step by step, enc from the ego's constant velocity, the plan reaching the prior only
-                          # through the plan gain's delayed terms and Newell's reaction: step h reads the plan up to
-                          # h - newell_delay_s; the default; ours) | paper (every target: the paper's model, model=epn_paper).
+                          # through the plan gain's delayed term: step h reads the plan up to h - newell_delay_s; ours)
+                          # | paper (every target: the paper's model, model=epn_paper).
                           # docs/results.md, "Are the what-if answers causal?"
   position_scale_m: 10.0  # networks see positions / 10 m, predictions are scaled back to metres
   speed_scale_mps: 10.0   # networks see speeds / 10 m/s

@@ -12,4 +12,3 @@ head:
 protocol: best_of_k
 net:
   plan_conditioning: paper  # every target is conditioned on the plan
-  newell_reaction_fixed: false  # no reaction rule beside the learnt plan gain, as the comparisons measured it
