@@ -64,6 +64,20 @@ def test_a_close_cut_in_slows_the_target_from_the_lane_entry_plus_the_delay() ->
     torch.testing.assert_close(reaction(hist, plan), expected)
 
 
+def test_a_target_that_passes_the_ego_before_the_ego_enters_its_lane_is_not_held() -> None:
+    """The ego 2 m ahead a lane aside at half the target's speed enters the target's lane at
+    step 3: by then (and at every later step less the delay) the target at 10 m/s is ahead of it,
+    so nothing holds it; the same ego 20 m ahead is still ahead when it enters: held from step
+    3 + 5 at 20 + (h - 5) - 7.5 against its free 2h once that is lower, from step 8 on."""
+    hist, plan = ego(2.0, lateral=3.7)
+    plan[0, 2:, 0] = 0.0
+    assert torch.equal(reaction(hist, plan), torch.zeros(TF))
+    hist, plan = ego(20.0, lateral=3.7)
+    plan[0, 2:, 0] = 0.0
+    expected = torch.where(H >= 8, (7.5 - H).clamp(max=0.0), torch.zeros(TF))
+    torch.testing.assert_close(reaction(hist, plan), expected)
+
+
 def straight(batch, gaps: list[float]):
     """Targets at 10 m/s along +y in their lanes; each ego `gaps` m ahead in the same lane at
     10 m/s, its plan at that speed (the recorded plan of `dependence`)."""

@@ -3,6 +3,7 @@
 (`newell_reaction`), and who counts as the ego's follower."""
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 from epn_lightning.data.batch import TrajectoryBatch
@@ -77,15 +78,24 @@ def newell_position(
     ego: Tensor, free: Tensor, ahead: Tensor, gate: float, delay_steps: int, spacing: float
 ) -> Tensor:
     """Newell's longitudinal position of a target (B, Tf) behind the ego's path: min(free(h),
-    ego_y(h - delay) - spacing) where the ego is ahead of it at t (`ahead` (B,)) and within `gate`
-    of its lateral position at t at h - delay, free(h) elsewhere. ego (B, Th + Tf, 2): the
-    ego's history then its path, target-relative; free (B, Tf): the target's own path; gate
-    and spacing in the same units. Step h reads the ego's path up to h - delay only."""
+    ego_y(h - delay) - spacing) where the ego is ahead of it at t (`ahead` (B,)), within `gate` of
+    its lateral position at t at h - delay, and was ahead of it on its own path at the first step
+    it was in that lane; free(h) elsewhere (a target that has passed the ego before the ego
+    enters its lane is not held; one held stays held, it cannot pass within the lane).
+    ego (B, Th + Tf, 2): the ego's history then its path, target-relative (the target at the
+    origin at t); free (B, Tf): the target's own path, extended before t at its first step's
+    speed; gate and spacing in the same units. Step h reads the ego's path up to h - delay only."""
     total, future = ego.shape[1], free.shape[1]
     if not 0 <= delay_steps <= total - future:
         raise ValueError(f"a Newell delay of {delay_steps} steps needs at least that many history steps")
     lagged = ego[:, total - future - delay_steps : total - delay_steps]  # (B, Tf, 2): the ego at h - delay
-    near = ahead.unsqueeze(1) & (lagged[..., 0].abs() < gate)  # (B, Tf)
+    step = torch.arange(1 - delay_steps, future + 1 - delay_steps, device=free.device)  # (Tf,) h - delay
+    before = step.clamp(max=0).to(free.dtype) * free[:, :1]  # (B, Tf): the target before t, at its speed
+    own = torch.where(step >= 1, F.pad(free, (delay_steps, 0))[:, :future], before)  # (B, Tf) at h - delay
+    in_lane = lagged[..., 0].abs() < gate  # (B, Tf)
+    first = in_lane.int().argmax(dim=1, keepdim=True)  # (B, 1): the first lagged step in the lane
+    entered_ahead = (lagged[..., 1] > own).gather(1, first)  # (B, 1): the ego ahead of the target there
+    near = ahead.unsqueeze(1) & in_lane & entered_ahead  # (B, Tf)
     return torch.minimum(free, torch.where(near, lagged[..., 1] - spacing, free))
 
 
