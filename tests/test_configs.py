@@ -272,15 +272,19 @@ def test_epn_conditions_causally_and_epn_paper_as_the_paper_does() -> None:
 def test_the_mix_experiment_is_causal_with_the_roots_make_writes(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """experiment=causal_mix = experiment=causal plus the counterfactual roots that `make
-    simulate-counterfactual-train` writes under the launch directory's data/sim/."""
+    """experiment=causal_mix = the default EPN, time-causal with the plan gain on both signals, plus
+    the counterfactual roots that `make simulate-counterfactual-train` writes under the launch
+    directory's data/sim/."""
     from epn_lightning.data.datamodule import bundled_root
     from epn_lightning.errors import ConfigValueError
     from epn_lightning.schemas import validate_config
 
     monkeypatch.setenv("EPN_ROOT", str(tmp_path))
-    causal, mixed = compose_train(["experiment=causal"]), compose_train(["experiment=causal_mix"])
-    assert mixed.task_name == "causal_mix" and mixed.model == causal.model
+    plain, mixed = compose_train([]), compose_train(["experiment=causal_mix"])
+    assert mixed.task_name == "causal_mix" and mixed.model.net.plan_conditioning == "time_causal"
+    assert mixed.model.net.plan_gain_signal == "both" and mixed.model.net.newell_reaction_fixed is False
+    changed = {k for k in plain.model.net if plain.model.net[k] != mixed.model.net[k]}
+    assert changed == {"plan_conditioning", "plan_gain_signal"}
     HydraConfig.instance().set_config(mixed)
     sim = tmp_path / "data" / "sim"
     assert list(mixed.data.counterfactual_mix) == [

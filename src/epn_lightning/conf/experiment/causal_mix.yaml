@@ -1,5 +1,7 @@
 # @package _global_
-# EPN with causal plan conditioning (experiment=causal), trained with counterfactual augmentation:
+# EPN with time-causal plan conditioning, its plan gain reading both the ego's delayed deviation and
+# Newell's reaction to the plan (models/plan/gain.py, models/plan/newell.py), trained with
+# counterfactual augmentation:
 # the scenes of the counterfactual roots named in data.counterfactual_mix, in every world (the
 # untouched replay and each intervention), join the training split, so the model also sees plans
 # that were imposed and the reactions SUMO simulated (data/counterfactual_mix.py). The roots must
@@ -11,9 +13,11 @@
 #   epn-train experiment=causal_mix data=ngsim_interaction \
 #     data.counterfactual_mix=[data/sim/ngsim-interaction-counterfactual-9,data/sim/ngsim-interaction-counterfactual-10]
 # Measured in docs/results.md, "Are the what-if answers causal?".
-defaults:
-  - causal
 task_name: causal_mix
+model:
+  net:
+    plan_conditioning: time_causal  # default causal; chosen in the Newell round (docs/results.md)
+    plan_gain_signal: both          # default deviation: a second learnt gain on Newell's reaction
 data:
   counterfactual_mix:           # the counterfactual roots to mix in
     - ${paths.root_dir}/data/sim/highd-interaction-counterfactual-9
