@@ -42,9 +42,9 @@ class PlanPath(nn.Module):
         super().__init__()
         self.frame = net.plan_frame
         gated = net.plan_conditioning in ("causal", "time_causal")
-        self.gate = REACTION_GATE_M / net.position_scale_m if gated else None
+        self.lane_gate = REACTION_GATE_M / net.position_scale_m  # the ego in the target's lane
+        self.gate = self.lane_gate if gated else None
         self.time_causal = net.plan_conditioning == "time_causal"
-        self.lane_gate = REACTION_GATE_M / net.position_scale_m  # Newell: the ego in the target's lane
         self.spacing = net.newell_spacing_m / net.position_scale_m
         self.delay_steps = newell_delay_steps(net.newell_delay_s, sample_rate_hz)
         self.fixed_newell = uses_plan and net.newell_reaction_fixed
@@ -80,7 +80,9 @@ class PlanPath(nn.Module):
         entered = reacts_by_step(plan, ego_hist, self.gate) if self.time_causal or needs_cut_in else None
         cut_in = cut_in_steps(entered) if needs_cut_in else None  # (B, Tf)
         reacting = entered if self.time_causal else None  # (B, Tf): the gain's deviation counts from here
-        ego_cv = constant_velocity(ego_hist, plan.shape[1])  # (B, Tf, 2)
+        learnt = self.gain is not None and self.gain.newell
+        needs_cv = self.time_causal or learnt or self.fixed_newell
+        ego_cv = constant_velocity(ego_hist, plan.shape[1]) if needs_cv else None  # (B, Tf, 2)
         if self.time_causal:  # enc reads what the ego's history says; the plan enters the gain only
             seen = ego_cv
         else:
@@ -91,7 +93,6 @@ class PlanPath(nn.Module):
         if self.direct:
             dyn = targets.enc_dyn.shape[1]
             enc = torch.cat([enc[:, :-dyn], encoder.plan(plan_in), enc[:, -dyn:]], dim=-1)
-        learnt = self.gain is not None and self.gain.newell
         reaction = None
         if learnt or self.fixed_newell:  # what the target sees of the plan: step by step under time_causal
             path = torch.where(entered.unsqueeze(-1), plan, ego_cv) if self.time_causal else plan
