@@ -197,3 +197,19 @@ def test_the_cut_in_term_needs_a_gated_conditioning() -> None:
         TrajectoryModule("epn", net={"plan_conditioning": "paper", "plan_gain_cut_in": True})
     causal = TrajectoryModule("epn", net={"plan_gain_cut_in": True})
     assert causal.network.plan.gain.instant and causal.network.plan.gain.gains[-1].out_features == 3 * 25
+
+
+def test_time_causal_refuses_a_model_that_would_not_read_the_plan() -> None:
+    """Under time_causal enc reads the ego's constant velocity, so without the plan gain and the
+    fixed Newell reaction a model with the plan input would ignore the plan: refused, naming the
+    key. With the fixed reaction it reads the plan; without the plan input nothing is refused."""
+    from epn_lightning.errors import ConfigValueError
+
+    blind = {"plan_conditioning": "time_causal", "plan_gain": False}
+    expected = r"model\.net\.plan_gain: expected true under plan_conditioning=time_causal"
+    with pytest.raises(ConfigValueError, match=expected):
+        TrajectoryModule("epn", net=blind)
+    fixed = TrajectoryModule("epn", net={**blind, "newell_reaction_fixed": True})
+    assert fixed.network.plan.gain is None and fixed.network.plan.fixed_newell
+    assert TrajectoryModule("epn_no_plan", net=blind).network.plan.gain is None
+    assert TrajectoryModule("newell_following", net=blind).network.plan is None

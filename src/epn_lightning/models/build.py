@@ -99,7 +99,24 @@ def check_prior_inputs(spec: VariantSpec, net: NetConfig, history_steps: int, sa
         )
 
 
+def check_plan_reaches(spec: VariantSpec, net: NetConfig) -> None:
+    """Under `time_causal` the plan reaches a learnt model's prediction only through the plan gain
+    or Newell's fixed reaction (enc reads the ego's constant velocity): a variant with the plan
+    input and neither would ignore the plan, so it is refused."""
+    if not (spec.use_plan and not spec.is_baseline and net.plan_conditioning == "time_causal"):
+        return
+    if not (net.plan_gain or net.newell_reaction_fixed):
+        raise ConfigValueError(
+            "model.net.plan_gain",
+            "true under plan_conditioning=time_causal (with neither the gain nor "
+            "newell_reaction_fixed the model would not read the plan)",
+            net.plan_gain,
+            hint="set model.net.plan_conditioning=causal or paper to condition enc on the plan",
+        )
+
+
 def build_network(spec: VariantSpec, settings: HeadSettings) -> EPNNet:
     """The variant's EPNNet, after the checks that need the spec (prior inputs, head settings)."""
     check_prior_inputs(spec, settings.net, settings.shape.history_steps, settings.shape.sample_rate_hz)
+    check_plan_reaches(spec, settings.net)
     return EPNNet(spec, settings, head_class(spec), head_arguments(spec))
