@@ -14,10 +14,21 @@ else on an NGSIM-size recording that SUMO simulates first (about 3 minutes); `al
 import argparse
 import json
 from pathlib import Path
+from typing import Any
+
+import yaml
 
 from epn_lightning.benchmarks import PRECISIONS
 from epn_lightning.errors import reports_user_errors
 from epn_lightning.quiet import setup_console
+
+
+def net_setting(text: str) -> tuple[str, Any]:
+    """An argparse type: `KEY=VALUE`, a `model.net` setting, the value read as YAML (true, 7.5, both)."""
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE (a model.net setting), found {text!r}")
+    return key, yaml.safe_load(value)
 
 
 def positive(text: str) -> int:
@@ -48,6 +59,15 @@ def main(argv: list[str] | None = None) -> None:
         "with SUMO, about 3 min; `all` uses a synthetic in-memory table instead)",
     )
     parser.add_argument("--variant", default="epn", help="model variant (default: epn)")
+    parser.add_argument(
+        "--net",
+        type=net_setting,
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a model.net setting on the variant's defaults, e.g. plan_conditioning=time_causal "
+        "(repeatable; train, infer, fit, profile, whatif)",
+    )
     parser.add_argument(
         "--precision",
         choices=[*PRECISIONS, "both"],
@@ -95,6 +115,7 @@ def main(argv: list[str] | None = None) -> None:
         if args.batches <= WARMUP_BATCHES:
             parser.error(f"--batches must exceed the {WARMUP_BATCHES} warm-up batches, found {args.batches}")
     setup_console("epn-bench")
+    net = dict(args.net) or None  # model.net settings on the variant's defaults
     precisions = PRECISIONS if args.precision == "both" else (args.precision,)
     figures: dict[str, object] = {}
     if args.what in ("prepare", "all"):
@@ -109,7 +130,7 @@ def main(argv: list[str] | None = None) -> None:
         from epn_lightning.benchmarks.model import run_train_benchmark
 
         figures["train"] = run_train_benchmark(
-            args.variant, device=args.device, precisions=precisions, real_batch=real
+            args.variant, device=args.device, precisions=precisions, real_batch=real, net=net
         )
     if args.what in ("infer", "all"):
         from epn_lightning.benchmarks.model import run_infer_benchmark
@@ -121,6 +142,7 @@ def main(argv: list[str] | None = None) -> None:
             real_batch=real,
             iterations=args.iterations,
             compile=args.compile,
+            net=net,
         )
     if args.what in ("fit", "all"):
         from epn_lightning.benchmarks.fit import format_phase_table, run_fit_benchmark
@@ -137,7 +159,8 @@ def main(argv: list[str] | None = None) -> None:
                 args.variant,
                 args.batches,
                 precision=trainer_precision[p],
-                overrides=accelerator,
+                overrides=accelerator
+                + tuple(f"model.net.{key}={json.dumps(value)}" for key, value in args.net),
                 profile=args.profile,
             )
             for p in precisions
@@ -150,7 +173,7 @@ def main(argv: list[str] | None = None) -> None:
         from epn_lightning.benchmarks.whatif import run_whatif_benchmark
 
         figures["whatif"] = run_whatif_benchmark(
-            args.variant, device=args.device, iterations=args.iterations, compile=args.compile
+            args.variant, device=args.device, iterations=args.iterations, compile=args.compile, net=net
         )
     if args.what == "startup":
         from epn_lightning.benchmarks.startup import run_startup_benchmark
@@ -162,7 +185,7 @@ def main(argv: list[str] | None = None) -> None:
         precision = "32" if args.precision == "both" else args.precision
         dataset = args.dataset or "ngsim"
         tables = run_profile(
-            args.variant, dataset, precision=precision, device=args.device, compile=args.compile
+            args.variant, dataset, precision=precision, device=args.device, compile=args.compile, net=net
         )
         for name, table in tables.items():
             print(f"== {name} ({args.variant}, {precision}) ==\n{table}")

@@ -52,9 +52,17 @@ def _timed(
 
 
 def _module(
-    variant: str, k: int, device: torch.device, grid: GridConfig, compile: bool = False
+    variant: str,
+    k: int,
+    device: torch.device,
+    grid: GridConfig,
+    compile: bool = False,
+    net: dict[str, Any] | None = None,
 ) -> TrajectoryModule:
-    module = TrajectoryModule(variant, grid_rows=grid.rows, grid_cols=grid.cols, k=k, compile=compile)
+    """An untrained module of `variant`, with `net` (model.net settings, `--net`) on its defaults."""
+    module = TrajectoryModule(
+        variant, grid_rows=grid.rows, grid_cols=grid.cols, k=k, compile=compile, net=net
+    )
     return module.to(device)
 
 
@@ -127,6 +135,7 @@ def run_train_benchmark(
     seed: int = 0,
     precisions: tuple[str, ...] = PRECISIONS,
     real_batch: TrajectoryBatch | None = None,
+    net: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Training throughput (forward + backward + Adam step), median samples/s over `repeats`.
 
@@ -137,7 +146,7 @@ def run_train_benchmark(
     dev = _device(device)
     grid = GridConfig()
     torch.manual_seed(seed)
-    model = _module(variant, 6, dev, grid).train()
+    model = _module(variant, 6, dev, grid, net=net).train()
     if not model.trainable:
         raise ValueError(f"variant {variant!r} has no trainable parameters to benchmark")
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
@@ -163,6 +172,7 @@ def run_train_benchmark(
     first = by_precision[precisions[0]]["synthetic"]
     return {
         "variant": variant,
+        "net": dict(net or {}),
         "device": str(dev),
         "batch_size": batch_size,
         "neighbours_per_sample": neighbours_per_sample,
@@ -186,6 +196,7 @@ def run_infer_benchmark(
     precisions: tuple[str, ...] = PRECISIONS,
     real_batch: TrajectoryBatch | None = None,
     compile: bool = False,
+    net: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Inference latency p50/p95 (ms) per batch size with k modes, the first call's (ms; it
     compiles under `compile`, model.compile), and peak memory (MB).
@@ -197,7 +208,7 @@ def run_infer_benchmark(
     dev = _device(device)
     grid = GridConfig()
     torch.manual_seed(seed)
-    model = _module(variant, k, dev, grid, compile).eval()
+    model = _module(variant, k, dev, grid, compile, net).eval()
     if dev.type == "cuda":
         torch.cuda.reset_peak_memory_stats(dev)
     by_precision: dict[str, dict[str, Any]] = {}
@@ -226,6 +237,7 @@ def run_infer_benchmark(
     peak, how = _peak_memory_mb(dev)
     return {
         "variant": variant,
+        "net": dict(net or {}),
         "device": str(dev),
         "k": model.num_modes,
         "neighbours_per_sample": neighbours_per_sample,

@@ -24,6 +24,7 @@ def run_profile(
     device: str | None = None,
     warmup: int = 3,
     compile: bool = False,
+    net: dict[str, Any] | None = None,
 ) -> dict[str, str]:
     """Profiler tables (text) of one training step and one inference call, after `warmup`
     untimed ones; `compile`: model.compile (the inference table then shows inductor's kernels)."""
@@ -33,7 +34,7 @@ def run_profile(
         import torch._inductor.config as inductor_config
 
         inductor_config.cpp.enable_kernel_profile = True
-    model = TrajectoryModule(variant, compile=compile).to(dev)
+    model = TrajectoryModule(variant, compile=compile, net=net).to(dev)
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
     batch = bundled_batch(dataset, batch_size).to(dev)
     activities = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if dev.type == "cuda" else [])

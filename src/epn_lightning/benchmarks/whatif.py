@@ -80,6 +80,7 @@ def run_whatif_benchmark(
     k: int = 6,
     plan_counts: tuple[int, ...] = PLAN_COUNTS,
     compile: bool = False,
+    net: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """p50 / p95 (ms) of the shared and the naive path per plan count, and their ratio, over
     `iterations` timed calls after `warmup` untimed ones; `compile`: model.compile (the first
@@ -88,11 +89,12 @@ def run_whatif_benchmark(
     steps = len(plan_counts) * len(PATHS)
     dev = _device(device)
     torch.manual_seed(0)
-    predictor = Predictor(_module(variant, k, dev, GridConfig(), compile), dev)
+    predictor = Predictor(_module(variant, k, dev, GridConfig(), compile, net), dev)
     low = Predictor(predictor.module, dev, precision="bf16-mixed")  # the same weights, bf16 autocast
     scene = synthetic_scene()
     figures: dict[str, Any] = {
         "variant": variant,
+        "net": dict(net or {}),
         "device": str(dev),
         "targets": scene.num_targets,
         "k": k,
