@@ -116,6 +116,7 @@ def main(argv: list[str] | None = None) -> None:
             parser.error(f"--batches must exceed the {WARMUP_BATCHES} warm-up batches, found {args.batches}")
     setup_console("epn-bench")
     net = dict(args.net) or None  # model.net settings on the variant's defaults
+    net_overrides = tuple(f"model.net.{key}={json.dumps(value)}" for key, value in (net or {}).items())  # fit
     precisions = PRECISIONS if args.precision == "both" else (args.precision,)
     figures: dict[str, object] = {}
     if args.what in ("prepare", "all"):
@@ -159,8 +160,7 @@ def main(argv: list[str] | None = None) -> None:
                 args.variant,
                 args.batches,
                 precision=trainer_precision[p],
-                overrides=accelerator
-                + tuple(f"model.net.{key}={json.dumps(value)}" for key, value in args.net),
+                overrides=accelerator + net_overrides,
                 profile=args.profile,
             )
             for p in precisions

@@ -189,12 +189,7 @@ def _check_net(values: dict[str, Any]) -> None:
 
 
 def _check_model(values: dict[str, Any]) -> None:
-    from epn_lightning.models.build import (
-        check_plan_reaches,
-        check_prior_inputs,
-        head_arguments,
-        variant_spec,
-    )
+    from epn_lightning.models.build import check_net_for_variant, head_arguments, variant_spec
     from epn_lightning.models.settings import check_model_settings
     from epn_lightning.models.variants import NetConfig
 
@@ -208,8 +203,7 @@ def _check_model(values: dict[str, Any]) -> None:
     head_arguments(spec)
     check_model_settings(values)
     net = NetConfig.from_dict(values.get("net") or {})
-    check_prior_inputs(spec, net, int(values["history_steps"]), float(values["sample_rate_hz"]))
-    check_plan_reaches(spec, net)
+    check_net_for_variant(spec, net, int(values["history_steps"]), float(values["sample_rate_hz"]))
 
 
 def _check_grid(values: dict[str, Any]) -> None:

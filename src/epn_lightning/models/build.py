@@ -115,8 +115,16 @@ def check_plan_reaches(spec: VariantSpec, net: NetConfig) -> None:
         )
 
 
+def check_net_for_variant(
+    spec: VariantSpec, net: NetConfig, history_steps: int, sample_rate_hz: float
+) -> None:
+    """Every check of `model.net` that needs the variant's spec: its prior's inputs and Newell's
+    delay (`check_prior_inputs`), and the plan reaching a time-causal model (`check_plan_reaches`)."""
+    check_prior_inputs(spec, net, history_steps, sample_rate_hz)
+    check_plan_reaches(spec, net)
+
+
 def build_network(spec: VariantSpec, settings: HeadSettings) -> EPNNet:
     """The variant's EPNNet, after the checks that need the spec (prior inputs, head settings)."""
-    check_prior_inputs(spec, settings.net, settings.shape.history_steps, settings.shape.sample_rate_hz)
-    check_plan_reaches(spec, settings.net)
+    check_net_for_variant(spec, settings.net, settings.shape.history_steps, settings.shape.sample_rate_hz)
     return EPNNet(spec, settings, head_class(spec), head_arguments(spec))
