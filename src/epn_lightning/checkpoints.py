@@ -41,6 +41,11 @@ NET_SETTINGS_ADDED: dict[str, Any] = {
     "plan_gain_signal": "deviation",
     "newell_spacing_m": 7.5,
     "newell_reaction_fixed": False,
+    "reaction_model": "newell",
+    "krauss_tau_s": 1.0,
+    "krauss_decel_mps2": 4.5,
+    "krauss_accel_mps2": 2.6,
+    "krauss_emergency_mps2": 9.0,
 }
 """`model.net` settings added after checkpoints were first written, with the value that gives
 what a checkpoint without them was trained with (the lateral position held; every follower

@@ -134,6 +134,7 @@ PlanFusion = Literal["grid", "grid_direct"]
 PlanFrame = Literal["target", "residual", "ego_deviation"]
 PlanConditioning = Literal["paper", "causal", "time_causal"]
 PlanGainSignal = Literal["deviation", "newell", "both"]
+ReactionModel = Literal["newell", "krauss"]
 RESIDUAL_PRIORS: tuple[str, ...] = get_args(ResidualPrior)
 """What decoded trajectories are added to with `cv_residual` (models/baselines.py `residual_prior`)."""
 PLAN_FUSIONS: tuple[str, ...] = get_args(PlanFusion)
@@ -146,6 +147,9 @@ Who sees the plan: every target (paper) or those that can react to it (models/pl
 PLAN_GAIN_SIGNALS: tuple[str, ...] = get_args(PlanGainSignal)
 """What the plan gain's delayed terms read: the ego's deviation a delay later, Newell's reaction
 to it, or both (models/plan/gain.py)."""
+REACTION_MODELS: tuple[str, ...] = get_args(ReactionModel)
+"""The car-following reaction to the plan the gain reads: Newell's (models/plan/newell.py) or
+Krauss's safe speed (models/plan/krauss.py)."""
 
 
 @dataclass(frozen=True)
@@ -206,6 +210,13 @@ class NetConfig:
     newell_spacing_m: float = _NET[
         "newell_spacing_m"
     ]  # plan_gain_signal=newell: the ego-target spacing at which Newell's follower is held (m)
+    reaction_model: ReactionModel = _NET[
+        "reaction_model"
+    ]  # REACTION_MODELS: the car-following reaction the gain reads: newell | krauss (models/plan/krauss.py)
+    krauss_tau_s: float = _NET["krauss_tau_s"]  # reaction_model=krauss: the follower's headway (s)
+    krauss_decel_mps2: float = _NET["krauss_decel_mps2"]  # ... its and the ego's assumed braking (m/s^2)
+    krauss_accel_mps2: float = _NET["krauss_accel_mps2"]  # ... its largest acceleration (m/s^2)
+    krauss_emergency_mps2: float = _NET["krauss_emergency_mps2"]  # ... its largest braking (m/s^2)
     plan_conditioning: PlanConditioning = _NET[
         "plan_conditioning"
     ]  # PLAN_CONDITIONINGS: paper (every target sees the plan) | causal (only those it can reach)
@@ -224,6 +235,7 @@ class NetConfig:
             ("plan_fusion", PLAN_FUSIONS),
             ("plan_conditioning", PLAN_CONDITIONINGS),
             ("plan_gain_signal", PLAN_GAIN_SIGNALS),
+            ("reaction_model", REACTION_MODELS),
         ):
             if getattr(self, key) not in allowed:
                 raise ConfigValueError(f"model.net.{key}", choice_text(allowed), getattr(self, key))
@@ -238,6 +250,10 @@ class NetConfig:
             raise ConfigValueError(
                 "model.net.newell_spacing_m", "a spacing in metres > 0", self.newell_spacing_m
             )
+        for key in ("krauss_tau_s", "krauss_decel_mps2", "krauss_accel_mps2", "krauss_emergency_mps2"):
+            if not getattr(self, key) > 0:
+                unit = "seconds" if key.endswith("_s") else "m/s^2"
+                raise ConfigValueError(f"model.net.{key}", f"a value in {unit} > 0", getattr(self, key))
         if self.newell_delay_s < 0:
             raise ConfigValueError("model.net.newell_delay_s", "a delay in seconds >= 0", self.newell_delay_s)
         if self.follower_gate_lateral_m is not None and not self.follower_gate_lateral_m > 0:
@@ -278,6 +294,7 @@ __all__ = [
     "PLAN_CONDITIONINGS",
     "PLAN_FUSIONS",
     "PLAN_GAIN_SIGNALS",
+    "REACTION_MODELS",
     "RESIDUAL_PRIORS",
     "VARIANTS",
     "NetConfig",

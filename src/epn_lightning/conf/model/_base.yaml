@@ -83,7 +83,18 @@ net:
   newell_reaction_fixed: false  # also add that Newell reaction to the prior at gain 1, outside the learnt gain: a
                           # physical reaction the networks correct rather than learn (variants with the plan input)
   newell_spacing_m: 7.5   # plan_gain_signal=newell: the spacing Newell's follower keeps to the ego's delayed path
-                          # (m, centre to centre: a 5 m car and SUMO's 2.5 m minimum gap)
+                          # (m, centre to centre: a 5 m car and SUMO's 2.5 m minimum gap); also Krauss's gap at
+                          # standstill under reaction_model=krauss
+  reaction_model: newell  # the car-following reaction that plan_gain_signal=newell|both and newell_reaction_fixed
+                          # read: newell (the follower copies the ego's path newell_delay_s later, newell.py) | krauss
+                          # (Krauss's safe speed behind the ego's path, one step late: the follower keeps a
+                          # headway krauss_tau_s and can stop behind an ego braking at krauss_decel_mps2;
+                          # krauss.py). Under krauss, time_causal's step h reads the plan up to h - 1 step (ours;
+                          # docs/results.md, "A safe-speed reaction")
+  krauss_tau_s: 1.0       # reaction_model=krauss: the headway the follower keeps (s; SUMO's default tau)
+  krauss_decel_mps2: 4.5  # ... the braking it assumes of the ego and uses itself (m/s^2; SUMO's car default)
+  krauss_accel_mps2: 2.6  # ... its largest acceleration (m/s^2; SUMO's car default)
+  krauss_emergency_mps2: 9.0  # ... its largest braking (m/s^2; SUMO's car emergencyDecel)
   plan_conditioning: causal  # who is conditioned on the plan: causal (only a target the ego is ahead of at t and
                           # whose lane the plan enters, `reacts_to_plan`; every other target sees the ego's
                           # constant-velocity extrapolation instead, so a what-if plan moves only the vehicles

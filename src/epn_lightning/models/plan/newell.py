@@ -85,9 +85,21 @@ def newell_position(
     ego (B, Th + Tf, 2): the ego's history then its path, target-relative (the target at the
     origin at t); free (B, Tf): the target's own path, extended before t at its first step's
     speed; gate and spacing in the same units. Step h reads the ego's path up to h - delay only."""
+    lagged, near = held_by_ego(ego, free, ahead, gate, delay_steps)
+    return torch.minimum(free, torch.where(near, lagged[..., 1] - spacing, free))
+
+
+def held_by_ego(
+    ego: Tensor, free: Tensor, ahead: Tensor, gate: float, delay_steps: int
+) -> tuple[Tensor, Tensor]:
+    """The ego at h - delay (B, Tf, 2) and whether it holds the target back at step h (B, Tf)
+    bool: the ego is ahead of it at t (`ahead` (B,)), within `gate` of its lateral position at t
+    at h - delay, and was ahead of it on its own path at the first step it was in that lane.
+    ego (B, Th + Tf, 2): its history then its path, target-relative; free (B, Tf): the target's
+    own path (before t at its first step's speed). Shared by Newell's and Krauss's reactions."""
     total, future = ego.shape[1], free.shape[1]
     if not 0 <= delay_steps <= total - future:
-        raise ValueError(f"a Newell delay of {delay_steps} steps needs at least that many history steps")
+        raise ValueError(f"a reaction delay of {delay_steps} steps needs at least that many history steps")
     lagged = ego[:, total - future - delay_steps : total - delay_steps]  # (B, Tf, 2): the ego at h - delay
     step = torch.arange(1 - delay_steps, future + 1 - delay_steps, device=free.device)  # (Tf,) h - delay
     before = step.clamp(max=0).to(free.dtype) * free[:, :1]  # (B, Tf): the target before t, at its speed
@@ -95,8 +107,7 @@ def newell_position(
     in_lane = lagged[..., 0].abs() < gate  # (B, Tf)
     first = in_lane.int().argmax(dim=1, keepdim=True)  # (B, 1): the first lagged step in the lane
     entered_ahead = (lagged[..., 1] > own).gather(1, first)  # (B, 1): the ego ahead of the target there
-    near = ahead.unsqueeze(1) & in_lane & entered_ahead  # (B, Tf)
-    return torch.minimum(free, torch.where(near, lagged[..., 1] - spacing, free))
+    return lagged, ahead.unsqueeze(1) & in_lane & entered_ahead
 
 
 def newell_reaction(

@@ -9,6 +9,7 @@ from epn_lightning.models.encoder import FeatureFusionEncoder, TargetContext
 from epn_lightning.models.plan.causal import REACTION_GATE_M, causal_plan, cut_in_steps, reacts_by_step
 from epn_lightning.models.plan.frames import plan_in_frame
 from epn_lightning.models.plan.gain import PlanGain, longitudinal_addition
+from epn_lightning.models.plan.krauss import KraussParams, krauss_reaction
 from epn_lightning.models.plan.newell import newell_delay_steps, newell_reaction
 from epn_lightning.models.variants import NetConfig
 
@@ -25,7 +26,9 @@ class PlanPath(nn.Module):
        with `net.plan_gain_cut_in` also a learnt reaction to the plan entering the target's lane;
        with `net.plan_gain_signal=newell` its delayed term reads Newell's reaction to the plan
        that the target sees (newell.py) instead of the delayed deviation; with
-       `net.newell_reaction_fixed` that reaction is also added at gain 1, outside the gain.
+       `net.newell_reaction_fixed` that reaction is also added at gain 1, outside the gain;
+       `net.reaction_model=krauss` makes it Krauss's safe-speed reaction (krauss.py), which
+       reads the plan up to h - 1 step.
 
     A variant without the plan input has neither the fusion nor the gain; its enc is the
     encoder's (the plan is not read).
@@ -48,6 +51,19 @@ class PlanPath(nn.Module):
         self.spacing = net.newell_spacing_m / net.position_scale_m
         self.delay_steps = newell_delay_steps(net.newell_delay_s, sample_rate_hz)
         self.fixed_newell = uses_plan and net.newell_reaction_fixed
+        self.krauss = (
+            KraussParams(
+                tau_s=net.krauss_tau_s,
+                decel_mps2=net.krauss_decel_mps2,
+                accel_mps2=net.krauss_accel_mps2,
+                emergency_mps2=net.krauss_emergency_mps2,
+                spacing_m=net.newell_spacing_m,
+                step_s=1.0 / sample_rate_hz,
+                metres_per_unit=net.position_scale_m,
+            )
+            if net.reaction_model == "krauss"
+            else None
+        )
         self.direct = uses_plan and net.plan_fusion == "grid_direct"
         self.enc_size = encoder_features + (net.plan_hidden if self.direct else 0)
         self.gain = (
@@ -97,9 +113,11 @@ class PlanPath(nn.Module):
         if learnt or self.fixed_newell:  # what the target sees of the plan: step by step under time_causal
             path = torch.where(entered.unsqueeze(-1), plan, ego_cv) if self.time_causal else plan
             free = prior[:, 0, :, 1]  # (B, Tf) the target's own longitudinal path
-            reaction = newell_reaction(
-                path, ego_cv, ego_hist, free, self.lane_gate, self.delay_steps, self.spacing
-            )
+            reaction = (
+                newell_reaction(path, ego_cv, ego_hist, free, self.lane_gate, self.delay_steps, self.spacing)
+                if self.krauss is None
+                else krauss_reaction(path, ego_cv, ego_hist, free, self.lane_gate, self.krauss)
+            )  # (B, Tf)
         if self.gain is not None:
             prior = prior + self.gain(
                 enc, plan, reacting, cut_in, reaction if learnt else None
