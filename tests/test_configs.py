@@ -272,8 +272,8 @@ def test_epn_conditions_causally_and_epn_paper_as_the_paper_does() -> None:
 def test_the_mix_experiment_is_causal_with_the_roots_make_writes(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """experiment=causal_mix = the default EPN, time-causal with the plan gain on both signals, plus
-    the counterfactual roots that `make simulate-counterfactual-train` writes under the launch
+    """experiment=causal_mix = the default EPN, time-causal with the plan gain on both signals and
+    Krauss's reaction, plus the counterfactual roots that `make simulate-counterfactual-train` writes under the launch
     directory's data/sim/."""
     from epn_lightning.data.datamodule import bundled_root
     from epn_lightning.errors import ConfigValueError
@@ -283,8 +283,9 @@ def test_the_mix_experiment_is_causal_with_the_roots_make_writes(
     plain, mixed = compose_train([]), compose_train(["experiment=causal_mix"])
     assert mixed.task_name == "causal_mix" and mixed.model.net.plan_conditioning == "time_causal"
     assert mixed.model.net.plan_gain_signal == "both" and mixed.model.net.newell_reaction_fixed is False
+    assert mixed.model.net.reaction_model == "krauss" and plain.model.net.reaction_model == "newell"
     changed = {k for k in plain.model.net if plain.model.net[k] != mixed.model.net[k]}
-    assert changed == {"plan_conditioning", "plan_gain_signal"}
+    assert changed == {"plan_conditioning", "plan_gain_signal", "reaction_model"}
     HydraConfig.instance().set_config(mixed)
     sim = tmp_path / "data" / "sim"
     assert list(mixed.data.counterfactual_mix) == [

@@ -1,7 +1,7 @@
 # @package _global_
 # EPN with time-causal plan conditioning, its plan gain reading both the ego's delayed deviation and
-# Newell's reaction to the plan (models/plan/gain.py, models/plan/newell.py), trained with
-# counterfactual augmentation:
+# Krauss's safe-speed reaction to the plan (models/plan/gain.py, models/plan/krauss.py), trained
+# with counterfactual augmentation:
 # the scenes of the counterfactual roots named in data.counterfactual_mix, in every world (the
 # untouched replay and each intervention), join the training split, so the model also sees plans
 # that were imposed and the reactions SUMO simulated (data/counterfactual_mix.py). The roots must
@@ -17,7 +17,8 @@ task_name: causal_mix
 model:
   net:
     plan_conditioning: time_causal  # default causal; chosen in the Newell round (docs/results.md)
-    plan_gain_signal: both          # default deviation: a second learnt gain on Newell's reaction
+    plan_gain_signal: both          # default deviation: a second learnt gain on a car-following reaction
+    reaction_model: krauss          # default newell: that reaction is Krauss's safe speed, one step late
 data:
   counterfactual_mix:           # the counterfactual roots to mix in
     - ${paths.root_dir}/data/sim/highd-interaction-counterfactual-9

@@ -7,6 +7,8 @@
 - `gain.py`: the learned gain on that deviation, added to the trajectory prior (`net.plan_gain`);
 - `newell.py`: Newell's car-following prior (`net.residual_prior=newell`, the `newell_following`
   rule): a follower repeats the ego's plan a delay later;
+- `krauss.py`: Krauss's safe-speed reaction to the plan (`net.reaction_model=krauss`), which the
+  gain can read instead of Newell's;
 - `path.py`: `PlanPath`, the plan's way into enc and the prior, used by training, evaluation,
   what-if prediction and export alike (models/net.py).
 
