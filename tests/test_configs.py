@@ -273,8 +273,8 @@ def test_the_mix_experiment_is_causal_with_the_roots_make_writes(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """experiment=causal_mix = the default EPN, time-causal with the plan gain on both signals and
-    Krauss's reaction, plus the counterfactual roots that `make simulate-counterfactual-train` writes under the launch
-    directory's data/sim/."""
+    Krauss's reaction, plus the counterfactual roots that `make simulate-counterfactual-train`
+    writes under the launch directory's data/sim/."""
     from epn_lightning.data.datamodule import bundled_root
     from epn_lightning.errors import ConfigValueError
     from epn_lightning.schemas import validate_config
