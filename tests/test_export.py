@@ -67,7 +67,7 @@ def test_the_program_conditions_causally_on_the_ego_history_it_takes() -> None:
     """Causal conditioning (the default) reads the ego's history, an input of the program: in the
     benchmark scene some targets react to the plans and some do not, and the program gives the
     eager outputs for both (as the paper's conditioning, model=epn_paper, and time_causal with the
-    plan gain's cut-in term or Newell's reaction do)."""
+    plan gain's cut-in term, Newell's reaction or Krauss's do)."""
     from epn_lightning.models.plan.causal import REACTION_GATE_M, reacts_to_plan
 
     scene = synthetic_scene()
@@ -77,7 +77,8 @@ def test_the_program_conditions_causally_on_the_ego_history_it_takes() -> None:
     assert bool(reacts.any()) and not bool(reacts.all())
     cut_in = {"plan_conditioning": "time_causal", "plan_gain_cut_in": True}
     newell = {"plan_conditioning": "time_causal", "plan_gain_signal": "both", "newell_reaction_fixed": True}
-    for variant, net in (("epn", {}), ("epn_paper", {}), ("epn", cut_in), ("epn", newell)):
+    krauss = {**newell, "reaction_model": "krauss"}
+    for variant, net in (("epn", {}), ("epn_paper", {}), ("epn", cut_in), ("epn", newell), ("epn", krauss)):
         module = TrajectoryModule(variant, net=net).eval()
         assert module.net_config.plan_conditioning == net.get(
             "plan_conditioning", "causal" if variant == "epn" else "paper"
