@@ -26,7 +26,13 @@ def test_an_older_newell_checkpoint_keeps_its_held_lateral_ungated_followers_and
     with the lateral position held, every follower following and no plan gain: it loads so, not
     with today's defaults."""
     trained = TrajectoryModule(
-        "epn", net={"residual_prior": "newell", "lateral_decay_s": 0.0, "plan_gain": False}
+        "epn",
+        net={
+            "residual_prior": "newell",
+            "lateral_decay_s": 0.0,
+            "plan_gain": False,
+            "plan_conditioning": "paper",
+        },
     )
     path = write_checkpoint(trained, tmp_path / "old.ckpt", drop=tuple(NET_SETTINGS_ADDED))
     old = load_module(path)

@@ -252,16 +252,22 @@ def test_experiment_plan_configs_set_the_plan_switches(experiment: str, switches
 
 
 def test_epn_conditions_causally_and_epn_paper_as_the_paper_does() -> None:
-    """The default EPN conditions causally; model=epn_paper is the same model with the paper's
-    conditioning (its row of the ablation). experiment=causal states the default explicitly (the
-    candidate of docs/results.md's causal comparison); experiment=causal_informed is
-    experiment=plan_informed with it."""
+    """The default EPN conditions time-causally, its gain on the ego's deviation and Krauss's
+    reaction; model=epn_paper is the same model with the paper's conditioning and the gain on the
+    deviation only (its row of the ablation, as measured). experiment=causal is the previous
+    default (the candidate of docs/results.md's causal comparison); experiment=causal_informed
+    is experiment=plan_informed with causal conditioning."""
     plain, paper = compose_train([]).model, compose_train(["model=epn_paper"]).model
-    assert plain.net.plan_conditioning == "causal" and paper.net.plan_conditioning == "paper"
-    assert {k for k in plain.net if plain.net[k] != paper.net[k]} == {"plan_conditioning"}
+    assert plain.net.plan_conditioning == "time_causal" and paper.net.plan_conditioning == "paper"
+    assert (plain.net.plan_gain_signal, plain.net.reaction_model) == ("both", "krauss")
+    paper_changes = {"plan_conditioning", "plan_gain_signal", "reaction_model"}
+    assert {k for k in plain.net if plain.net[k] != paper.net[k]} == paper_changes
+    assert (paper.net.plan_gain_signal, paper.net.reaction_model) == ("deviation", "newell")
     assert paper.label == "EPN (paper conditioning)"
     assert (paper.inputs, paper.head) == (plain.inputs, plain.head)
-    assert compose_train(["experiment=causal"]).model == plain
+    causal = compose_train(["experiment=causal"]).model
+    assert (causal.net.plan_conditioning, causal.net.plan_gain_signal) == ("causal", "deviation")
+    assert {k for k in plain.net if plain.net[k] != causal.net[k]} == paper_changes
     informed = compose_train(["experiment=plan_informed"]).model
     both = compose_train(["experiment=causal_informed"])
     assert both.task_name == "causal_informed" and both.model.net.plan_conditioning == "causal"
@@ -272,8 +278,8 @@ def test_epn_conditions_causally_and_epn_paper_as_the_paper_does() -> None:
 def test_the_mix_experiment_is_causal_with_the_roots_make_writes(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """experiment=causal_mix = the default EPN, time-causal with the plan gain on both signals and
-    Krauss's reaction, plus the counterfactual roots that `make simulate-counterfactual-train`
+    """experiment=causal_mix = the default EPN (time-causal, the plan gain on both signals and
+    Krauss's reaction), plus the counterfactual roots that `make simulate-counterfactual-train`
     writes under the launch directory's data/sim/."""
     from epn_lightning.data.datamodule import bundled_root
     from epn_lightning.errors import ConfigValueError
@@ -283,9 +289,8 @@ def test_the_mix_experiment_is_causal_with_the_roots_make_writes(
     plain, mixed = compose_train([]), compose_train(["experiment=causal_mix"])
     assert mixed.task_name == "causal_mix" and mixed.model.net.plan_conditioning == "time_causal"
     assert mixed.model.net.plan_gain_signal == "both" and mixed.model.net.newell_reaction_fixed is False
-    assert mixed.model.net.reaction_model == "krauss" and plain.model.net.reaction_model == "newell"
-    changed = {k for k in plain.model.net if plain.model.net[k] != mixed.model.net[k]}
-    assert changed == {"plan_conditioning", "plan_gain_signal", "reaction_model"}
+    assert mixed.model.net.reaction_model == "krauss"
+    assert mixed.model.net == plain.model.net  # the default's network, trained on interventions too
     HydraConfig.instance().set_config(mixed)
     sim = tmp_path / "data" / "sim"
     assert list(mixed.data.counterfactual_mix) == [

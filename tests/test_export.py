@@ -64,10 +64,10 @@ def test_a_prior_that_reads_the_plan_is_refused() -> None:
 
 
 def test_the_program_conditions_causally_on_the_ego_history_it_takes() -> None:
-    """Causal conditioning (the default) reads the ego's history, an input of the program: in the
-    benchmark scene some targets react to the plans and some do not, and the program gives the
-    eager outputs for both (as the paper's conditioning, model=epn_paper, and time_causal with the
-    plan gain's cut-in term, Newell's reaction or Krauss's do)."""
+    """Time-causal conditioning (the default) reads the ego's history, an input of the program:
+    in the benchmark scene some targets react to the plans and some do not, and the program gives
+    the eager outputs for both (as causal conditioning, the paper's, model=epn_paper, and
+    time_causal with the plan gain's cut-in term or a fixed Newell or Krauss reaction do)."""
     from epn_lightning.models.plan.causal import REACTION_GATE_M, reacts_to_plan
 
     scene = synthetic_scene()
@@ -75,15 +75,21 @@ def test_the_program_conditions_causally_on_the_ego_history_it_takes() -> None:
     rel = plans.float().unsqueeze(1) - scene.origin.float().view(1, -1, 1, 2)  # (P, U, Tf, 2)
     reacts = torch.stack([reacts_to_plan(p, scene.batch.ego_hist, REACTION_GATE_M) for p in rel])  # (P, U)
     assert bool(reacts.any()) and not bool(reacts.all())
-    cut_in = {"plan_conditioning": "time_causal", "plan_gain_cut_in": True}
-    newell = {"plan_conditioning": "time_causal", "plan_gain_signal": "both", "newell_reaction_fixed": True}
-    krauss = {**newell, "reaction_model": "krauss"}
-    for variant, net in (("epn", {}), ("epn_paper", {}), ("epn", cut_in), ("epn", newell), ("epn", krauss)):
+    causal = {"plan_conditioning": "causal", "plan_gain_signal": "deviation"}
+    cut_in = {"plan_gain_cut_in": True}
+    newell = {"newell_reaction_fixed": True, "reaction_model": "newell"}
+    krauss = {"newell_reaction_fixed": True}
+    for variant, net, conditioning in (
+        ("epn", {}, "time_causal"),
+        ("epn", causal, "causal"),
+        ("epn_paper", {}, "paper"),
+        ("epn", cut_in, "time_causal"),
+        ("epn", newell, "time_causal"),
+        ("epn", krauss, "time_causal"),
+    ):
         module = TrajectoryModule(variant, net=net).eval()
-        assert module.net_config.plan_conditioning == net.get(
-            "plan_conditioning", "causal" if variant == "epn" else "paper"
-        )
-        if net:  # the gain on: three targets see a cut-in under plans 1 and 2
+        assert module.net_config.plan_conditioning == conditioning
+        if variant == "epn":  # the gain on: three targets see a cut-in under plans 1 and 2
             torch.nn.init.constant_(module.network.plan.gain.gains[-1].bias, -0.1)
         predictor = Predictor(module)
         z = predictor.latent_samples(scene.num_targets, seed=3)

@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from epn_lightning.data.batch import TrajectoryBatch
+from epn_lightning.extrapolation import constant_velocity
 from epn_lightning.models.decoders import ManeuverDecoder, TrajectoryDecoder
 from epn_lightning.models.encoder import FeatureFusionEncoder, distinct_target_rows
 from epn_lightning.models.module import TrajectoryModule
@@ -189,11 +190,15 @@ def test_encoder_with_shared_rows_equals_per_sample_reference(use_plan: bool) ->
 
 
 def _as_conditioned(model: TrajectoryModule, scaled: TrajectoryBatch) -> TrajectoryBatch:
-    """`scaled` with the plan each target is conditioned on: under causal conditioning (the
-    default) the ego's constant-velocity extrapolation for a target that cannot react."""
+    """`scaled` with the plan enc is conditioned on: under time_causal conditioning (the default)
+    the ego's constant-velocity extrapolation for every target (the plan reaches the prior only
+    through the gain, zero at the start), under causal that extrapolation for a target that
+    cannot react."""
     path = model.network.plan
     if path is None or path.gate is None:
         return scaled
+    if path.time_causal:
+        return replace(scaled, plan=constant_velocity(scaled.ego_hist, scaled.plan.shape[1]))
     return replace(scaled, plan=causal_plan(scaled.plan, scaled.ego_hist, path.gate))
 
 
@@ -232,9 +237,12 @@ def test_module_inference_equals_reference(variant: str) -> None:
 @pytest.mark.parametrize("variant", ["epn", "pcs_lstm"])
 def test_training_loss_gradients_equal_reference(variant: str) -> None:
     """The training objective through the fast paths and through the references: same loss and
-    the same gradient for every parameter."""
+    the same gradient for every parameter. Under causal conditioning with the gain on the ego's
+    deviation, so that the gain can be called as a plain function of enc and the plan (the
+    default's reaction terms have no fast path of their own)."""
     torch.manual_seed(6)
-    model = TrajectoryModule(variant).train()
+    causal = {"plan_conditioning": "causal", "plan_gain_signal": "deviation"}
+    model = TrajectoryModule(variant, net=causal).train()
     batch = repeat_samples(
         shuffled_ids(synthetic_batch(8, 15, seed=3)), torch.tensor([0, 1, 2, 2, 3, 4, 5, 6, 7, 7])
     )
@@ -245,12 +253,10 @@ def test_training_loss_gradients_equal_reference(variant: str) -> None:
     model.zero_grad()
 
     scaled = _as_conditioned(model, model.network.scaled(batch))
-    assert model.network.plan.gate is not None  # the default: causal conditioning
+    assert model.network.plan.gate is not None and not model.network.plan.time_causal
     enc = encoder_reference(model.network.encoder, scaled)
     prior = model.network.trajectory_prior(scaled)
-    if (
-        model.network.plan.gain is not None
-    ):  # the default gain on the ego's deviation (no fast path of its own)
+    if model.network.plan.gain is not None:  # the gain on the ego's deviation (no fast path of its own)
         prior = prior + model.network.plan.gain(enc, scaled.plan)
     if variant == "pcs_lstm":
         lat, lon = model.network.head.maneuver.classify(enc)
@@ -308,14 +314,15 @@ def test_state_dict_keys_are_unchanged_or_mapped() -> None:
     """Checkpoints written before the restructuring load: the encoder's parameter names are the
     same under `network.`, the head's under `network.head.`, the plan gain's under
     `network.plan.gain.`, and a state dict with the oldest names loads exactly."""
-    model = TrajectoryModule("epn", net={"plan_gain": False})
+    no_gain = {"plan_gain": False, "plan_conditioning": "causal"}
+    model = TrajectoryModule("epn", net=no_gain)
     keys = set(model.state_dict())
     for expected in OLD_KEYS:
         head_key = expected.startswith(("decoder.", "cvae.", "correction."))
         assert (f"network.head.{expected}" if head_key else f"network.{expected}") in keys
     old_style = {oldest_name(key): value.clone() + 1.0 for key, value in model.state_dict().items()}
     assert set(OLD_KEYS) <= set(old_style)
-    fresh = TrajectoryModule("epn", net={"plan_gain": False})
+    fresh = TrajectoryModule("epn", net=no_gain)
     fresh.load_state_dict(old_style)  # strict: every old key is mapped, none missing
     for key, value in fresh.state_dict().items():
         assert torch.equal(value, old_style[oldest_name(key)]), key

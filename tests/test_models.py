@@ -167,8 +167,12 @@ def test_constant_velocity_hand_example() -> None:
 def test_variant_table() -> None:
     assert len(VARIANTS) == 13
     ablation = [name for name, spec in VARIANTS.items() if spec.use_plan and not spec.is_baseline]
-    assert ablation[-1] == "epn_paper" and VARIANTS["epn_paper"].net == {"plan_conditioning": "paper"}
-    ablation = ablation[:-1]  # the paper's six rows of Table 4 (EPN conditioned causally)
+    assert ablation[-1] == "epn_paper" and VARIANTS["epn_paper"].net == {
+        "plan_conditioning": "paper",
+        "plan_gain_signal": "deviation",
+        "reaction_model": "newell",
+    }
+    ablation = ablation[:-1]  # the paper's six rows of Table 4 (EPN conditioned time-causally)
     labels = {name: spec.label for name, spec in VARIANTS.items()}
     assert labels["pcs_lstm_vam"] == "PCS-LSTM (V+A+M)" and labels["epn_r"] == "EPN (R)"
     protocols = {name: spec.protocol for name, spec in VARIANTS.items()}

@@ -98,7 +98,7 @@ def test_under_time_causal_the_gain_scales_newells_reaction_and_stays_causal_in_
     behind not at all; braking the plan after step h moves nothing before h + 5 steps."""
     batch = straight(synthetic_batch(2, 3, seed=6), [8.0, 60.0])
     torch.manual_seed(0)
-    net = {"plan_conditioning": "time_causal", "plan_gain_signal": "newell"}
+    net = {"plan_conditioning": "time_causal", "plan_gain_signal": "newell", "reaction_model": "newell"}
     module = TrajectoryModule("epn", net=net).eval()
     gain = module.network.plan.gain
     assert gain.newell and not gain.instant and gain.gains[-1].out_features == TF
@@ -124,8 +124,9 @@ def test_the_signal_is_a_checked_choice_and_older_checkpoints_read_the_deviation
         TrajectoryModule("epn", net={"plan_gain_signal": "idm"})
     with pytest.raises(ConfigValueError, match=r"model\.net\.newell_spacing_m.*> 0"):
         TrajectoryModule("epn", net={"plan_gain_signal": "newell", "newell_spacing_m": 0.0})
-    plain = TrajectoryModule("epn")
-    assert plain.net_config.plan_gain_signal == "deviation" and not plain.network.plan.gain.newell
+    plain = TrajectoryModule("epn")  # the default reads both, the reaction Krauss's
+    assert plain.net_config.plan_gain_signal == "both" and plain.network.plan.gain.newell
+    assert plain.network.plan.krauss is not None and NET_SETTINGS_ADDED["reaction_model"] == "newell"
 
 
 def test_both_signals_are_two_gains_on_the_delayed_deviation_and_newells_reaction() -> None:
@@ -158,7 +159,12 @@ def test_a_fixed_newell_reaction_moves_an_untrained_model_by_the_hand_reaction_i
     -(h - 5), the one 60 m behind not at all, and nothing moves before h + 5 steps."""
     batch = straight(synthetic_batch(2, 3, seed=6), [8.0, 60.0])
     torch.manual_seed(0)
-    net = {"plan_conditioning": "time_causal", "newell_reaction_fixed": True}
+    net = {
+        "plan_conditioning": "time_causal",
+        "newell_reaction_fixed": True,
+        "plan_gain_signal": "deviation",
+        "reaction_model": "newell",
+    }
     module = TrajectoryModule("epn", net=net).eval()
     assert module.network.plan.fixed_newell and not module.network.plan.gain.newell
     slow = batch.plan.clone()

@@ -76,7 +76,7 @@ def test_only_learned_variants_with_the_plan_input_have_the_default_gain(variant
     """The gain is on by default; a variant without the plan input or without an encoder ignores
     it, so its prior and parameters are those of plan_gain=false."""
     model = TrajectoryModule(variant)
-    plain = TrajectoryModule(variant, net={"plan_gain": False})
+    plain = TrajectoryModule(variant, net={"plan_gain": False, "plan_conditioning": "causal"})
     has_plan = model.spec.use_plan and model.network.encoder is not None
     assert (gain_of(model) is not None) == has_plan and gain_of(plain) is None
     extra = set(model.state_dict()) - set(plain.state_dict())

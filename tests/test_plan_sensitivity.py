@@ -121,6 +121,7 @@ def test_summary_formulas_by_hand() -> None:
 def test_predict_under_plans_matches_forward_and_no_plan_is_inert() -> None:
     batch = synthetic_batch(8, 3, seed=1)
     model = TrajectoryModule("epn").eval()
+    torch.nn.init.constant_(model.network.plan.gain.gains[-1].bias, 0.5)  # zero at the start
     torch.manual_seed(5)
     expected, _ = model(batch)
     recorded, stopped = predict_under_plans(

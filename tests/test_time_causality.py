@@ -73,7 +73,7 @@ def test_causal_conditioning_moves_only_the_targets_that_can_react_and_them_befo
     assert reacts.tolist() == [True, True, False, False]
     assert torch.equal(reacts, reacts_to_plan(changed, batch.ego_hist, REACTION_GATE_M))
     torch.manual_seed(0)
-    causal = TrajectoryModule("epn").eval()
+    causal = TrajectoryModule("epn", net={"plan_conditioning": "causal"}).eval()
     assert causal.net_config.plan_conditioning == "causal"
     out = dependence(causal, batch, 10, delay_steps=0, rate_hz=RATE_HZ, seed=0)
     assert torch.equal(out["before"][2:], torch.zeros(2)) and torch.equal(out["after"][2:], torch.zeros(2))
@@ -118,7 +118,8 @@ def test_time_causal_conditioning_passes_with_its_delay_and_still_reacts() -> No
     lane = 2 * REACTION_GATE_M + 0.5
     batch = straight_ahead(synthetic_batch(3, 3, seed=4), [0.0, 0.2, lane])
     torch.manual_seed(0)
-    module = TrajectoryModule("epn", net={"plan_conditioning": "time_causal"}).eval()
+    net = {"plan_conditioning": "time_causal", "plan_gain_signal": "deviation"}
+    module = TrajectoryModule("epn", net=net).eval()
     gain = module.network.plan.gain
     assert not gain.instant and gain.gains[-1].out_features == 25  # g1 only, one per step
     torch.nn.init.constant_(gain.gains[-1].bias, 0.5)
@@ -170,7 +171,7 @@ def test_the_cut_in_term_moves_a_target_only_from_the_lane_entry_plus_the_delay(
         [False] * 7 + [True] * 18
     )
     torch.manual_seed(0)
-    net = {"plan_conditioning": "time_causal", "plan_gain_cut_in": True}
+    net = {"plan_conditioning": "time_causal", "plan_gain_cut_in": True, "plan_gain_signal": "deviation"}
     module = TrajectoryModule("epn", net=net).eval()
     gain = module.network.plan.gain
     assert gain.cut_in and gain.gains[-1].out_features == 2 * 25  # g1, g2 per step
@@ -195,7 +196,9 @@ def test_the_cut_in_term_needs_a_gated_conditioning() -> None:
 
     with pytest.raises(ConfigValueError, match=r"model\.net\.plan_gain_cut_in.*plan_conditioning=paper"):
         TrajectoryModule("epn", net={"plan_conditioning": "paper", "plan_gain_cut_in": True})
-    causal = TrajectoryModule("epn", net={"plan_gain_cut_in": True})
+    causal = TrajectoryModule(
+        "epn", net={"plan_conditioning": "causal", "plan_gain_signal": "deviation", "plan_gain_cut_in": True}
+    )
     assert causal.network.plan.gain.instant and causal.network.plan.gain.gains[-1].out_features == 3 * 25
 
 

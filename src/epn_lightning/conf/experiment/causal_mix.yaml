@@ -16,9 +16,9 @@
 task_name: causal_mix
 model:
   net:
-    plan_conditioning: time_causal  # default causal; chosen in the Newell round (docs/results.md)
-    plan_gain_signal: both          # default deviation: a second learnt gain on a car-following reaction
-    reaction_model: krauss          # default newell: that reaction is Krauss's safe speed, one step late
+    plan_conditioning: time_causal  # the default's network, stated: chosen in the Newell round (docs/results.md)
+    plan_gain_signal: both          # a second learnt gain on a car-following reaction
+    reaction_model: krauss          # that reaction is Krauss's safe speed, one step late
 data:
   counterfactual_mix:           # the counterfactual roots to mix in
     - ${paths.root_dir}/data/sim/highd-interaction-counterfactual-9

@@ -75,34 +75,36 @@ net:
                           # c = 1 from the step by which the plan has entered the target's lane when it was not
                           # there at its first step (a cut-in ahead of the target); a learnt reaction to a lane
                           # change that time_causal's enc cannot see (models/plan/gain.py; ours)
-  plan_gain_signal: deviation  # what the gain's delayed term reads: deviation (d(h - newell_delay_s) above) | newell
-                          # (the shift Newell's car-following model gives the target under the plan against
-                          # under the ego's constant velocity: min(own path, ego(h - newell_delay_s) - spacing)
-                          # where the ego is ahead in the target's lane, so 0 behind a long gap; newell.py; ours)
-                          # | both (the two delayed terms, each with its own learnt gain)
+  plan_gain_signal: both  # what the gain's delayed terms read: deviation (d(h - newell_delay_s) above) | newell
+                          # (the shift a car-following model, reaction_model below, gives the target under the
+                          # plan against under the ego's constant velocity, where the ego is ahead in the
+                          # target's lane, so 0 behind a long gap; newell.py, krauss.py; ours) | both (the two
+                          # delayed terms, each with its own learnt gain; the default since the safe-speed round,
+                          # docs/results.md, "A safe-speed reaction")
   newell_reaction_fixed: false  # also add that Newell reaction to the prior at gain 1, outside the learnt gain: a
                           # physical reaction the networks correct rather than learn (variants with the plan input)
   newell_spacing_m: 7.5   # plan_gain_signal=newell: the spacing Newell's follower keeps to the ego's delayed path
                           # (m, centre to centre: a 5 m car and SUMO's 2.5 m minimum gap); also Krauss's gap at
                           # standstill under reaction_model=krauss
-  reaction_model: newell  # the car-following reaction that plan_gain_signal=newell|both and newell_reaction_fixed
-                          # read: newell (the follower copies the ego's path newell_delay_s later, newell.py) | krauss
-                          # (Krauss's safe speed behind the ego's path, one step late: the follower keeps a
-                          # headway krauss_tau_s and can stop behind an ego braking at krauss_decel_mps2;
-                          # krauss.py). Under krauss, time_causal's step h reads the plan up to h - 1 step (ours;
-                          # docs/results.md, "A safe-speed reaction")
+  reaction_model: krauss  # the car-following reaction that plan_gain_signal=newell|both and newell_reaction_fixed
+                          # read: krauss (Krauss's safe speed behind the ego's path, one step late: the follower
+                          # keeps a headway krauss_tau_s and can stop behind an ego braking at krauss_decel_mps2;
+                          # krauss.py; the default since the safe-speed round) | newell (the follower copies the
+                          # ego's path newell_delay_s later, newell.py). Under krauss, time_causal's step h reads
+                          # the plan up to h - 1 step (ours; docs/results.md, "A safe-speed reaction")
   krauss_tau_s: 1.0       # reaction_model=krauss: the headway the follower keeps (s; SUMO's default tau)
   krauss_decel_mps2: 4.5  # ... the braking it assumes of the ego and uses itself (m/s^2; SUMO's car default)
   krauss_accel_mps2: 2.6  # ... its largest acceleration (m/s^2; SUMO's car default)
   krauss_emergency_mps2: 9.0  # ... its largest braking (m/s^2; SUMO's car emergencyDecel)
-  plan_conditioning: causal  # who is conditioned on the plan: causal (only a target the ego is ahead of at t and
-                          # whose lane the plan enters, `reacts_to_plan`; every other target sees the ego's
-                          # constant-velocity extrapolation instead, so a what-if plan moves only the vehicles
-                          # that can react to it; models/plan/causal.py; ours) | time_causal (the same gate decided
-                          # step by step, enc from the ego's constant velocity, the plan reaching the prior only
-                          # through the plan gain's delayed term: step h reads the plan up to h - newell_delay_s; ours)
-                          # | paper (every target: the paper's model, model=epn_paper).
-                          # docs/results.md, "Are the what-if answers causal?"
+  plan_conditioning: time_causal  # who is conditioned on the plan: time_causal (the default since the safe-speed
+                          # round: a target reacts only once the ego is ahead of it at t and the plan has entered its
+                          # lane, decided step by step; enc from the ego's constant velocity, the plan reaching the
+                          # prior only through the plan gain's delayed terms: step h reads the plan up to
+                          # h - newell_delay_s, or h - 1 step under reaction_model=krauss; ours) | causal (the same
+                          # gate over the whole plan; every other target sees the ego's constant-velocity
+                          # extrapolation instead, so a what-if plan moves only the vehicles that can react to it;
+                          # models/plan/causal.py; ours; experiment=causal) | paper (every target: the paper's
+                          # model, model=epn_paper). docs/results.md, "Are the what-if answers causal?"
   position_scale_m: 10.0  # networks see positions / 10 m, predictions are scaled back to metres
   speed_scale_mps: 10.0   # networks see speeds / 10 m/s
   accel_scale_mps2: 1.0   # networks see accelerations / 1 m/s^2

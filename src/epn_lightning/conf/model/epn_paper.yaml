@@ -1,6 +1,7 @@
 # conf/model/epn_paper.yaml — EPN conditioned on the plan as the paper does: every target sees the
 # ego's plan, the leaders ahead of the ego too (model=epn conditions causally since the
-# counterfactual comparison of docs/results.md, "Are the what-if answers causal?")
+# counterfactual comparison of docs/results.md, "Are the what-if answers causal?"); its plan gain
+# reads the ego's deviation only, as the row was measured
 defaults: [_base, _self_]
 variant: epn_paper
 label: "EPN (paper conditioning)"
@@ -12,3 +13,5 @@ head:
 protocol: best_of_k
 net:
   plan_conditioning: paper  # every target is conditioned on the plan
+  plan_gain_signal: deviation  # default both
+  reaction_model: newell       # default krauss (unused under deviation)
