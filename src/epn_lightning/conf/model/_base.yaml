@@ -70,7 +70,9 @@ net:
                           # the per-step gains g0, g1 from an MLP of enc (hidden plan_hidden; zero at the start),
                           # learnt end to end (models/plan/gain.py; ours). Only variants with the plan input and
                           # an encoder have it; the others ignore it (docs/results.md, "A learned plan gain").
-                          # false = the paper's model
+                          # Under time_causal there is no g0; plan_gain_signal below adds the reaction term.
+                          # false with plan_conditioning=paper = the paper's model (time_causal refuses false:
+                          # the plan would not reach the prediction)
   plan_gain_cut_in: false # with plan_gain under causal or time_causal: a third term g2[h] c(h - newell_delay_s),
                           # c = 1 from the step by which the plan has entered the target's lane when it was not
                           # there at its first step (a cut-in ahead of the target); a learnt reaction to a lane
