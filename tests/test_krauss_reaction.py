@@ -10,7 +10,7 @@ from epn_lightning.errors import ConfigValueError
 from epn_lightning.extrapolation import constant_velocity
 from epn_lightning.models import TrajectoryModule
 from epn_lightning.models.plan.causal import REACTION_GATE_M
-from epn_lightning.models.plan.krauss import KraussParams, krauss_reaction
+from epn_lightning.models.plan.krauss import KraussParams, krauss_position, krauss_reaction
 from epn_lightning.testing import synthetic_batch
 
 TH, TF = 15, 25
@@ -22,6 +22,7 @@ SUMO = KraussParams(
     accel_mps2=2.6,
     emergency_mps2=9.0,
     spacing_m=7.5,
+    headroom_mps=0.0,
     step_s=0.2,
     metres_per_unit=1.0,
 )
@@ -85,6 +86,25 @@ def test_a_leader_a_target_a_lane_aside_and_one_behind_a_long_gap_do_not_react()
     assert torch.equal(reaction(*fast), torch.zeros(TF))  # far ahead and faster: free under both
 
 
+def test_headroom_adds_speed_to_the_free_path_by_hand() -> None:
+    """A target the ego does not hold (a lane aside) drives its free path plus the headroom:
+    1.5 m/s more, reached at 2.6 m/s^2, adds 0.52, 1.04, then 1.5 m/s, i.e. 0.104, 0.312, 0.612,
+    0.912 m by steps 1 to 4, and 0.3 m per step after. Held behind a stopping ego 20 m ahead, the
+    follower with headroom would have closed in under constant velocity, so it falls back further."""
+    hist, plan = ego(20.0, 1.0, lateral=3.7)
+    free = (2.0 * H).unsqueeze(0)  # (1, Tf) 10 m/s
+    params = KraussParams(**{**SUMO.__dict__, "headroom_mps": 1.5})
+    aside = krauss_position(
+        torch.cat([hist, plan], dim=1), free, torch.tensor([True]), REACTION_GATE_M, params
+    )
+    added = torch.tensor([0.104, 0.312, 0.612, 0.912, 1.212])
+    torch.testing.assert_close(aside[0, :5] - free[0, :5], added, atol=1e-5, rtol=0)
+    torch.testing.assert_close(
+        aside[0, -1] - free[0, -1], torch.tensor(0.612 + 0.3 * (TF - 3)), atol=1e-4, rtol=0
+    )
+    assert reaction(*ego(20.0, 1.0), params)[-1] < reaction(*ego(20.0, 1.0))[-1] - 1.0
+
+
 def test_the_reaction_reads_the_plan_up_to_the_step_before() -> None:
     """Changing the plan from step h + 1 on changes nothing at steps 1 .. h + 1."""
     hist, plan = ego(15.0, 2.0)
@@ -137,6 +157,8 @@ def test_krauss_in_the_model_is_time_causal_with_one_step_and_moves_by_the_hand_
 def test_krauss_settings_are_checked() -> None:
     with pytest.raises(ConfigValueError, match=r"model\.net\.krauss_tau_s.*> 0"):
         TrajectoryModule("epn", net={"krauss_tau_s": 0.0})
+    with pytest.raises(ConfigValueError, match=r"model\.net\.krauss_headroom_mps.*>= 0"):
+        TrajectoryModule("epn", net={"krauss_headroom_mps": -1.0})
     with pytest.raises(ConfigValueError, match=r"model\.net\.reaction_model.*newell.*krauss"):
         TrajectoryModule("epn", net={"reaction_model": "idm"})
     with pytest.raises(ValueError, match="at least 2 history steps"):

@@ -42,6 +42,7 @@ SCHEMA_FIELDS: dict[str, list[tuple[str, str, list[str] | None, Any]]] = {
         ("krauss_decel_mps2", "float", None, "???"),
         ("krauss_accel_mps2", "float", None, "???"),
         ("krauss_emergency_mps2", "float", None, "???"),
+        ("krauss_headroom_mps", "float", None, "???"),
         ("plan_conditioning", "str", ["paper", "causal", "time_causal"], "???"),
         ("position_scale_m", "float", None, "???"),
         ("speed_scale_mps", "float", None, "???"),

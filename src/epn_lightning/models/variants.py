@@ -217,6 +217,9 @@ class NetConfig:
     krauss_decel_mps2: float = _NET["krauss_decel_mps2"]  # ... its and the ego's assumed braking (m/s^2)
     krauss_accel_mps2: float = _NET["krauss_accel_mps2"]  # ... its largest acceleration (m/s^2)
     krauss_emergency_mps2: float = _NET["krauss_emergency_mps2"]  # ... its largest braking (m/s^2)
+    krauss_headroom_mps: float = _NET[
+        "krauss_headroom_mps"
+    ]  # ... the speed its free path gains over its own (m/s)
     plan_conditioning: PlanConditioning = _NET[
         "plan_conditioning"
     ]  # PLAN_CONDITIONINGS: paper (every target sees the plan) | causal (only those it can reach)
@@ -254,6 +257,10 @@ class NetConfig:
             if not getattr(self, key) > 0:
                 unit = "seconds" if key.endswith("_s") else "m/s^2"
                 raise ConfigValueError(f"model.net.{key}", f"a value in {unit} > 0", getattr(self, key))
+        if self.krauss_headroom_mps < 0:
+            raise ConfigValueError(
+                "model.net.krauss_headroom_mps", "a speed in m/s >= 0", self.krauss_headroom_mps
+            )
         if self.newell_delay_s < 0:
             raise ConfigValueError("model.net.newell_delay_s", "a delay in seconds >= 0", self.newell_delay_s)
         if self.follower_gate_lateral_m is not None and not self.follower_gate_lateral_m > 0:

@@ -98,6 +98,8 @@ net:
   krauss_decel_mps2: 4.5  # ... the braking it assumes of the ego and uses itself (m/s^2; SUMO's car default)
   krauss_accel_mps2: 2.6  # ... its largest acceleration (m/s^2; SUMO's car default)
   krauss_emergency_mps2: 9.0  # ... its largest braking (m/s^2; SUMO's car emergencyDecel)
+  krauss_headroom_mps: 0.0  # ... the speed its free path gains over the target's own path, reached at
+                          # krauss_accel_mps2 (m/s; ours: a follower held back would go faster if let)
   plan_conditioning: time_causal  # who is conditioned on the plan: time_causal (the default since the safe-speed
                           # round: a target reacts only once the ego is ahead of it at t and the plan has entered its
                           # lane, decided step by step; enc from the ego's constant velocity, the plan reaching the

@@ -7,7 +7,9 @@ speed that lets it stop behind the ego if the ego brakes at `decel` after its he
 
     v_safe = v_l + (gap - v_l tau) / ((v_l + v) / (2 decel) + tau),   gap = y_l - y - spacing,
 
-capped by its own free path's speed and by `accel`, and braking at most at `emergency`. Where
+capped by its own free path's speed and by `accel`, and braking at most at `emergency`. The free
+path is the target's own path, with `headroom` m/s more speed than it has (reached at `accel`):
+a follower held back would go a little faster if the ego let it. Where
 Newell's follower copies the ego's motion a delay later, this one closes or opens its gap
 towards the headway its speed asks for, so a close, fast follower behind a braking ego falls
 back further than the ego itself. Step h reads the ego's path up to h - 1.
@@ -35,8 +37,17 @@ class KraussParams:
     accel_mps2: float  # its largest acceleration (m/s^2)
     emergency_mps2: float  # its largest braking (m/s^2)
     spacing_m: float  # centre-to-centre distance at standstill (m)
+    headroom_mps: float  # the speed its free path gains over its own path, reached at accel_mps2 (m/s)
     step_s: float
     metres_per_unit: float
+
+
+def free_headroom(future: int, params: KraussParams) -> Tensor:
+    """The distance (Tf,) in metres that `headroom_mps` adds to a free path by each step: its extra
+    speed rises at `accel_mps2` from t and stays at `headroom_mps`."""
+    elapsed = torch.arange(1, future + 1, dtype=torch.float32) * params.step_s  # (Tf,) s after t
+    extra_speed = (elapsed * params.accel_mps2).clamp(max=params.headroom_mps)  # (Tf,) m/s
+    return torch.cumsum(extra_speed * params.step_s, dim=0)  # (Tf,) m
 
 
 def krauss_position(ego: Tensor, free: Tensor, ahead: Tensor, gate: float, params: KraussParams) -> Tensor:
@@ -49,6 +60,7 @@ def krauss_position(ego: Tensor, free: Tensor, ahead: Tensor, gate: float, param
     if total - future < 2:
         raise ValueError("Krauss's reaction needs at least 2 history steps (the ego's speed at t)")
     dt, unit = params.step_s, params.metres_per_unit
+    free = free + free_headroom(future, params).to(free) / unit  # (B, Tf)
     _, near = held_by_ego(ego, free, ahead, gate, REACTION_LAG_STEPS)  # (B, Tf)
     ego_y = ego[..., 1] * unit  # (B, Th + Tf) metres
     lead_y = ego_y[:, total - future - 1 : total - 1]  # (B, Tf): the ego at h - 1
@@ -78,9 +90,9 @@ def krauss_reaction(
     instead of its constant-velocity extrapolation `ego_cv` (both (B, Tf, 2), target-relative,
     after ego_hist (B, Th, 2)): `krauss_position` under the one minus under the other. 0 for a
     target the ego is not ahead of and for one free of it under both. Reads each path up to h - 1."""
+    batch = path.shape[0]
     ahead = ego_hist[:, -1, 1] > 0  # (B,)
-
-    def position(future: Tensor) -> Tensor:
-        return krauss_position(torch.cat([ego_hist, future], dim=1), free, ahead, gate, params)
-
-    return position(path) - position(ego_cv)  # (B, Tf)
+    history = ego_hist.repeat(2, 1, 1)  # (2B, Th, 2): both paths in one loop
+    ego = torch.cat([history, torch.cat([path, ego_cv], dim=0)], dim=1)  # (2B, Th + Tf, 2)
+    positions = krauss_position(ego, free.repeat(2, 1), ahead.repeat(2), gate, params)  # (2B, Tf)
+    return positions[:batch] - positions[batch:]  # (B, Tf)

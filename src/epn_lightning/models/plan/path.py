@@ -58,6 +58,7 @@ class PlanPath(nn.Module):
                 accel_mps2=net.krauss_accel_mps2,
                 emergency_mps2=net.krauss_emergency_mps2,
                 spacing_m=net.newell_spacing_m,
+                headroom_mps=net.krauss_headroom_mps,
                 step_s=1.0 / sample_rate_hz,
                 metres_per_unit=net.position_scale_m,
             )
