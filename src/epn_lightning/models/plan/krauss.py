@@ -60,7 +60,8 @@ def krauss_position(ego: Tensor, free: Tensor, ahead: Tensor, gate: float, param
     if total - future < 2:
         raise ValueError("Krauss's reaction needs at least 2 history steps (the ego's speed at t)")
     dt, unit = params.step_s, params.metres_per_unit
-    free = free + free_headroom(future, params).to(free) / unit  # (B, Tf)
+    if params.headroom_mps > 0:  # a plain float: the default 0 adds nothing to the hot path
+        free = free + free_headroom(future, params).to(free) / unit  # (B, Tf)
     _, near = held_by_ego(ego, free, ahead, gate, REACTION_LAG_STEPS)  # (B, Tf)
     ego_y = ego[..., 1] * unit  # (B, Th + Tf) metres
     lead_y = ego_y[:, total - future - 1 : total - 1]  # (B, Tf): the ego at h - 1
