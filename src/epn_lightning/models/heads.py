@@ -5,6 +5,8 @@ composes prior + encoder + plan path + head and holds no per-head branches:
 
 - `loss(inputs) -> (total, parts)`: the training objective in network units (models/scaling.py);
 - `predict(inputs, z=None) -> (pred (B, K, T_f, 2) in metres, probs (B, K) or None)`;
+- `own_path(enc, prior) -> (B, T_f, 2)`: one central trajectory in network units, the free path
+  a plan's reaction may start from (`net.reaction_free_path=network`);
 - `num_modes`, `needs_encoder`, `samples_endpoints` (only the CVAE head draws latent samples).
 
 `HeadInputs` carries what a head may read: enc and the trajectory prior (network units), the
@@ -86,6 +88,11 @@ class TrajectoryHead(nn.Module):
     ) -> Tensor | None:
         """Latent draws (num, K, L) for `predict(z=...)`; None for heads that draw none."""
         return None
+
+    def own_path(self, enc: Tensor, prior: Tensor) -> Tensor:
+        """One central trajectory (B, T, 2), network units, from enc (B, E) and the prior
+        (B, 1, T, 2); only the learnt heads have one."""
+        raise NotImplementedError(f"{type(self).__name__} has no path of its own")
 
 
 def endpoint_origin(enc: Tensor, prior: Tensor | None) -> Tensor:
@@ -213,6 +220,11 @@ class EndpointHead(TrajectoryHead):
         pred = self.endpoint_outputs(inputs.enc, prior=inputs.prior, z=z)["pred"]  # (B, K, T, 2)
         return pred * self.position_scale_m, None
 
+    def own_path(self, enc: Tensor, prior: Tensor) -> Tensor:
+        """The trajectory decoded at the latent prior's mean, z = 0."""
+        z = enc.new_zeros(enc.shape[0], 1, self.cvae.latent_dim)  # (B, 1, L)
+        return self.endpoint_outputs(enc, prior=prior, z=z)["pred"][:, 0]  # (B, T, 2)
+
 
 class ManeuverHead(TrajectoryHead):
     """PCS-LSTM's head: lateral x longitudinal manoeuvre classes, one decoded trajectory each.
@@ -251,6 +263,12 @@ class ManeuverHead(TrajectoryHead):
         lat_logits, lon_logits = self.maneuver.classify(inputs.enc)
         pred = self.maneuver.decode_all(inputs.enc) + inputs.prior  # (B, 6, T, 2)
         return pred * self.position_scale_m, self.maneuver.mode_probs(lat_logits, lon_logits)
+
+    def own_path(self, enc: Tensor, prior: Tensor) -> Tensor:
+        """The manoeuvres' trajectories weighed by their probabilities."""
+        probs = self.maneuver.mode_probs(*self.maneuver.classify(enc))  # (B, 6)
+        modes = self.maneuver.decode_all(enc) + prior  # (B, 6, T, 2)
+        return (probs[..., None, None] * modes).sum(dim=1)  # (B, T, 2)
 
 
 class RuleHead(TrajectoryHead):

@@ -184,7 +184,7 @@ class EPNNet(nn.Module):
         if sample is not None:  # only what the plan path reads is gathered, not the neighbours
             targets = TargetContext(targets.social_nei, targets.enc_dyn, targets.row[sample])
             ego_cell, ego_hist = ego_cell[sample], ego_hist[sample]
-        enc, prior = self.plan(self.encoder, targets, plan, ego_cell, prior, ego_hist)
+        enc, prior = self.plan(self.encoder, targets, plan, ego_cell, prior, ego_hist, self.head.own_path)
         if sample is None:
             return HeadInputs(enc=enc, prior=prior, scaled=scaled, batch=context.batch)
         return HeadInputs(enc=enc, prior=prior, scaled=None, batch=None)

@@ -135,6 +135,7 @@ PlanFrame = Literal["target", "residual", "ego_deviation"]
 PlanConditioning = Literal["paper", "causal", "time_causal"]
 PlanGainSignal = Literal["deviation", "newell", "both"]
 ReactionModel = Literal["newell", "krauss"]
+ReactionFreePath = Literal["prior", "network"]
 RESIDUAL_PRIORS: tuple[str, ...] = get_args(ResidualPrior)
 """What decoded trajectories are added to with `cv_residual` (models/baselines.py `residual_prior`)."""
 PLAN_FUSIONS: tuple[str, ...] = get_args(PlanFusion)
@@ -150,6 +151,9 @@ to it, or both (models/plan/gain.py)."""
 REACTION_MODELS: tuple[str, ...] = get_args(ReactionModel)
 """The car-following reaction to the plan the gain reads: Newell's (models/plan/newell.py) or
 Krauss's safe speed (models/plan/krauss.py)."""
+REACTION_FREE_PATHS: tuple[str, ...] = get_args(ReactionFreePath)
+"""The path a reacting target would follow if the ego let it: its trajectory prior, or the
+network's own prediction under the ego's constant velocity (models/plan/path.py)."""
 
 
 @dataclass(frozen=True)
@@ -220,6 +224,9 @@ class NetConfig:
     krauss_headroom_mps: float = _NET[
         "krauss_headroom_mps"
     ]  # ... the speed its free path gains over its own (m/s)
+    reaction_free_path: ReactionFreePath = _NET[
+        "reaction_free_path"
+    ]  # REACTION_FREE_PATHS: the reaction's free path: prior | network (time_causal only)
     plan_conditioning: PlanConditioning = _NET[
         "plan_conditioning"
     ]  # PLAN_CONDITIONINGS: paper (every target sees the plan) | causal (only those it can reach)
@@ -239,6 +246,7 @@ class NetConfig:
             ("plan_conditioning", PLAN_CONDITIONINGS),
             ("plan_gain_signal", PLAN_GAIN_SIGNALS),
             ("reaction_model", REACTION_MODELS),
+            ("reaction_free_path", REACTION_FREE_PATHS),
         ):
             if getattr(self, key) not in allowed:
                 raise ConfigValueError(f"model.net.{key}", choice_text(allowed), getattr(self, key))
@@ -260,6 +268,13 @@ class NetConfig:
         if self.krauss_headroom_mps < 0:
             raise ConfigValueError(
                 "model.net.krauss_headroom_mps", "a speed in m/s >= 0", self.krauss_headroom_mps
+            )
+        if self.reaction_free_path == "network" and self.plan_conditioning != "time_causal":
+            raise ConfigValueError(
+                "model.net.reaction_free_path",
+                "prior unless plan_conditioning=time_causal (only there is the network's "
+                "prediction free of the plan, read under the ego's constant velocity)",
+                self.reaction_free_path,
             )
         if self.newell_delay_s < 0:
             raise ConfigValueError("model.net.newell_delay_s", "a delay in seconds >= 0", self.newell_delay_s)

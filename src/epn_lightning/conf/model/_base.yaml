@@ -100,6 +100,11 @@ net:
   krauss_emergency_mps2: 9.0  # ... its largest braking (m/s^2; SUMO's car emergencyDecel)
   krauss_headroom_mps: 0.0  # ... the speed its free path gains over the target's own path, reached at
                           # krauss_accel_mps2 (m/s; ours: a follower held back would go faster if let)
+  reaction_free_path: prior  # the path the reacting target would follow if the ego let it, which the reaction
+                          # (newell or krauss) holds back: prior (the target's trajectory prior) | network (the
+                          # network's own prediction under the ego's constant velocity, its latent mean for EPN's
+                          # head, not trained through; time_causal only, where that prediction does not read the
+                          # plan; models/plan/path.py; ours)
   plan_conditioning: time_causal  # who is conditioned on the plan: time_causal (the default since the safe-speed
                           # round: a target reacts only once the ego is ahead of it at t and the plan has entered its
                           # lane, decided step by step; enc from the ego's constant velocity, the plan reaching the

@@ -1,6 +1,8 @@
 """`PlanPath`: the ego's plan into enc and the trajectory prior, the one step that every pass
 (training, evaluation, what-if prediction, export) takes for the plan."""
 
+from collections.abc import Callable
+
 import torch
 from torch import Tensor, nn
 
@@ -28,7 +30,10 @@ class PlanPath(nn.Module):
        that the target sees (newell.py) instead of the delayed deviation; with
        `net.newell_reaction_fixed` that reaction is also added at gain 1, outside the gain;
        `net.reaction_model=krauss` makes it Krauss's safe-speed reaction (krauss.py), which
-       reads the plan up to h - 1 step.
+       reads the plan up to h - 1 step. The reaction holds back the target's free path: its
+       prior, or with `net.reaction_free_path=network` the head's own path (`own_path`) decoded
+       from enc and the prior before the plan's terms, the network's prediction under the ego's
+       constant velocity (time_causal only), not trained through.
 
     A variant without the plan input has neither the fusion nor the gain; its enc is the
     encoder's (the plan is not read).
@@ -51,6 +56,7 @@ class PlanPath(nn.Module):
         self.spacing = net.newell_spacing_m / net.position_scale_m
         self.delay_steps = newell_delay_steps(net.newell_delay_s, sample_rate_hz)
         self.fixed_newell = uses_plan and net.newell_reaction_fixed
+        self.network_free = net.reaction_free_path == "network"
         self.krauss = (
             KraussParams(
                 tau_s=net.krauss_tau_s,
@@ -90,9 +96,11 @@ class PlanPath(nn.Module):
         ego_cell: Tensor,
         prior: Tensor,
         ego_hist: Tensor,
+        own_path: Callable[[Tensor, Tensor], Tensor] | None = None,
     ) -> tuple[Tensor, Tensor]:
         """plan (B, Tf, 2), ego_cell (B,), prior (B, 1, Tf, 2), ego_hist (B, Th, 2), all of the
-        same B rows (targets.row) -> enc (B, enc_size), prior (B, 1, Tf, 2)."""
+        same B rows (targets.row) -> enc (B, enc_size), prior (B, 1, Tf, 2). `own_path`
+        ((enc, prior) -> (B, Tf, 2), the head's) is read under `net.reaction_free_path=network`."""
         needs_cut_in = self.gain is not None and self.gain.cut_in  # the gate is on (NetConfig checks)
         entered = reacts_by_step(plan, ego_hist, self.gate) if self.time_causal or needs_cut_in else None
         cut_in = cut_in_steps(entered) if needs_cut_in else None  # (B, Tf)
@@ -113,7 +121,7 @@ class PlanPath(nn.Module):
         reaction = None
         if learnt or self.fixed_newell:  # what the target sees of the plan: step by step under time_causal
             path = torch.where(entered.unsqueeze(-1), plan, ego_cv) if self.time_causal else plan
-            free = prior[:, 0, :, 1]  # (B, Tf) the target's own longitudinal path
+            free = self.free_path(enc, prior, own_path)  # (B, Tf) the target's own longitudinal path
             reaction = (
                 newell_reaction(path, ego_cv, ego_hist, free, self.lane_gate, self.delay_steps, self.spacing)
                 if self.krauss is None
@@ -126,3 +134,14 @@ class PlanPath(nn.Module):
         if self.fixed_newell:
             prior = prior + longitudinal_addition(reaction)  # (B, 1, Tf, 2)
         return enc, prior
+
+    def free_path(
+        self, enc: Tensor, prior: Tensor, own_path: Callable[[Tensor, Tensor], Tensor] | None
+    ) -> Tensor:
+        """(B, Tf): the longitudinal path the reaction holds back, from enc (B, E) and the prior
+        (B, 1, Tf, 2) before the plan's terms: the prior's, or the head's own (detached)."""
+        if not self.network_free:
+            return prior[:, 0, :, 1]
+        if own_path is None:
+            raise ValueError("net.reaction_free_path=network needs the head's own_path")
+        return own_path(enc, prior).detach()[..., 1]  # (B, Tf)
