@@ -67,7 +67,8 @@ def test_the_program_conditions_causally_on_the_ego_history_it_takes() -> None:
     """Time-causal conditioning (the default) reads the ego's history, an input of the program:
     in the benchmark scene some targets react to the plans and some do not, and the program gives
     the eager outputs for both (as causal conditioning, the paper's, model=epn_paper, and
-    time_causal with the plan gain's cut-in term or a fixed Newell or Krauss reaction do)."""
+    time_causal with the plan gain's cut-in term, a fixed Newell or Krauss reaction, or the
+    network's own path as the reaction's free path do)."""
     from epn_lightning.models.plan.causal import REACTION_GATE_M, reacts_to_plan
 
     scene = synthetic_scene()
@@ -79,6 +80,7 @@ def test_the_program_conditions_causally_on_the_ego_history_it_takes() -> None:
     cut_in = {"plan_gain_cut_in": True}
     newell = {"newell_reaction_fixed": True, "reaction_model": "newell"}
     krauss = {"newell_reaction_fixed": True}
+    network_free = {"reaction_free_path": "network"}
     for variant, net, conditioning in (
         ("epn", {}, "time_causal"),
         ("epn", causal, "causal"),
@@ -86,6 +88,7 @@ def test_the_program_conditions_causally_on_the_ego_history_it_takes() -> None:
         ("epn", cut_in, "time_causal"),
         ("epn", newell, "time_causal"),
         ("epn", krauss, "time_causal"),
+        ("epn", network_free, "time_causal"),
     ):
         module = TrajectoryModule(variant, net=net).eval()
         assert module.net_config.plan_conditioning == conditioning
