@@ -277,18 +277,23 @@ def test_epn_conditions_causally_and_epn_paper_as_the_paper_does() -> None:
 
 def test_the_rule_experiment_reads_the_plan_through_the_reaction_alone() -> None:
     """experiment=causal_rule = the default network without the learnt plan gain, Krauss's
-    reaction added at gain 1 with 1.5 m/s of headroom; the model builds (the plan reaches it
-    through the fixed reaction) and its plan path has no gain."""
+    reaction added at gain 1 with 1.5 m/s of headroom on the network's own path; the model
+    builds (the plan reaches it through the fixed reaction) and its plan path has no gain."""
     from epn_lightning.models import TrajectoryModule
 
     plain, rule = compose_train([]).model, compose_train(["experiment=causal_rule"])
     assert rule.task_name == "causal_rule"
     changed = {k: rule.model.net[k] for k in plain.net if plain.net[k] != rule.model.net[k]}
-    assert changed == {"plan_gain": False, "newell_reaction_fixed": True, "krauss_headroom_mps": 1.5}
+    assert changed == {
+        "plan_gain": False,
+        "newell_reaction_fixed": True,
+        "krauss_headroom_mps": 1.5,
+        "reaction_free_path": "network",
+    }
     assert (rule.model.net.plan_conditioning, rule.model.net.reaction_model) == ("time_causal", "krauss")
     module = TrajectoryModule("epn", net=dict(changed))
     assert module.network.plan.gain is None and module.network.plan.fixed_newell
-    assert module.network.plan.krauss.headroom_mps == 1.5
+    assert module.network.plan.krauss.headroom_mps == 1.5 and module.network.plan.network_free
 
 
 def test_the_mix_experiment_is_causal_with_the_roots_make_writes(
