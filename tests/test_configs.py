@@ -300,8 +300,9 @@ def test_the_mix_experiment_is_causal_with_the_roots_make_writes(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """experiment=causal_mix = the default EPN (time-causal, the plan gain on both signals and
-    Krauss's reaction), plus the counterfactual roots that `make simulate-counterfactual-train`
-    writes under the launch directory's data/sim/."""
+    Krauss's reaction) with that reaction on the network's own path and 1.5 m/s of headroom,
+    plus the counterfactual roots that `make simulate-counterfactual-train` writes under the
+    launch directory's data/sim/."""
     from epn_lightning.data.datamodule import bundled_root
     from epn_lightning.errors import ConfigValueError
     from epn_lightning.schemas import validate_config
@@ -311,7 +312,8 @@ def test_the_mix_experiment_is_causal_with_the_roots_make_writes(
     assert mixed.task_name == "causal_mix" and mixed.model.net.plan_conditioning == "time_causal"
     assert mixed.model.net.plan_gain_signal == "both" and mixed.model.net.newell_reaction_fixed is False
     assert mixed.model.net.reaction_model == "krauss"
-    assert mixed.model.net == plain.model.net  # the default's network, trained on interventions too
+    changed = {k: mixed.model.net[k] for k in plain.model.net if plain.model.net[k] != mixed.model.net[k]}
+    assert changed == {"reaction_free_path": "network", "krauss_headroom_mps": 1.5}
     HydraConfig.instance().set_config(mixed)
     sim = tmp_path / "data" / "sim"
     assert list(mixed.data.counterfactual_mix) == [

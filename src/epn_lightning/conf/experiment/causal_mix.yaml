@@ -1,7 +1,8 @@
 # @package _global_
 # EPN with time-causal plan conditioning, its plan gain reading both the ego's delayed deviation and
-# Krauss's safe-speed reaction to the plan (models/plan/gain.py, models/plan/krauss.py), trained
-# with counterfactual augmentation:
+# Krauss's safe-speed reaction to the plan (models/plan/gain.py, models/plan/krauss.py), that
+# reaction holding back the network's own path with 1.5 m/s of headroom, trained with
+# counterfactual augmentation:
 # the scenes of the counterfactual roots named in data.counterfactual_mix, in every world (the
 # untouched replay and each intervention), join the training split, so the model also sees plans
 # that were imposed and the reactions SUMO simulated (data/counterfactual_mix.py). The roots must
@@ -19,6 +20,8 @@ model:
     plan_conditioning: time_causal  # the default's network, stated: chosen in the Newell round (docs/results.md)
     plan_gain_signal: both          # a second learnt gain on a car-following reaction
     reaction_model: krauss          # that reaction is Krauss's safe speed, one step late
+    reaction_free_path: network     # default prior: it holds back the network's own path
+    krauss_headroom_mps: 1.5        # default 0: which the follower would exceed by up to 1.5 m/s
 data:
   counterfactual_mix:           # the counterfactual roots to mix in
     - ${paths.root_dir}/data/sim/highd-interaction-counterfactual-9
