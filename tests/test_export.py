@@ -1,5 +1,6 @@
 """The exported prediction program (epn-export) against the eager Predictor."""
 
+import re
 import subprocess
 import sys
 import warnings
@@ -123,6 +124,7 @@ def test_epn_export_writes_a_program_that_loads(tmp_path: Path, checkpoint: Path
     assert result.returncode == 0, result.stderr[-3000:]
     assert result.stdout.strip() == f"wrote {out}"
     assert "Warning" not in result.stderr, result.stderr[-2000:]
+    assert not re.search(r"^[WE]\d{4} ", result.stderr, re.M), result.stderr[-2000:]  # torch's log lines
     assert list(work.iterdir()) == [] and sorted(p.name for p in out.parent.iterdir()) == ["epn.pt2"]
     program = torch.export.load(out)
     assert len(program.graph_signature.user_inputs) == len(INPUT_NAMES) == 14

@@ -17,7 +17,7 @@ from pathlib import Path
 import torch
 from torch import Tensor, nn
 
-from epn_lightning.atomic import atomic_write
+from epn_lightning.atomic import atomic_write_bytes
 from epn_lightning.checkpoints import load_module
 from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.errors import UserError
@@ -153,7 +153,8 @@ def write_program(ckpt_path: Path, out: Path, plans: int = 16) -> Path:
     scene = synthetic_scene()
     z = predictor.latent_samples(scene.num_targets, seed=0)
     program = export_program(module, example_inputs(scene, candidate_plans(scene, plans), z, module))
-    return atomic_write(out, lambda tmp: torch.export.save(program, tmp))
+    # into the open temporary file: given its path, torch warns that the name lacks .pt2
+    return atomic_write_bytes(out, lambda handle: torch.export.save(program, handle))
 
 
 if __name__ == "__main__":
