@@ -11,7 +11,7 @@ from epn_lightning.errors import ConfigValueError
 from epn_lightning.extrapolation import constant_velocity
 from epn_lightning.models import TrajectoryModule
 from epn_lightning.models.plan.causal import REACTION_GATE_M
-from epn_lightning.models.plan.krauss import KraussParams, krauss_reaction
+from epn_lightning.models.plan.krauss import krauss_reaction
 from tests.test_krauss_reaction import SUMO, TF, ego, model_batch, reaction
 
 NETWORK_FREE = {"plan_gain": False, "newell_reaction_fixed": True, "reaction_free_path": "network"}
@@ -21,8 +21,7 @@ NETWORK_FREE = {"plan_gain": False, "newell_reaction_fixed": True, "reaction_fre
 def hand_shift(batch, plan: torch.Tensor, free: torch.Tensor) -> torch.Tensor:
     """Krauss's reaction (B, Tf) in metres to `plan` (B, Tf, 2) with `free` (B, Tf) as the free path."""
     cv = constant_velocity(batch.ego_hist, TF)
-    params = KraussParams(**{**SUMO.__dict__, "metres_per_unit": 1.0})
-    return krauss_reaction(plan, cv, batch.ego_hist, free, REACTION_GATE_M, params)
+    return krauss_reaction(plan, cv, batch.ego_hist, free, REACTION_GATE_M, SUMO)  # SUMO is in metres
 
 
 def shifts_under_a_stop(variant: str) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -36,7 +35,7 @@ def shifts_under_a_stop(variant: str) -> tuple[torch.Tensor, torch.Tensor, torch
     network = module.network
     with torch.no_grad():
         context = network.encode(batch)
-        z = module.network.head.latent_samples(2, None, batch.hist)
+        z = network.head.latent_samples(2, None, batch.hist)
         pred, probs = network.predict(context, torch.stack([batch.plan, stopping]), z)  # (2, B, K, Tf, 2)
     return pred[0], None if probs is None else probs[0], (pred[1] - pred[0])[..., 1], stopping
 
