@@ -43,6 +43,7 @@ SCHEMA_FIELDS: dict[str, list[tuple[str, str, list[str] | None, Any]]] = {
         ("krauss_accel_mps2", "float", None, "???"),
         ("krauss_emergency_mps2", "float", None, "???"),
         ("krauss_headroom_mps", "float", None, "???"),
+        ("krauss_tau_learnt", "bool", None, "???"),
         ("reaction_free_path", "str", ["prior", "network"], "???"),
         ("plan_conditioning", "str", ["paper", "causal", "time_causal"], "???"),
         ("position_scale_m", "float", None, "???"),

@@ -48,6 +48,7 @@ NET_SETTINGS_ADDED: dict[str, Any] = {
     "krauss_emergency_mps2": 9.0,
     "krauss_headroom_mps": 0.0,
     "reaction_free_path": "prior",
+    "krauss_tau_learnt": False,
 }
 """`model.net` settings added after checkpoints were first written, with the value that gives
 what a checkpoint without them was trained with (the lateral position held; every follower

@@ -224,6 +224,9 @@ class NetConfig:
     krauss_headroom_mps: float = _NET[
         "krauss_headroom_mps"
     ]  # ... the speed its free path gains over its own (m/s)
+    krauss_tau_learnt: bool = _NET[
+        "krauss_tau_learnt"
+    ]  # ... each target's headway learnt from enc, krauss_tau_s times a factor in [1/2, 2]
     reaction_free_path: ReactionFreePath = _NET[
         "reaction_free_path"
     ]  # REACTION_FREE_PATHS: the reaction's free path: prior | network (time_causal only)
@@ -268,6 +271,12 @@ class NetConfig:
         if self.krauss_headroom_mps < 0:
             raise ConfigValueError(
                 "model.net.krauss_headroom_mps", "a speed in m/s >= 0", self.krauss_headroom_mps
+            )
+        if self.krauss_tau_learnt and self.reaction_model != "krauss":
+            raise ConfigValueError(
+                "model.net.krauss_tau_learnt",
+                "false unless reaction_model=krauss (only Krauss's reaction has a headway)",
+                self.krauss_tau_learnt,
             )
         if self.reaction_free_path == "network" and self.plan_conditioning != "time_causal":
             raise ConfigValueError(

@@ -100,6 +100,9 @@ net:
   krauss_emergency_mps2: 9.0  # ... its largest braking (m/s^2; SUMO's car emergencyDecel)
   krauss_headroom_mps: 0.0  # ... the speed its free path gains over the target's own path, reached at
                           # krauss_accel_mps2 (m/s; ours: a follower held back would go faster if let)
+  krauss_tau_learnt: false  # ... true: each target's headway is learnt from enc, krauss_tau_s times a factor
+                          # within [1/2, 2] that starts at 1 (drivers keep different headways; enc reads no
+                          # plan under time_causal; krauss.py; ours)
   reaction_free_path: prior  # the path the reacting target would follow if the ego let it, which the reaction
                           # (newell or krauss) holds back: prior (the target's trajectory prior) | network (the
                           # network's own prediction under the ego's constant velocity, its latent mean for EPN's

@@ -11,7 +11,7 @@ from epn_lightning.models.encoder import FeatureFusionEncoder, TargetContext
 from epn_lightning.models.plan.causal import REACTION_GATE_M, causal_plan, cut_in_steps, reacts_by_step
 from epn_lightning.models.plan.frames import plan_in_frame
 from epn_lightning.models.plan.gain import PlanGain, longitudinal_addition
-from epn_lightning.models.plan.krauss import KraussParams, krauss_reaction
+from epn_lightning.models.plan.krauss import KraussHeadway, KraussParams, krauss_reaction
 from epn_lightning.models.plan.newell import newell_delay_steps, newell_reaction
 from epn_lightning.models.variants import NetConfig
 
@@ -33,7 +33,8 @@ class PlanPath(nn.Module):
        reads the plan up to h - 1 step. The reaction holds back the target's free path: its
        prior, or with `net.reaction_free_path=network` the head's own path (`own_path`) decoded
        from enc and the prior before the plan's terms, the network's prediction under the ego's
-       constant velocity (time_causal only), not trained through.
+       constant velocity (time_causal only), not trained through. With
+       `net.krauss_tau_learnt` Krauss's headway is each target's, learnt from enc.
 
     A variant without the plan input has neither the fusion nor the gain; its enc is the
     encoder's (the plan is not read).
@@ -87,6 +88,11 @@ class PlanPath(nn.Module):
             if uses_plan and net.plan_gain
             else None
         )
+        self.headway = (
+            KraussHeadway(self.enc_size, net.plan_hidden, net.leaky_slope, net.krauss_tau_s)
+            if uses_plan and self.krauss is not None and net.krauss_tau_learnt
+            else None
+        )
 
     def forward(
         self,
@@ -125,7 +131,7 @@ class PlanPath(nn.Module):
             reaction = (
                 newell_reaction(path, ego_cv, ego_hist, free, self.lane_gate, self.delay_steps, self.spacing)
                 if self.krauss is None
-                else krauss_reaction(path, ego_cv, ego_hist, free, self.lane_gate, self.krauss)
+                else krauss_reaction(path, ego_cv, ego_hist, free, self.lane_gate, self.krauss, self.tau(enc))
             )  # (B, Tf)
         if self.gain is not None:
             prior = prior + self.gain(
@@ -134,6 +140,10 @@ class PlanPath(nn.Module):
         if self.fixed_newell:
             prior = prior + longitudinal_addition(reaction)  # (B, 1, Tf, 2)
         return enc, prior
+
+    def tau(self, enc: Tensor) -> Tensor | None:
+        """Each target's Krauss headway (B,) in s from enc (B, E), or None for the fixed one."""
+        return None if self.headway is None else self.headway(enc)
 
     def free_path(
         self, enc: Tensor, prior: Tensor, own_path: Callable[[Tensor, Tensor], Tensor] | None
