@@ -82,6 +82,7 @@ def test_the_program_conditions_causally_on_the_ego_history_it_takes() -> None:
     newell = {"newell_reaction_fixed": True, "reaction_model": "newell"}
     krauss = {"newell_reaction_fixed": True}
     network_free = {"reaction_free_path": "network"}
+    headway = {"newell_reaction_fixed": True, "krauss_tau_learnt": True}
     for variant, net, conditioning in (
         ("epn", {}, "time_causal"),
         ("epn", causal, "causal"),
@@ -90,11 +91,14 @@ def test_the_program_conditions_causally_on_the_ego_history_it_takes() -> None:
         ("epn", newell, "time_causal"),
         ("epn", krauss, "time_causal"),
         ("epn", network_free, "time_causal"),
+        ("epn", headway, "time_causal"),
     ):
         module = TrajectoryModule(variant, net=net).eval()
         assert module.net_config.plan_conditioning == conditioning
         if variant == "epn":  # the gain on: three targets see a cut-in under plans 1 and 2
             torch.nn.init.constant_(module.network.plan.gain.gains[-1].bias, -0.1)
+        if module.network.plan.headway is not None:  # headways that differ between targets
+            torch.nn.init.normal_(module.network.plan.headway.mlp[-1].weight, std=0.5)
         predictor = Predictor(module)
         z = predictor.latent_samples(scene.num_targets, seed=3)
         program = export_program(module, example_inputs(scene, plans, z, module)).module()

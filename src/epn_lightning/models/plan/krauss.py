@@ -20,7 +20,6 @@ follows can be fitted on recorded data without the ego's leader confounding it.
 """
 
 import math
-
 from dataclasses import dataclass
 
 import torch
