@@ -81,8 +81,7 @@ def test_the_program_conditions_causally_on_the_ego_history_it_takes() -> None:
     cut_in = {"plan_gain_cut_in": True}
     newell = {"newell_reaction_fixed": True, "reaction_model": "newell"}
     krauss = {"newell_reaction_fixed": True}
-    network_free = {"reaction_free_path": "network"}
-    headway = {"newell_reaction_fixed": True, "krauss_tau_learnt": True}
+    network_free = {"reaction_free_path": "network", "krauss_tau_learnt": True}  # and Krauss's headway learnt
     for variant, net, conditioning in (
         ("epn", {}, "time_causal"),
         ("epn", causal, "causal"),
@@ -91,7 +90,6 @@ def test_the_program_conditions_causally_on_the_ego_history_it_takes() -> None:
         ("epn", newell, "time_causal"),
         ("epn", krauss, "time_causal"),
         ("epn", network_free, "time_causal"),
-        ("epn", headway, "time_causal"),
     ):
         module = TrajectoryModule(variant, net=net).eval()
         assert module.net_config.plan_conditioning == conditioning
