@@ -5,13 +5,12 @@ without Krauss's reaction."""
 import pytest
 import torch
 
-from epn_lightning.analysis.time_causality import dependence
 from epn_lightning.errors import ConfigValueError
 from epn_lightning.extrapolation import constant_velocity
 from epn_lightning.models import TrajectoryModule
 from epn_lightning.models.plan.causal import REACTION_GATE_M
 from epn_lightning.models.plan.krauss import HEADWAY_RANGE, KraussHeadway, KraussParams, krauss_reaction
-from tests.test_krauss_reaction import SUMO, TF, H, ego, model_batch, reaction
+from tests.test_krauss_reaction import SUMO, TF, H, assert_causal_at_one_step, ego, model_batch, reaction
 
 LEARNT = {"plan_gain": False, "newell_reaction_fixed": True, "krauss_tau_learnt": True}
 """time_causal (the default) with the plan reaching the prediction only through Krauss's
@@ -102,14 +101,10 @@ def test_a_learnt_headway_keeps_the_reaction_causal_in_time() -> None:
     torch.manual_seed(0)
     module = TrajectoryModule("epn", net=LEARNT).eval()
     torch.nn.init.normal_(module.network.plan.headway.mlp[-1].weight, std=0.5)
-    close, _ = model_batch(17.5)
     with torch.no_grad():
         taus = module.network.plan.tau(torch.randn(3, module.network.plan.enc_size))
     assert float(taus.std()) > 0
-    for steps in (3, 6, 12):
-        assert torch.equal(dependence(module, close, steps, 1, 5.0, 0)["before"], torch.zeros(2))
-        moved = dependence(module, close, steps, 2, 5.0, 0)["before"]
-        assert moved[0] > 0 and moved[1] == 0
+    assert_causal_at_one_step(module)
 
 
 def test_the_learnt_headway_needs_krauss_and_older_checkpoints_keep_the_constant() -> None:

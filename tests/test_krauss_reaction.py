@@ -131,6 +131,17 @@ def model_batch(gap: float):
     return batch, lateral
 
 
+def assert_causal_at_one_step(module: TrajectoryModule) -> None:
+    """The follower 17.5 m behind the ego of `model_batch` (the gap its headway asks for): braking
+    the plan after step h moves nothing at steps 1 .. h + 1, and the follower at h + 2; the target
+    a lane aside never moves."""
+    close, _ = model_batch(17.5)
+    for steps in (3, 6, 12):
+        assert torch.equal(dependence(module, close, steps, 1, 5.0, 0)["before"], torch.zeros(2))
+        moved = dependence(module, close, steps, 2, 5.0, 0)["before"]
+        assert moved[0] > 0 and moved[1] == 0
+
+
 def test_krauss_in_the_model_is_time_causal_with_one_step_and_moves_by_the_hand_reaction() -> None:
     """time_causal with the fixed reaction under reaction_model=krauss: an untrained model (the
     learnt gain zero) moves the follower 20 m behind the stopping ego by exactly Krauss's
@@ -147,11 +158,7 @@ def test_krauss_in_the_model_is_time_causal_with_one_step_and_moves_by_the_hand_
     shift = (stopped - kept)[..., 1]  # (B, K, Tf)
     torch.testing.assert_close(shift[0], reaction(*ego(20.0, 1.0)).expand_as(shift[0]), atol=1e-4, rtol=0)
     torch.testing.assert_close(shift[1], torch.zeros_like(shift[1]), atol=1e-5, rtol=0)
-    close, _ = model_batch(17.5)
-    for steps in (3, 6, 12):
-        assert torch.equal(dependence(module, close, steps, 1, 5.0, 0)["before"], torch.zeros(2))
-        moved = dependence(module, close, steps, 2, 5.0, 0)["before"]
-        assert moved[0] > 0 and moved[1] == 0
+    assert_causal_at_one_step(module)
 
 
 def test_krauss_settings_are_checked() -> None:

@@ -6,13 +6,12 @@ the what-if fast path, and refused where that prediction would read the plan."""
 import pytest
 import torch
 
-from epn_lightning.analysis.time_causality import dependence
 from epn_lightning.errors import ConfigValueError
 from epn_lightning.extrapolation import constant_velocity
 from epn_lightning.models import TrajectoryModule
 from epn_lightning.models.plan.causal import REACTION_GATE_M
 from epn_lightning.models.plan.krauss import krauss_reaction
-from tests.test_krauss_reaction import SUMO, TF, ego, model_batch, reaction
+from tests.test_krauss_reaction import SUMO, TF, assert_causal_at_one_step, ego, model_batch, reaction
 
 NETWORK_FREE = {"plan_gain": False, "newell_reaction_fixed": True, "reaction_free_path": "network"}
 """time_causal (the default) with the plan reaching the prediction only through Krauss's reaction."""
@@ -77,11 +76,7 @@ def test_the_network_free_path_stays_causal_in_time_and_is_not_trained_through()
     it is read from does."""
     torch.manual_seed(0)
     module = TrajectoryModule("epn", net=NETWORK_FREE).eval()
-    close, _ = model_batch(17.5)
-    for steps in (3, 6, 12):
-        assert torch.equal(dependence(module, close, steps, 1, 5.0, 0)["before"], torch.zeros(2))
-        moved = dependence(module, close, steps, 2, 5.0, 0)["before"]
-        assert moved[0] > 0 and moved[1] == 0
+    assert_causal_at_one_step(module)
     module.train()
     network = module.network
     enc = torch.randn(2, network.plan.enc_size, requires_grad=True)
