@@ -153,6 +153,8 @@ class TestPassValues(pl.Callback):
     forever). The file carries them out of spawned workers instead.
     """
 
+    __test__ = False  # a callback, not a test class, though its name starts with Test
+
     def __init__(self, path: Path | None = None) -> None:
         self.path = path
         self.values: dict[str, float] = {}
