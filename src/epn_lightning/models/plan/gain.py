@@ -42,6 +42,15 @@ def delayed(series: Tensor, steps: int) -> Tensor:
     return F.pad(series, (steps, 0))[:, : series.shape[1]]
 
 
+def zero_started_mlp(in_size: int, hidden: int, out_size: int, slope: float) -> nn.Sequential:
+    """Linear, LeakyReLU, Linear whose last layer starts at zero, so the untrained output is 0
+    for every input: what a learnt correction to a physical or neutral start needs."""
+    last = nn.Linear(hidden, out_size)
+    nn.init.zeros_(last.weight)
+    nn.init.zeros_(last.bias)
+    return nn.Sequential(nn.Linear(in_size, hidden), nn.LeakyReLU(slope), last)
+
+
 def longitudinal_addition(longitudinal: Tensor) -> Tensor:
     """An addition to the trajectory prior that moves only the longitudinal coordinate:
     (B, Tf) -> (B, 1, Tf, 2)."""
@@ -76,10 +85,7 @@ class PlanGain(nn.Module):
         self.newell = signal in ("newell", "both")
         # gains per step, in this order: [g0,] [g1,] [gN,] [g2]
         self.terms = int(instant) + int(self.delayed_deviation) + int(self.newell) + int(cut_in)
-        last = nn.Linear(hidden, self.terms * future_steps)
-        nn.init.zeros_(last.weight)
-        nn.init.zeros_(last.bias)
-        self.gains = nn.Sequential(nn.Linear(enc_size, hidden), nn.LeakyReLU(slope), last)
+        self.gains = zero_started_mlp(enc_size, hidden, self.terms * future_steps, slope)
 
     def forward(
         self,

@@ -26,6 +26,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from epn_lightning.models.plan.gain import zero_started_mlp
 from epn_lightning.models.plan.newell import held_by_ego
 
 REACTION_LAG_STEPS: int = 1
@@ -59,10 +60,7 @@ class KraussHeadway(nn.Module):
     def __init__(self, enc_size: int, hidden: int, slope: float, tau_s: float) -> None:
         super().__init__()
         self.tau_s = tau_s
-        last = nn.Linear(hidden, 1)
-        nn.init.zeros_(last.weight)
-        nn.init.zeros_(last.bias)
-        self.mlp = nn.Sequential(nn.Linear(enc_size, hidden), nn.LeakyReLU(slope), last)
+        self.mlp = zero_started_mlp(enc_size, hidden, 1, slope)
 
     def forward(self, enc: Tensor) -> Tensor:
         log_factor = math.log(HEADWAY_RANGE) * torch.tanh(self.mlp(enc)[:, 0])  # (B,)
