@@ -64,7 +64,35 @@ def test_a_prior_that_reads_the_plan_is_refused() -> None:
         ScenePrediction(module)
 
 
-def test_the_program_conditions_causally_on_the_ego_history_it_takes() -> None:
+CAUSAL_NET = {"plan_conditioning": "causal", "plan_gain_signal": "deviation"}
+CONDITIONING_CASES = [
+    pytest.param("epn", {}, "time_causal", id="default"),
+    pytest.param("epn", CAUSAL_NET, "causal", id="causal", marks=pytest.mark.slow),
+    pytest.param("epn_paper", {}, "paper", id="paper", marks=pytest.mark.slow),
+    pytest.param("epn", {"plan_gain_cut_in": True}, "time_causal", id="cut_in", marks=pytest.mark.slow),
+    pytest.param(
+        "epn",
+        {"newell_reaction_fixed": True, "reaction_model": "newell"},
+        "time_causal",
+        id="newell",
+        marks=pytest.mark.slow,
+    ),
+    pytest.param("epn", {"newell_reaction_fixed": True}, "time_causal", id="krauss", marks=pytest.mark.slow),
+    pytest.param(  # the network's own path as the free path, and Krauss's headway learnt
+        "epn",
+        {"reaction_free_path": "network", "krauss_tau_learnt": True},
+        "time_causal",
+        id="network_free",
+        marks=pytest.mark.slow,
+    ),
+]
+"""The default in `make test`; the other conditionings, each one export, in `make test-slow`."""
+
+
+@pytest.mark.parametrize(("variant", "net", "conditioning"), CONDITIONING_CASES)
+def test_the_program_conditions_causally_on_the_ego_history_it_takes(
+    variant: str, net: dict[str, object], conditioning: str
+) -> None:
     """Time-causal conditioning (the default) reads the ego's history, an input of the program:
     in the benchmark scene some targets react to the plans and some do not, and the program gives
     the eager outputs for both (as causal conditioning, the paper's, model=epn_paper, and
@@ -77,34 +105,20 @@ def test_the_program_conditions_causally_on_the_ego_history_it_takes() -> None:
     rel = plans.float().unsqueeze(1) - scene.origin.float().view(1, -1, 1, 2)  # (P, U, Tf, 2)
     reacts = torch.stack([reacts_to_plan(p, scene.batch.ego_hist, REACTION_GATE_M) for p in rel])  # (P, U)
     assert bool(reacts.any()) and not bool(reacts.all())
-    causal = {"plan_conditioning": "causal", "plan_gain_signal": "deviation"}
-    cut_in = {"plan_gain_cut_in": True}
-    newell = {"newell_reaction_fixed": True, "reaction_model": "newell"}
-    krauss = {"newell_reaction_fixed": True}
-    network_free = {"reaction_free_path": "network", "krauss_tau_learnt": True}  # and Krauss's headway learnt
-    for variant, net, conditioning in (
-        ("epn", {}, "time_causal"),
-        ("epn", causal, "causal"),
-        ("epn_paper", {}, "paper"),
-        ("epn", cut_in, "time_causal"),
-        ("epn", newell, "time_causal"),
-        ("epn", krauss, "time_causal"),
-        ("epn", network_free, "time_causal"),
-    ):
-        module = TrajectoryModule(variant, net=net).eval()
-        assert module.net_config.plan_conditioning == conditioning
-        if variant == "epn":  # the gain on: three targets see a cut-in under plans 1 and 2
-            torch.nn.init.constant_(module.network.plan.gain.gains[-1].bias, -0.1)
-        if module.network.plan.headway is not None:  # headways that differ between targets
-            torch.nn.init.normal_(module.network.plan.headway.mlp[-1].weight, std=0.5)
-        predictor = Predictor(module)
-        z = predictor.latent_samples(scene.num_targets, seed=3)
-        program = export_program(module, example_inputs(scene, plans, z, module)).module()
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            eager = predictor.predict(scene, plans, seed=3).trajectories
-        exported = program(*example_inputs(scene, plans, z, module))
-        torch.testing.assert_close(exported.double(), eager, atol=1e-5, rtol=1e-6)
+    module = TrajectoryModule(variant, net=net).eval()
+    assert module.net_config.plan_conditioning == conditioning
+    if variant == "epn":  # the gain on: three targets see a cut-in under plans 1 and 2
+        torch.nn.init.constant_(module.network.plan.gain.gains[-1].bias, -0.1)
+    if module.network.plan.headway is not None:  # headways that differ between targets
+        torch.nn.init.normal_(module.network.plan.headway.mlp[-1].weight, std=0.5)
+    predictor = Predictor(module)
+    z = predictor.latent_samples(scene.num_targets, seed=3)
+    program = export_program(module, example_inputs(scene, plans, z, module)).module()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        eager = predictor.predict(scene, plans, seed=3).trajectories
+    exported = program(*example_inputs(scene, plans, z, module))
+    torch.testing.assert_close(exported.double(), eager, atol=1e-5, rtol=1e-6)
 
 
 @pytest.mark.slow
