@@ -261,10 +261,16 @@ def test_epn_train_newell_following_writes_the_counterfactual_block(root: Root, 
         "pred_shift_m",
         "shift_rmse_m",
         "no_reaction_rmse_m",
+        "shift_ratio",
+        "shift_ratio_ci95",
         "rmse_counterfactual",
         "rmse_factual",
     }
     assert set(brake) == group_keys | {"scenes", "unpaired", "by_relation"}
+    # the fixture's truth does not move (the follower is far behind): no ratio and no interval
+    assert all(
+        g["shift_ratio"] is None and g["shift_ratio_ci95"] is None for g in brake["by_relation"].values()
+    )
     assert set(brake["by_relation"]) == set(RELATION_NAMES)
     assert all(set(g) == group_keys for g in brake["by_relation"].values())
     assert brake["by_relation"]["follower"]["pred_shift_m"] < -5.0
@@ -275,6 +281,11 @@ def test_epn_train_newell_following_writes_the_counterfactual_block(root: Root, 
         ("brake", name) for name in RELATION_NAMES
     ]
     assert float(rows[1]["pred_shift_m"]) == pytest.approx(brake["by_relation"]["follower"]["pred_shift_m"])
+    assert [rows[1][k] for k in ("shift_ratio", "shift_ratio_ci95_low", "shift_ratio_ci95_high")] == [
+        "",
+        "",
+        "",
+    ]
     markdown = (run_dir / "counterfactual.md").read_text()
     assert f"{brake['by_relation']['follower']['pred_shift_m']:.2f}" in markdown
     assert png_size(run_dir / "counterfactual_shift.png") == SHIFT_SIZE_PX

@@ -18,9 +18,11 @@ import torch
 from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.data.counterfactual import LONGITUDINAL, Manifest, is_counterfactual_root, read_manifest
 from epn_lightning.data.pairing import Pairs, check_recordings, check_same_history, intervention_pairs
+from epn_lightning.data.relations import RELATION_NAMES
 from epn_lightning.metrics.breakdown import DisplacementBreakdown
 from epn_lightning.metrics.counterfactual import CounterfactualMetrics, ShiftPoints, WorldPrediction
 from epn_lightning.metrics.selection import Protocol, Rule
+from epn_lightning.metrics.shift_interval import shift_ratio, shift_ratio_interval
 
 SEED: Final[int] = 20_240_601
 """Base of the per-batch seed of the paired forwards (batch i: SEED + i)."""
@@ -93,6 +95,21 @@ def _evaluate_pairs(
     return relation, true, predicted, scene, target
 
 
+def add_shift_ratios(block: dict[str, Any], pairs: tuple[list[np.ndarray], ...]) -> None:
+    """Add `shift_ratio` and `shift_ratio_ci95` (metrics/shift_interval.py; longitudinal) to an
+    intervention's block (all pairs) and to each of its `by_relation` groups, from the
+    intervention's `_evaluate_pairs` columns; null where a group has no pairs or no reaction."""
+    relation, true, predicted, scene, _ = shift_columns([pairs])
+    groups = {None: block, **{i: block["by_relation"][name] for i, name in enumerate(RELATION_NAMES)}}
+    for index, group in groups.items():
+        rows = slice(None) if index is None else relation == index
+        interval = shift_ratio_interval(true[rows], predicted[rows], scene[rows])
+        group["shift_ratio"] = shift_ratio(true[rows], predicted[rows])
+        group["shift_ratio_ci95"] = (
+            None if interval is None else dict(zip(("low", "high"), interval, strict=True))
+        )
+
+
 def shift_columns(chunks: list[tuple[list[np.ndarray], ...]]) -> list[np.ndarray]:
     """(relation (N,) int64, true shift (N,) float32, predicted shift (N,) float32, scene (N,)
     int64, target id (N,) int64), the chunks' lists joined in order; empty columns when there
@@ -141,6 +158,7 @@ def evaluate_counterfactual(
                     "unpaired": pairs.unpaired,
                     **metrics.compute(lateral=intervention not in LONGITUDINAL),
                 }
+                add_shift_ratios(interventions[intervention], parts[-1])
     finally:
         model.train(training)
     block = {"root": str(manifest.root), "horizon": list(steps)[-1], "interventions": interventions}

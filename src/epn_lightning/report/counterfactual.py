@@ -6,6 +6,7 @@ from typing import TYPE_CHECKING, Any, Final
 
 from epn_lightning.data.relations import RELATION_NAMES
 from epn_lightning.metrics.names import SHIFT_KEYS
+from epn_lightning.metrics.shift_interval import LEVEL, RESAMPLES
 from epn_lightning.report.cells import DASH, _csv, _md, fmt
 
 if TYPE_CHECKING:
@@ -27,9 +28,21 @@ def _text(value: float | None) -> str:
     return DASH if value is None else fmt(value)
 
 
+def _ratio_cells(group: Mapping[str, Any]) -> tuple[str, list[float | str]]:
+    """The shift ratio and its scene-bootstrap interval: "0.16 [0.10, 0.21]" and its csv values;
+    a dash (empty cells) where the group has none (a block written before they existed)."""
+    ratio, interval = group.get("shift_ratio"), group.get("shift_ratio_ci95")
+    low, high = (interval["low"], interval["high"]) if interval is not None else ("", "")
+    cell = DASH if ratio is None else f"{ratio:.3f}"
+    if ratio is not None and interval is not None:
+        cell += f" [{low:.3f}, {high:.3f}]"
+    return cell, ["" if ratio is None else ratio, low, high]
+
+
 def counterfactual_table(payload: Mapping[str, Any]) -> tuple[str, str]:
     """(markdown, csv) of payload["counterfactual"]: samples, the longitudinal shifts at the last
-    horizon (counterfactual minus factual, m), the protocol RMSE there in both worlds and, for
+    horizon (counterfactual minus factual, m), the shift RMSE over the no-reaction RMSE with its
+    95 % interval over resampled scenes, the protocol RMSE there in both worlds and, for
     lane-change interventions, the lateral shifts."""
     block = payload["counterfactual"]
     horizon = block["horizon"]
@@ -39,25 +52,48 @@ def counterfactual_table(payload: Mapping[str, Any]) -> tuple[str, str]:
         "relation",
         "samples",
         *(f"{text} {horizon} (m)" for text in SHIFT_HEADERS),
+        f"shift RMSE / no-reaction RMSE [{LEVEL:.0%} interval, scenes]",
         f"RMSE@{horizon} counterfactual world",
         f"RMSE@{horizon} factual world",
         *(f"lateral {text} {horizon} (m)" for text in SHIFT_HEADERS),
     ]
     body_md, body_csv = [], []
     for intervention, relation, group in _rows(block):
+        shifts = [group[key] for key in SHIFT_KEYS]
         values = [
-            *(group[key] for key in SHIFT_KEYS),
             group["rmse_counterfactual"][horizon],
             group["rmse_factual"][horizon],
             *(group.get(key) for key in lateral_keys),
         ]
-        body_md.append([intervention, relation, str(group["samples"]), *map(_text, values)])
-        body_csv.append([intervention, relation, group["samples"], *("" if v is None else v for v in values)])
+        ratio_md, ratio_csv = _ratio_cells(group)
+        body_md.append(
+            [
+                intervention,
+                relation,
+                str(group["samples"]),
+                *map(_text, shifts),
+                ratio_md,
+                *map(_text, values),
+            ]
+        )
+        body_csv.append(
+            [
+                intervention,
+                relation,
+                group["samples"],
+                *("" if v is None else v for v in shifts),
+                *ratio_csv,
+                *("" if v is None else v for v in values),
+            ]
+        )
     csv_keys = [
         "intervention",
         "relation",
         "samples",
         *SHIFT_KEYS,
+        "shift_ratio",
+        "shift_ratio_ci95_low",
+        "shift_ratio_ci95_high",
         "rmse_counterfactual_m",
         "rmse_factual_m",
         *lateral_keys,
@@ -67,7 +103,9 @@ def counterfactual_table(payload: Mapping[str, Any]) -> tuple[str, str]:
         f"{payload.get('protocol', '?')}. Shifts are counterfactual minus factual position of the "
         f"target at {horizon}, mean over pairs (longitudinal unless marked lateral; the prediction's "
         "is the mean over its trajectories, under the same latent samples in both worlds); no-reaction "
-        "RMSE is the error of predicting no shift; RMSE is the protocol's, in each world on the same pairs."
+        f"RMSE is the error of predicting no shift; the interval of their ratio is the central {LEVEL:.0%} "
+        f"of {RESAMPLES} resamples of the manifest scenes; RMSE is the protocol's, in each world on the "
+        "same pairs."
     )
     return caption + "\n\n" + _md(header, body_md), _csv(csv_keys, body_csv)
 
