@@ -80,3 +80,47 @@ def test_each_relation_gets_the_ratio_of_its_own_pairs() -> None:
     assert block["by_relation"]["follower"]["shift_ratio_ci95"] == pytest.approx({"low": 0.0, "high": 0.5})
     assert block["by_relation"]["leader"] == {"shift_ratio": None, "shift_ratio_ci95": None}
     assert block["by_relation"]["side"]["shift_ratio"] is None
+
+
+def test_a_test_pass_logs_the_ratios_with_their_intervals() -> None:
+    """report.counterfactual.ratio_table, which testpass.metrics_tables appends on a counterfactual
+    root: one row per intervention, a relation without a ratio a dash."""
+    from epn_lightning.report.cells import DASH
+    from epn_lightning.report.counterfactual import ratio_table
+    from epn_lightning.testpass import metrics_tables
+
+    def group(ratio: float | None, low: float = 0.0, high: float = 0.0) -> dict:
+        return {
+            "shift_ratio": ratio,
+            "shift_ratio_ci95": None if ratio is None else {"low": low, "high": high},
+        }
+
+    relations = {
+        "follower": group(0.1534, 0.0801, 0.2232),
+        "leader": group(1.0, 1.0, 1.0),
+        "side": group(None),
+    }
+    relations["other"] = {"shift_ratio": 0.5, "shift_ratio_ci95": None}  # one scene: no interval
+    payload = {
+        "model": "epn",
+        "counterfactual": {
+            "root": "cf",
+            "horizon": "5s",
+            "interventions": {"brake": {"by_relation": relations}},
+        },
+    }
+    table = ratio_table(payload)
+    assert "| intervention | follower | leader | side | other |" in table
+    assert f"| brake | 0.153 [0.080, 0.223] | 1.000 [1.000, 1.000] | {DASH} | 0.500 |" in table
+    horizons = {f"{h}s": 1.0 for h in range(1, 6)}
+    plain = {
+        "protocol": "best-of-6",
+        "k": 6,
+        "samples": 3,
+        "miss_rate": 0.5,
+        "rmse": horizons,
+        "ade": horizons,
+        "fde": horizons,
+    }
+    assert "0.153 [0.080" not in metrics_tables(plain)
+    assert metrics_tables({**plain, **payload}).endswith(table)

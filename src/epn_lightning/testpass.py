@@ -26,7 +26,7 @@ from epn_lightning.data.batch import TrajectoryBatch
 from epn_lightning.data.relations import FOLLOWER
 from epn_lightning.plans import apply_plan
 from epn_lightning.report.breakdown import breakdown_table
-from epn_lightning.report.counterfactual import counterfactual_table, pairs_csv
+from epn_lightning.report.counterfactual import counterfactual_table, pairs_csv, ratio_table
 from epn_lightning.report.figures import (
     PredictionExample,
     plot_counterfactual_shift,
@@ -295,9 +295,11 @@ def evaluate_on_test(
 
 
 def metrics_tables(payload: dict[str, Any]) -> str:
-    """The RMSE and ADE/FDE tables of a metrics.json payload (report/tables.py): what a test pass
-    logs, instead of the payload."""
-    return rmse_table(payload)[0] + "\n" + ade_fde_table(payload)[0]
+    """The RMSE and ADE/FDE tables of a metrics.json payload (report/tables.py), and on a
+    counterfactual root the shift ratios (report/counterfactual.py): what a test pass logs,
+    instead of the payload."""
+    tables = rmse_table(payload)[0] + "\n" + ade_fde_table(payload)[0]
+    return tables + ("\n" + ratio_table(payload) if "counterfactual" in payload else "")
 
 
 def summary_values(payload: dict[str, Any]) -> dict[str, Any]:

@@ -110,6 +110,23 @@ def counterfactual_table(payload: Mapping[str, Any]) -> tuple[str, str]:
     return caption + "\n\n" + _md(header, body_md), _csv(csv_keys, body_csv)
 
 
+def ratio_table(payload: Mapping[str, Any]) -> str:
+    """The shift ratios of payload["counterfactual"] (markdown): one row per intervention, one
+    column per relation to the ego, each "ratio [low, high]" (a dash where a relation has no
+    pairs or nothing reacted): what a test pass on a counterfactual root logs."""
+    block = payload["counterfactual"]
+    body = [
+        [intervention, *(_ratio_cells(values["by_relation"][name])[0] for name in RELATION_NAMES)]
+        for intervention, values in block["interventions"].items()
+    ]
+    caption = (
+        f"Table: counterfactual shifts of {payload.get('model', '?')} on {block['root']}: longitudinal shift "
+        f"RMSE at {block['horizon']} / no-reaction RMSE, with its {LEVEL:.0%} interval over resampled scenes "
+        "in brackets; every column in counterfactual.md."
+    )
+    return caption + "\n" + _md(["intervention", *RELATION_NAMES], body)
+
+
 PAIR_COLUMNS: Final[tuple[str, ...]] = (
     "intervention",
     "scene",
