@@ -29,7 +29,7 @@ def _text(value: float | None) -> str:
 
 
 def _ratio_cells(group: Mapping[str, Any]) -> tuple[str, list[float | str]]:
-    """The shift ratio and its scene-bootstrap interval: "0.16 [0.10, 0.21]" and its csv values;
+    """The shift ratio and its scene-bootstrap interval: "0.159 [0.085, 0.230]" and its csv values;
     a dash (empty cells) where the group has none (a block written before they existed)."""
     ratio, interval = group.get("shift_ratio"), group.get("shift_ratio_ci95")
     low, high = (interval["low"], interval["high"]) if interval is not None else ("", "")
@@ -42,8 +42,8 @@ def _ratio_cells(group: Mapping[str, Any]) -> tuple[str, list[float | str]]:
 def counterfactual_table(payload: Mapping[str, Any]) -> tuple[str, str]:
     """(markdown, csv) of payload["counterfactual"]: samples, the longitudinal shifts at the last
     horizon (counterfactual minus factual, m), the shift RMSE over the no-reaction RMSE with its
-    95 % interval over resampled scenes, the protocol RMSE there in both worlds and, for
-    lane-change interventions, the lateral shifts."""
+    interval over resampled scenes (metrics/shift_interval.py), the protocol RMSE there in both
+    worlds and, for lane-change interventions, the lateral shifts."""
     block = payload["counterfactual"]
     horizon = block["horizon"]
     lateral_keys = [f"lateral_{key}" for key in SHIFT_KEYS]
