@@ -58,7 +58,7 @@ def test_one_scene_or_no_reaction_has_no_interval() -> None:
 
 
 def test_each_relation_gets_the_ratio_of_its_own_pairs() -> None:
-    """add_shift_ratios on an intervention's columns: followers in scenes 1 and 2 (errors 1 and 0
+    """add_shift_ratios on an intervention's pairs: followers in scenes 1 and 2 (errors 1 and 0
     of true shifts -2 and -2: ratio sqrt(1 / 8)), a leader that did not move (no ratio), and all
     pairs together (the same errors over true^2 8: the same ratio)."""
     from epn_lightning.counterfactual_eval import add_shift_ratios
@@ -66,14 +66,13 @@ def test_each_relation_gets_the_ratio_of_its_own_pairs() -> None:
 
     follower, leader = RELATION_NAMES.index("follower"), RELATION_NAMES.index("leader")
     block = {"by_relation": {name: {} for name in RELATION_NAMES}}
-    columns = (
-        [np.array([follower, follower, leader])],
-        [np.array([-2.0, -2.0, 0.0], dtype=np.float32)],
-        [np.array([-3.0, -2.0, 0.0], dtype=np.float32)],
-        [np.array([1, 2, 2])],
-        [np.array([10, 11, 12])],
+    add_shift_ratios(
+        block,
+        np.array([follower, follower, leader]),
+        np.array([-2.0, -2.0, 0.0], dtype=np.float32),
+        np.array([-3.0, -2.0, 0.0], dtype=np.float32),
+        np.array([1, 2, 2]),
     )
-    add_shift_ratios(block, columns)
     assert block["shift_ratio"] == pytest.approx(np.sqrt(1 / 8))
     assert block["by_relation"]["follower"]["shift_ratio"] == pytest.approx(np.sqrt(1 / 8))
     # two scenes: (1, 1) ratio sqrt(2/8), (1, 2) sqrt(1/8), (2, 2) 0

@@ -95,16 +95,19 @@ def _evaluate_pairs(
     return relation, true, predicted, scene, target
 
 
-def add_shift_ratios(block: dict[str, Any], pairs: tuple[list[np.ndarray], ...]) -> None:
+def add_shift_ratios(
+    block: dict[str, Any], relation: np.ndarray, true: np.ndarray, predicted: np.ndarray, scene: np.ndarray
+) -> None:
     """Add `shift_ratio` and `shift_ratio_ci95` (metrics/shift_interval.py; longitudinal) to an
-    intervention's block (all pairs) and to each of its `by_relation` groups, from the
-    intervention's `_evaluate_pairs` columns; null where a group has no pairs or no reaction."""
-    relation, true, predicted, scene, _ = shift_columns([pairs])
+    intervention's block (all pairs) and to each of its `by_relation` groups, from that
+    intervention's pairs (N,) (relation index, true and predicted shift, manifest scene); null
+    where a group has no pairs or no reaction."""
     groups = {None: block, **{i: block["by_relation"][name] for i, name in enumerate(RELATION_NAMES)}}
     for index, group in groups.items():
         rows = slice(None) if index is None else relation == index
-        interval = shift_ratio_interval(true[rows], predicted[rows], scene[rows])
-        group["shift_ratio"] = shift_ratio(true[rows], predicted[rows])
+        ratio = shift_ratio(true[rows], predicted[rows])
+        interval = None if ratio is None else shift_ratio_interval(true[rows], predicted[rows], scene[rows])
+        group["shift_ratio"] = ratio
         group["shift_ratio_ci95"] = (
             None if interval is None else dict(zip(("low", "high"), interval, strict=True))
         )
@@ -158,9 +161,12 @@ def evaluate_counterfactual(
                     "unpaired": pairs.unpaired,
                     **metrics.compute(lateral=intervention not in LONGITUDINAL),
                 }
-                add_shift_ratios(interventions[intervention], parts[-1])
     finally:
         model.train(training)
     block = {"root": str(manifest.root), "horizon": list(steps)[-1], "interventions": interventions}
     relation, true, predicted, scene, target = shift_columns(parts)
+    kind = np.asarray(kinds, dtype=object)  # (N,)
+    for intervention, values in interventions.items():
+        rows = kind == intervention
+        add_shift_ratios(values, relation[rows], true[rows], predicted[rows], scene[rows])
     return CounterfactualResult(block, ShiftPoints(kinds, relation, true, predicted, scene, target))
