@@ -4,6 +4,8 @@ the bundled sample's paired worlds, and a regeneration through the CLI."""
 import json
 import subprocess
 import sys
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -19,10 +21,15 @@ from epn_lightning.sim.counterfactual import (
     PARTNER_GAP_M,
     Scene,
     SceneLayout,
+    TraciRun,
     UnreadableWorldError,
+    branch_run,
     check_readable,
     close_partner,
+    main_run,
+    prepare_setup,
     replay_noise,
+    road_of,
     scene_futures,
     scene_rows,
 )
@@ -195,3 +202,52 @@ def test_no_scene_is_one_error_line_and_writes_nothing(tmp_path: Path) -> None:
     result = subprocess.run(command, capture_output=True, text=True, timeout=600)
     assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr[-2000:]
     assert "error: no ego at the 0 saved times" in result.stderr and not out.exists()
+
+
+def test_runs_started_side_by_side_each_reach_their_own_simulation(tmp_path: Path) -> None:
+    """Six SUMO runs started at once from six threads, each beginning at its own time: every
+    TraCI connection reports its own run's time and net file (no two share a port)."""
+    setup = prepare_setup(sim.PRESETS["highd-interaction"], 1, tmp_path)
+    begins = [float(b) for b in range(0, 60, 10)]
+    reached: dict[float, tuple[float, str]] = {}
+
+    def start(begin: float) -> None:
+        run = TraciRun(setup.command(begin, begin + 5.0, tmp_path / f"fcd_{begin:.0f}.csv", []))
+        try:
+            reached[begin] = (run.traci.simulation.getTime(), run.traci.simulation.getOption("net-file"))
+        finally:
+            run.close()
+
+    with ThreadPoolExecutor(max_workers=len(begins)) as pool:
+        list(pool.map(start, begins))
+    assert {begin: time for begin, (time, _) in reached.items()} == {begin: begin for begin in begins}
+    assert {Path(net).resolve() for _, net in reached.values()} == {setup.net.resolve()}
+
+
+@pytest.mark.slow
+def test_a_braked_ego_asks_no_neighbour_to_make_room(tmp_path: Path) -> None:
+    """SUMO 1.28, seed 10 of highd-interaction, t = 232.2 s: the westbound ego wants to change
+    into the next lane, whose car close behind it (west.1.105) is already slowing to let it in.
+    Braked in its lane with its wishes left, the ego still asks that car to yield, and it stops
+    behind an ego that stays a lane away; with the wishes off (the generator's default) it drives
+    on past it."""
+    preset = replace(sim.PRESETS["highd-interaction"], duration_s=420.0)
+    road = road_of(preset)
+    setup = prepare_setup(preset, 10, tmp_path)
+    scenes = main_run(setup, road, [232.2], tmp_path, tmp_path / "main.csv")
+    (scene,) = [s for s in scenes if s.ego == "west.1.97"]
+    target = "west.1.105"
+    assert target in scene.kept
+    speed_at_5s = {}
+    for keep in (True, False):
+        fcd = tmp_path / f"brake_{keep}.csv"
+        brake = INTERVENTION_SETTINGS["brake"]
+        done = branch_run(setup, road, scene.time, scene.state, [scene], brake, fcd, keep)
+        assert done == {scene.ego: True}
+        rows = sim.read_fcd_rows(fcd, setup.types)
+        own = rows[rows["sid"] == target].sort_values("time")
+        speed_at_5s[keep] = float(own["speed"].iloc[-1])
+        ego_lateral = rows.loc[rows["sid"] == scene.ego, "y"]
+        assert float(ego_lateral.max() - ego_lateral.min()) < 0.2  # the ego keeps its lane either way
+    assert speed_at_5s[True] < 0.5  # yields to a lane change that never comes
+    assert speed_at_5s[False] > 10.0

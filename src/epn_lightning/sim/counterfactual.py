@@ -10,7 +10,10 @@ part of the view with a same-lane leader and follower close by. From each saved 
 started again (`--load-state`, RNG included) and run for the future horizon: once untouched (the
 factual world F) and once per intervention, with the egos commanded (`traci.vehicle.setSpeed`
 every step for braking and accelerating, `changeLane` for a lane change) and every other
-vehicle reacting as SUMO's car-following and lane-change models make it. The two carriageways
+vehicle reacting as SUMO's car-following and lane-change models make it. Under braking and
+accelerating the ego keeps its lane and wishes no lane change (`NO_LANE_CHANGE_WISH`): SUMO's
+neighbours would otherwise make room for a strategic change that the ego is forbidden to make and
+that no blinker shows (`--keep-ego-wishes` writes roots as they were before this). The two carriageways
 do not interact, so both egos of a time are intervened on in the same run.
 
 Each world is written in the preset's raw format (sim/writers.py) as one recording in which the
@@ -33,11 +36,13 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import fcntl
 import io
 import json
 import shutil
 import subprocess
 import tempfile
+from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -75,6 +80,12 @@ DEFAULT_SEED = 7
 trained on the bundled sample of the same road is asked about traffic it has never seen."""
 LANE_CHANGE_DONE_M = 2.0
 """A commanded lane change counts as carried out when the ego ends this far to that side."""
+NO_LANE_CHANGE_WISH: dict[str, str] = {"lcStrategic": "-1", "lcSpeedGain": "0", "lcKeepRight": "0"}
+"""The ego's lane-change model parameters (SL2015, `laneChangeModel.*`) under a longitudinal
+intervention: no strategic, speed-gain or keep-right wish. `setLaneChangeMode(ego, 0)` only stops
+the ego from carrying a wish out; a strategic wish still asks the follower in the lane it wants to
+slow down for it, so that follower would stop behind an ego a lane away that never comes
+(docs/results.md, "A braked ego's unseen wish")."""
 
 
 class NoSceneError(RuntimeError):
@@ -189,21 +200,54 @@ def prepare_setup(preset: sim.Preset, seed: int, work: Path) -> SumoSetup:
     return SumoSetup(preset, seed, net, rou, shapes, types)
 
 
+PORT_LOCK = Path(tempfile.gettempdir()) / "epn-lightning-traci-port.lock"
+"""Held from choosing a free port until TraCI is connected to the SUMO started on it, so that two
+runs on one machine (two generators side by side) cannot pick the same port and connect to each
+other's simulation."""
+
+
+class CrossedConnectionError(RuntimeError):
+    """TraCI reached a SUMO other than the one this run started (a port taken by another run)."""
+
+
+@contextlib.contextmanager
+def port_claim() -> Iterator[None]:
+    """An exclusive lock on PORT_LOCK across processes and threads (its own open file)."""
+    with PORT_LOCK.open("a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
 class TraciRun:
-    """One SUMO process under TraCI (its own port, so runs never share a connection)."""
+    """One SUMO process under TraCI, on its own port: the port is chosen and connected to under
+    `port_claim`, and the connection is checked to reach this run's simulation (its net file)."""
 
     def __init__(self, command: list[str]) -> None:
         import sumolib
         import traci
 
-        port = sumolib.miscutils.getFreeSocketPort()
-        self.process = subprocess.Popen(
-            [*command, "--remote-port", str(port)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
-        )
-        self.label = f"epn-cf-{port}"
-        with contextlib.redirect_stdout(io.StringIO()):  # TraCI prints every refused attempt
-            traci.connect(port, numRetries=200, waitBetweenRetries=0.05, proc=self.process, label=self.label)
+        with port_claim():
+            port = sumolib.miscutils.getFreeSocketPort()
+            self.process = subprocess.Popen(
+                [*command, "--remote-port", str(port)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+            )
+            self.label = f"epn-cf-{port}-{self.process.pid}"
+            with contextlib.redirect_stdout(io.StringIO()):  # TraCI prints every refused attempt
+                traci.connect(
+                    port, numRetries=200, waitBetweenRetries=0.05, proc=self.process, label=self.label
+                )
         self.traci = traci.getConnection(self.label)
+        net = command[command.index("-n") + 1] if "-n" in command else None
+        reached = self.traci.simulation.getOption("net-file")
+        if net is not None and Path(reached).resolve() != Path(net).resolve():
+            self.process.kill()
+            raise CrossedConnectionError(
+                f"TraCI on port {port} reached a SUMO of {reached}, not this run's {net}: another "
+                "program took the port; run again"
+            )
 
     def close(self) -> None:
         self.traci.close()
@@ -305,9 +349,12 @@ def branch_run(
     egos: list[Scene],
     intervention: Intervention | None,
     fcd: Path,
+    keep_ego_wishes: bool = False,
 ) -> dict[str, bool]:
     """Run from the saved state at `time` for FUTURE_S, the egos under `intervention` (None: the
-    untouched world); returns per ego whether the intervention was carried out."""
+    untouched world); returns per ego whether the intervention was carried out. Under a
+    longitudinal intervention the egos wish no lane change (`NO_LANE_CHANGE_WISH`) unless
+    `keep_ego_wishes`."""
     command = setup.command(
         time, time + FUTURE_S, fcd, ["--load-state", str(state), "--device.fcd.begin", f"{time:.2f}"]
     )
@@ -323,6 +370,9 @@ def branch_run(
         if intervention is not None:
             for scene in egos:
                 conn.vehicle.setLaneChangeMode(scene.ego, 0 if intervention.lane_offset == 0 else 1621)
+                if intervention.lane_offset == 0 and not keep_ego_wishes:
+                    for name, value in NO_LANE_CHANGE_WISH.items():
+                        conn.vehicle.setParameter(scene.ego, f"laneChangeModel.{name}", value)
                 if intervention.lane_offset:
                     target = start_lane[scene.ego] + intervention.lane_offset
                     conn.vehicle.changeLane(scene.ego, target, LANE_CHANGE_S)
@@ -488,8 +538,10 @@ def generate(
     seed: int | None = None,
     replays: int = 3,
     progress: bool = True,
+    keep_ego_wishes: bool = False,
 ) -> pd.DataFrame:
-    """Write the counterfactual root of `preset` into `out_dir`; returns the manifest."""
+    """Write the counterfactual root of `preset` into `out_dir`; returns the manifest.
+    `keep_ego_wishes` leaves a braking or accelerating ego its lane-change wishes (`branch_run`)."""
     seed = DEFAULT_SEED if seed is None else seed
     road = road_of(preset)
     layout = SceneLayout.of(preset.step_length)
@@ -523,7 +575,7 @@ def generate(
                     s for s in egos if intervention is None or lane_change_possible(s, intervention)
                 ]
                 fcd = work / f"{name}_{time:.2f}.csv"
-                done = branch_run(setup, road, time, state, applicable, intervention, fcd)
+                done = branch_run(setup, road, time, state, applicable, intervention, fcd, keep_ego_wishes)
                 futures.setdefault(name, {})[time] = sim.read_fcd_rows(fcd, setup.types)
                 for scene in egos:
                     carried.setdefault(name, {})[carried_key(time, scene.ego)] = done.get(scene.ego, False)
@@ -558,6 +610,7 @@ def generate(
         "scenes": len(ordered),
         "interventions": {kind: int((manifest["intervention"] == kind).sum()) for kind in interventions},
         "replay_noise_5s": noise,
+        "ego_lane_change_wishes": "kept" if keep_ego_wishes else "none under brake, hard_brake, accelerate",
         "history_s": HISTORY_S,
         "future_s": FUTURE_S,
     }
@@ -601,6 +654,11 @@ def main(argv: list[str] | None = None) -> None:
     )
     parser.add_argument("--seed", type=int, default=None, help=f"SUMO seed (default {DEFAULT_SEED})")
     parser.add_argument("--replays", type=int, default=3, help="saved times replayed twice (noise floor)")
+    parser.add_argument(
+        "--keep-ego-wishes",
+        action="store_true",
+        help="leave a braking or accelerating ego its lane-change wishes, as roots were written before",
+    )
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
     kinds = [k for k in args.interventions.split(",") if k]
@@ -613,7 +671,9 @@ def main(argv: list[str] | None = None) -> None:
     if args.duration is not None:
         preset = replace(preset, duration_s=args.duration)
     try:
-        manifest = generate(preset, args.out, kinds, args.every, args.seed, args.replays, not args.quiet)
+        manifest = generate(
+            preset, args.out, kinds, args.every, args.seed, args.replays, not args.quiet, args.keep_ego_wishes
+        )
     except (NoSceneError, UnreadableWorldError) as error:
         parser.exit(2, f"{parser.prog}: error: {error}\n")
     print(f"{args.out}: {manifest['scene'].nunique()} scenes, {len(manifest)} interventions")
