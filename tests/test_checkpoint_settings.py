@@ -7,6 +7,7 @@ import torch
 
 from epn_lightning.checkpoints import NET_SETTINGS_ADDED, load_module, spec_with_legacy_switches
 from epn_lightning.models.module import TrajectoryModule
+from tests.net_settings import LEARNT_GAIN
 
 
 def write_checkpoint(model: TrajectoryModule, path: Path, drop: tuple[str, ...] = ()) -> Path:
@@ -28,6 +29,7 @@ def test_an_older_newell_checkpoint_keeps_its_held_lateral_ungated_followers_and
     trained = TrajectoryModule(
         "epn",
         net={
+            **LEARNT_GAIN,
             "residual_prior": "newell",
             "lateral_decay_s": 0.0,
             "plan_gain": False,
@@ -37,11 +39,12 @@ def test_an_older_newell_checkpoint_keeps_its_held_lateral_ungated_followers_and
     path = write_checkpoint(trained, tmp_path / "old.ckpt", drop=tuple(NET_SETTINGS_ADDED))
     old = load_module(path)
     assert old.network.prior.gate_lateral is None and old.network.plan.gain is None
+    assert not old.network.plan.fixed_newell and not old.network.plan.network_free
     assert old.network.prior.lane_keeping.lateral_decay_steps == 0.0
     today = TrajectoryModule("epn", net={"residual_prior": "newell"})
     assert today.network.prior.gate_lateral == pytest.approx(0.15)  # 1.5 m / position_scale_m 10
     assert today.network.prior.lane_keeping.lateral_decay_steps == pytest.approx(6.0)
-    assert today.network.plan.gain is not None
+    assert today.network.plan.gain is None and today.network.plan.fixed_newell  # the reaction alone
 
 
 def test_a_checkpoint_with_the_settings_keeps_its_own(tmp_path: Path) -> None:

@@ -248,19 +248,21 @@ def test_experiment_plan_configs_set_the_plan_switches(experiment: str, switches
         "target",
         1.2,
     )
-    assert plain.net.plan_gain is True
+    assert (plain.net.plan_gain, plain.net.newell_reaction_fixed) == (False, True)  # the reaction alone
+    assert (net.newell_reaction_fixed, net.reaction_free_path) == (False, "prior")  # as measured
 
 
 def test_epn_conditions_causally_and_epn_paper_as_the_paper_does() -> None:
-    """The default EPN conditions time-causally, its gain on the ego's deviation and Krauss's
-    reaction; model=epn_paper is the same model with the paper's conditioning and the gain on the
-    deviation only (its row of the ablation, as measured). experiment=causal is the previous
+    """The default EPN conditions time-causally, through Krauss's reaction; model=epn_paper is
+    the model with the paper's conditioning and the learnt gain on the deviation only (its row of
+    the ablation, as measured). experiment=causal is the previous
     default (the candidate of docs/results.md's causal comparison); experiment=causal_informed
     is experiment=plan_informed with causal conditioning."""
     plain, paper = compose_train([]).model, compose_train(["model=epn_paper"]).model
     assert plain.net.plan_conditioning == "time_causal" and paper.net.plan_conditioning == "paper"
     assert (plain.net.plan_gain_signal, plain.net.reaction_model) == ("both", "krauss")
-    paper_changes = {"plan_conditioning", "plan_gain_signal", "reaction_model"}
+    learnt = {"plan_gain", "newell_reaction_fixed", "krauss_headroom_mps", "reaction_free_path"}
+    paper_changes = {"plan_conditioning", "plan_gain_signal", "reaction_model", *learnt}  # as measured
     assert {k for k in plain.net if plain.net[k] != paper.net[k]} == paper_changes
     assert (paper.net.plan_gain_signal, paper.net.reaction_model) == ("deviation", "newell")
     assert paper.label == "EPN (paper conditioning)"
@@ -275,34 +277,42 @@ def test_epn_conditions_causally_and_epn_paper_as_the_paper_does() -> None:
     assert {k for k in informed.net if informed.net[k] != both.model.net[k]} == {"plan_conditioning"}
 
 
-def test_the_rule_experiment_reads_the_plan_through_the_reaction_alone() -> None:
-    """experiment=causal_rule = the default network without the learnt plan gain, Krauss's
-    reaction added at gain 1 with 1.5 m/s of headroom on the network's own path; the model
-    builds (the plan reaches it through the fixed reaction) and its plan path has no gain."""
+def test_the_default_reads_the_plan_through_the_reaction_alone_and_learnt_gain_is_the_earlier() -> None:
+    """The default EPN (and experiment=causal_rule, which states it) has no learnt plan gain:
+    Krauss's reaction added at gain 1 with 1.5 m/s of headroom on the network's own path; the
+    model builds and its plan path has no gain. experiment=learnt_gain is the earlier default:
+    the gain on both signals, no fixed reaction, the prior as the free path."""
     from epn_lightning.models import TrajectoryModule
 
     plain, rule = compose_train([]).model, compose_train(["experiment=causal_rule"])
     assert rule.task_name == "causal_rule"
-    changed = {k: rule.model.net[k] for k in plain.net if plain.net[k] != rule.model.net[k]}
-    assert changed == {
-        "plan_gain": False,
-        "newell_reaction_fixed": True,
-        "krauss_headroom_mps": 1.5,
-        "reaction_free_path": "network",
-    }
-    assert (rule.model.net.plan_conditioning, rule.model.net.reaction_model) == ("time_causal", "krauss")
-    module = TrajectoryModule("epn", net=dict(changed))
+    assert {k for k in plain.net if plain.net[k] != rule.model.net[k]} == set()
+    settings = ("plan_gain", "newell_reaction_fixed", "krauss_headroom_mps", "reaction_free_path")
+    assert tuple(plain.net[k] for k in settings) == (False, True, 1.5, "network")
+    assert (plain.net.plan_conditioning, plain.net.reaction_model) == ("time_causal", "krauss")
+    module = TrajectoryModule("epn")
     assert module.network.plan.gain is None and module.network.plan.fixed_newell
     assert module.network.plan.krauss.headroom_mps == 1.5 and module.network.plan.network_free
+    learnt = compose_train(["experiment=learnt_gain"])
+    assert learnt.task_name == "learnt_gain"
+    changed = {k: learnt.model.net[k] for k in plain.net if plain.net[k] != learnt.model.net[k]}
+    assert changed == {
+        "plan_gain": True,
+        "newell_reaction_fixed": False,
+        "krauss_headroom_mps": 0.0,
+        "reaction_free_path": "prior",
+    }
+    earlier = TrajectoryModule("epn", net=dict(changed))
+    assert earlier.network.plan.gain is not None and not earlier.network.plan.fixed_newell
 
 
 def test_the_mix_experiment_is_causal_with_the_roots_make_writes(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """experiment=causal_mix = the default EPN (time-causal, the plan gain on both signals and
-    Krauss's reaction) with that reaction on the network's own path and 1.5 m/s of headroom,
-    plus the counterfactual roots that `make simulate-counterfactual-train` writes under the
-    launch directory's data/sim/."""
+    """experiment=causal_mix = the default EPN (time-causal, Krauss's reaction on the network's own
+    path with 1.5 m/s of headroom) with the learnt plan gain on both signals instead of the
+    reaction at gain 1, plus the counterfactual roots that `make simulate-counterfactual-train`
+    writes under the launch directory's data/sim/."""
     from epn_lightning.data.datamodule import bundled_root
     from epn_lightning.errors import ConfigValueError
     from epn_lightning.schemas import validate_config
@@ -313,7 +323,7 @@ def test_the_mix_experiment_is_causal_with_the_roots_make_writes(
     assert mixed.model.net.plan_gain_signal == "both" and mixed.model.net.newell_reaction_fixed is False
     assert mixed.model.net.reaction_model == "krauss"
     changed = {k: mixed.model.net[k] for k in plain.model.net if plain.model.net[k] != mixed.model.net[k]}
-    assert changed == {"reaction_free_path": "network", "krauss_headroom_mps": 1.5}
+    assert changed == {"plan_gain": True, "newell_reaction_fixed": False}
     HydraConfig.instance().set_config(mixed)
     sim = tmp_path / "data" / "sim"
     assert list(mixed.data.counterfactual_mix) == [

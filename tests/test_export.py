@@ -13,6 +13,7 @@ from epn_lightning.benchmarks.whatif import candidate_plans, synthetic_scene
 from epn_lightning.export import INPUT_NAMES, ExportError, ScenePrediction, example_inputs, export_program
 from epn_lightning.models import TrajectoryModule
 from epn_lightning.predict import Predictor
+from tests.net_settings import LEARNT_GAIN
 
 
 @pytest.mark.parametrize("variant", ["epn", pytest.param("pcs_lstm_vam", marks=pytest.mark.slow)])
@@ -64,7 +65,7 @@ def test_a_prior_that_reads_the_plan_is_refused() -> None:
         ScenePrediction(module)
 
 
-CAUSAL_NET = {"plan_conditioning": "causal", "plan_gain_signal": "deviation"}
+CAUSAL_NET = {**LEARNT_GAIN, "plan_conditioning": "causal", "plan_gain_signal": "deviation"}
 CONDITIONING_CASES = [
     pytest.param("epn", {}, "time_causal", id="default"),
     pytest.param("epn", CAUSAL_NET, "causal", id="causal", marks=pytest.mark.slow),
@@ -107,7 +108,7 @@ def test_the_program_conditions_causally_on_the_ego_history_it_takes(
     assert bool(reacts.any()) and not bool(reacts.all())
     module = TrajectoryModule(variant, net=net).eval()
     assert module.net_config.plan_conditioning == conditioning
-    if variant == "epn":  # the gain on: three targets see a cut-in under plans 1 and 2
+    if module.network.plan.gain is not None:  # the gain on: three targets see a cut-in under plans 1 and 2
         torch.nn.init.constant_(module.network.plan.gain.gains[-1].bias, -0.1)
     if module.network.plan.headway is not None:  # headways that differ between targets
         torch.nn.init.normal_(module.network.plan.headway.mlp[-1].weight, std=0.5)

@@ -15,6 +15,7 @@ from epn_lightning.models.module import TrajectoryModule
 from epn_lightning.models.plan.causal import causal_plan
 from epn_lightning.models.social import SocialConv, scatter_to_grid
 from epn_lightning.testing import synthetic_batch
+from tests.net_settings import LEARNT_GAIN
 from tests.reference_models import (
     decoder_reference,
     encoder_reference,
@@ -219,7 +220,7 @@ def _reference_forward(model: TrajectoryModule, batch, seed: int) -> tuple[torch
 @pytest.mark.parametrize("variant", ["epn", "epn_r", "epn_no_plan", "pcs_lstm_vam", "cs_lstm"])
 def test_module_inference_equals_reference(variant: str) -> None:
     torch.manual_seed(5)
-    model = TrajectoryModule(variant).eval()
+    model = TrajectoryModule(variant, net=LEARNT_GAIN).eval()  # the untrained gain adds nothing
     batch = repeat_samples(
         shuffled_ids(synthetic_batch(8, 15, seed=2)), torch.tensor([0, 1, 2, 3, 4, 5, 6, 7, 0, 3])
     )
@@ -241,7 +242,7 @@ def test_training_loss_gradients_equal_reference(variant: str) -> None:
     deviation, so that the gain can be called as a plain function of enc and the plan (the
     default's reaction terms have no fast path of their own)."""
     torch.manual_seed(6)
-    causal = {"plan_conditioning": "causal", "plan_gain_signal": "deviation"}
+    causal = {**LEARNT_GAIN, "plan_conditioning": "causal", "plan_gain_signal": "deviation"}
     model = TrajectoryModule(variant, net=causal).train()
     batch = repeat_samples(
         shuffled_ids(synthetic_batch(8, 15, seed=3)), torch.tensor([0, 1, 2, 2, 3, 4, 5, 6, 7, 7])
@@ -314,7 +315,7 @@ def test_state_dict_keys_are_unchanged_or_mapped() -> None:
     """Checkpoints written before the restructuring load: the encoder's parameter names are the
     same under `network.`, the head's under `network.head.`, the plan gain's under
     `network.plan.gain.`, and a state dict with the oldest names loads exactly."""
-    no_gain = {"plan_gain": False, "plan_conditioning": "causal"}
+    no_gain = {**LEARNT_GAIN, "plan_gain": False, "plan_conditioning": "causal"}
     model = TrajectoryModule("epn", net=no_gain)
     keys = set(model.state_dict())
     for expected in OLD_KEYS:
@@ -326,7 +327,7 @@ def test_state_dict_keys_are_unchanged_or_mapped() -> None:
     fresh.load_state_dict(old_style)  # strict: every old key is mapped, none missing
     for key, value in fresh.state_dict().items():
         assert torch.equal(value, old_style[oldest_name(key)]), key
-    gained = TrajectoryModule("epn")
+    gained = TrajectoryModule("epn", net=LEARNT_GAIN)
     before = {
         key.replace("network.plan.gain.", "plan_gain.").removeprefix("network."): value + 1.0
         for key, value in gained.state_dict().items()
@@ -344,7 +345,7 @@ def test_inference_on_a_bundled_sample_batch_equals_reference(shared_cache_dir) 
     dm.setup()
     batch = next(iter(dm.train_dataloader()))
     torch.manual_seed(42)
-    model = TrajectoryModule("epn").eval()
+    model = TrajectoryModule("epn", net=LEARNT_GAIN).eval()  # the untrained gain adds nothing
     with torch.no_grad():
         torch.manual_seed(8)
         pred, _ = model(batch)

@@ -12,6 +12,7 @@ from epn_lightning.models import TrajectoryModule
 from epn_lightning.models.plan.causal import REACTION_GATE_M
 from epn_lightning.models.plan.krauss import KraussParams, krauss_position, krauss_reaction
 from epn_lightning.testing import synthetic_batch
+from tests.net_settings import LEARNT_GAIN
 
 TH, TF = 15, 25
 K = torch.arange(1 - TH, 1, dtype=torch.float32)  # (Th,) history steps t-14 .. t
@@ -149,7 +150,12 @@ def test_krauss_in_the_model_is_time_causal_with_one_step_and_moves_by_the_hand_
     behind (the gap its headway asks for), braking the plan after step h moves nothing at steps
     1 .. h + 1, and the follower at h + 2."""
     torch.manual_seed(0)
-    net = {"plan_conditioning": "time_causal", "newell_reaction_fixed": True, "reaction_model": "krauss"}
+    net = {
+        **LEARNT_GAIN,
+        "plan_conditioning": "time_causal",
+        "newell_reaction_fixed": True,
+        "reaction_model": "krauss",
+    }
     module = TrajectoryModule("epn", net=net).eval()
     assert module.network.plan.krauss == KraussParams(**{**SUMO.__dict__, "metres_per_unit": 10.0})
     batch, lateral = model_batch(20.0)

@@ -27,6 +27,7 @@ from epn_lightning.models.build import variant_spec
 from epn_lightning.models.heads import RuleHead
 from epn_lightning.models.module import TrajectoryModule
 from epn_lightning.testing import synthetic_batch
+from tests.net_settings import LEARNT_GAIN
 
 LANE_GRID = GridConfig(kind="lane", rows=13, cols=3)
 
@@ -171,6 +172,7 @@ def test_variant_table() -> None:
         "plan_conditioning": "paper",
         "plan_gain_signal": "deviation",
         "reaction_model": "newell",
+        **LEARNT_GAIN,  # as measured: the learnt gain, no reaction at gain 1
     }
     ablation = ablation[:-1]  # the paper's six rows of Table 4 (EPN conditioned time-causally)
     labels = {name: spec.label for name, spec in VARIANTS.items()}

@@ -19,6 +19,7 @@ from epn_lightning.models.settings import shape_differences
 from epn_lightning.schemas import register_schemas
 from epn_lightning.testing import synthetic_batch
 from epn_lightning.testpass import TestPassValues
+from tests.net_settings import LEARNT_GAIN
 
 CONF_DIR = Path(CONFIG_DIR)
 
@@ -164,7 +165,9 @@ def test_constant_velocity_is_exact_on_a_straight_line() -> None:
 
 
 def test_maneuver_loss_uses_the_true_manoeuvre() -> None:
-    model = TrajectoryModule("pcs_lstm", net={"plan_conditioning": "paper"})  # the plan as given
+    model = TrajectoryModule(
+        "pcs_lstm", net={**LEARNT_GAIN, "plan_conditioning": "paper"}
+    )  # the plan as given
     batch = small_batch()
     loss, parts = model.compute_loss(batch)
     batch = model.network.scaled(batch)  # the loss is computed in the networks' units
@@ -309,13 +312,13 @@ def test_model_configs_compose_and_instantiate() -> None:
 def test_cv_residual_decodes_deviations_from_constant_velocity(variant: str) -> None:
     """With a zero decoder output layer, every mode is exactly the prior: the constant-velocity
     trajectory with `residual_prior=constant_velocity`, the lane-keeping prior by default."""
-    model = TrajectoryModule(variant, net={"residual_prior": "constant_velocity"}).eval()
+    model = TrajectoryModule(variant, net={**LEARNT_GAIN, "residual_prior": "constant_velocity"}).eval()
     decoder = model.network.head  # its decoder (EPN) or manoeuvre decoder (PCS-LSTM)
     output_layers = [m for m in decoder.modules() if isinstance(m, torch.nn.Linear) and m.out_features == 2]
     for layer in output_layers:
         torch.nn.init.zeros_(layer.weight)
         torch.nn.init.zeros_(layer.bias)
-    default = TrajectoryModule(variant).eval()
+    default = TrajectoryModule(variant, net=LEARNT_GAIN).eval()  # an untrained gain adds nothing
     default.load_state_dict(model.state_dict())  # the same zeroed layers, the default prior
     batch = small_batch()
     pred, _ = model(batch)  # (B, K, T, 2)

@@ -12,6 +12,7 @@ from epn_lightning.models import TrajectoryModule
 from epn_lightning.models.plan.causal import REACTION_GATE_M
 from epn_lightning.models.plan.newell import newell_reaction
 from epn_lightning.testing import synthetic_batch
+from tests.net_settings import LEARNT_GAIN
 
 TH, TF, DELAY, SPACING = 16, 25, 5, 7.5
 K = torch.arange(1 - TH, 1, dtype=torch.float32)  # (Th,) history steps t-15 .. t
@@ -98,7 +99,12 @@ def test_under_time_causal_the_gain_scales_newells_reaction_and_stays_causal_in_
     behind not at all; braking the plan after step h moves nothing before h + 5 steps."""
     batch = straight(synthetic_batch(2, 3, seed=6), [8.0, 60.0])
     torch.manual_seed(0)
-    net = {"plan_conditioning": "time_causal", "plan_gain_signal": "newell", "reaction_model": "newell"}
+    net = {
+        **LEARNT_GAIN,
+        "plan_conditioning": "time_causal",
+        "plan_gain_signal": "newell",
+        "reaction_model": "newell",
+    }
     module = TrajectoryModule("epn", net=net).eval()
     gain = module.network.plan.gain
     assert gain.newell and not gain.instant and gain.gains[-1].out_features == TF
@@ -121,10 +127,10 @@ def test_the_signal_is_a_checked_choice_and_older_checkpoints_read_the_deviation
 
     assert NET_SETTINGS_ADDED["plan_gain_signal"] == "deviation"
     with pytest.raises(ConfigValueError, match=r"model\.net\.plan_gain_signal.*deviation.*newell"):
-        TrajectoryModule("epn", net={"plan_gain_signal": "idm"})
+        TrajectoryModule("epn", net={**LEARNT_GAIN, "plan_gain_signal": "idm"})
     with pytest.raises(ConfigValueError, match=r"model\.net\.newell_spacing_m.*> 0"):
-        TrajectoryModule("epn", net={"plan_gain_signal": "newell", "newell_spacing_m": 0.0})
-    plain = TrajectoryModule("epn")  # the default reads both, the reaction Krauss's
+        TrajectoryModule("epn", net={**LEARNT_GAIN, "plan_gain_signal": "newell", "newell_spacing_m": 0.0})
+    plain = TrajectoryModule("epn", net=LEARNT_GAIN)  # the earlier default's gain reads both, Krauss's
     assert plain.net_config.plan_gain_signal == "both" and plain.network.plan.gain.newell
     assert plain.network.plan.krauss is not None and NET_SETTINGS_ADDED["reaction_model"] == "newell"
 
@@ -160,6 +166,7 @@ def test_a_fixed_newell_reaction_moves_an_untrained_model_by_the_hand_reaction_i
     batch = straight(synthetic_batch(2, 3, seed=6), [8.0, 60.0])
     torch.manual_seed(0)
     net = {
+        **LEARNT_GAIN,
         "plan_conditioning": "time_causal",
         "newell_reaction_fixed": True,
         "plan_gain_signal": "deviation",

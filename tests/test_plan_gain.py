@@ -7,6 +7,7 @@ from epn_lightning.models.module import TrajectoryModule
 from epn_lightning.models.plan.frames import ego_deviation
 from epn_lightning.models.plan.gain import PlanGain, delayed
 from epn_lightning.testing import synthetic_batch
+from tests.net_settings import LEARNT_GAIN
 
 
 def braking_plan(steps: int = 25) -> torch.Tensor:
@@ -72,11 +73,12 @@ def gain_of(model: TrajectoryModule) -> PlanGain | None:
 
 
 @pytest.mark.parametrize("variant", ["epn", "pcs_lstm_vam", "epn_no_plan", "cs_lstm", "lane_keeping"])
-def test_only_learned_variants_with_the_plan_input_have_the_default_gain(variant: str) -> None:
-    """The gain is on by default; a variant without the plan input or without an encoder ignores
-    it, so its prior and parameters are those of plan_gain=false."""
-    model = TrajectoryModule(variant)
-    plain = TrajectoryModule(variant, net={"plan_gain": False, "plan_conditioning": "causal"})
+def test_only_learned_variants_with_the_plan_input_have_the_gain(variant: str) -> None:
+    """The gain is on under experiment=learnt_gain's settings (off by default); a variant without
+    the plan input or without an encoder ignores it, so its prior and parameters are those of
+    plan_gain=false."""
+    model = TrajectoryModule(variant, net=LEARNT_GAIN)
+    plain = TrajectoryModule(variant, net={**LEARNT_GAIN, "plan_gain": False, "plan_conditioning": "causal"})
     has_plan = model.spec.use_plan and model.network.encoder is not None
     assert (gain_of(model) is not None) == has_plan and gain_of(plain) is None
     extra = set(model.state_dict()) - set(plain.state_dict())

@@ -24,6 +24,7 @@ from epn_lightning.models.plan.frames import plan_in_frame
 from epn_lightning.models.priors import SmoothedVelocity, least_squares_step, residual_prior
 from epn_lightning.models.variants import NetConfig
 from epn_lightning.plans import braking_plan
+from tests.net_settings import LEARNT_GAIN
 
 
 class OneBatch:
@@ -120,7 +121,7 @@ def test_summary_formulas_by_hand() -> None:
 
 def test_predict_under_plans_matches_forward_and_no_plan_is_inert() -> None:
     batch = synthetic_batch(8, 3, seed=1)
-    model = TrajectoryModule("epn").eval()
+    model = TrajectoryModule("epn", net=LEARNT_GAIN).eval()
     torch.nn.init.constant_(model.network.plan.gain.gains[-1].bias, 0.5)  # zero at the start
     torch.manual_seed(5)
     expected, _ = model(batch)

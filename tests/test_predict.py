@@ -26,6 +26,7 @@ from epn_lightning.predict import (
     pick_scene,
     scene_plans,
 )
+from tests.net_settings import LEARNT_GAIN
 from tests.run_helpers import one_step_trainer
 
 
@@ -96,8 +97,8 @@ PLAN_SWITCHES = {  # the plan switches: the plan in another frame, and also fuse
         ("plan_following", None),
         ("epn", PLAN_SWITCHES),
         ("pcs_lstm_va", {"plan_frame": "ego_deviation", "plan_fusion": "grid_direct"}),
-        ("epn", {"plan_gain": True, "plan_frame": "ego_deviation"}),
-        ("epn", {"plan_gain": True, "plan_conditioning": "causal"}),
+        ("epn", {**LEARNT_GAIN, "plan_frame": "ego_deviation"}),
+        ("epn", {**LEARNT_GAIN, "plan_conditioning": "causal"}),
     ],
 )
 def test_recorded_plan_equals_the_ordinary_forward(
@@ -127,8 +128,8 @@ def test_recorded_plan_equals_the_ordinary_forward(
     [
         None,
         {"residual_prior": "newell"},
-        {"plan_gain": True},
-        {"plan_gain": True, "plan_conditioning": "causal"},
+        LEARNT_GAIN,
+        {**LEARNT_GAIN, "plan_conditioning": "causal"},
     ],
 )
 def test_plans_share_the_latent_draws_and_equal_the_naive_path(scene: Scene, net: dict | None) -> None:
@@ -174,7 +175,7 @@ def test_causal_conditioning_moves_only_the_targets_that_can_react(scene: Scene)
     """plan_conditioning=causal: a target that cannot react to the plans (causal.reacts_to_plan)
     gets the same trajectories under every plan (exactly, same draws); one that can, moves. The
     plans are moved sideways onto the scene's follower, so that it lies in their lane."""
-    module = eval_module("epn", net={"plan_gain": True, "plan_conditioning": "causal"})
+    module = eval_module("epn", net={**LEARNT_GAIN, "plan_gain": True, "plan_conditioning": "causal"})
     follower = int(torch.nonzero(scene.batch.relation == FOLLOWER)[0])
     aside = float(scene.batch.ego_hist[follower, -1, 0])
     plans = {
@@ -196,7 +197,7 @@ def test_causal_prediction_decodes_a_target_once_per_plan_it_can_tell_apart() ->
     plans, so 3 x 16 + 5 rows are decoded instead of 128, with the outputs of decoding all 128."""
     from epn_lightning.benchmarks.whatif import candidate_plans, synthetic_scene
 
-    module = eval_module("epn", net={"plan_gain": True})
+    module = eval_module("epn", net={**LEARNT_GAIN, "plan_gain": True})
     network = module.network
     scene = synthetic_scene()
     plans = candidate_plans(scene, 16)

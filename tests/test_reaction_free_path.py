@@ -11,10 +11,17 @@ from epn_lightning.extrapolation import constant_velocity
 from epn_lightning.models import TrajectoryModule
 from epn_lightning.models.plan.causal import REACTION_GATE_M
 from epn_lightning.models.plan.krauss import krauss_reaction
+from tests.net_settings import LEARNT_GAIN
 from tests.test_krauss_reaction import SUMO, TF, assert_causal_at_one_step, ego, model_batch, reaction
 
-NETWORK_FREE = {"plan_gain": False, "newell_reaction_fixed": True, "reaction_free_path": "network"}
-"""time_causal (the default) with the plan reaching the prediction only through Krauss's reaction."""
+NETWORK_FREE = {
+    "plan_gain": False,
+    "newell_reaction_fixed": True,
+    "reaction_free_path": "network",
+    "krauss_headroom_mps": 0.0,
+}
+"""The default (time_causal, the plan reaching the prediction only through Krauss's reaction on
+the network's own path) without the headroom, so that SUMO's constants give the hand reaction."""
 
 
 def hand_shift(batch, plan: torch.Tensor, free: torch.Tensor) -> torch.Tensor:
@@ -112,4 +119,5 @@ def test_the_free_path_is_a_checked_choice_and_only_under_time_causal() -> None:
     from epn_lightning.checkpoints import NET_SETTINGS_ADDED
 
     assert NET_SETTINGS_ADDED["reaction_free_path"] == "prior"
-    assert not TrajectoryModule("epn").network.plan.network_free
+    assert TrajectoryModule("epn").network.plan.network_free  # the default
+    assert not TrajectoryModule("epn", net=LEARNT_GAIN).network.plan.network_free

@@ -13,6 +13,7 @@ from epn_lightning.data.relations import FOLLOWER
 from epn_lightning.models import TrajectoryModule
 from epn_lightning.models.plan.causal import REACTION_GATE_M, reacts_to_plan
 from epn_lightning.testing import synthetic_batch
+from tests.net_settings import LEARNT_GAIN
 
 RATE_HZ = 5.0
 
@@ -73,7 +74,7 @@ def test_causal_conditioning_moves_only_the_targets_that_can_react_and_them_befo
     assert reacts.tolist() == [True, True, False, False]
     assert torch.equal(reacts, reacts_to_plan(changed, batch.ego_hist, REACTION_GATE_M))
     torch.manual_seed(0)
-    causal = TrajectoryModule("epn", net={"plan_conditioning": "causal"}).eval()
+    causal = TrajectoryModule("epn", net={**LEARNT_GAIN, "plan_conditioning": "causal"}).eval()
     assert causal.net_config.plan_conditioning == "causal"
     out = dependence(causal, batch, 10, delay_steps=0, rate_hz=RATE_HZ, seed=0)
     assert torch.equal(out["before"][2:], torch.zeros(2)) and torch.equal(out["after"][2:], torch.zeros(2))
@@ -118,7 +119,7 @@ def test_time_causal_conditioning_passes_with_its_delay_and_still_reacts() -> No
     lane = 2 * REACTION_GATE_M + 0.5
     batch = straight_ahead(synthetic_batch(3, 3, seed=4), [0.0, 0.2, lane])
     torch.manual_seed(0)
-    net = {"plan_conditioning": "time_causal", "plan_gain_signal": "deviation"}
+    net = {**LEARNT_GAIN, "plan_conditioning": "time_causal", "plan_gain_signal": "deviation"}
     module = TrajectoryModule("epn", net=net).eval()
     gain = module.network.plan.gain
     assert not gain.instant and gain.gains[-1].out_features == 25  # g1 only, one per step
@@ -147,7 +148,7 @@ def test_reacts_by_step_decides_from_the_plan_so_far_and_time_causal_passes_on_a
     behind[..., 1] -= 40.0  # the ego behind the target at t: never reacting
     assert not reacts_by_step(batch.plan, behind, REACTION_GATE_M).any()
     torch.manual_seed(0)
-    module = TrajectoryModule("epn", net={"plan_conditioning": "time_causal"}).eval()
+    module = TrajectoryModule("epn", net={**LEARNT_GAIN, "plan_conditioning": "time_causal"}).eval()
     torch.nn.init.constant_(module.network.plan.gain.gains[-1].bias, 0.5)
     for steps in (3, 6, 12):
         out = dependence(module, batch, steps, delay_steps=5, rate_hz=RATE_HZ, seed=0)
@@ -171,7 +172,12 @@ def test_the_cut_in_term_moves_a_target_only_from_the_lane_entry_plus_the_delay(
         [False] * 7 + [True] * 18
     )
     torch.manual_seed(0)
-    net = {"plan_conditioning": "time_causal", "plan_gain_cut_in": True, "plan_gain_signal": "deviation"}
+    net = {
+        **LEARNT_GAIN,
+        "plan_conditioning": "time_causal",
+        "plan_gain_cut_in": True,
+        "plan_gain_signal": "deviation",
+    }
     module = TrajectoryModule("epn", net=net).eval()
     gain = module.network.plan.gain
     assert gain.cut_in and gain.gains[-1].out_features == 2 * 25  # g1, g2 per step
@@ -195,9 +201,15 @@ def test_the_cut_in_term_needs_a_gated_conditioning() -> None:
     from epn_lightning.errors import ConfigValueError
 
     with pytest.raises(ConfigValueError, match=r"model\.net\.plan_gain_cut_in.*plan_conditioning=paper"):
-        TrajectoryModule("epn", net={"plan_conditioning": "paper", "plan_gain_cut_in": True})
+        TrajectoryModule("epn", net={**LEARNT_GAIN, "plan_conditioning": "paper", "plan_gain_cut_in": True})
     causal = TrajectoryModule(
-        "epn", net={"plan_conditioning": "causal", "plan_gain_signal": "deviation", "plan_gain_cut_in": True}
+        "epn",
+        net={
+            **LEARNT_GAIN,
+            "plan_conditioning": "causal",
+            "plan_gain_signal": "deviation",
+            "plan_gain_cut_in": True,
+        },
     )
     assert causal.network.plan.gain.instant and causal.network.plan.gain.gains[-1].out_features == 3 * 25
 
@@ -208,7 +220,7 @@ def test_time_causal_refuses_a_model_that_would_not_read_the_plan() -> None:
     key. With the fixed reaction it reads the plan; without the plan input nothing is refused."""
     from epn_lightning.errors import ConfigValueError
 
-    blind = {"plan_conditioning": "time_causal", "plan_gain": False}
+    blind = {**LEARNT_GAIN, "plan_conditioning": "time_causal", "plan_gain": False}
     expected = r"model\.net\.plan_gain: expected true under plan_conditioning=time_causal"
     with pytest.raises(ConfigValueError, match=expected):
         TrajectoryModule("epn", net=blind)

@@ -12,3 +12,7 @@ model:
     plan_conditioning: causal   # default time_causal (model=epn_paper: every target sees the plan)
     plan_gain_signal: deviation # default both
     reaction_model: newell      # default krauss (unused under deviation)
+    plan_gain: true             # default false: the learnt gain on the ego's deviation, as measured
+    newell_reaction_fixed: false  # default true
+    krauss_headroom_mps: 0.0    # default 1.5 (unused without Krauss's reaction)
+    reaction_free_path: prior   # default network, which causal conditioning refuses

@@ -18,10 +18,12 @@ task_name: causal_mix
 model:
   net:
     plan_conditioning: time_causal  # the default's network, stated: chosen in the Newell round (docs/results.md)
+    plan_gain: true                 # default false: the learnt plan gain
+    newell_reaction_fixed: false    # default true: the reaction through the gain only
     plan_gain_signal: both          # a second learnt gain on a car-following reaction
     reaction_model: krauss          # that reaction is Krauss's safe speed, one step late
-    reaction_free_path: network     # default prior: it holds back the network's own path
-    krauss_headroom_mps: 1.5        # default 0: which the follower would exceed by up to 1.5 m/s
+    reaction_free_path: network     # as the default: it holds back the network's own path
+    krauss_headroom_mps: 1.5        # as the default: which the follower would exceed by up to 1.5 m/s
 data:
   counterfactual_mix:           # the counterfactual roots to mix in
     - ${paths.root_dir}/data/sim/highd-interaction-counterfactual-9

@@ -16,3 +16,6 @@ model:
     plan_fusion: grid_direct # default grid (paper)
     plan_gain: false         # default true; off, as the setting was measured before the gain existed (the Newell prior is the plan's path here)
     plan_conditioning: paper # default causal; every target sees the plan, as the setting was measured
+    newell_reaction_fixed: false # default true; off, as the setting was measured before the reaction existed
+    krauss_headroom_mps: 0.0    # default 1.5 (unused without the reaction)
+    reaction_free_path: prior   # default network, which paper conditioning refuses

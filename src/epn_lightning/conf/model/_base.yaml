@@ -65,14 +65,16 @@ net:
                           # | ego_deviation (the plan minus the ego's constant-velocity extrapolation
                           # from its first planned step: 0 for an ego that keeps its speed, what
                           # only the plan tells; models/plan/frames.py)
-  plan_gain: true         # the trajectory prior also gets g0[h] d(h) + g1[h] d(h - newell_delay_s) longitudinally:
+  plan_gain: false        # true: the trajectory prior also gets g0[h] d(h) + g1[h] d(h - newell_delay_s) longitudinally:
                           # d the ego's deviation from its own constant velocity (as plan_frame=ego_deviation),
                           # the per-step gains g0, g1 from an MLP of enc (hidden plan_hidden; zero at the start),
                           # learnt end to end (models/plan/gain.py; ours). Only variants with the plan input and
                           # an encoder have it; the others ignore it (docs/results.md, "A learned plan gain").
                           # Under time_causal there is no g0; plan_gain_signal below adds the reaction term.
-                          # false with plan_conditioning=paper = the paper's model (time_causal refuses false:
-                          # the plan would not reach the prediction)
+                          # false (the default since rule Q, docs/results.md, "A braked ego's unseen wish"): the
+                          # plan reaches the prediction through newell_reaction_fixed alone (time_causal refuses
+                          # false without it: the plan would not reach the prediction); experiment=learnt_gain is
+                          # the earlier default. false with plan_conditioning=paper = the paper's model
   plan_gain_cut_in: false # with plan_gain under causal or time_causal: a third term g2[h] c(h - newell_delay_s),
                           # c = 1 from the step by which the plan has entered the target's lane when it was not
                           # there at its first step (a cut-in ahead of the target); a learnt reaction to a lane
@@ -83,8 +85,9 @@ net:
                           # target's lane, so 0 behind a long gap; newell.py, krauss.py; ours) | both (the two
                           # delayed terms, each with its own learnt gain; the default since the safe-speed round,
                           # docs/results.md, "A safe-speed reaction")
-  newell_reaction_fixed: false  # also add that Newell reaction to the prior at gain 1, outside the learnt gain: a
-                          # physical reaction the networks correct rather than learn (variants with the plan input)
+  newell_reaction_fixed: true  # add the car-following reaction (reaction_model below) to the prior at gain 1,
+                          # outside any learnt gain: a physical reaction the networks correct rather than learn
+                          # (variants with the plan input; the default since rule Q; false = the earlier default)
   newell_spacing_m: 7.5   # plan_gain_signal=newell: the spacing Newell's follower keeps to the ego's delayed path
                           # (m, centre to centre: a 5 m car and SUMO's 2.5 m minimum gap); also Krauss's gap at
                           # standstill under reaction_model=krauss
@@ -98,16 +101,18 @@ net:
   krauss_decel_mps2: 4.5  # ... the braking it assumes of the ego and uses itself (m/s^2; SUMO's car default)
   krauss_accel_mps2: 2.6  # ... its largest acceleration (m/s^2; SUMO's car default)
   krauss_emergency_mps2: 9.0  # ... its largest braking (m/s^2; SUMO's car emergencyDecel)
-  krauss_headroom_mps: 0.0  # ... the speed its free path gains over the target's own path, reached at
-                          # krauss_accel_mps2 (m/s; ours: a follower held back would go faster if let)
+  krauss_headroom_mps: 1.5  # ... the speed its free path gains over the target's own path, reached at
+                          # krauss_accel_mps2 (m/s; ours: a follower held back would go faster if let; 0 before
+                          # rule Q)
   krauss_tau_learnt: false  # ... true: each target's headway is learnt from enc, krauss_tau_s times a factor
                           # within [1/2, 2] that starts at 1 (drivers keep different headways; enc reads no
                           # plan under time_causal; krauss.py; ours)
-  reaction_free_path: prior  # the path the reacting target would follow if the ego let it, which the reaction
-                          # (newell or krauss) holds back: prior (the target's trajectory prior) | network (the
-                          # network's own prediction under the ego's constant velocity, its latent mean for EPN's
-                          # head, not trained through; time_causal only, where that prediction does not read the
-                          # plan; models/plan/path.py; ours)
+  reaction_free_path: network  # the path the reacting target would follow if the ego let it, which the reaction
+                          # (newell or krauss) holds back: network (the network's own prediction under the ego's
+                          # constant velocity, its latent mean for EPN's head, not trained through; time_causal
+                          # only, where that prediction does not read the plan; models/plan/path.py; ours; the
+                          # default since rule Q) | prior (the target's trajectory prior; required under causal
+                          # and paper conditioning)
   plan_conditioning: time_causal  # who is conditioned on the plan: time_causal (the default since the safe-speed
                           # round: a target reacts only once the ego is ahead of it at t and the plan has entered its
                           # lane, decided step by step; enc from the ego's constant velocity, the plan reaching the

@@ -15,3 +15,7 @@ net:
   plan_conditioning: paper  # every target is conditioned on the plan
   plan_gain_signal: deviation  # default both
   reaction_model: newell       # default krauss (unused under deviation)
+  plan_gain: true              # default false: the learnt gain on the ego's deviation, as measured
+  newell_reaction_fixed: false # default true
+  krauss_headroom_mps: 0.0     # default 1.5 (unused without Krauss's reaction)
+  reaction_free_path: prior    # default network, which paper conditioning refuses
