@@ -282,7 +282,9 @@ class NetConfig:
             raise ConfigValueError(
                 "model.net.reaction_free_path",
                 "prior unless plan_conditioning=time_causal (only there is the network's "
-                "prediction free of the plan, read under the ego's constant velocity)",
+                "prediction free of the plan, read under the ego's constant velocity; network is "
+                "the default, so with causal or paper conditioning also set "
+                "model.net.reaction_free_path=prior, as experiment=causal and model=epn_paper do)",
                 self.reaction_free_path,
             )
         if self.newell_delay_s < 0:
