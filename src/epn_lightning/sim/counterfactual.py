@@ -674,7 +674,7 @@ def main(argv: list[str] | None = None) -> None:
         manifest = generate(
             preset, args.out, kinds, args.every, args.seed, args.replays, not args.quiet, args.keep_ego_wishes
         )
-    except (NoSceneError, UnreadableWorldError) as error:
+    except (NoSceneError, UnreadableWorldError, CrossedConnectionError) as error:
         parser.exit(2, f"{parser.prog}: error: {error}\n")
     print(f"{args.out}: {manifest['scene'].nunique()} scenes, {len(manifest)} interventions")
 
